@@ -1,0 +1,219 @@
+"""Bonus rules: *how much* a COIN iteration adds.
+
+A bonus rule maps the Q-values of a sample of visited states ``S_eta`` (a
+``[N, num_actions]`` tensor) to the bonus ``b``. It returns ``None`` when the
+statistics are unusable (no states, NaN values): the controller then skips the
+iteration and the offset or table stays as it was.
+
+* :class:`VanillaBonus`: Section 4.0.1, ``b = max_s (max_a Q - min_a Q) + eps_b``.
+* :class:`DualBonus`: Section 5.1.1, ``b_dual = (1 - gamma) / (1 - gamma^T) * max_s (...) + eps_b``.
+* :class:`ReferenceBonus`: the authors' code, ``b = 0.1 * (max Q - min Q) * (1 - gamma) + eps_b``
+  with max and min over all Q-values.
+* :class:`ConstantBonus`: a fixed ``b``.
+* :class:`CappedBonus`: any rule, capped at ``max_bonus`` (a guard).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+
+__all__ = [
+    "BonusRule",
+    "CappedBonus",
+    "ConstantBonus",
+    "DualBonus",
+    "ReferenceBonus",
+    "VanillaBonus",
+    "make_bonus_rule",
+]
+
+
+def _finite_nonneg(owner: str, name: str, value: Any) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}: {name} must be a number >= 0, got {value!r}.") from None
+    if not math.isfinite(v) or v < 0:
+        raise ValueError(f"{owner}: {name} must be a finite number >= 0, got {value!r}.")
+    return v
+
+
+def check_gamma(owner: str, gamma: Any) -> float:
+    """Returns ``gamma`` as a float, or raises a ``ValueError`` unless it is in ``[0, 1)``."""
+    try:
+        g = float(gamma)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}: gamma must be a number in [0, 1), got {gamma!r}.") from None
+    if not (0.0 <= g < 1.0):
+        raise ValueError(f"{owner}: gamma must be in [0, 1), got {gamma!r}.")
+    return g
+
+
+def action_gap_max(q_values: torch.Tensor | None) -> float | None:
+    """``max_s (max_a Q(s, a) - min_a Q(s, a))`` over the rows of ``q_values``; ``None`` if unusable."""
+    if q_values is None or q_values.numel() == 0:
+        return None
+    q = q_values.detach().reshape(-1, q_values.shape[-1]).double()
+    gap = (q.max(-1).values - q.min(-1).values).max()
+    gap = float(gap)
+    return gap if math.isfinite(gap) else None
+
+
+class BonusRule:
+    """Base class: ``rule(q_values) -> float | None``."""
+
+    #: whether the rule reads Q-values (a constant bonus does not)
+    needs_q_values: bool = True
+
+    def __call__(self, q_values: torch.Tensor | None) -> float | None:
+        raise NotImplementedError
+
+
+class VanillaBonus(BonusRule):
+    """``b = max_{s in S_eta} (max_a Q(s, a) - min_a Q(s, a)) + eps_b`` (Section 4.0.1).
+
+    Examples:
+        >>> import torch
+        >>> VanillaBonus(eps_b=0.1)(torch.tensor([[1.0, 3.0], [0.0, 0.5]]))
+        2.1
+    """
+
+    def __init__(self, eps_b: float = 0.1) -> None:
+        self.eps_b = _finite_nonneg("VanillaBonus", "eps_b", eps_b)
+
+    def __call__(self, q_values: torch.Tensor | None) -> float | None:
+        gap = action_gap_max(q_values)
+        return None if gap is None else gap + self.eps_b
+
+
+class DualBonus(BonusRule):
+    """``b_dual = (1 - gamma) / (1 - gamma^T) * max_s (max_a Q - min_a Q) + eps_b`` (Section 5.1.1).
+
+    Args:
+        gamma (float): discount factor in ``[0, 1)``.
+        horizon (int): the horizon ``T`` (episode time limit), at least 1.
+        eps_b (float, optional): Defaults to ``0.1``.
+
+    Examples:
+        >>> import torch
+        >>> rule = DualBonus(gamma=0.5, horizon=2, eps_b=0.1)
+        >>> rule(torch.tensor([[0.0, 3.0]]))  # (0.5 / 0.75) * 3 + 0.1
+        2.1
+    """
+
+    def __init__(self, gamma: float, horizon: int, eps_b: float = 0.1) -> None:
+        self.gamma = check_gamma("DualBonus", gamma)
+        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+            raise ValueError(f"DualBonus: horizon must be an integer >= 1, got {horizon!r}.")
+        self.horizon = horizon
+        self.eps_b = _finite_nonneg("DualBonus", "eps_b", eps_b)
+
+    @property
+    def factor(self) -> float:
+        """``(1 - gamma) / (1 - gamma^T)``."""
+        return (1.0 - self.gamma) / (1.0 - self.gamma**self.horizon)
+
+    def __call__(self, q_values: torch.Tensor | None) -> float | None:
+        gap = action_gap_max(q_values)
+        return None if gap is None else self.factor * gap + self.eps_b
+
+
+class ReferenceBonus(BonusRule):
+    """The authors' code: ``b = scale * (max Q - min Q) * (1 - gamma) + eps_b``.
+
+    ``max Q`` and ``min Q`` run over *all* Q-values given (every state, every
+    action), not per state. ``scale`` is ``0.1`` there.
+
+    Examples:
+        >>> import torch
+        >>> b = ReferenceBonus(gamma=0.9, eps_b=0.1)(torch.tensor([[1.0, 3.0], [-7.0, 0.0]]))
+        >>> round(b, 6)  # 0.1 * (3 - (-7)) * 0.1 + 0.1
+        0.2
+    """
+
+    def __init__(self, gamma: float, eps_b: float = 0.1, scale: float = 0.1) -> None:
+        self.gamma = check_gamma("ReferenceBonus", gamma)
+        self.eps_b = _finite_nonneg("ReferenceBonus", "eps_b", eps_b)
+        self.scale = _finite_nonneg("ReferenceBonus", "scale", scale)
+
+    def __call__(self, q_values: torch.Tensor | None) -> float | None:
+        if q_values is None or q_values.numel() == 0:
+            return None
+        q = q_values.detach().double()
+        spread = float(q.max() - q.min())
+        if not math.isfinite(spread):
+            return None
+        return self.scale * spread * (1.0 - self.gamma) + self.eps_b
+
+
+class ConstantBonus(BonusRule):
+    """A fixed bonus ``b``.
+
+    Examples:
+        >>> ConstantBonus(0.5)(None)
+        0.5
+    """
+
+    needs_q_values = False
+
+    def __init__(self, value: float) -> None:
+        self.value = _finite_nonneg("ConstantBonus", "value", value)
+
+    def __call__(self, q_values: torch.Tensor | None) -> float | None:
+        return self.value
+
+
+class CappedBonus(BonusRule):
+    """Caps another rule at ``max_bonus`` (a guard against a runaway offset).
+
+    Examples:
+        >>> import torch
+        >>> CappedBonus(VanillaBonus(0.1), max_bonus=1.0)(torch.tensor([[0.0, 5.0]]))
+        1.0
+    """
+
+    def __init__(self, rule: BonusRule, max_bonus: float) -> None:
+        if not isinstance(rule, BonusRule):
+            raise ValueError(f"CappedBonus: rule must be a BonusRule, got {rule!r}.")
+        self.rule = rule
+        self.max_bonus = _finite_nonneg("CappedBonus", "max_bonus", max_bonus)
+        self.needs_q_values = rule.needs_q_values
+
+    def __call__(self, q_values: torch.Tensor | None) -> float | None:
+        b = self.rule(q_values)
+        return None if b is None else min(b, self.max_bonus)
+
+
+def make_bonus_rule(
+    rule: str | float | BonusRule,
+    *,
+    gamma: float,
+    horizon: int | None,
+    eps_b: float,
+) -> BonusRule:
+    """Builds a bonus rule from a name, a number (constant bonus) or returns the object given.
+
+    Names: ``"paper"`` (:class:`DualBonus`), ``"reference"`` (:class:`ReferenceBonus`),
+    ``"vanilla"`` (:class:`VanillaBonus`).
+    """
+    if isinstance(rule, BonusRule):
+        return rule
+    if isinstance(rule, (int, float)) and not isinstance(rule, bool):
+        return ConstantBonus(rule)
+    if rule == "paper":
+        if horizon is None:
+            raise ValueError(
+                "bonus_rule='paper' needs the horizon T (the episode time limit); pass horizon=..."
+            )
+        return DualBonus(gamma, horizon, eps_b)
+    if rule == "reference":
+        return ReferenceBonus(gamma, eps_b)
+    if rule == "vanilla":
+        return VanillaBonus(eps_b)
+    raise ValueError(
+        f"unknown bonus_rule {rule!r}: use 'paper', 'reference', 'vanilla', a number "
+        "(constant bonus) or a BonusRule object."
+    )

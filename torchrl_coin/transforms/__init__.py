@@ -1,0 +1,5 @@
+"""TorchRL transforms of torchrl-coin."""
+
+from torchrl_coin.transforms.reward_offset import RewardOffset
+
+__all__ = ["RewardOffset"]
