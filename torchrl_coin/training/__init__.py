@@ -1,0 +1,25 @@
+"""Training loops built from TorchRL parts (used by the command line and the benchmarks)."""
+
+from torchrl_coin.training.dqn import (
+    STRATEGIES,
+    DQNConfig,
+    PolyakUpdate,
+    RunResult,
+    config_dict,
+    env_horizon,
+    make_env,
+    make_q_network,
+    train_dqn,
+)
+
+__all__ = [
+    "STRATEGIES",
+    "DQNConfig",
+    "PolyakUpdate",
+    "RunResult",
+    "config_dict",
+    "env_horizon",
+    "make_env",
+    "make_q_network",
+    "train_dqn",
+]
