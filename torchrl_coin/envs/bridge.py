@@ -1,0 +1,502 @@
+"""The bridge-crossing MDP of the COIN paper (Figure 1) as a batched TorchRL environment."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Categorical, Composite, OneHot, Unbounded
+from torchrl.envs import EnvBase
+
+__all__ = [
+    "ACTION_NAMES",
+    "DOWN",
+    "LEFT",
+    "NUM_ACTIONS",
+    "RIGHT",
+    "UP",
+    "BridgeEnv",
+]
+
+# The action order, in one place. ``MOVES[a]`` is the (row, column) change of action ``a``.
+UP = 0
+DOWN = 1
+LEFT = 2
+RIGHT = 3
+NUM_ACTIONS = 4
+ACTION_NAMES = ("up", "down", "left", "right")
+MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
+
+#: rewards of the terminal cells (paper, Figure 1)
+FALL_REWARD = -10.0
+SUBOPTIMAL_GOAL_REWARD = 10.0
+OPTIMAL_GOAL_REWARD = 30.0
+NEW_GOAL_REWARD = 40.0
+
+#: rows of the grid (always 4, see the class docstring)
+NUM_ROWS = 4
+BRIDGE_ROW = 1
+
+# cell kinds, for rendering and for the layout tables
+_HOLE, _FLOOR, _GOAL_L, _GOAL_R, _GOAL_NEW = 0, 1, 2, 3, 4
+_KIND_REWARD = {
+    _HOLE: FALL_REWARD,
+    _GOAL_L: SUBOPTIMAL_GOAL_REWARD,
+    _GOAL_R: OPTIMAL_GOAL_REWARD,
+    _GOAL_NEW: NEW_GOAL_REWARD,
+}
+_KIND_CHAR = {_HOLE: "H", _FLOOR: "F", _GOAL_L: "g", _GOAL_R: "G", _GOAL_NEW: "B"}
+
+# how many steps of per-copy uniforms are drawn at once (see ``_uniforms``)
+_BLOCK = 1024
+
+
+def _mix64(x: int) -> int:
+    """splitmix64 finaliser on Python ints: decorrelates per-copy seeds."""
+    mask = (1 << 64) - 1
+    x = (x + 0x9E3779B97F4A7C15) & mask
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & mask
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & mask
+    return (x ^ (x >> 31)) & mask
+
+
+def start_column(H: int) -> int:
+    """0-based start column: ``floor((H - 1) / 2)`` counted from 1, i.e. ``(H - 1) // 2 - 1``.
+
+    Examples:
+        >>> [start_column(h) for h in (7, 15, 31)]
+        [2, 6, 14]
+    """
+    return (H - 1) // 2 - 1
+
+
+def layout_kinds(H: int, changed: bool) -> list[list[int]]:
+    """Cell kinds of the 4 x H grid, rows top to bottom (see :class:`BridgeEnv`)."""
+    grid = [[_HOLE] * H for _ in range(NUM_ROWS)]
+    grid[BRIDGE_ROW] = [_FLOOR] * H
+    grid[BRIDGE_ROW][0] = _GOAL_L
+    grid[BRIDGE_ROW][H - 1] = _GOAL_R
+    if changed:
+        col = H - 3
+        grid[2][col] = _FLOOR
+        grid[3][col] = _FLOOR
+        grid[3][col + 1] = _FLOOR
+        grid[3][H - 1] = _GOAL_NEW
+    return grid
+
+
+class BridgeEnv(EnvBase):
+    """The bridge-crossing problem (COIN paper, Figure 1), batched, in pure torch.
+
+    ## Description
+    A gridworld with a narrow bridge. The agent starts on the bridge, nearer its
+    left end (a suboptimal goal worth +10) than its right end (the optimal goal,
+    +30); every step off the bridge is a terminal fall (-10). Sampling-based
+    exploration rarely walks the long way to the optimal goal; this is the paper's
+    motivating example for curiosity and for COIN.
+
+    The grid always has 4 rows and ``H`` columns (rows top to bottom, 0-based):
+
+    * row 0: holes;
+    * row 1: the bridge: the +10 goal at column 0, floor, the +30 goal at column ``H - 1``;
+    * rows 2 and 3: holes in the stationary layout (Figure 1a). Row 2 plays the
+      bottom row of the paper's 3-row grid: stepping down from the bridge is a
+      fall, exactly as there, and row 3 can never be reached, so for the agent
+      the stationary layout *is* the 3 x H bridge;
+    * the changed layout (Figure 1b) opens a path: rows 2 and 3 at column
+      ``H - 3`` and row 3 at column ``H - 2`` become floor, and row 3 column
+      ``H - 1`` is a new terminal goal worth +40. For ``H = 7`` this is the
+      reference layout ``HHHHHHH / GFSFFFG / HHHHFHH / HHHHFFG``; for other ``H``
+      the same shape is placed at the right end (path down from column ``H - 3``).
+
+    The 4-row grid is used for every layout so that the observation spec and the
+    size of a Q-table do not change when the layout switches.
+
+    Many independent copies run in one env (``batch_size``); each has its own
+    position, layout, episode count and random stream.
+
+    ## Action Space
+    ``Categorical(4)`` integer actions, shape ``[*batch_size]``: 0 up (:data:`UP`),
+    1 down (:data:`DOWN`), 2 left (:data:`LEFT`), 3 right (:data:`RIGHT`).
+    A move off the grid (only possible downwards from row 3 in the changed
+    layout; the ends of the bridge are terminal) leaves the agent in place and
+    gives ``step_reward``. Actions outside ``0..3`` raise a ``ValueError``.
+
+    Slip (``slip_prob > 0``, the paper's stochastic variant uses 0.01): with
+    probability ``slip_prob`` the intended action is replaced by one of the
+    *other* three actions, chosen uniformly; so ``slip_prob`` is exactly the rate
+    at which the executed move differs from the intended one.
+
+    ## Observation Space
+    ``"state"``: the cell index ``row * H + column``, an int64 of shape
+    ``[*batch_size]`` (``Categorical(4 * H)``). ``"observation"``: the same cell
+    one-hot, float32 of shape ``[*batch_size, 4 * H]``.
+
+    ## Starting State
+    Fixed: the bridge row at 0-based column ``(H - 1) // 2 - 1`` (the paper's
+    ``floor((H - 1) / 2)`` counted from 1): column 2 for ``H = 7``, 6 for ``H = 15``,
+    14 for ``H = 31``.
+
+    ## Reward
+    Entering a hole: -10; the left goal: +10; the right goal: +30; the new goal
+    (changed layout): +40. Every other step: ``step_reward`` (0 by default, as in
+    the paper; the authors' code used -1). Reward shape ``[*batch_size, 1]``.
+
+    ## Episode End
+    The episode terminates (``terminated`` and ``done`` true) when the agent enters
+    a hole or a goal. The env has no time limit of its own: add TorchRL's
+    ``StepCounter(max_steps)`` transform, which truncates. Stepping a copy that is
+    done without resetting it leaves it in its terminal cell (reward 0, terminated).
+
+    ## Arguments
+    ``BridgeEnv(H=15, *, slip_prob=0.0, step_reward=0.0, nonstationary=False,
+    batch_size=None, seed=None, switch_at_episode=None)``
+
+    Args:
+        H (int, optional): number of columns, odd and at least 5. Defaults to 15.
+
+    Keyword Args:
+        slip_prob (float, optional): probability of a slip, in ``[0, 1]``. Defaults to 0.
+        step_reward (float, optional): reward of a non-terminal step. Defaults to 0.
+        nonstationary (bool, optional): use the changed layout (Figure 1b) from the
+            first reset. Defaults to ``False``.
+        batch_size (int or torch.Size, optional): number (shape) of independent
+            copies. ``None`` (default) is one unbatched copy.
+        seed (int, optional): seed of the random streams (see :meth:`set_seed`).
+            ``None`` draws one from torch's global generator.
+        switch_at_episode (int, optional): each copy switches to the changed layout
+            once it has completed this many episodes (counted per copy; episode
+            ``switch_at_episode + 1`` is the first in the changed layout).
+            Defaults to ``None`` (no automatic switch). :meth:`switch_layout`
+            switches on demand.
+        device (torch.device, optional): Defaults to CPU.
+
+    Random streams: copy ``i`` (in flattened batch order) draws from its own
+    ``torch.Generator`` seeded from ``(seed, i)``, two uniforms per step, drawn in
+    blocks. So copies are independent, and copy ``i``'s trajectory for given
+    actions depends only on ``seed`` and ``i``, not on the number of copies.
+    Deterministic envs (``slip_prob == 0``) draw nothing.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_coin.envs import BridgeEnv, RIGHT
+        >>> env = BridgeEnv(7, batch_size=2, seed=0)
+        >>> td = env.reset()
+        >>> td["state"]  # row 1, column 2
+        tensor([9, 9])
+        >>> td["action"] = torch.tensor([RIGHT, 0])
+        >>> out = env.step(td)["next"]
+        >>> out["state"], out["reward"].squeeze(-1), out["done"].squeeze(-1)
+        (tensor([10,  2]), tensor([  0., -10.]), tensor([False,  True]))
+        >>> print(env.render(0))
+        HHHHHHH
+        gFSAFFG
+        HHHHHHH
+        HHHHHHH
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        H: int = 15,
+        *,
+        slip_prob: float = 0.0,
+        step_reward: float = 0.0,
+        nonstationary: bool = False,
+        batch_size: int | Sequence[int] | torch.Size | None = None,
+        seed: int | None = None,
+        switch_at_episode: int | None = None,
+        device: torch.device | str | None = None,
+    ) -> None:
+        if isinstance(H, bool) or not isinstance(H, int) or H < 5 or H % 2 == 0:
+            raise ValueError(
+                f"BridgeEnv: H must be an odd integer >= 5 (the paper uses 7, 15, 31), got {H!r}."
+            )
+        try:
+            slip = float(slip_prob)
+        except (TypeError, ValueError):
+            slip = float("nan")
+        if not (0.0 <= slip <= 1.0):
+            raise ValueError(
+                f"BridgeEnv: slip_prob must be a probability in [0, 1], got {slip_prob!r}."
+            )
+        try:
+            step_r = float(step_reward)
+        except (TypeError, ValueError):
+            step_r = float("nan")
+        if step_r != step_r or step_r in (float("inf"), float("-inf")):
+            raise ValueError(
+                f"BridgeEnv: step_reward must be a finite number, got {step_reward!r}."
+            )
+        if switch_at_episode is not None and (
+            isinstance(switch_at_episode, bool)
+            or not isinstance(switch_at_episode, int)
+            or switch_at_episode < 0
+        ):
+            raise ValueError(
+                "BridgeEnv: switch_at_episode must be None or an integer >= 0 (episodes per "
+                f"copy before the layout changes), got {switch_at_episode!r}."
+            )
+        if batch_size is None:
+            bs = torch.Size([])
+        elif isinstance(batch_size, int) and not isinstance(batch_size, bool):
+            bs = torch.Size([batch_size])
+        else:
+            bs = torch.Size(batch_size)
+        if any(int(d) < 1 for d in bs):
+            raise ValueError(f"BridgeEnv: batch_size must have dims >= 1, got {batch_size!r}.")
+        super().__init__(device=device, batch_size=bs)
+        self.H = H
+        self.slip_prob = slip
+        self.step_reward = step_r
+        self.nonstationary = bool(nonstationary)
+        self.switch_at_episode = switch_at_episode
+        self.num_cells = NUM_ROWS * H
+        self.num_actions = NUM_ACTIONS
+        self.start_state = BRIDGE_ROW * H + start_column(H)
+        self.num_copies = int(bs.numel())
+        self._build_tables()
+        self._make_specs()
+        dev = self.device
+        c = self.num_copies
+        self._cell = torch.full((c,), self.start_state, dtype=torch.long, device=dev)
+        self._changed = torch.full((c,), self.nonstationary, dtype=torch.bool, device=dev)
+        self._episodes = torch.zeros(c, dtype=torch.long, device=dev)
+        self._started = torch.zeros(c, dtype=torch.bool, device=dev)
+        self._ar = torch.arange(c, device=dev)
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(seed)
+
+    # ----------------------------------------------------------------- tables
+    def _build_tables(self) -> None:
+        H, n = self.H, self.num_cells
+        nxt = torch.zeros(2, n, NUM_ACTIONS, dtype=torch.long)
+        rew = torch.zeros(2, n, NUM_ACTIONS)
+        term = torch.zeros(2, n, dtype=torch.bool)
+        kinds = torch.zeros(2, n, dtype=torch.long)
+        for layout in (0, 1):
+            grid = layout_kinds(H, changed=bool(layout))
+            for r in range(NUM_ROWS):
+                for c in range(H):
+                    s = r * H + c
+                    kinds[layout, s] = grid[r][c]
+                    term[layout, s] = grid[r][c] != _FLOOR
+            for r in range(NUM_ROWS):
+                for c in range(H):
+                    s = r * H + c
+                    for a, (dr, dc) in enumerate(MOVES):
+                        if term[layout, s]:  # absorbing
+                            nxt[layout, s, a] = s
+                            continue
+                        r2, c2 = r + dr, c + dc
+                        if not (0 <= r2 < NUM_ROWS and 0 <= c2 < H):
+                            r2, c2 = r, c  # wall: stay in place
+                        s2 = r2 * H + c2
+                        nxt[layout, s, a] = s2
+                        kind = grid[r2][c2]
+                        rew[layout, s, a] = _KIND_REWARD.get(kind, self.step_reward)
+        dev = self.device
+        self._next_table = nxt.to(dev)
+        self._reward_table = rew.to(dev)
+        self._terminal_table = term.to(dev)
+        self._kinds = kinds
+
+    def _make_specs(self) -> None:
+        bs = self.batch_size
+        self.observation_spec = Composite(
+            state=Categorical(self.num_cells, shape=bs, dtype=torch.int64),
+            observation=OneHot(self.num_cells, shape=(*bs, self.num_cells), dtype=torch.float32),
+            shape=bs,
+        )
+        self.action_spec = Categorical(NUM_ACTIONS, shape=bs, dtype=torch.int64)
+        self.reward_spec = Unbounded(shape=(*bs, 1), dtype=torch.float32)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(*bs, 1), dtype=torch.bool),
+            terminated=Categorical(2, shape=(*bs, 1), dtype=torch.bool),
+            shape=bs,
+        )
+
+    # ------------------------------------------------------------------ seeds
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        base = int(seed) & ((1 << 64) - 1)
+        self._seed = int(seed)
+        self._generators = [
+            torch.Generator(device="cpu").manual_seed(_mix64(base ^ _mix64(i)))
+            for i in range(self.num_copies)
+        ]
+        self._block = torch.empty(self.num_copies, 0, 2)
+        self._block_pos = 0
+
+    def _uniforms(self) -> torch.Tensor:
+        """Two uniforms per copy for this step, ``[copies, 2]``, from each copy's own stream."""
+        if self._block_pos >= self._block.shape[1]:
+            self._block = torch.stack(
+                [torch.rand(_BLOCK, 2, generator=g) for g in self._generators]
+            ).to(self.device)
+            self._block_pos = 0
+        u = self._block[:, self._block_pos]
+        self._block_pos += 1
+        return u
+
+    # -------------------------------------------------------------- dynamics
+    def step_tensors(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Advances every copy by one step; the tensor core of :meth:`step`.
+
+        Args:
+            action (torch.Tensor): integer actions of shape ``[*batch_size]``
+                (or ``[*batch_size, 1]``).
+
+        Returns:
+            ``(state, reward, terminated)``, each of shape ``[*batch_size]``.
+        """
+        a = torch.as_tensor(action, device=self.device)
+        if a.dtype.is_floating_point or a.dtype == torch.bool:
+            raise ValueError(
+                f"BridgeEnv: actions must be integers 0..3 (up, down, left, right), got dtype "
+                f"{a.dtype}; use a Categorical action (e.g. QValueModule(action_space='categorical'))."
+            )
+        if a.shape != self.batch_size:
+            if a.shape == (*self.batch_size, 1):
+                a = a.squeeze(-1)
+            else:
+                raise ValueError(
+                    f"BridgeEnv: action shape {tuple(a.shape)} does not match batch_size "
+                    f"{tuple(self.batch_size)}; pass one integer action per copy."
+                )
+        a = a.reshape(-1).long()
+        bad = (a < 0) | (a >= NUM_ACTIONS)
+        if bool(bad.any()):
+            raise ValueError(
+                f"BridgeEnv: actions must be in 0..3 (up, down, left, right), got "
+                f"{a[bad][0].item()} for copy {int(bad.nonzero()[0])}."
+            )
+        if self.slip_prob > 0:
+            u = self._uniforms()
+            slip = u[:, 0] < self.slip_prob
+            other = (a + 1 + (u[:, 1] * 3).long().clamp_max(2)) % NUM_ACTIONS
+            a = torch.where(slip, other, a)
+        layout = self._changed.long()
+        cell = self._cell
+        nxt = self._next_table[layout, cell, a]
+        reward = self._reward_table[layout, cell, a]
+        terminated = self._terminal_table[layout, nxt]
+        self._cell = nxt
+        bs = self.batch_size
+        return nxt.reshape(bs), reward.reshape(bs), terminated.reshape(bs)
+
+    def reset_tensors(self, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Resets the copies where ``mask`` is true (all if ``None``); the core of :meth:`reset`.
+
+        Counts a completed episode for every reset copy that had started one, and
+        applies ``switch_at_episode``. Returns the states ``[*batch_size]``.
+        """
+        if mask is None:
+            m = torch.ones(self.num_copies, dtype=torch.bool, device=self.device)
+        else:
+            m = torch.as_tensor(mask, device=self.device).reshape(-1).bool()
+            if m.numel() != self.num_copies:
+                raise ValueError(
+                    f"BridgeEnv: reset mask has {m.numel()} entries, expected one per copy "
+                    f"({self.num_copies})."
+                )
+        self._episodes += (m & self._started).long()
+        self._started |= m
+        if self.switch_at_episode is not None:
+            self._changed |= m & (self._episodes >= self.switch_at_episode)
+        self._cell = torch.where(m, torch.full_like(self._cell, self.start_state), self._cell)
+        return self._cell.reshape(self.batch_size)
+
+    def switch_layout(self) -> None:
+        """Switches every copy to the changed layout (Figure 1b) now.
+
+        The bridge row is the same in both layouts, so a copy in mid-episode
+        continues from where it is.
+        """
+        self._changed.fill_(True)
+
+    @property
+    def layout_changed(self) -> torch.Tensor:
+        """Bool ``[*batch_size]``: whether each copy is in the changed layout."""
+        return self._changed.reshape(self.batch_size).clone()
+
+    @property
+    def episodes(self) -> torch.Tensor:
+        """Completed episodes per copy (counted at each reset after the first), ``[*batch_size]``."""
+        return self._episodes.reshape(self.batch_size).clone()
+
+    @property
+    def seed(self) -> int:
+        """The seed last given to :meth:`set_seed`."""
+        return self._seed
+
+    # ---------------------------------------------------------- TorchRL API
+    def _obs(self, state: torch.Tensor) -> dict[str, torch.Tensor]:
+        one_hot = torch.nn.functional.one_hot(state, self.num_cells).to(torch.float32)
+        return {"state": state, "observation": one_hot}
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        state, reward, terminated = self.step_tensors(tensordict.get("action"))
+        terminated = terminated.unsqueeze(-1)
+        return TensorDict(
+            {
+                **self._obs(state),
+                "reward": reward.unsqueeze(-1),
+                "done": terminated.clone(),
+                "terminated": terminated,
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None:
+            mask = tensordict.get("_reset", None)
+        state = self.reset_tensors(mask)
+        done = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
+        return TensorDict(
+            {**self._obs(state), "done": done, "terminated": done.clone()},
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    # -------------------------------------------------------------- render
+    def render(self, copy: int = 0) -> str:
+        """A text picture of copy ``copy``'s grid (rows top to bottom) with the agent ``A``.
+
+        ``H`` hole, ``F`` floor, ``S`` start, ``g`` the +10 goal, ``G`` the +30 goal,
+        ``B`` the +40 goal of the changed layout.
+        """
+        if not (0 <= copy < self.num_copies):
+            raise ValueError(
+                f"BridgeEnv.render: copy must be in 0..{self.num_copies - 1}, got {copy!r}."
+            )
+        layout = int(self._changed[copy])
+        agent = int(self._cell[copy])
+        rows = []
+        for r in range(NUM_ROWS):
+            chars = []
+            for c in range(self.H):
+                s = r * self.H + c
+                if s == agent:
+                    chars.append("A")
+                elif s == self.start_state:
+                    chars.append("S")
+                else:
+                    chars.append(_KIND_CHAR[int(self._kinds[layout, s])])
+            rows.append("".join(chars))
+        return "\n".join(rows)
+
+    def cell(self, row: int, column: int) -> int:
+        """The state index of a cell, ``row * H + column``."""
+        if not (0 <= row < NUM_ROWS and 0 <= column < self.H):
+            raise ValueError(
+                f"BridgeEnv.cell: (row, column) must be in [0, {NUM_ROWS}) x [0, {self.H}), "
+                f"got ({row}, {column})."
+            )
+        return row * self.H + column
