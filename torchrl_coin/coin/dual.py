@@ -301,12 +301,16 @@ class DualCOIN(TrainerHookBase):
 
     # ------------------------------------------------------------ Q-values
     def sample_states(self, num_states: int | None = None) -> TensorDictBase | None:
-        """A uniform sample (with the controller's generator) of stored transitions, or ``None``."""
+        """Stored transitions for ``S_eta``: all of them when the buffer holds at most
+        ``num_states``, else a uniform sample drawn with the controller's generator;
+        ``None`` when the buffer is empty."""
         rb = self.replay_buffer
         n = len(rb) if rb is not None else 0
         if n == 0:
             return None
-        k = min(n, num_states or self.num_states)
+        k = num_states or self.num_states
+        if n <= k:  # the whole buffer is the sample
+            return rb.storage[torch.arange(n)]
         idx = torch.randint(n, (k,), generator=self.generator)
         return rb.storage[idx]
 

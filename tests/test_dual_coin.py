@@ -1,0 +1,346 @@
+"""DualCOIN: observe/step, b_dual on a known network, bad statistics, resume, bad input."""
+
+import copy
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torchrl.data import Bounded, Categorical, LazyTensorStorage, OneHot, ReplayBuffer
+from torchrl.modules import QValueActor
+
+from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger, TDErrorTrigger
+
+
+def episode_batch(returns, done=None, shape=None):
+    """A collected batch in which episodes with the given returns end."""
+    returns = torch.as_tensor(returns, dtype=torch.float32)
+    n = returns.numel()
+    done = torch.ones(n, dtype=torch.bool) if done is None else torch.as_tensor(done)
+    td = TensorDict(
+        {
+            "observation": torch.randn(n, 2),
+            "action": torch.nn.functional.one_hot(torch.randint(3, (n,)), 3),
+            "next": {
+                "observation": torch.randn(n, 2),
+                "reward": torch.ones(n, 1),
+                "done": done.reshape(n, 1),
+                "terminated": done.reshape(n, 1).clone(),
+                "episode_reward": returns.reshape(n, 1),
+            },
+        },
+        batch_size=[n],
+    )
+    return td.reshape(shape) if shape is not None else td
+
+
+def linear_qnet():
+    """Q(s) = s @ W with a known W (2 state features, 3 actions)."""
+    lin = torch.nn.Linear(2, 3, bias=False)
+    with torch.no_grad():
+        lin.weight.copy_(torch.tensor([[1.0, 0.0], [0.0, 2.0], [-1.0, 1.0]]))
+    return QValueActor(lin, in_keys=["observation"], spec=OneHot(3))
+
+
+def filled_buffer(states):
+    rb = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=4)
+    n = states.shape[0]
+    td = episode_batch(torch.zeros(n), done=torch.zeros(n, dtype=torch.bool))
+    td["observation"] = states
+    rb.extend(td)
+    return rb
+
+
+def test_b_dual_from_known_network_equals_formula():
+    states = torch.tensor([[1.0, 0.0], [0.0, 1.0], [2.0, -1.0], [0.5, 0.5]])
+    qnet, rb = linear_qnet(), filled_buffer(states)
+    offset = RewardOffset()
+    gamma, horizon, eps_b = 0.9, 20, 0.1
+    coin = DualCOIN(
+        offset,
+        qnet,
+        rb,
+        gamma=gamma,
+        horizon=horizon,
+        eps_b=eps_b,
+        trigger=ScheduleTrigger(1),
+        num_states=4096,
+    )
+    q = states @ torch.tensor([[1.0, 0.0], [0.0, 2.0], [-1.0, 1.0]]).T
+    gap = (q.max(-1).values - q.min(-1).values).max()
+    expected = (1 - gamma) / (1 - gamma**horizon) * float(gap) + eps_b
+    coin.observe(episode_batch([1.0]))
+    b = coin.step()
+    assert b == pytest.approx(expected, rel=1e-6)
+    assert coin.offset == pytest.approx(eps_b + expected, rel=1e-6)  # starts at eps_b
+    assert coin.iterations == 1
+
+
+def test_reference_rule_from_known_network():
+    states = torch.tensor([[1.0, 0.0], [0.0, 1.0], [2.0, -1.0]])
+    coin = DualCOIN(
+        RewardOffset(),
+        linear_qnet(),
+        filled_buffer(states),
+        gamma=0.99,
+        horizon=None,
+        bonus_rule="reference",
+        trigger=ScheduleTrigger(1),
+        num_states=4096,
+    )
+    q = states @ torch.tensor([[1.0, 0.0], [0.0, 2.0], [-1.0, 1.0]]).T
+    coin.observe(episode_batch([1.0]))
+    assert coin.step() == pytest.approx(0.1 * float(q.max() - q.min()) * 0.01 + 0.1, rel=1e-6)
+
+
+def test_empty_buffer_and_nan_values_never_change_the_offset():
+    offset = RewardOffset()
+    rb = ReplayBuffer(storage=LazyTensorStorage(10))
+    coin = DualCOIN(offset, linear_qnet(), rb, gamma=0.9, horizon=10, trigger=ScheduleTrigger(1))
+    coin.observe(episode_batch([1.0]))
+    assert coin.step() is None  # empty replay buffer: no S_eta
+    assert coin.offset == pytest.approx(0.1)
+    nan_net = QValueActor(
+        TensorDictModule(
+            lambda x: torch.full((x.shape[0], 3), float("nan")),
+            in_keys=["observation"],
+            out_keys=["action_value"],
+        ),
+        in_keys=["observation"],
+        spec=OneHot(3),
+    )
+    coin2 = DualCOIN(
+        offset,
+        nan_net,
+        filled_buffer(torch.randn(5, 2)),
+        gamma=0.9,
+        horizon=10,
+        trigger=ScheduleTrigger(1),
+    )
+    coin2.observe(episode_batch([1.0]))
+    assert coin2.step() is None
+    assert coin2.offset == pytest.approx(0.1) and coin2.iterations == 0
+    assert coin2.coin.skipped == 1
+
+
+def test_observe_vectorised_batch_counts_every_episode_end():
+    # 2 envs x 4 steps, three episodes end in this batch
+    done = torch.tensor([[False, True, False, True], [False, False, True, False]])
+    rets = torch.tensor([[0.0, 7.0, 0.0, 9.0], [0.0, 0.0, 8.0, 0.0]])
+    batch = episode_batch(rets.reshape(-1), done=done.reshape(-1), shape=(2, 4))
+    coin = DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=0.9,
+        horizon=10,
+        bonus_rule=0.5,
+        window=3,
+        min_episodes_between=3,
+    )
+    coin.observe(batch)
+    assert coin.episodes == 3 and coin.frames == 8
+    assert list(coin.trigger._returns) == [7.0, 9.0, 8.0]
+
+
+def test_dispersion_trigger_end_to_end_on_batches():
+    coin = DualCOIN(RewardOffset(), None, None, gamma=0.9, horizon=10, bonus_rule=0.5)
+    for _ in range(9):
+        coin.observe(episode_batch([100.0]))
+        assert coin.step() is None
+    coin.observe(episode_batch([100.0]))
+    assert coin.step() == 0.5
+    assert coin.offset == pytest.approx(0.6)
+
+
+def test_td_error_trigger_reads_loss_output():
+    states = torch.randn(16, 2)
+    trig = TDErrorTrigger(0.5, window=2, relative=True)
+    coin = DualCOIN(
+        RewardOffset(),
+        linear_qnet(),
+        filled_buffer(states),
+        gamma=0.9,
+        horizon=10,
+        bonus_rule=0.2,
+        trigger=trig,
+    )
+    sample = filled_buffer(states).sample(8)
+    sample["td_error"] = torch.full((8, 1), 1e-4)  # DQNLoss writes squared TD errors
+    coin.observe_loss(sample)
+    assert coin.step() is None  # window not full yet
+    coin.observe_loss(sample)
+    assert coin.step() == 0.2
+    with pytest.raises(KeyError, match="td_error"):
+        coin.observe_loss(filled_buffer(states).sample(4))
+
+
+def test_max_offset_guard_cuts_the_last_bonus_and_stops():
+    coin = DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=0.9,
+        horizon=10,
+        bonus_rule=0.4,
+        trigger=ScheduleTrigger(1),
+        max_offset=1.0,
+    )
+    bonuses = []
+    for _ in range(5):
+        coin.observe(episode_batch([1.0]))
+        bonuses.append(coin.step())
+    assert bonuses[:2] == [pytest.approx(0.4), pytest.approx(0.4)]
+    assert bonuses[2] == pytest.approx(0.1, abs=1e-6)
+    assert bonuses[3:] == [None, None]
+    assert coin.offset == pytest.approx(1.0)
+
+
+def test_state_dict_resumes_exactly():
+    torch.manual_seed(3)
+    states = torch.randn(50, 2)
+    stream = [
+        episode_batch((100 + torch.randn(3) * (0.5 if i % 7 else 20)).tolist()) for i in range(60)
+    ]
+
+    def make():
+        return DualCOIN(
+            RewardOffset(terminal_correction=True, gamma=0.9),
+            linear_qnet(),
+            filled_buffer(states),
+            gamma=0.9,
+            horizon=10,
+            num_states=8,
+            window=5,
+            min_episodes_between=5,
+        )
+
+    a = make()
+    for batch in stream[:25]:
+        a.observe(batch)
+        a.step()
+    saved = copy.deepcopy(a.state_dict())
+    tail_a = []
+    for batch in stream[25:]:
+        a.observe(batch)
+        tail_a.append(a.step())
+    b = make()
+    b.load_state_dict(saved)
+    tail_b = []
+    for batch in stream[25:]:
+        b.observe(batch)
+        tail_b.append(b.step())
+    assert any(x is not None for x in tail_a)
+    assert tail_a == tail_b
+    assert a.offset == b.offset and a.iterations == b.iterations
+
+
+def test_metrics_are_floats_for_loggers():
+    coin = DualCOIN(RewardOffset(), None, None, gamma=0.9, horizon=10, bonus_rule=0.5)
+    m = coin.metrics()
+    assert {"coin/offset", "coin/last_bonus", "coin/iterations", "coin/dispersion"} <= m.keys()
+    assert all(isinstance(v, float) for v in m.values())
+
+    class Recorder:
+        def __init__(self):
+            self.rows = []
+
+        def log_scalar(self, name, value, step=None):
+            self.rows.append((name, value, step))
+
+    rec = Recorder()
+    coin.log(rec, step=7)
+    assert ("coin/offset", pytest.approx(0.1), 7) in rec.rows
+
+
+def test_initial_offset():
+    off = RewardOffset(0.7)
+    DualCOIN(off, None, None, gamma=0.9, horizon=10, bonus_rule=0.5, initial_offset=0.0)
+    assert float(off.offset) == 0.0
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(gamma=1.0), "gamma"),
+        (dict(gamma=-0.5), "gamma"),
+        (dict(eps_b=-0.1), "eps_b"),
+        (dict(dispersion_threshold=-1.0), "threshold"),
+        (dict(window=1), "window"),
+        (dict(horizon=0), "horizon"),
+        (dict(bonus_rule="paper", horizon=None), "horizon"),
+        (dict(trigger="whenever"), "unknown trigger"),
+    ],
+)
+def test_bad_arguments(kwargs, match):
+    base = dict(gamma=0.9, horizon=10)
+    base.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        DualCOIN(RewardOffset(), linear_qnet(), filled_buffer(torch.randn(3, 2)), **base)
+
+
+def test_non_discrete_action_spec_is_rejected():
+    net = TensorDictModule(torch.nn.Linear(2, 1), in_keys=["observation"], out_keys=["action"])
+    net.spec = Bounded(-1.0, 1.0, shape=(1,))
+    with pytest.raises(ValueError, match="discrete"):
+        DualCOIN(RewardOffset(), net, filled_buffer(torch.randn(3, 2)), gamma=0.9, horizon=10)
+    ok = QValueActor(torch.nn.Linear(2, 3), in_keys=["observation"], spec=Categorical(3))
+    DualCOIN(RewardOffset(), ok, filled_buffer(torch.randn(3, 2)), gamma=0.9, horizon=10)
+
+
+def test_gamma_mismatch_with_offset_is_rejected():
+    with pytest.raises(ValueError, match="differs"):
+        DualCOIN(
+            RewardOffset(terminal_correction=True, gamma=0.5),
+            None,
+            None,
+            gamma=0.9,
+            horizon=10,
+            bonus_rule=0.1,
+        )
+
+
+@pytest.mark.parametrize("missing", ["episode_reward", "done", "reward"])
+def test_missing_keys_are_named(missing):
+    coin = DualCOIN(RewardOffset(), None, None, gamma=0.9, horizon=10, bonus_rule=0.5)
+    batch = episode_batch([1.0])
+    del batch["next", missing]
+    with pytest.raises(KeyError, match=missing):
+        coin.observe(batch)
+    assert coin.frames == 0  # nothing was counted
+
+
+def test_missing_terminated_with_terminal_correction():
+    coin = DualCOIN(
+        RewardOffset(terminal_correction=True, gamma=0.9),
+        None,
+        None,
+        gamma=0.9,
+        horizon=10,
+        bonus_rule=0.5,
+    )
+    batch = episode_batch([1.0])
+    del batch["next", "terminated"]
+    with pytest.raises(KeyError, match="terminated"):
+        coin.observe(batch)
+
+
+def test_nan_reward_raises_naming_the_frame_and_keeps_state():
+    coin = DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=0.9,
+        horizon=10,
+        bonus_rule=0.5,
+        window=2,
+        min_episodes_between=2,
+    )
+    coin.observe(episode_batch([5.0, 5.0, 5.0], done=[False, False, False]))
+    batch = episode_batch([5.0, 5.0])
+    batch["next", "reward"][1] = float("nan")
+    before = copy.deepcopy(coin.state_dict())
+    with pytest.raises(ValueError, match="frame 4"):
+        coin.observe(batch)
+    assert coin.state_dict()["frames"] == before["frames"]
+    assert coin.trigger.state_dict() == before["coin"]["trigger"]
