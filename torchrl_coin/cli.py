@@ -1,0 +1,180 @@
+"""The ``torchrl-coin`` command line.
+
+Exit codes: 0 success, 1 the job failed while running, 2 bad usage or input
+(nothing was trained).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+def _bonus_rule(text: str) -> str | float:
+    try:
+        return float(text)
+    except ValueError:
+        if text not in ("paper", "reference"):
+            raise argparse.ArgumentTypeError(
+                f"bonus rule must be 'paper', 'reference' or a number, got {text!r}"
+            ) from None
+        return text
+
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    from torchrl_coin.training import STRATEGIES
+
+    p = sub.add_parser(
+        "train",
+        help="train one DQN agent (CSV of episode returns, PNG curve, JSON summary)",
+        description="Train one DQN agent with dual-COIN or a baseline exploration strategy.",
+    )
+    p.add_argument("--env", default="CartPole-v1", help="Gymnasium env id (default: CartPole-v1)")
+    p.add_argument("--strategy", default="dual-coin", choices=STRATEGIES, help="default: dual-coin")
+    p.add_argument("--steps", type=int, default=50_000, help="env steps (default: 50000)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    p.add_argument("--out", default="results", help="output folder (default: results)")
+    p.add_argument(
+        "--trigger",
+        default="dispersion",
+        choices=("dispersion", "one-shot"),
+        help="COIN trigger (default: dispersion)",
+    )
+    p.add_argument(
+        "--bonus-rule",
+        type=_bonus_rule,
+        default="paper",
+        help="'paper' (b_dual), 'reference' or a constant (default: paper)",
+    )
+    p.add_argument(
+        "--plain-offset",
+        action="store_true",
+        help="the paper's plain r - B instead of the terminal-consistent offset",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from torchrl_coin.results import plot_curves, write_episode_csv, write_json
+    from torchrl_coin.training import DQNConfig, config_dict, make_env, train_dqn
+
+    if args.steps < 1:
+        print(f"torchrl-coin train: --steps must be >= 1, got {args.steps}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        make_env(args.env).close()  # fail fast on an unknown id or a missing extra
+    except ValueError as err:
+        print(f"torchrl-coin train: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    config = DQNConfig(
+        env_id=args.env,
+        strategy=args.strategy,
+        total_steps=args.steps,
+        seed=args.seed,
+        trigger=args.trigger,
+        bonus_rule=args.bonus_rule,
+        terminal_correction=not args.plain_offset,
+    )
+    result = train_dqn(config, progress=not args.no_progress)
+    out = Path(args.out)
+    name = f"{args.env}__{args.strategy}__{args.seed}"
+    write_episode_csv(out / f"{name}.csv", result.episode_steps, result.episode_returns)
+    summary = {
+        "config": config_dict(config),
+        "episodes": len(result.episode_returns),
+        "last10_mean_return": result.last_mean(10),
+        "coin_iterations": result.iterations,
+        "final_offset": result.final_offset,
+        "coin_history": [list(h) for h in result.coin_history],
+        "wall_time_s": result.wall_time,
+        "steps_per_s": result.steps_per_second,
+    }
+    write_json(out / f"{name}.json", summary)
+    png = out / f"{name}.png"
+    try:
+        plot_curves(
+            png,
+            {args.strategy: (result.episode_steps, result.episode_returns)},
+            title=f"{args.env} (seed {args.seed})",
+        )
+    except ImportError as err:
+        print(f"torchrl-coin train: {err}; skipped {png}", file=sys.stderr)
+    print(
+        f"{name}: {summary['episodes']} episodes, last-10 mean return "
+        f"{summary['last10_mean_return']:.1f}, COIN iterations {result.iterations}, "
+        f"offset {result.final_offset:.3f}, {result.steps_per_second:.0f} steps/s -> {out}/"
+    )
+    return EXIT_OK
+
+
+def _add_plot(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plot", help="plot learning curves from episode-return CSVs")
+    p.add_argument("csv", nargs="+", help="CSV files with env_step and episode_return columns")
+    p.add_argument("--out", default="curves.png", help="PNG to write (default: curves.png)")
+    p.add_argument("--title", default="", help="figure title")
+    p.add_argument("--window", type=int, default=10, help="smoothing window (default: 10)")
+    p.set_defaults(func=_cmd_plot)
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from torchrl_coin.results import plot_curves, read_episode_csv
+
+    curves = {}
+    for name in args.csv:
+        path = Path(name)
+        if not path.is_file():
+            print(f"torchrl-coin plot: no such file {name!r}", file=sys.stderr)
+            return EXIT_USAGE
+        try:
+            curves[path.stem] = read_episode_csv(path)
+        except ValueError as err:
+            print(f"torchrl-coin plot: {err}", file=sys.stderr)
+            return EXIT_USAGE
+    plot_curves(args.out, curves, title=args.title, window=max(1, args.window))
+    print(f"wrote {args.out}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="torchrl-coin",
+        description="COIN exploration for TorchRL: train agents, run the paper's benchmarks, plot.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    _add_train(sub)
+    _add_plot(sub)
+    return parser
+
+
+def _quiet() -> None:
+    """TorchRL's deprecation chatter is not for the command line's users."""
+    import os
+    import warnings
+
+    os.environ.setdefault("RL_WARNINGS", "False")
+    warnings.filterwarnings("ignore", category=FutureWarning)
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    warnings.filterwarnings("ignore", message=".*target network updater.*")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    _quiet()
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,135 @@
+"""Writing and plotting run results: episode-return CSVs and learning curves."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "atomic_write_text",
+    "plot_curves",
+    "read_episode_csv",
+    "smooth",
+    "write_episode_csv",
+    "write_json",
+]
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Writes ``text`` to ``path`` through a temporary file and a rename (never half-written)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_episode_csv(
+    path: str | os.PathLike,
+    steps: Sequence[int],
+    returns: Sequence[float],
+    extra: Mapping[str, Sequence[Any]] | None = None,
+) -> Path:
+    """Writes ``env_step,episode_return[,extra columns]`` rows atomically."""
+    extra = dict(extra or {})
+    for name, col in extra.items():
+        if len(col) != len(steps):
+            raise ValueError(
+                f"write_episode_csv: column {name!r} has {len(col)} rows, expected {len(steps)}."
+            )
+    import io
+
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(["env_step", "episode_return", *extra])
+    for i, (s, r) in enumerate(zip(steps, returns)):
+        writer.writerow([s, r, *(extra[k][i] for k in extra)])
+    return atomic_write_text(path, buf.getvalue())
+
+
+def read_episode_csv(path: str | os.PathLike) -> tuple[list[int], list[float]]:
+    """Reads the ``env_step`` and ``episode_return`` columns of a CSV written by this package."""
+    steps, returns = [], []
+    with Path(path).open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = {"env_step", "episode_return"} - set(reader.fieldnames or [])
+        if missing:
+            raise ValueError(f"read_episode_csv: {path} lacks the column(s) {sorted(missing)}.")
+        for row in reader:
+            steps.append(int(float(row["env_step"])))
+            returns.append(float(row["episode_return"]))
+    return steps, returns
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> Path:
+    """Writes ``obj`` as indented JSON atomically (NaN written as ``null``)."""
+
+    def clean(x: Any) -> Any:
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        if isinstance(x, dict):
+            return {str(k): clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        return x
+
+    return atomic_write_text(path, json.dumps(clean(obj), indent=2, sort_keys=True) + "\n")
+
+
+def smooth(values: Sequence[float], window: int = 10) -> list[float]:
+    """Trailing mean over the last ``window`` values (shorter at the start)."""
+    out, acc = [], 0.0
+    for i, v in enumerate(values):
+        acc += v
+        if i >= window:
+            acc -= values[i - window]
+        out.append(acc / min(i + 1, window))
+    return out
+
+
+def plot_curves(
+    path: str | os.PathLike,
+    curves: Mapping[str, tuple[Sequence[int], Sequence[float]]],
+    *,
+    title: str = "",
+    window: int = 10,
+) -> Path:
+    """Plots one smoothed return curve per label against env steps into a PNG."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as err:  # pragma: no cover - depends on the install
+        raise ImportError("plotting needs matplotlib: pip install 'torchrl-coin[plot]'") from err
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    for label, (steps, returns) in curves.items():
+        if len(steps):
+            ax.plot(steps, smooth(list(returns), window), label=label)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(f"episode return (mean of last {window})")
+    if title:
+        ax.set_title(title)
+    if curves:
+        ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
