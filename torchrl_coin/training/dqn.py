@@ -9,6 +9,7 @@ transform=RewardOffset)``, ``DQNLoss`` and a soft target update, with
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
@@ -28,6 +29,7 @@ from torchrl.objectives.utils import TargetNetUpdater
 
 from torchrl_coin.coin.dual import DualCOIN
 from torchrl_coin.coin.triggers import Trigger
+from torchrl_coin.training._fast import FastDQNLoss
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
 __all__ = [
@@ -71,7 +73,10 @@ class DQNConfig:
     learning_starts: int = 1_000
     """Environment steps before the first gradient step."""
     frames_per_batch: int = 1
-    """Frames collected between two rounds of updates."""
+    """Frames collected between two rounds of updates. ``1`` (default) acts with the
+    freshest network, as the reference does; ``k > 1`` runs ``k * updates_per_frame``
+    updates after every ``k`` frames (same update ratio, cheaper per frame, but the
+    acting policy is up to ``k - 1`` updates stale)."""
     updates_per_frame: float = 1.0
     """Gradient steps per environment step."""
     tau: float = 0.005
@@ -98,6 +103,12 @@ class DQNConfig:
     max_offset: float | None = None
     num_threads: int = 1
     """torch threads (1 is fastest for small MLPs and lets two runs share 2 cores)."""
+    fast: bool = True
+    """Fast paths with the same algorithm (see ``benchmarks/results/throughput``): the
+    :class:`~torchrl_coin.training._fast.FastDQNLoss` shortcut of ``DQNLoss``, fused
+    Adam, only the keys the loss reads kept in the replay buffer, the updates of one
+    collected batch drawn in one ``rb.sample`` call, collector bookkeeping off.
+    ``False`` runs the plain TorchRL pipeline (same targets, unfused Adam)."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form tags written to the result (not read by the loop)."""
 
@@ -227,6 +238,8 @@ def train_dqn(
         on_episode: called as ``on_episode(env_step, episode_return)`` when an episode ends.
     """
     config.validate()
+    if config.fast:
+        _import_pandas_once()
     torch.set_num_threads(config.num_threads)
     torch.manual_seed(config.seed)
     env = make_env(config.env_id, config.seed)
@@ -257,13 +270,17 @@ def train_dqn(
 
     rb = ReplayBuffer(
         storage=LazyTensorStorage(config.buffer_size),
-        batch_size=config.batch_size,
+        # fast path: the batch size is given to each sample() (one call may draw several)
+        batch_size=None if config.fast else config.batch_size,
         transform=offset if (use_coin or config.strategy == "reward-shift") else None,
     )
-    loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
+    loss_cls = FastDQNLoss if config.fast else DQNLoss
+    loss = loss_cls(qnet, action_space=env.action_spec, delay_value=True)
     loss.make_value_estimator(gamma=config.gamma)
     updater = PolyakUpdate(loss, tau=config.tau)
-    optim = torch.optim.Adam(loss.parameters(), lr=config.lr)
+    optim = torch.optim.Adam(loss.parameters(), lr=config.lr, **_adam_kwargs(config.fast))
+    # what the replay buffer stores: the keys the loss and the offset read (fast path)
+    stored_keys = _stored_keys(loss, offset) if config.fast else None
 
     coin = None
     if use_coin:
@@ -290,6 +307,7 @@ def train_dqn(
         total_frames=config.total_steps,
         auto_register_policy_transforms=False,
         exploration_type=ExplorationType.RANDOM,
+        **(_FAST_COLLECTOR_KWARGS if config.fast else {}),
     )
     bar = None
     if progress:
@@ -315,13 +333,13 @@ def train_dqn(
                 episode_returns.append(float(rets[i]))
                 if on_episode is not None:
                     on_episode(frames + i + 1, float(rets[i]))
-        rb.extend(batch)
+        rb.extend(batch if stored_keys is None else batch.select(*stored_keys))
         frames += n
         if frames >= config.learning_starts:
             update_debt += config.updates_per_frame * n
-            while update_debt >= 1.0:
-                update_debt -= 1.0
-                sample = rb.sample()
+            num_updates = int(update_debt)
+            update_debt -= num_updates
+            for sample in _minibatches(rb, num_updates, config.batch_size, config.fast):
                 loss_td = loss(sample)
                 optim.zero_grad(set_to_none=True)
                 loss_td["loss"].backward()
@@ -349,7 +367,9 @@ def train_dqn(
         episode_steps=episode_steps,
         episode_returns=episode_returns,
         coin_history=list(coin.history) if coin is not None else [],
-        final_offset=float(offset.offset) if (use_coin or config.strategy == "reward-shift") else 0.0,
+        final_offset=float(offset.offset)
+        if (use_coin or config.strategy == "reward-shift")
+        else 0.0,
         iterations=coin.iterations if coin is not None else 0,
         wall_time=wall,
     )
@@ -361,7 +381,77 @@ def config_dict(config: DQNConfig) -> dict[str, Any]:
     if isinstance(config.trigger, Trigger):
         out["trigger"] = type(config.trigger).__name__
     out["hidden"] = list(config.hidden)
-    return {k: (v if not (isinstance(v, float) and math.isnan(v)) else None) for k, v in out.items()}
+    return {
+        k: (v if not (isinstance(v, float) and math.isnan(v)) else None) for k, v in out.items()
+    }
+
+
+# ------------------------------------------------------------------ fast-path helpers
+#: collector options of the fast path: the loop consumes each batch (``coin.observe``,
+#: ``rb.extend``) before the next one, so the collector may hand out its own buffer
+#: (``return_same_td``) and skip the trajectory ids nobody reads.
+_FAST_COLLECTOR_KWARGS: dict[str, Any] = {
+    "return_same_td": True,
+    "track_traj_ids": False,
+    "trust_policy": True,
+}
+
+
+def _adam_kwargs(fast: bool) -> dict[str, Any]:
+    """``fused=True`` on the fast path (one kernel for all parameters: 0.76 -> 0.15 ms)."""
+    return {"fused": True} if fast else {}
+
+
+def _stored_keys(loss: DQNLoss, offset: RewardOffset) -> list:
+    """The keys the replay buffer must keep: what ``DQNLoss`` reads, plus the offset's keys.
+
+    The collector also writes ``step_count``, ``episode_reward``, ``truncated`` and
+    the collector's own keys; nobody reads them from the buffer, and each extra key
+    costs time in every ``extend`` and ``sample``.
+    """
+    keys = {_unravel(k) for k in loss.in_keys}
+    keys.add(("next", "terminated"))
+    for k in offset.in_keys:
+        keys.add(offset._transition_key(k))
+    return sorted(keys, key=str)
+
+
+def _unravel(key: Any) -> Any:
+    return key if isinstance(key, str) else tuple(key) if len(key) > 1 else key[0]
+
+
+def _minibatches(rb: ReplayBuffer, num_updates: int, batch_size: int, fast: bool):
+    """``num_updates`` minibatches of ``batch_size``.
+
+    Fast path: one ``rb.sample(num_updates * batch_size)`` split in ``num_updates``
+    parts. The sampler draws uniformly with replacement and the buffer and the
+    offset do not change during one round of updates, so this is the same
+    distribution as ``num_updates`` separate calls, with one call's overhead.
+    """
+    if num_updates <= 0:
+        return
+    if not fast:
+        for _ in range(num_updates):
+            yield rb.sample()
+        return
+    if num_updates == 1:
+        yield rb.sample(batch_size)
+        return
+    yield from rb.sample(num_updates * batch_size).split(batch_size)
+
+
+_PANDAS_TRIED = False
+
+
+def _import_pandas_once() -> None:
+    """Imports pandas if installed: ``TensorDict.from_any`` (run on every output of a
+    ``TensorDictModule``) calls ``importlib.util.find_spec("pandas")``, which is
+    much cheaper once the module is in ``sys.modules``."""
+    global _PANDAS_TRIED
+    if not _PANDAS_TRIED:
+        _PANDAS_TRIED = True
+        with contextlib.suppress(ImportError):
+            import pandas  # noqa: F401
 
 
 # ``set_exploration_type`` is re-exported for evaluation code that runs the greedy policy.
