@@ -1,0 +1,274 @@
+"""Issue 3 evidence: which trigger and which offset should DualCOIN use by default?
+
+Runs DQN + dual-COIN on CartPole-v1 (50k steps) and MountainCar-v0 (120k steps),
+5 seeds each, for every trigger (one-shot as the reference code behaves,
+continual dispersion, TD-error convergence, fixed schedule) with the plain and
+the terminal-consistent offset, plus annealed epsilon-greedy for context.
+
+Resumable: each finished run writes ``runs/<env>__<config>__<seed>.json`` (after
+its CSV); a run whose JSON exists is never redone. Two runs at a time on 2 cores.
+
+    python benchmarks/coin_defaults.py run [--envs ...] [--configs ...] [--seeds 0 1 2 3 4]
+    python benchmarks/coin_defaults.py summary
+
+The summary writes ``summary.md``/``summary.csv`` (final return = mean of the last
+10 training episodes, mean and 95% bootstrap CI over seeds; area under the return
+curve; COIN iterations and offset at the end) and one PNG per env.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+OUT = Path(__file__).resolve().parent / "results" / "coin_defaults"
+BUDGETS = {"CartPole-v1": 50_000, "MountainCar-v0": 120_000}
+THRESHOLDS = {"CartPole-v1": 475.0, "MountainCar-v0": -110.0}
+
+# name -> DQNConfig fields; triggers are described as data and built in the worker
+CONFIGS: dict[str, dict[str, Any]] = {
+    "one-shot/plain": dict(
+        trigger=("one-shot",), bonus_rule="reference", terminal_correction=False
+    ),
+    "one-shot/terminal": dict(
+        trigger=("one-shot",), bonus_rule="reference", terminal_correction=True
+    ),
+    "dispersion/plain": dict(
+        trigger=("dispersion",), bonus_rule="paper", terminal_correction=False
+    ),
+    "dispersion/terminal": dict(
+        trigger=("dispersion",), bonus_rule="paper", terminal_correction=True
+    ),
+    "td-error/plain": dict(trigger=("td-error",), bonus_rule="paper", terminal_correction=False),
+    "td-error/terminal": dict(trigger=("td-error",), bonus_rule="paper", terminal_correction=True),
+    "schedule/plain": dict(trigger=("schedule",), bonus_rule="paper", terminal_correction=False),
+    "schedule/terminal": dict(trigger=("schedule",), bonus_rule="paper", terminal_correction=True),
+    "egreedy": dict(strategy="egreedy"),
+}
+
+
+def build_trigger(spec: tuple[str, ...]):
+    """Trigger objects of the sweep, fixed before any result was seen."""
+    from torchrl_coin.coin import ScheduleTrigger, TDErrorTrigger
+
+    kind = spec[0]
+    if kind in ("one-shot", "dispersion"):
+        return kind
+    if kind == "td-error":
+        # mean |TD error| of the last 1,000 minibatches under 1% of the value scale
+        # (mean |max_a Q| over 1,024 stored states), at least 5,000 updates apart
+        return TDErrorTrigger(
+            0.01, window=1000, reduction="mean", relative=True, min_updates_between=5000
+        )
+    if kind == "schedule":
+        return ScheduleTrigger(10_000, unit="steps")
+    raise ValueError(kind)
+
+
+def run_name(env_id: str, config: str, seed: int) -> str:
+    return f"{env_id}__{config.replace('/', '-')}__{seed}"
+
+
+def run_one(env_id: str, config: str, seed: int, out: str) -> str:
+    """Trains one run and writes its CSV and JSON (the JSON marks the run finished)."""
+    from torchrl_coin.results import write_episode_csv, write_json
+    from torchrl_coin.training import DQNConfig, config_dict, train_dqn
+
+    fields = dict(CONFIGS[config])
+    if "trigger" in fields:
+        fields["trigger"] = build_trigger(fields["trigger"])
+    cfg = DQNConfig(env_id=env_id, total_steps=BUDGETS[env_id], seed=seed, **fields)
+    result = train_dqn(cfg)
+    runs = Path(out) / "runs"
+    name = run_name(env_id, config, seed)
+    write_episode_csv(runs / f"{name}.csv", result.episode_steps, result.episode_returns)
+    write_json(
+        runs / f"{name}.json",
+        {
+            "env_id": env_id,
+            "config": config,
+            "seed": seed,
+            "settings": config_dict(cfg),
+            "episodes": len(result.episode_returns),
+            "coin_iterations": result.iterations,
+            "final_offset": result.final_offset,
+            "coin_history": [list(h) for h in result.coin_history],
+            "wall_time_s": result.wall_time,
+            "steps_per_s": result.steps_per_second,
+        },
+    )
+    return name
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    todo = [
+        (env, cfg, seed)
+        for seed in args.seeds
+        for env in args.envs
+        for cfg in args.configs
+        if not (out / "runs" / f"{run_name(env, cfg, seed)}.json").exists()
+    ]
+    print(f"{len(todo)} runs to do ({args.workers} at a time)", flush=True)
+    ctx = mp.get_context("spawn")
+    start = time.time()
+    with cf.ProcessPoolExecutor(
+        max_workers=args.workers, mp_context=ctx, max_tasks_per_child=1
+    ) as pool:
+        futures = {pool.submit(run_one, *job, str(out)): job for job in todo}
+        for i, fut in enumerate(cf.as_completed(futures), 1):
+            job = futures[fut]
+            try:
+                name = fut.result()
+                print(f"[{i}/{len(todo)}] {name} done ({time.time() - start:.0f}s)", flush=True)
+            except Exception as err:  # a failed run is reported, the sweep goes on
+                print(f"[{i}/{len(todo)}] {job} FAILED: {err!r}", flush=True)
+    return 0
+
+
+def load_runs(out: Path) -> list[dict[str, Any]]:
+    from torchrl_coin.results import read_episode_csv
+
+    runs = []
+    for meta_path in sorted((out / "runs").glob("*.json")):
+        meta = json.loads(meta_path.read_text())
+        meta["steps"], meta["returns"] = read_episode_csv(meta_path.with_suffix(".csv"))
+        runs.append(meta)
+    return runs
+
+
+def cmd_summary(args: argparse.Namespace) -> int:
+    from torchrl_coin.analysis import area_under_curve, bootstrap_ci, final_return
+
+    out = Path(args.out)
+    runs = load_runs(out)
+    if not runs:
+        print("no finished runs yet", file=sys.stderr)
+        return 1
+    rows = []
+    for env in BUDGETS:
+        for cfg in CONFIGS:
+            group = [r for r in runs if r["env_id"] == env and r["config"] == cfg]
+            if not group:
+                continue
+            finals = [final_return(r["returns"], 10) for r in group]
+            aucs = [area_under_curve(r["steps"], r["returns"], BUDGETS[env]) for r in group]
+            f, flo, fhi = bootstrap_ci(finals)
+            a, alo, ahi = bootstrap_ci(aucs)
+            rows.append(
+                {
+                    "env": env,
+                    "config": cfg,
+                    "seeds": len(group),
+                    "final_mean": f,
+                    "final_lo": flo,
+                    "final_hi": fhi,
+                    "auc_mean": a,
+                    "auc_lo": alo,
+                    "auc_hi": ahi,
+                    "solved": sum(x >= THRESHOLDS[env] for x in finals),
+                    "iterations_mean": sum(r["coin_iterations"] for r in group) / len(group),
+                    "offset_mean": sum(r["final_offset"] for r in group) / len(group),
+                    "offset_max": max(r["final_offset"] for r in group),
+                    "finals": [round(x, 1) for x in finals],
+                    "steps_per_s": sum(r["steps_per_s"] for r in group) / len(group),
+                }
+            )
+    import csv
+
+    with (out / "summary.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=[k for k in rows[0] if k != "finals"] + ["finals"])
+        w.writeheader()
+        for r in rows:
+            w.writerow({**r, "finals": " ".join(map(str, r["finals"]))})
+    lines = [
+        "# Dual-COIN triggers x offsets (issue 3)",
+        "",
+        "Final return: mean of the last 10 training episodes; mean over seeds with a 95% percentile-bootstrap CI.",
+        "AUC: average over env steps of the latest episode return. `solved`: seeds with final return >= "
+        + ", ".join(f"{THRESHOLDS[e]:g} ({e})" for e in BUDGETS)
+        + ".",
+        "",
+        "| env | config | seeds | final return [95% CI] | AUC [95% CI] | solved | iterations | offset (mean / max) | per-seed final |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['env']} | {r['config']} | {r['seeds']} | {r['final_mean']:.1f} [{r['final_lo']:.1f}, {r['final_hi']:.1f}] "
+            f"| {r['auc_mean']:.1f} [{r['auc_lo']:.1f}, {r['auc_hi']:.1f}] | {r['solved']}/{r['seeds']} "
+            f"| {r['iterations_mean']:.1f} | {r['offset_mean']:.2f} / {r['offset_max']:.2f} | {' '.join(map(str, r['finals']))} |"
+        )
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    plot(out, runs)
+    return 0
+
+
+def plot(out: Path, runs: list[dict[str, Any]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import torch
+
+    for env, budget in BUDGETS.items():
+        fig, ax = plt.subplots(figsize=(8, 4.5))
+        grid = torch.linspace(0, budget, 101)
+        for cfg in CONFIGS:
+            group = [r for r in runs if r["env_id"] == env and r["config"] == cfg]
+            if not group:
+                continue
+            curves = []
+            for r in group:
+                s = torch.tensor(r["steps"], dtype=torch.float64)
+                v = torch.tensor(r["returns"], dtype=torch.float64)
+                idx = torch.searchsorted(s, grid.double(), right=True) - 1
+                curves.append(torch.where(idx >= 0, v[idx.clamp_min(0)], v[0]))
+            c = torch.stack(curves)
+            mean, std = c.mean(0), c.std(0, unbiased=False)
+            line = ax.plot(
+                grid,
+                mean,
+                label=f"{cfg} (n={len(group)})",
+                lw=1.2,
+                ls="--" if cfg.endswith("plain") else "-",
+            )
+            ax.fill_between(
+                grid, mean - 2 * std, mean + 2 * std, alpha=0.08, color=line[0].get_color()
+            )
+        ax.set_title(f"{env}: latest episode return, mean and 2 std over seeds")
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("episode return")
+        ax.legend(fontsize=7, ncol=2)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / f"{env}.png", dpi=110)
+        plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run (or resume) the sweep")
+    r.add_argument("--envs", nargs="+", default=list(BUDGETS), choices=list(BUDGETS))
+    r.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
+    r.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    r.add_argument("--workers", type=int, default=2)
+    r.add_argument("--out", default=str(OUT))
+    r.set_defaults(func=cmd_run)
+    s = sub.add_parser("summary", help="tables and plots from the finished runs")
+    s.add_argument("--out", default=str(OUT))
+    s.set_defaults(func=cmd_summary)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
