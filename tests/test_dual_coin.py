@@ -344,3 +344,40 @@ def test_nan_reward_raises_naming_the_frame_and_keeps_state():
         coin.observe(batch)
     assert coin.state_dict()["frames"] == before["frames"]
     assert coin.trigger.state_dict() == before["coin"]["trigger"]
+
+
+def test_max_offset_ratio_guard_follows_the_reward_scale():
+    coin = DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=0.9,
+        horizon=10,
+        bonus_rule=0.4,
+        trigger=ScheduleTrigger(1),
+        max_offset_ratio=1.0,
+    )
+    assert coin.offset_limit == 0.0  # no reward seen yet: nothing may be added
+    batch = episode_batch([1.0])
+    batch["next", "reward"][0] = -2.0  # max |r| = 2
+    coin.observe(batch)
+    assert coin.reward_scale == 2.0 and coin.offset_limit == 2.0
+    bonuses = []
+    for _ in range(6):
+        coin.observe(episode_batch([1.0]))  # rewards of 1 do not lower the scale
+        bonuses.append(coin.step())
+    assert coin.offset == pytest.approx(2.0)
+    assert bonuses[-1] is None
+    assert sum(b for b in bonuses if b is not None) == pytest.approx(2.0 - 0.1, abs=1e-6)
+    restored = DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=0.9,
+        horizon=10,
+        bonus_rule=0.4,
+        trigger=ScheduleTrigger(1),
+        max_offset_ratio=1.0,
+    )
+    restored.load_state_dict(coin.state_dict())
+    assert restored.offset_limit == 2.0

@@ -99,6 +99,12 @@ class DualCOIN(TrainerHookBase):
         num_states (int, optional): size of the ``S_eta`` sample. Defaults to ``1024``.
         max_offset (float, optional): a guard: the offset never exceeds it (a bonus
             that would cross it is cut; at the limit iterations stop). Defaults to no limit.
+        max_offset_ratio (float, optional): a guard relative to the reward scale: the
+            offset never exceeds ``max_offset_ratio * max |r|``, with ``max |r|`` the
+            largest absolute raw reward observed so far. With ratio 1, shifted rewards
+            never fall below ``-2 max |r|``: the offset stays within the reward range
+            instead of drowning it (the runaway seen when a stuck agent keeps firing
+            the dispersion trigger). Defaults to no limit.
         seed (int, optional): seed of the controller's own generator for state
             sampling (kept in ``state_dict``). Defaults to ``0``.
         episode_reward_key, done_key, reward_key, terminated_key, td_error_key,
@@ -142,6 +148,7 @@ class DualCOIN(TrainerHookBase):
         trigger: str | Trigger = "dispersion",
         num_states: int = 1024,
         max_offset: float | None = None,
+        max_offset_ratio: float | None = None,
         seed: int = 0,
         episode_reward_key: NestedKey = ("next", "episode_reward"),
         done_key: NestedKey = ("next", "done"),
@@ -170,6 +177,8 @@ class DualCOIN(TrainerHookBase):
             raise ValueError(f"DualCOIN: num_states must be an integer >= 1, got {num_states!r}.")
         if max_offset is not None:
             max_offset = _check_nonnegative("DualCOIN", "max_offset", max_offset)
+        if max_offset_ratio is not None:
+            max_offset_ratio = _check_nonnegative("DualCOIN", "max_offset_ratio", max_offset_ratio)
         _check_discrete(value_network)
         trig = make_trigger(
             trigger,
@@ -196,6 +205,8 @@ class DualCOIN(TrainerHookBase):
         self.eps_b = eps_b
         self.num_states = num_states
         self.max_offset = max_offset
+        self.max_offset_ratio = max_offset_ratio
+        self.reward_scale = 0.0  # max |r| observed (tracked when max_offset_ratio is set)
         self.keys = {
             "episode_reward": episode_reward_key,
             "done": done_key,
@@ -275,6 +286,8 @@ class DualCOIN(TrainerHookBase):
         if done.shape != ep_reward.shape:
             done = done.expand_as(ep_reward) if done.numel() < ep_reward.numel() else done
         num_frames = int(batch.numel())
+        if self.max_offset_ratio is not None and reward.numel():
+            self.reward_scale = max(self.reward_scale, float(reward.abs().max()))
         self.frames += num_frames
         self.trigger.observe_steps(num_frames)
         if done.any():
@@ -342,22 +355,33 @@ class DualCOIN(TrainerHookBase):
         return float(q_values.max(-1).values.abs().mean())
 
     # ------------------------------------------------------------- iteration
+    @property
+    def offset_limit(self) -> float | None:
+        """The largest offset the guards allow now (``None``: no limit)."""
+        limits = []
+        if self.max_offset is not None:
+            limits.append(self.max_offset)
+        if self.max_offset_ratio is not None:
+            limits.append(self.max_offset_ratio * self.reward_scale)
+        return min(limits) if limits else None
+
     def step(self) -> float | None:
         """Performs a COIN iteration if the trigger fires; returns the bonus added or ``None``.
 
-        With ``max_offset`` set, the bonus is cut so that the offset stays at most
-        ``max_offset``; once there, no further iterations happen.
+        With a guard (``max_offset``, ``max_offset_ratio``), the bonus is cut so that
+        the offset stays within :attr:`offset_limit`; at the limit no iteration happens.
         """
-        if self.max_offset is not None and self.offset >= self.max_offset:
+        limit = self.offset_limit
+        if limit is not None and self.offset >= limit:
             return None
         before = self.offset
         bonus = self.coin.step(self.q_values, self.value_scale)
         if bonus is None:
             return None
-        if self.max_offset is not None and self.offset > self.max_offset:
+        if limit is not None and self.offset > limit:
             with torch.no_grad():
-                self.reward_offset.offset.fill_(self.max_offset)
-            bonus = self.max_offset - before
+                self.reward_offset.offset.fill_(limit)
+            bonus = limit - before
             self.coin.last_bonus = bonus
         self.history.append((self.frames, bonus, self.offset))
         return bonus
@@ -391,6 +415,7 @@ class DualCOIN(TrainerHookBase):
             "coin": self.coin.state_dict(),
             "frames": self.frames,
             "episodes": self.episodes,
+            "reward_scale": self.reward_scale,
             "history": [list(h) for h in self.history],
             "generator": self.generator.get_state(),
         }
@@ -406,6 +431,7 @@ class DualCOIN(TrainerHookBase):
         self.coin.load_state_dict(state_dict.get("coin", {}))
         self.frames = int(state_dict.get("frames", 0))
         self.episodes = int(state_dict.get("episodes", 0))
+        self.reward_scale = float(state_dict.get("reward_scale", 0.0))
         self.history = [tuple(h) for h in state_dict.get("history", [])]
         gen = state_dict.get("generator")
         if gen is not None:

@@ -29,7 +29,7 @@ from torchrl.objectives.utils import TargetNetUpdater
 
 from torchrl_coin.coin.dual import DualCOIN
 from torchrl_coin.coin.triggers import Trigger
-from torchrl_coin.training._fast import FastDQNLoss
+from torchrl_coin.training._fast import FastDQNLoss, LeafwiseTensorStorage
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
 __all__ = [
@@ -101,12 +101,15 @@ class DQNConfig:
     window: int = 10
     min_episodes_between: int = 10
     max_offset: float | None = None
+    max_offset_ratio: float | None = None
+    """DualCOIN guard: offset at most this multiple of max |r| (None: no guard)."""
     num_threads: int = 1
     """torch threads (1 is fastest for small MLPs and lets two runs share 2 cores)."""
     fast: bool = True
     """Fast paths with the same algorithm (see ``benchmarks/results/throughput``): the
     :class:`~torchrl_coin.training._fast.FastDQNLoss` shortcut of ``DQNLoss``, fused
-    Adam, only the keys the loss reads kept in the replay buffer, the updates of one
+    Adam, only the keys the loss reads kept in the replay buffer, stored through
+    :class:`~torchrl_coin.training._fast.LeafwiseTensorStorage`, the updates of one
     collected batch drawn in one ``rb.sample`` call, collector bookkeeping off.
     ``False`` runs the plain TorchRL pipeline (same targets, unfused Adam)."""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -269,7 +272,7 @@ def train_dqn(
         policy = qnet
 
     rb = ReplayBuffer(
-        storage=LazyTensorStorage(config.buffer_size),
+        storage=(LeafwiseTensorStorage if config.fast else LazyTensorStorage)(config.buffer_size),
         # fast path: the batch size is given to each sample() (one call may draw several)
         batch_size=None if config.fast else config.batch_size,
         transform=offset if (use_coin or config.strategy == "reward-shift") else None,
@@ -297,6 +300,7 @@ def train_dqn(
             bonus_rule=config.bonus_rule,
             trigger=config.trigger,
             max_offset=config.max_offset,
+            max_offset_ratio=config.max_offset_ratio,
             seed=config.seed,
         )
 
