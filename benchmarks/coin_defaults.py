@@ -50,6 +50,14 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "schedule/plain": dict(trigger=("schedule",), bonus_rule="paper", terminal_correction=False),
     "schedule/terminal": dict(trigger=("schedule",), bonus_rule="paper", terminal_correction=True),
     "egreedy": dict(strategy="egreedy"),
+    # the reward-scale guard (offset <= 1 x max |r|), added for the runaway seen with
+    # continual dispersion on a stuck agent (DESIGN.md); same triggers otherwise
+    "dispersion-capped/plain": dict(
+        trigger=("dispersion",), bonus_rule="paper", terminal_correction=False, max_offset_ratio=1.0
+    ),
+    "dispersion-capped/terminal": dict(
+        trigger=("dispersion",), bonus_rule="paper", terminal_correction=True, max_offset_ratio=1.0
+    ),
 }
 
 
