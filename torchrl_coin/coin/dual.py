@@ -20,6 +20,21 @@ from torchrl_coin.transforms.reward_offset import RewardOffset
 __all__ = ["DualCOIN"]
 
 
+def _check_not_distributional(value_network: Any) -> None:
+    """C51-style networks are rejected: their support cannot follow a growing offset."""
+    from torchrl.modules import DistributionalQValueActor, DistributionalQValueModule
+
+    modules = value_network.modules() if isinstance(value_network, torch.nn.Module) else []
+    if any(isinstance(m, (DistributionalQValueActor, DistributionalQValueModule)) for m in modules):
+        raise ValueError(
+            "DualCOIN: distributional value networks (C51, DistributionalDQNLoss) are not "
+            "supported: the offset lowers every return by B / (1 - gamma), which moves the "
+            "return distribution off the fixed support [v_min, v_max] and the projection "
+            "clips it there, so the values cannot become optimistic. Use DQNLoss with a "
+            "QValueActor (Double DQN, n-step returns and prioritized replay all work)."
+        )
+
+
 def _check_discrete(value_network: Any) -> None:
     """Raises a ``ValueError`` if the network declares a non-discrete action spec."""
     spec = getattr(value_network, "spec", None)
@@ -180,6 +195,7 @@ class DualCOIN(TrainerHookBase):
         if max_offset_ratio is not None:
             max_offset_ratio = _check_nonnegative("DualCOIN", "max_offset_ratio", max_offset_ratio)
         _check_discrete(value_network)
+        _check_not_distributional(value_network)
         trig = make_trigger(
             trigger,
             dispersion_threshold=dispersion_threshold,

@@ -62,6 +62,10 @@ class RewardOffset(Transform):
             Defaults to ``in_keys`` (in place).
         terminated_key (NestedKey, optional): terminal flag, as seen inside an env step.
             Defaults to ``"terminated"``.
+        steps_key (NestedKey, optional): where a replay-buffer batch says how many real
+            steps an n-step reward sums (TorchRL's ``MultiStepTransform`` writes
+            ``"steps_to_next_obs"``, the default). When present, the offset of a
+            ``k``-step transition is ``B (1 - gamma^k) / (1 - gamma)``; needs ``gamma``.
 
     Examples:
         >>> import torch
@@ -90,6 +94,7 @@ class RewardOffset(Transform):
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
         terminated_key: NestedKey = "terminated",
+        steps_key: NestedKey = "steps_to_next_obs",
     ) -> None:
         offset_value = float(offset.item() if isinstance(offset, torch.Tensor) else offset)
         if not math.isfinite(offset_value):
@@ -109,6 +114,7 @@ class RewardOffset(Transform):
         self.terminal_correction = bool(terminal_correction)
         self.gamma = None if gamma is None else float(gamma)
         self.terminated_key = terminated_key
+        self.steps_key = steps_key
         self.register_buffer("offset", torch.tensor(offset_value, dtype=torch.float32))
 
     # ------------------------------------------------------------------ math
@@ -119,15 +125,38 @@ class RewardOffset(Transform):
             return 0.0
         return self.gamma / (1.0 - self.gamma)
 
-    def shift(self, reward: torch.Tensor, terminated: torch.Tensor | None = None) -> torch.Tensor:
+    def shift(
+        self,
+        reward: torch.Tensor,
+        terminated: torch.Tensor | None = None,
+        steps: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """Returns the shifted reward for raw ``reward`` (and ``terminated`` flags).
 
-        ``terminated`` is required when ``terminal_correction=True``.
+        ``terminated`` is required when ``terminal_correction=True``. ``steps`` (the
+        number ``k`` of real steps summed in an n-step reward, TorchRL's
+        ``"steps_to_next_obs"``) switches to the n-step shift
+        ``B (1 - gamma^k) / (1 - gamma)`` (plus ``gamma^k B / (1 - gamma)`` on terminal
+        transitions with the correction), which equals the 1-step shifted rewards
+        summed with discount over the ``k`` steps.
         """
         offset = self.offset
         if offset.device != reward.device:
             offset = offset.to(reward.device)
-        out = reward - offset.to(reward.dtype)
+        offset = offset.to(reward.dtype)
+        if steps is None:
+            base, terminal = offset, offset * self.terminal_factor
+        else:
+            if self.gamma is None:
+                raise ValueError(
+                    "RewardOffset: the batch holds n-step rewards ('steps_to_next_obs' is set, "
+                    "e.g. by MultiStepTransform); pass gamma=<the loss's gamma> so that the "
+                    "offset of a k-step reward is B (1 - gamma^k) / (1 - gamma)."
+                )
+            gk = torch.full_like(reward, self.gamma) ** steps.reshape(reward.shape).to(reward.dtype)
+            base = offset * (1 - gk) / (1 - self.gamma)
+            terminal = offset * gk / (1 - self.gamma)
+        out = reward - base
         if self.terminal_correction:
             if terminated is None:
                 raise KeyError(
@@ -136,9 +165,7 @@ class RewardOffset(Transform):
                 )
             if terminated.shape != reward.shape:
                 terminated = terminated.reshape(reward.shape)
-            out = out - terminated.to(reward.dtype) * (
-                offset.to(reward.dtype) * self.terminal_factor
-            )
+            out = out - terminated.to(reward.dtype) * terminal
         return out
 
     # ---------------------------------------------------------- env path
@@ -173,7 +200,8 @@ class RewardOffset(Transform):
         """Shifts the rewards of a batch of transitions (what ``ReplayBuffer.sample`` calls).
 
         Rewards are read at ``("next", *in_key)``; the terminal flag at
-        ``("next", *terminated_key)``. The sampled batch is changed, the storage is not.
+        ``("next", *terminated_key)``; n-step rewards are recognised by ``steps_key``
+        (see :meth:`shift`). The sampled batch is changed, the storage is not.
         """
         terminated = None
         if self.terminal_correction:
@@ -185,6 +213,7 @@ class RewardOffset(Transform):
                     "in the sampled batch; store it in the replay buffer or pass "
                     "terminated_key=<your key>."
                 )
+        steps = tensordict.get(self.steps_key, None)
         for in_key, out_key in zip(self.in_keys, self.out_keys):
             rkey, okey = self._transition_key(in_key), self._transition_key(out_key)
             reward = tensordict.get(rkey, None)
@@ -193,7 +222,7 @@ class RewardOffset(Transform):
                     f"RewardOffset: reward key {rkey!r} not found in the sampled batch "
                     f"(keys: {list(tensordict.keys(True, True))}); pass in_keys=[<your reward key>]."
                 )
-            tensordict.set(okey, self.shift(reward, terminated))
+            tensordict.set(okey, self.shift(reward, terminated, steps))
         return tensordict
 
     # ------------------------------------------------------------- specs
