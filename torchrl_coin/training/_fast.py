@@ -22,6 +22,20 @@ runs through a private copy of the MLP whose tensors *are* the loss's target
 parameters (shared storage), so a target update (``PolyakUpdate``, ``SoftUpdate``,
 ``load_state_dict``) that writes them in place is seen at once.
 
+:class:`LeafwiseTensorStorage` is ``LazyTensorStorage`` with a shortcut for the
+two calls a replay buffer makes on every step: ``set`` of a contiguous run of
+indices (what ``RoundRobinWriter.extend`` writes) copies each leaf into its slice
+(measured 490 -> 30 us for one frame: the generic ``TensorDict.__setitem__`` with
+a tensor index dominated), and ``get`` of a 1-d index tensor indexes the stored
+tensordict directly instead of first slicing it to the filled length. The stored
+values, the length, the last cursor and the mutation counter end up as with the
+parent class; any other call (wrap-around, other keys or shapes, an int or
+slice cursor, not yet initialised) goes to the parent.
+
+:func:`lean_greedy_policy` is the acting side: the greedy action of a
+``QValueActor`` (its ``QValueModule``'s own argmax function on the MLP's output),
+as one ``TensorDictModule`` that writes only the action, for the collector.
+
 Any other configuration, or an input that needs more (a ``steps_to_next_obs``
 key, prioritized weights, reward averaging), falls back to ``DQNLoss.forward``.
 ``tests/test_training_fast.py`` checks that both give the same loss, gradients and
@@ -35,12 +49,70 @@ import copy
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
+from torchrl.data import LazyTensorStorage
 from torchrl.modules.tensordict_module.actors import QValueModule
 from torchrl.objectives import DQNLoss
 from torchrl.objectives.utils import distance_loss
 from torchrl.objectives.value import TD0Estimator
 
-__all__ = ["FastDQNLoss"]
+__all__ = ["FastDQNLoss", "LeafwiseTensorStorage", "lean_greedy_policy"]
+
+
+def _plain_qvalue_parts(net) -> tuple | None:
+    """``(body, qvalue_module)`` of a plain ``QValueActor`` (MLP + QValueModule), else ``None``."""
+    modules = list(getattr(net, "module", []))
+    if len(modules) != 2:
+        return None
+    body, qmod = modules
+    if type(body) is not TensorDictModule or type(qmod) is not QValueModule:
+        return None
+    if qmod.action_mask_key is not None or qmod.action_space not in ("one_hot", "categorical"):
+        return None
+    if len(body.in_keys) != 1 or list(body.out_keys) != [qmod.action_value_key]:
+        return None
+    if list(qmod.in_keys) != [qmod.action_value_key]:
+        return None
+    return body, qmod
+
+
+class _GreedyAction(torch.nn.Module):
+    def __init__(self, net: torch.nn.Module, choose) -> None:
+        super().__init__()
+        self.net = net
+        self.choose = choose
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.choose(self.net(obs))
+
+
+def lean_greedy_policy(qnet) -> TensorDictModule | None:
+    """The greedy action of a plain ``QValueActor`` as one module (``None`` if not plain).
+
+    Shares the actor's MLP (so it acts with the current weights) and uses the
+    ``QValueModule``'s own action function, so the action is the actor's action;
+    it only skips writing ``action_value`` and ``chosen_action_value``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import OneHot
+        >>> from torchrl.modules import MLP, QValueActor
+        >>> from torchrl_coin.training._fast import lean_greedy_policy
+        >>> actor = QValueActor(MLP(in_features=3, out_features=2, num_cells=[8]),
+        ...                     in_keys=["observation"], spec=OneHot(2))
+        >>> td = TensorDict({"observation": torch.randn(5, 3)}, batch_size=[5])
+        >>> lean = lean_greedy_policy(actor)
+        >>> bool((lean(td.clone())["action"] == actor(td.clone())["action"]).all())
+        True
+    """
+    parts = _plain_qvalue_parts(qnet)
+    if parts is None:
+        return None
+    body, qmod = parts
+    choose = qmod.action_func_mapping[qmod.action_space]
+    return TensorDictModule(
+        _GreedyAction(body.module, choose), in_keys=list(body.in_keys), out_keys=[qmod.out_keys[0]]
+    )
 
 
 class FastDQNLoss(DQNLoss):
@@ -93,20 +165,10 @@ class FastDQNLoss(DQNLoss):
             return None
         if getattr(est, "average_rewards", False):
             return None
-        modules = list(getattr(net, "module", []))
-        if len(modules) != 2:
+        parts = _plain_qvalue_parts(net)
+        if parts is None or self.action_space not in ("one_hot", "categorical"):
             return None
-        body, qmod = modules
-        if type(body) is not TensorDictModule or type(qmod) is not QValueModule:
-            return None
-        if qmod.action_mask_key is not None or qmod.action_space not in ("one_hot", "categorical"):
-            return None
-        if self.action_space not in ("one_hot", "categorical"):
-            return None
-        if len(body.in_keys) != 1 or list(body.out_keys) != [qmod.action_value_key]:
-            return None
-        if list(qmod.in_keys) != [qmod.action_value_key]:
-            return None
+        body, qmod = parts
         keys = self.tensor_keys
         if keys.value != qmod.out_keys[2] or keys.action != qmod.out_keys[0]:
             return None
@@ -178,3 +240,98 @@ class FastDQNLoss(DQNLoss):
         loss = distance_loss(pred_val_index, target_value, self.loss_function)
         loss = self._reduce_loss(loss, tensordict=tensordict, weights=None)
         return TensorDict(loss=loss)
+
+
+class LeafwiseTensorStorage(LazyTensorStorage):
+    """``LazyTensorStorage`` whose per-step ``set`` and ``get`` skip generic indexing.
+
+    Same constructor and same contents as ``LazyTensorStorage``; see the module
+    docstring for what is short-cut and when it falls back.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import ReplayBuffer
+        >>> from torchrl_coin.training._fast import LeafwiseTensorStorage
+        >>> rb = ReplayBuffer(storage=LeafwiseTensorStorage(4))
+        >>> for i in range(6):
+        ...     _ = rb.extend(TensorDict({"x": torch.tensor([[float(i)]])}, batch_size=[1]))
+        >>> rb.storage[torch.arange(4)]["x"].squeeze(-1), len(rb)
+        (tensor([4., 5., 2., 3.]), 4)
+    """
+
+    _leaves: tuple | None = None
+    _leaf_keys: tuple | None = None
+    _node_sizes: tuple = ()
+    _leaves_of: object = None
+
+    def _leaf_pairs(self, data: TensorDictBase) -> tuple | None:
+        """The stored leaves matching ``data``'s leaves, or ``None`` if the structure differs."""
+        stored = self._storage
+        if self._leaf_keys is None or self._leaves_of is not stored:
+            self._leaves_of = stored  # re-read after a load_state_dict / re-init
+            if not isinstance(stored, TensorDictBase) or stored.batch_dims != 1:
+                return None
+            keys = tuple(stored.keys(True, True))
+            nodes = {k[:-1] for k in keys if isinstance(k, tuple)}
+            self._leaf_keys = keys
+            self._leaves = tuple(stored.get(k) for k in keys)
+            # (node key, number of entries) for the root and every nested tensordict
+            self._node_sizes = tuple(
+                (node, len(stored.get(node).keys()) if node else len(stored.keys()))
+                for node in sorted({(), *nodes})
+            )
+        # same structure: the same number of entries at every node (checked here)
+        # and every stored key present (checked by ``get`` below)
+        for node, size in self._node_sizes:
+            sub = data.get(node, None) if node else data
+            if sub is None or not isinstance(sub, TensorDictBase) or len(sub.keys()) != size:
+                return None
+        return self._leaves
+
+    def set(self, cursor, data, *, set_cursor: bool = True):
+        if (
+            self.initialized
+            and isinstance(cursor, torch.Tensor)
+            and cursor.ndim == 1
+            and cursor.numel() > 0
+            and type(data) is TensorDict
+            and data.batch_dims == 1
+            and self._storage_keys is None
+        ):
+            n = cursor.numel()
+            start = int(cursor[0])
+            leaves = self._leaf_pairs(data)
+            if (
+                leaves is not None
+                and int(cursor[-1]) == start + n - 1
+                and data.batch_size[0] == n
+                and start + n <= self.max_size
+            ):
+                srcs = [data.get(k, None) for k in self._leaf_keys]
+                if all(
+                    isinstance(s, torch.Tensor)
+                    and s.shape[1:] == d.shape[1:]
+                    and s.dtype == d.dtype
+                    for s, d in zip(srcs, leaves)
+                ):
+                    if set_cursor:
+                        self._set_last_cursor(cursor)
+                        self._get_new_len(data, cursor)
+                    for s, d in zip(srcs, leaves):
+                        d[start : start + n].copy_(s)
+                    self._bump_mutation_revision()
+                    return
+        return super().set(cursor, data, set_cursor=set_cursor)
+
+    def get(self, index):
+        stored = self._storage
+        if (
+            self.initialized
+            and isinstance(index, torch.Tensor)
+            and index.ndim == 1
+            and index.dtype == torch.long
+            and isinstance(stored, TensorDictBase)
+        ):
+            return stored[index]
+        return super().get(index)

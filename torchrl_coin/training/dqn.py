@@ -29,7 +29,7 @@ from torchrl.objectives.utils import TargetNetUpdater
 
 from torchrl_coin.coin.dual import DualCOIN
 from torchrl_coin.coin.triggers import Trigger
-from torchrl_coin.training._fast import FastDQNLoss, LeafwiseTensorStorage
+from torchrl_coin.training._fast import FastDQNLoss, LeafwiseTensorStorage, lean_greedy_policy
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
 __all__ = [
@@ -108,7 +108,7 @@ class DQNConfig:
     fast: bool = True
     """Fast paths with the same algorithm (see ``benchmarks/results/throughput``): the
     :class:`~torchrl_coin.training._fast.FastDQNLoss` shortcut of ``DQNLoss``, fused
-    Adam, only the keys the loss reads kept in the replay buffer, stored through
+    Adam, integer action encoding, a lean greedy acting module, only the keys the loss reads kept in the replay buffer, stored through
     :class:`~torchrl_coin.training._fast.LeafwiseTensorStorage`, the updates of one
     collected batch drawn in one ``rb.sample`` call, collector bookkeeping off.
     ``False`` runs the plain TorchRL pipeline (same targets, unfused Adam)."""
@@ -202,8 +202,14 @@ def env_horizon(env_id: str) -> int | None:
         return None
 
 
-def make_env(env_id: str, seed: int = 0, **gym_kwargs: Any) -> TransformedEnv:
-    """``GymEnv(env_id)`` with ``StepCounter`` and ``RewardSum`` (time limits are truncation)."""
+def make_env(
+    env_id: str, seed: int = 0, *, step_counter: bool = True, **gym_kwargs: Any
+) -> TransformedEnv:
+    """``GymEnv(env_id)`` with ``StepCounter`` and ``RewardSum`` (time limits are truncation).
+
+    ``step_counter=False`` leaves out the ``StepCounter`` (the loop reads no
+    ``step_count``; gymnasium's own time limit still truncates).
+    """
     try:
         base = GymEnv(env_id, **gym_kwargs)
     except Exception as err:  # gymnasium raises several error types for unknown ids
@@ -211,7 +217,7 @@ def make_env(env_id: str, seed: int = 0, **gym_kwargs: Any) -> TransformedEnv:
             f"make_env: cannot create {env_id!r} ({type(err).__name__}: {err}). Check the id; "
             "LunarLander needs `pip install box2d`, MiniGrid envs `pip install minigrid`."
         ) from err
-    env = TransformedEnv(base, Compose(StepCounter(), RewardSum()))
+    env = TransformedEnv(base, Compose(*([StepCounter()] if step_counter else []), RewardSum()))
     env.set_seed(seed)
     return env
 
@@ -245,10 +251,12 @@ def train_dqn(
         _import_pandas_once()
     torch.set_num_threads(config.num_threads)
     torch.manual_seed(config.seed)
-    env = make_env(config.env_id, config.seed)
+    env = make_env(config.env_id, config.seed, **_env_kwargs(config.fast))
     horizon = env_horizon(config.env_id)
     qnet = make_q_network(env, config.hidden)
 
+    # what acts in the collector: the Q-network's greedy action (a lean module on the fast path)
+    actor = (lean_greedy_policy(qnet) if config.fast else None) or qnet
     use_coin = config.strategy == "dual-coin"
     use_eps = config.strategy in ("egreedy", "reward-shift")
     if config.strategy == "reward-shift":
@@ -266,10 +274,10 @@ def train_dqn(
             eps_end=config.eps_end,
             annealing_num_steps=max(1, int(config.eps_fraction * config.total_steps)),
         )
-        policy = TensorDictSequential(qnet, greedy)
+        policy = TensorDictSequential(actor, greedy)
     else:
         greedy = None
-        policy = qnet
+        policy = actor
 
     rb = ReplayBuffer(
         storage=(LeafwiseTensorStorage if config.fast else LazyTensorStorage)(config.buffer_size),
@@ -399,6 +407,11 @@ _FAST_COLLECTOR_KWARGS: dict[str, Any] = {
     "track_traj_ids": False,
     "trust_policy": True,
 }
+
+
+def _env_kwargs(fast: bool) -> dict[str, Any]:
+    """Fast path: integer actions (same env) and no ``StepCounter`` (nobody reads it)."""
+    return {"categorical_action_encoding": True, "step_counter": False} if fast else {}
 
 
 def _adam_kwargs(fast: bool) -> dict[str, Any]:
