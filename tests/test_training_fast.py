@@ -175,3 +175,62 @@ def test_train_dqn_fast_and_plain_run(strategy):
         )
         assert len(res.episode_returns) > 3
         assert res.wall_time > 0
+
+
+def test_leafwise_storage_matches_lazy_tensor_storage():
+    from torchrl_coin.training._fast import LeafwiseTensorStorage
+
+    spec = OneHot(2)
+    plain = ReplayBuffer(storage=LazyTensorStorage(10))
+    fast = ReplayBuffer(storage=LeafwiseTensorStorage(10))
+    data = _batch(spec, n=40)
+    # single frames, a batch that wraps around, then single frames again
+    chunks = (
+        [data[i : i + 1] for i in range(7)]
+        + [data[7:15]]
+        + [data[i : i + 1] for i in range(15, 40)]
+    )
+    for chunk in chunks:
+        idx_p, idx_f = plain.extend(chunk), fast.extend(chunk)
+        assert torch.equal(idx_p, idx_f)
+        assert len(plain) == len(fast)
+        n = len(plain)
+        assert (plain.storage._storage[:n] == fast.storage._storage[:n]).all()
+    idx = torch.randint(10, (16,))
+    assert (plain.storage[idx] == fast.storage[idx]).all()
+    # a batch with other keys goes through the parent: same outcome either way
+    odd = data[:1].exclude("action").set("other", torch.zeros(1, 3))
+    outcomes = []
+    for rb in (plain, fast):
+        try:
+            rb.extend(odd.clone())
+            outcomes.append(None)
+        except Exception as err:
+            outcomes.append(type(err))
+    assert outcomes[0] == outcomes[1]
+    assert (plain.storage._storage == fast.storage._storage).all()
+    # a state_dict round trip replaces the stored tensordict: writes still land in it
+    fresh = ReplayBuffer(storage=LeafwiseTensorStorage(10))
+    fresh.extend(data[:3])
+    fresh.load_state_dict(fast.state_dict())
+    fresh.extend(data[:1])
+    fast.extend(data[:1])
+    assert len(fresh) == len(fast) == 10
+    assert (fresh.storage._storage == fast.storage._storage).all()
+
+
+@pytest.mark.parametrize("spec", [OneHot(3), Categorical(3)], ids=["one-hot", "categorical"])
+def test_lean_greedy_policy_acts_as_the_actor(spec):
+    from torchrl_coin.training._fast import lean_greedy_policy
+
+    actor = _actor(spec)
+    lean = lean_greedy_policy(actor)
+    obs = TensorDict({"observation": torch.randn(64, 4)}, batch_size=[64])
+    assert torch.equal(lean(obs.clone())["action"], actor(obs.clone())["action"])
+    one = TensorDict({"observation": torch.randn(4)}, batch_size=[])
+    assert torch.equal(lean(one.clone())["action"], actor(one.clone())["action"])
+    # shares the weights: an update of the actor changes the lean policy's actions
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.mul_(-1.0)
+    assert torch.equal(lean(obs.clone())["action"], actor(obs.clone())["action"])

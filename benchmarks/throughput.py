@@ -1,0 +1,225 @@
+"""Throughput of the DQN loop: dual-COIN vs epsilon-greedy, and the cost of each piece.
+
+In one process, same seed and update ratio, interleaved repeats:
+
+* ``train_dqn`` with ``strategy="dual-coin"`` and with ``strategy="egreedy"`` (no
+  offset); env steps/s after warm-up (measured between the first episode end after
+  ``learning_starts`` and the last episode end) and the ratio COIN / egreedy;
+* with ``--pieces``: milliseconds per piece (collector frame, extend, sample,
+  loss forward+backward, Adam, target update), plain TorchRL path (``fast=False``)
+  against the fast path, interleaved.
+
+Usage::
+
+    python benchmarks/throughput.py --steps 6000 --repeats 3 --json out.json
+    python benchmarks/throughput.py --pieces --json pieces.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+import warnings
+
+import torch
+
+warnings.filterwarnings("ignore", message="No target network updater")
+warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
+
+
+def machine() -> str:
+    return (
+        f"{os.cpu_count()} CPU cores ({platform.processor() or platform.machine()}), no GPU, "
+        "shared with other jobs; torch "
+        + torch.__version__
+        + f", threads=1, {platform.python_version()}"
+    )
+
+
+def run_loop(env_id: str, strategy: str, steps: int, seed: int, fpb: int, fast: bool) -> dict:
+    from torchrl_coin.training.dqn import DQNConfig, train_dqn
+
+    cfg = DQNConfig(
+        env_id=env_id,
+        strategy=strategy,
+        total_steps=steps,
+        seed=seed,
+        frames_per_batch=fpb,
+        fast=fast,
+    )
+    marks: list[tuple[int, float]] = []
+    res = train_dqn(cfg, on_episode=lambda step, ret: marks.append((step, time.perf_counter())))
+    after = [(s, t) for s, t in marks if s > cfg.learning_starts]
+    if len(after) >= 2 and after[-1][0] - after[0][0] >= steps // 4:
+        rate = (after[-1][0] - after[0][0]) / (after[-1][1] - after[0][1])
+    else:  # few episode ends (MountainCar): whole-run rate
+        rate = float("nan")
+    return {
+        "strategy": strategy,
+        "steps_per_s_after_warmup": rate,
+        "steps_per_s_whole_run": res.steps_per_second,
+        "wall_s": res.wall_time,
+        "episodes": len(res.episode_returns),
+        "iterations": res.iterations,
+    }
+
+
+def bench_strategies(args) -> dict:
+    runs: dict[str, list[dict]] = {"dual-coin": [], "egreedy": []}
+    for rep in range(args.repeats):
+        order = ["dual-coin", "egreedy"] if rep % 2 == 0 else ["egreedy", "dual-coin"]
+        for strategy in order:
+            r = run_loop(args.env, strategy, args.steps, args.seed, args.frames_per_batch, True)
+            runs[strategy].append(r)
+            print(
+                f"rep {rep} {strategy:9s} after warm-up {r['steps_per_s_after_warmup']:.1f} "
+                f"steps/s, whole run {r['steps_per_s_whole_run']:.1f} steps/s",
+                flush=True,
+            )
+    key = "steps_per_s_after_warmup"
+    if any(r[key] != r[key] for rs in runs.values() for r in rs):
+        key = "steps_per_s_whole_run"
+    med = {s: statistics.median(r[key] for r in rs) for s, rs in runs.items()}
+    out = {
+        "env": args.env,
+        "steps": args.steps,
+        "frames_per_batch": args.frames_per_batch,
+        "metric": key,
+        "median_steps_per_s": med,
+        "ratio_coin_over_egreedy": med["dual-coin"] / med["egreedy"],
+        "runs": runs,
+    }
+    print(
+        f"{args.env}: dual-coin {med['dual-coin']:.1f} steps/s, egreedy {med['egreedy']:.1f} "
+        f"steps/s, ratio {out['ratio_coin_over_egreedy']:.3f} ({key}, median of {args.repeats})"
+    )
+    return out
+
+
+def bench_pieces(args) -> dict:
+    """ms per piece, plain TorchRL path vs fast path, interleaved (CartPole, 2x256, batch 32)."""
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.envs.utils import ExplorationType
+    from torchrl.objectives import DQNLoss
+
+    from torchrl_coin import RewardOffset
+    from torchrl_coin.training._fast import FastDQNLoss
+    from torchrl_coin.training.dqn import (
+        _FAST_COLLECTOR_KWARGS,
+        PolyakUpdate,
+        _import_pandas_once,
+        _stored_keys,
+        make_env,
+        make_q_network,
+    )
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    _import_pandas_once()
+    sides = {}
+    for name, fast in (("plain", False), ("fast", True)):
+        env = make_env(args.env, 0)
+        qnet = make_q_network(env)
+        offset = RewardOffset(0.1, terminal_correction=True, gamma=0.99)
+        loss = (FastDQNLoss if fast else DQNLoss)(qnet, action_space=env.action_spec)
+        loss.make_value_estimator(gamma=0.99)
+        optim = torch.optim.Adam(loss.parameters(), lr=1e-3, fused=fast)
+        coll = Collector(
+            env,
+            qnet,
+            frames_per_batch=1,
+            total_frames=-1,
+            auto_register_policy_transforms=False,
+            exploration_type=ExplorationType.RANDOM,
+            **(_FAST_COLLECTOR_KWARGS if fast else {}),
+        )
+        keys = _stored_keys(loss, offset) if fast else None
+        rb = ReplayBuffer(storage=LazyTensorStorage(100_000), transform=offset)
+        it = iter(coll)
+        for _ in range(500):
+            b = next(it).reshape(-1)
+            rb.extend(b if keys is None else b.select(*keys))
+        sides[name] = dict(
+            it=it, rb=rb, loss=loss, optim=optim, upd=PolyakUpdate(loss, tau=0.005), keys=keys
+        )
+
+    def pieces(s):
+        def extend():
+            b = next(s["it"]).reshape(-1)
+            s["rb"].extend(b if s["keys"] is None else b.select(*s["keys"]))
+
+        def update():
+            sample = s["rb"].sample(32)
+            out = s["loss"](sample)
+            s["optim"].zero_grad(set_to_none=True)
+            out["loss"].backward()
+            s["optim"].step()
+            s["upd"].step()
+
+        sample = s["rb"].sample(32)
+
+        def fwd_bwd():
+            out = s["loss"](sample.clone(False))
+            s["optim"].zero_grad(set_to_none=True)
+            out["loss"].backward()
+
+        return {
+            "collector frame (env + policy)": lambda: next(s["it"]),
+            "collector frame + rb.extend": extend,
+            "rb.sample(32) with RewardOffset": lambda: s["rb"].sample(32),
+            "loss forward": lambda: s["loss"](sample.clone(False)),
+            "loss forward + backward": fwd_bwd,
+            "Adam step": s["optim"].step,
+            "target update (polyak)": s["upd"].step,
+            "one full update (sample..polyak)": update,
+        }
+
+    fns = {name: pieces(s) for name, s in sides.items()}
+    times: dict[str, dict[str, list[float]]] = {n: {} for n in fns}
+    for _ in range(args.repeats):
+        for piece in fns["plain"]:
+            for name in ("plain", "fast"):
+                f = fns[name][piece]
+                t0 = time.perf_counter()
+                for _ in range(args.piece_iters):
+                    f()
+                times[name].setdefault(piece, []).append(
+                    (time.perf_counter() - t0) / args.piece_iters * 1e3
+                )
+    table = {piece: {n: statistics.median(times[n][piece]) for n in fns} for piece in fns["plain"]}
+    print(f"{'piece':36s} {'plain ms':>9s} {'fast ms':>9s}")
+    for piece, v in table.items():
+        print(f"{piece:36s} {v['plain']:9.3f} {v['fast']:9.3f}")
+    return {"env": args.env, "ms_per_piece_median": table, "repeats": args.repeats}
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--env", default="CartPole-v1")
+    p.add_argument("--steps", type=int, default=6000, help="env steps per run (1000 warm-up)")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames-per-batch", type=int, default=1)
+    p.add_argument("--pieces", action="store_true", help="time the pieces instead")
+    p.add_argument("--piece-iters", type=int, default=300)
+    p.add_argument("--json", default=None, help="write the results here")
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    out = bench_pieces(args) if args.pieces else bench_strategies(args)
+    out["machine"] = machine()
+    out["command"] = "python " + " ".join(sys.argv)
+    print(out["machine"])
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()
