@@ -20,7 +20,7 @@ MOVES = {UP: (-1, 0), DOWN: (1, 0), LEFT: (0, -1), RIGHT: (0, 1)}
 
 def _place(env: BridgeEnv, cells: list[int]) -> None:
     """Puts the copies of ``env`` on the given cells (test helper)."""
-    env._cell = torch.tensor(cells, dtype=torch.long)
+    env._st.cell = torch.tensor(cells, dtype=torch.long)
 
 
 def _expected(grid: list[str], r: int, c: int, a: int) -> tuple[int, int, float, bool]:
@@ -144,6 +144,17 @@ def test_slip_rate_and_uniform_other_action():
         assert abs(moved[k] - 0.1) < 0.0085, moved
 
 
+def test_per_copy_slip_prob():
+    n = 4000
+    env = BridgeEnv(15, slip_prob=torch.tensor([0.0, 0.5]).repeat(n), batch_size=2 * n, seed=1)
+    env.reset()
+    state, _, _ = env.step_tensors(torch.full((2 * n,), RIGHT))
+    moved = (state != env.start_state + 1).reshape(n, 2).float().mean(0)
+    assert moved[0].item() == 0.0 and abs(moved[1].item() - 0.5) < 0.04
+    with pytest.raises(ValueError, match="per-copy slip_prob"):
+        BridgeEnv(7, slip_prob=torch.tensor([0.1, 0.2]), batch_size=3)
+
+
 def test_no_slip_when_deterministic():
     env = BridgeEnv(15, batch_size=1000, seed=0)
     env.reset()
@@ -215,7 +226,7 @@ def test_episode_counting_and_switch_at_episode():
     assert env.episodes.tolist() == [3, 0]
     assert env.layout_changed.tolist() == [True, False]
     # copy 1 has walked into the +10 goal (start column 2, two lefts)
-    assert int(env._cell[1]) == 7
+    assert int(env._st.cell[1]) == 7
 
 
 def test_switch_layout_on_demand_and_nonstationary_from_start():

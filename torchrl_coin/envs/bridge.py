@@ -48,7 +48,7 @@ _KIND_REWARD = {
 }
 _KIND_CHAR = {_HOLE: "H", _FLOOR: "F", _GOAL_L: "g", _GOAL_R: "G", _GOAL_NEW: "B"}
 
-# how many steps of per-copy uniforms are drawn at once (see ``_uniforms``)
+# how many steps of per-copy uniforms are drawn at once (see ``_slip_offsets``)
 _BLOCK = 1024
 
 
@@ -84,6 +84,22 @@ def layout_kinds(H: int, changed: bool) -> list[list[int]]:
         grid[3][col + 1] = _FLOOR
         grid[3][H - 1] = _GOAL_NEW
     return grid
+
+
+class _CopyState:
+    """The copies' mutable state (positions, layouts, episode counts, random block)."""
+
+    __slots__ = (
+        "all_started",
+        "block",
+        "block_pos",
+        "cell",
+        "cell_off",
+        "changed",
+        "episodes",
+        "pair_off",
+        "started",
+    )
 
 
 class BridgeEnv(EnvBase):
@@ -157,7 +173,9 @@ class BridgeEnv(EnvBase):
         H (int, optional): number of columns, odd and at least 5. Defaults to 15.
 
     Keyword Args:
-        slip_prob (float, optional): probability of a slip, in ``[0, 1]``. Defaults to 0.
+        slip_prob (float or torch.Tensor, optional): probability of a slip, in ``[0, 1]``;
+            a tensor of shape ``batch_size`` gives each copy its own (e.g. deterministic
+            and stochastic runs in one env). Defaults to 0.
         step_reward (float, optional): reward of a non-terminal step. Defaults to 0.
         nonstationary (bool, optional): use the changed layout (Figure 1b) from the
             first reset. Defaults to ``False``.
@@ -173,10 +191,10 @@ class BridgeEnv(EnvBase):
         device (torch.device, optional): Defaults to CPU.
 
     Random streams: copy ``i`` (in flattened batch order) draws from its own
-    ``torch.Generator`` seeded from ``(seed, i)``, two uniforms per step, drawn in
-    blocks. So copies are independent, and copy ``i``'s trajectory for given
+    ``torch.Generator`` seeded from ``(seed, i)``, two uniforms per step (slip or
+    not, which other action), drawn in blocks of 1024 steps. So copies are independent, and copy ``i``'s trajectory for given
     actions depends only on ``seed`` and ``i``, not on the number of copies.
-    Deterministic envs (``slip_prob == 0``) draw nothing.
+    Envs without slips (``slip_prob == 0`` everywhere) draw nothing.
 
     Examples:
         >>> import torch
@@ -215,12 +233,13 @@ class BridgeEnv(EnvBase):
                 f"BridgeEnv: H must be an odd integer >= 5 (the paper uses 7, 15, 31), got {H!r}."
             )
         try:
-            slip = float(slip_prob)
-        except (TypeError, ValueError):
-            slip = float("nan")
-        if not (0.0 <= slip <= 1.0):
+            slip = torch.as_tensor(slip_prob, dtype=torch.float32)
+        except (TypeError, ValueError, RuntimeError):
+            slip = torch.tensor(float("nan"))
+        if slip.isnan().any() or not bool(((slip >= 0) & (slip <= 1)).all()):
             raise ValueError(
-                f"BridgeEnv: slip_prob must be a probability in [0, 1], got {slip_prob!r}."
+                f"BridgeEnv: slip_prob must be a probability in [0, 1] (or a tensor of them, one "
+                f"per copy), got {slip_prob!r}."
             )
         try:
             step_r = float(step_reward)
@@ -248,8 +267,21 @@ class BridgeEnv(EnvBase):
         if any(int(d) < 1 for d in bs):
             raise ValueError(f"BridgeEnv: batch_size must have dims >= 1, got {batch_size!r}.")
         super().__init__(device=device, batch_size=bs)
+        # mutable per-step state lives in a plain object: nn.Module.__setattr__ is slow
+        self._st = _CopyState()
         self.H = H
-        self.slip_prob = slip
+        if slip.ndim == 0:
+            self.slip_prob: float | torch.Tensor = float(slip)
+            self._slip_col = slip.reshape(1, 1)
+        else:
+            if slip.shape != bs:
+                raise ValueError(
+                    f"BridgeEnv: a per-copy slip_prob must have shape batch_size={tuple(bs)}, "
+                    f"got {tuple(slip.shape)}."
+                )
+            self.slip_prob = slip.clone()
+            self._slip_col = slip.reshape(-1, 1)
+        self._slips = bool((slip > 0).any())
         self.step_reward = step_r
         self.nonstationary = bool(nonstationary)
         self.switch_at_episode = switch_at_episode
@@ -261,11 +293,14 @@ class BridgeEnv(EnvBase):
         self._make_specs()
         dev = self.device
         c = self.num_copies
-        self._cell = torch.full((c,), self.start_state, dtype=torch.long, device=dev)
-        self._changed = torch.full((c,), self.nonstationary, dtype=torch.bool, device=dev)
-        self._episodes = torch.zeros(c, dtype=torch.long, device=dev)
-        self._started = torch.zeros(c, dtype=torch.bool, device=dev)
-        self._ar = torch.arange(c, device=dev)
+        self._st.cell = torch.full((c,), self.start_state, dtype=torch.long, device=dev)
+        self._st.changed = torch.full((c,), self.nonstationary, dtype=torch.bool, device=dev)
+        self._st.episodes = torch.zeros(c, dtype=torch.long, device=dev)
+        self._st.started = torch.zeros(c, dtype=torch.bool, device=dev)
+        self._start = torch.full((c,), self.start_state, dtype=torch.long, device=dev)
+        self._st.all_started = False
+        self._flat_batch = len(bs) == 1
+        self._update_layout_offsets()
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
         self.set_seed(seed)
@@ -299,9 +334,10 @@ class BridgeEnv(EnvBase):
                         kind = grid[r2][c2]
                         rew[layout, s, a] = _KIND_REWARD.get(kind, self.step_reward)
         dev = self.device
-        self._next_table = nxt.to(dev)
-        self._reward_table = rew.to(dev)
-        self._terminal_table = term.to(dev)
+        # flat tables: index (layout * num_cells + cell) * 4 + action
+        self._next_flat = nxt.reshape(-1).to(dev)
+        self._reward_flat = rew.reshape(-1).to(dev)
+        self._terminal_flat = term.reshape(-1).to(dev)
         self._kinds = kinds
 
     def _make_specs(self) -> None:
@@ -329,63 +365,79 @@ class BridgeEnv(EnvBase):
             torch.Generator(device="cpu").manual_seed(_mix64(base ^ _mix64(i)))
             for i in range(self.num_copies)
         ]
-        self._block = torch.empty(self.num_copies, 0, 2)
-        self._block_pos = 0
-
-    def _uniforms(self) -> torch.Tensor:
-        """Two uniforms per copy for this step, ``[copies, 2]``, from each copy's own stream."""
-        if self._block_pos >= self._block.shape[1]:
-            self._block = torch.stack(
-                [torch.rand(_BLOCK, 2, generator=g) for g in self._generators]
-            ).to(self.device)
-            self._block_pos = 0
-        u = self._block[:, self._block_pos]
-        self._block_pos += 1
-        return u
+        self._st.block = torch.empty(self.num_copies, 0, dtype=torch.long)
+        self._st.block_pos = 0
 
     # -------------------------------------------------------------- dynamics
-    def step_tensors(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _slip_offsets(self) -> torch.Tensor:
+        """This step's action offsets per copy: 0 (no slip) or 1..3 (a slip to another action)."""
+        if self._st.block_pos >= self._st.block.shape[1]:
+            u = torch.stack([torch.rand(_BLOCK, 2, generator=g) for g in self._generators])
+            slip = u[..., 0] < self._slip_col
+            offset = 1 + (u[..., 1] * 3).long().clamp_max(2)
+            self._st.block = torch.where(slip, offset, torch.zeros_like(offset)).to(self.device)
+            self._st.block_pos = 0
+        off = self._st.block[:, self._st.block_pos]
+        self._st.block_pos += 1
+        return off
+
+    def _update_layout_offsets(self) -> None:
+        changed = self._st.changed.long()
+        self._st.cell_off = changed * self.num_cells
+        self._st.pair_off = self._st.cell_off * NUM_ACTIONS
+
+    def step_tensors(
+        self, action: torch.Tensor, *, validate: bool = True
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Advances every copy by one step; the tensor core of :meth:`step`.
 
         Args:
             action (torch.Tensor): integer actions of shape ``[*batch_size]``
                 (or ``[*batch_size, 1]``).
 
+        Keyword Args:
+            validate (bool, optional): check dtype, shape and range of the actions
+                (``ValueError`` otherwise). ``False`` skips the checks (and their
+                device synchronisation) for callers whose actions are known to be
+                int64 indices in ``0..3`` of shape ``[*batch_size]``. Defaults to ``True``.
+
         Returns:
             ``(state, reward, terminated)``, each of shape ``[*batch_size]``.
         """
-        a = torch.as_tensor(action, device=self.device)
-        if a.dtype.is_floating_point or a.dtype == torch.bool:
-            raise ValueError(
-                f"BridgeEnv: actions must be integers 0..3 (up, down, left, right), got dtype "
-                f"{a.dtype}; use a Categorical action (e.g. QValueModule(action_space='categorical'))."
-            )
-        if a.shape != self.batch_size:
-            if a.shape == (*self.batch_size, 1):
-                a = a.squeeze(-1)
-            else:
+        if validate:
+            a = torch.as_tensor(action, device=self.device)
+            if a.dtype.is_floating_point or a.dtype == torch.bool:
                 raise ValueError(
-                    f"BridgeEnv: action shape {tuple(a.shape)} does not match batch_size "
-                    f"{tuple(self.batch_size)}; pass one integer action per copy."
+                    f"BridgeEnv: actions must be integers 0..3 (up, down, left, right), got dtype "
+                    f"{a.dtype}; use a Categorical action (e.g. QValueModule(action_space="
+                    "'categorical'))."
                 )
-        a = a.reshape(-1).long()
-        bad = (a < 0) | (a >= NUM_ACTIONS)
-        if bool(bad.any()):
-            raise ValueError(
-                f"BridgeEnv: actions must be in 0..3 (up, down, left, right), got "
-                f"{a[bad][0].item()} for copy {int(bad.nonzero()[0])}."
-            )
-        if self.slip_prob > 0:
-            u = self._uniforms()
-            slip = u[:, 0] < self.slip_prob
-            other = (a + 1 + (u[:, 1] * 3).long().clamp_max(2)) % NUM_ACTIONS
-            a = torch.where(slip, other, a)
-        layout = self._changed.long()
-        cell = self._cell
-        nxt = self._next_table[layout, cell, a]
-        reward = self._reward_table[layout, cell, a]
-        terminated = self._terminal_table[layout, nxt]
-        self._cell = nxt
+            if a.shape != self.batch_size:
+                if a.shape == (*self.batch_size, 1):
+                    a = a.squeeze(-1)
+                else:
+                    raise ValueError(
+                        f"BridgeEnv: action shape {tuple(a.shape)} does not match batch_size "
+                        f"{tuple(self.batch_size)}; pass one integer action per copy."
+                    )
+            a = a.reshape(-1).long()
+            bad = (a < 0) | (a >= NUM_ACTIONS)
+            if bool(bad.any()):
+                raise ValueError(
+                    f"BridgeEnv: actions must be in 0..3 (up, down, left, right), got "
+                    f"{a[bad][0].item()} for copy {int(bad.nonzero()[0])}."
+                )
+        else:
+            a = action.reshape(-1)
+        if self._slips:
+            a = (a + self._slip_offsets()) & (NUM_ACTIONS - 1)
+        idx = self._st.pair_off + self._st.cell * NUM_ACTIONS + a
+        nxt = self._next_flat[idx]
+        reward = self._reward_flat[idx]
+        terminated = self._terminal_flat[self._st.cell_off + nxt]
+        self._st.cell = nxt
+        if self._flat_batch:
+            return nxt, reward, terminated
         bs = self.batch_size
         return nxt.reshape(bs), reward.reshape(bs), terminated.reshape(bs)
 
@@ -393,23 +445,31 @@ class BridgeEnv(EnvBase):
         """Resets the copies where ``mask`` is true (all if ``None``); the core of :meth:`reset`.
 
         Counts a completed episode for every reset copy that had started one, and
-        applies ``switch_at_episode``. Returns the states ``[*batch_size]``.
+        applies ``switch_at_episode``. Returns the states ``[*batch_size]`` (the
+        start state for reset copies, the current state for the others).
         """
         if mask is None:
             m = torch.ones(self.num_copies, dtype=torch.bool, device=self.device)
         else:
-            m = torch.as_tensor(mask, device=self.device).reshape(-1).bool()
+            m = mask.reshape(-1)
+            if m.dtype != torch.bool:
+                m = m.bool()
             if m.numel() != self.num_copies:
                 raise ValueError(
                     f"BridgeEnv: reset mask has {m.numel()} entries, expected one per copy "
                     f"({self.num_copies})."
                 )
-        self._episodes += (m & self._started).long()
-        self._started |= m
+        if self._st.all_started:
+            self._st.episodes += m
+        else:
+            self._st.episodes += m & self._st.started
+            self._st.started |= m
+            self._st.all_started = bool(self._st.started.all())
         if self.switch_at_episode is not None:
-            self._changed |= m & (self._episodes >= self.switch_at_episode)
-        self._cell = torch.where(m, torch.full_like(self._cell, self.start_state), self._cell)
-        return self._cell.reshape(self.batch_size)
+            self._st.changed |= m & (self._st.episodes >= self.switch_at_episode)
+            self._update_layout_offsets()
+        self._st.cell = torch.where(m, self._start, self._st.cell)
+        return self._st.cell if self._flat_batch else self._st.cell.reshape(self.batch_size)
 
     def switch_layout(self) -> None:
         """Switches every copy to the changed layout (Figure 1b) now.
@@ -417,17 +477,18 @@ class BridgeEnv(EnvBase):
         The bridge row is the same in both layouts, so a copy in mid-episode
         continues from where it is.
         """
-        self._changed.fill_(True)
+        self._st.changed.fill_(True)
+        self._update_layout_offsets()
 
     @property
     def layout_changed(self) -> torch.Tensor:
         """Bool ``[*batch_size]``: whether each copy is in the changed layout."""
-        return self._changed.reshape(self.batch_size).clone()
+        return self._st.changed.reshape(self.batch_size).clone()
 
     @property
     def episodes(self) -> torch.Tensor:
         """Completed episodes per copy (counted at each reset after the first), ``[*batch_size]``."""
-        return self._episodes.reshape(self.batch_size).clone()
+        return self._st.episodes.reshape(self.batch_size).clone()
 
     @property
     def seed(self) -> int:
@@ -476,8 +537,8 @@ class BridgeEnv(EnvBase):
             raise ValueError(
                 f"BridgeEnv.render: copy must be in 0..{self.num_copies - 1}, got {copy!r}."
             )
-        layout = int(self._changed[copy])
-        agent = int(self._cell[copy])
+        layout = int(self._st.changed[copy])
+        agent = int(self._st.cell[copy])
         rows = []
         for r in range(NUM_ROWS):
             chars = []

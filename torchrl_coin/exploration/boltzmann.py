@@ -27,7 +27,8 @@ def boltzmann_action(
 ) -> torch.Tensor:
     """Samples ``a ~ softmax(Q(s, .) / temperature)``; returns int64 indices ``[*B]``.
 
-    ``temperature`` is a positive scalar or a ``[*B]`` tensor.
+    ``temperature`` is a positive scalar or a ``[*B]`` tensor. Sampling uses the
+    Gumbel-max trick (one uniform per action), which is exactly a softmax sample.
 
     Examples:
         >>> import torch
@@ -39,10 +40,10 @@ def boltzmann_action(
     t = torch.as_tensor(temperature, dtype=action_value.dtype, device=action_value.device)
     if t.ndim > 0:
         t = t.unsqueeze(-1)
-    probs = torch.softmax(action_value / t, dim=-1)
-    flat = probs.reshape(-1, probs.shape[-1])
-    idx = torch.multinomial(flat, 1, generator=generator).squeeze(-1)
-    return idx.reshape(probs.shape[:-1])
+    # Gumbel-max: argmax(Q / T + G), G ~ Gumbel(0, 1), is a sample of softmax(Q / T)
+    u = torch.rand(action_value.shape, generator=generator, device=action_value.device)
+    gumbel = -torch.log(-torch.log(u.clamp_min(1e-20)))
+    return (action_value / t + gumbel).argmax(-1)
 
 
 class BoltzmannModule(TensorDictModuleBase):
@@ -94,7 +95,7 @@ class BoltzmannModule(TensorDictModuleBase):
         >>> policy = TensorDictSequential(q, QValueModule(spec=spec), boltz)
         >>> td = policy(TensorDict({"state": torch.zeros(1000, dtype=torch.long)}, [1000]))
         >>> torch.bincount(td["action"], minlength=3) / 1000  # softmax([0, 1, 2]) = .09 .24 .67
-        tensor([0.0760, 0.2400, 0.6840])
+        tensor([0.0850, 0.2630, 0.6520])
         >>> with set_exploration_type(ExplorationType.DETERMINISTIC):
         ...     policy(TensorDict({"state": torch.zeros(4, dtype=torch.long)}, [4]))["action"]
         tensor([2, 2, 2, 2])

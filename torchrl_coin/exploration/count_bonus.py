@@ -87,6 +87,16 @@ class CountBonus(TensorDictModuleBase):
         """
         s = state.long().reshape(-1)
         a = action.long().reshape(-1)
+        if self.copies is not None and s.numel() == self.copies:  # one pair per copy: no repeats
+            if not hasattr(self, "_row_off") or self._row_off.device != s.device:
+                self._row_off = torch.arange(
+                    0, self.copies * self.num_states, self.num_states, device=s.device
+                )
+            flat_idx = (self._row_off + s) * self.num_actions + a
+            counts = self.counts.view(-1)
+            counts.index_add_(0, flat_idx, torch.ones_like(flat_idx))
+            n = counts[flat_idx]
+            return (self.beta * n.to(torch.float32).rsqrt()).reshape(state.shape)
         if self.copies is None:
             flat_idx = s * self.num_actions + a
             counts = self.counts.view(-1)

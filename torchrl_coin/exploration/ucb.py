@@ -47,13 +47,13 @@ def ucb_action(
         >>> ucb_action(q, n, 20.0, c_p=1.0)  # row 0: action 1 untried; row 1: 0 + sqrt(ln 20)
         tensor([1, 1])
     """
-    n = torch.as_tensor(total, dtype=action_value.dtype, device=action_value.device)
+    n = torch.as_tensor(total, device=action_value.device).to(action_value.dtype)
     if n.ndim > 0:
         n = n.unsqueeze(-1)
     log_n = torch.log(n.clamp_min(1.0))
-    cnt = counts.to(action_value.dtype)
-    bonus = c_p * torch.sqrt(log_n / cnt.clamp_min(1.0))
-    score = torch.where(cnt > 0, action_value + bonus, torch.full_like(action_value, math.inf))
+    # untried actions (N = 0) get an infinite bonus: log_n / 0 = inf (log_n = 0 -> nan: guarded)
+    bonus = c_p * torch.sqrt(log_n / counts.to(action_value.dtype))
+    score = (action_value + bonus).masked_fill(counts == 0, math.inf)
     return score.argmax(-1)
 
 
@@ -164,6 +164,17 @@ class UCBModule(TensorDictModuleBase):
                 f"UCBModule: with copies={self.copies} the states' first dim must be "
                 f"{self.copies}, got shape {tuple(state.shape)}."
             )
+        if state.ndim == 1:  # one state per copy: flat indices, no per-copy expansion
+            if not hasattr(self, "_row_off") or self._row_off.device != state.device:
+                self._row_off = torch.arange(
+                    0, self.copies * self.num_states, self.num_states, device=state.device
+                )
+            rows = self._row_off + state
+            flat = self.counts.view(-1, self.num_actions)
+            a = ucb_action(action_value, flat[rows], self.total + 1, self.c_p)
+            self.counts.view(-1).index_add_(0, rows * self.num_actions + a, torch.ones_like(a))
+            self.total.add_(1)
+            return a
         idx = torch.arange(self.copies, device=state.device).view(-1, *([1] * (state.ndim - 1)))
         idx = idx.expand_as(state)
         counts = self.counts[idx, state]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -55,7 +56,8 @@ class TabularCOIN:
 
     Keyword Args:
         eps_b (float, optional): ``eps_b``. Defaults to ``0.1``.
-        every_n_episodes (int, optional): fixed schedule period.
+        every_n_episodes (int or sequence of int, optional): fixed schedule period
+            (one for all copies, or one per copy).
         td_threshold (float, optional): the threshold ``eps`` of Definition 5.
         td_window (int, optional): episodes in the TD-error window. Defaults to ``1``.
         states (str, optional): ``"visited"`` or ``"all"``. Defaults to ``"visited"``.
@@ -79,7 +81,7 @@ class TabularCOIN:
         table: QTable | torch.Tensor,
         *,
         eps_b: float = 0.1,
-        every_n_episodes: int | None = None,
+        every_n_episodes: int | Sequence[int] | None = None,
         td_threshold: float | None = None,
         td_window: int = 1,
         states: str = "visited",
@@ -115,9 +117,18 @@ class TabularCOIN:
         copies, num_states, _ = self.table.shape
         self.copies = copies
         self.num_states = num_states
+        if every_n_episodes is not None and not isinstance(every_n_episodes, int):
+            periods = list(every_n_episodes)
+            if len(periods) != copies:
+                raise ValueError(
+                    f"TabularCOIN: every_n_episodes has {len(periods)} periods, expected one "
+                    f"per copy ({copies}) or a single integer."
+                )
+        else:
+            periods = [every_n_episodes] * copies
         self.coins = [
             COINIteration(
-                self._make_trigger(),
+                self._make_trigger(periods[i]),
                 VanillaBonus(self.eps_b),
                 QTableTarget(lambda i=i: self.table[i]),
             )
@@ -126,13 +137,14 @@ class TabularCOIN:
         self.uses_td_errors = self.coins[0].trigger.uses_td_errors
         dev = self.table.device
         self.visited = torch.zeros(copies, num_states, dtype=torch.bool, device=dev)
+        self._row_off = torch.arange(0, copies * num_states, num_states, device=dev)
         self._episode_td = torch.zeros(copies, device=dev)
         self._pending = [False] * copies
         self.episodes = torch.zeros(copies, dtype=torch.long)
 
-    def _make_trigger(self) -> Trigger:
-        if self.every_n_episodes is not None:
-            return ScheduleTrigger(self.every_n_episodes, unit="episodes")
+    def _make_trigger(self, every: int | None) -> Trigger:
+        if every is not None:
+            return ScheduleTrigger(every, unit="episodes")
         return TDErrorTrigger(
             self.td_threshold,
             window=self.td_window,
@@ -185,14 +197,13 @@ class TabularCOIN:
             td_error = td.get("td_error", td_error)
             done = td.get(("next", "done"), done)
             returns = td.get(("next", "episode_reward"), returns)
-        s = state.reshape(-1).long()
+        s = state.reshape(-1)
         if s.numel() != self.copies:
             raise ValueError(
                 f"TabularCOIN.observe: expected one state per copy ({self.copies}), got "
                 f"{s.numel()}."
             )
-        ar = torch.arange(self.copies, device=s.device)
-        self.visited[ar, s] = True
+        self.visited.view(-1)[self._row_off + s] = True
         if self.uses_td_errors:
             if td_error is None:
                 raise ValueError(

@@ -68,6 +68,8 @@ def q_learning_update(
     copies = t.shape[0]
 
     def flat(x: torch.Tensor, name: str) -> torch.Tensor:
+        if isinstance(x, torch.Tensor) and x.shape == (copies,):
+            return x
         x = torch.as_tensor(x, device=t.device).reshape(-1)
         if x.numel() != copies:
             raise ValueError(
@@ -76,18 +78,29 @@ def q_learning_update(
             )
         return x
 
-    s = flat(state, "state").long()
-    a = flat(action, "action").long()
-    s2 = flat(next_state, "next_state").long()
-    r = flat(reward, "reward").to(t.dtype)
-    term = flat(terminated, "terminated").bool()
-    idx = torch.arange(copies, device=t.device)
-    q_sa = t[idx, s, a]
-    boot = t[idx, s2].max(-1).values
-    target = r + gamma * torch.where(term, torch.zeros_like(boot), boot)
-    td = target - q_sa
+    num_states, num_actions = t.shape[1], t.shape[2]
+    s = flat(state, "state")
+    a = flat(action, "action")
+    s2 = flat(next_state, "next_state")
+    r = flat(reward, "reward")
+    term = flat(terminated, "terminated")
+    row_off = torch.arange(0, copies * num_states, num_states, device=t.device)
+    rows = t.view(copies * num_states, num_actions) if t.is_contiguous() else None
+    if rows is not None:
+        sa = (row_off + s) * num_actions + a
+        flat_q = rows.view(-1)
+        q_sa = flat_q[sa]
+        boot = rows[row_off + s2].amax(-1)
+    else:  # a strided view of a larger table
+        idx = torch.arange(copies, device=t.device)
+        q_sa = t[idx, s, a]
+        boot = t[idx, s2].amax(-1)
+    td = r + gamma * boot.masked_fill(term.bool(), 0.0) - q_sa
     step = alpha * td
     if mask is not None:
-        step = torch.where(flat(mask, "mask").bool(), step, torch.zeros_like(step))
-    t.index_put_((idx, s, a), step, accumulate=True)
+        step = step.masked_fill(~flat(mask, "mask").bool(), 0.0)
+    if rows is not None:
+        flat_q.index_add_(0, sa, step.to(t.dtype))
+    else:
+        t.index_put_((idx, s, a), step.to(t.dtype), accumulate=True)
     return td if not single else td.reshape(torch.as_tensor(state).shape)
