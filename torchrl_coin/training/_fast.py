@@ -55,7 +55,12 @@ from torchrl.objectives import DQNLoss
 from torchrl.objectives.utils import distance_loss
 from torchrl.objectives.value import TD0Estimator
 
-__all__ = ["FastDQNLoss", "LeafwiseTensorStorage", "lean_greedy_policy"]
+__all__ = [
+    "FastDQNLoss",
+    "LeafwiseTensorStorage",
+    "lean_greedy_policy",
+    "skip_private_key_filter",
+]
 
 
 def _plain_qvalue_parts(net) -> tuple | None:
@@ -202,7 +207,7 @@ class FastDQNLoss(DQNLoss):
         if (
             parts is None
             or self._value_estimator is None
-            or self._value_estimator.tensor_keys.steps_to_next_obs in tensordict.keys(True)
+            or tensordict.get(self._value_estimator.tensor_keys.steps_to_next_obs, None) is not None
             or (
                 self.use_prioritized_weights in (True, "auto")
                 and tensordict.get(keys.priority_weight, None) is not None
@@ -335,3 +340,24 @@ class LeafwiseTensorStorage(LazyTensorStorage):
         ):
             return stored[index]
         return super().get(index)
+
+
+def skip_private_key_filter(collector, env) -> bool:
+    """Turns off the collector's per-batch filter of private (``"_..."``) keys when the
+    env declares none, so the filter would remove nothing; returns whether it did.
+
+    The filter walks every key of every batch (about 0.1 ms a frame with
+    ``frames_per_batch=1``). It is a private collector attribute, so this is guarded:
+    if the attribute is gone in another TorchRL version, nothing changes.
+    """
+    if not hasattr(collector, "_exclude_private_keys"):
+        return False
+    keys = list(env.full_observation_spec.keys(True)) + list(env.full_action_spec.keys(True))
+    keys += list(env.full_reward_spec.keys(True)) + list(env.full_done_spec.keys(True))
+    keys += list(env.full_state_spec.keys(True))
+    for key in keys:
+        parts = (key,) if isinstance(key, str) else key
+        if any(p.startswith("_") for p in parts):
+            return False
+    collector._exclude_private_keys = False
+    return True

@@ -29,7 +29,12 @@ from torchrl.objectives.utils import TargetNetUpdater
 
 from torchrl_coin.coin.dual import DualCOIN
 from torchrl_coin.coin.triggers import Trigger
-from torchrl_coin.training._fast import FastDQNLoss, LeafwiseTensorStorage, lean_greedy_policy
+from torchrl_coin.training._fast import (
+    FastDQNLoss,
+    LeafwiseTensorStorage,
+    lean_greedy_policy,
+    skip_private_key_filter,
+)
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
 __all__ = [
@@ -321,6 +326,8 @@ def train_dqn(
         exploration_type=ExplorationType.RANDOM,
         **(_FAST_COLLECTOR_KWARGS if config.fast else {}),
     )
+    if config.fast:
+        skip_private_key_filter(collector, env)
     bar = None
     if progress:
         from tqdm.auto import tqdm

@@ -1,0 +1,139 @@
+"""Our TorchRL DQN loop against stable-baselines3's DQN, side by side in one process.
+
+Same task and update schedule for both: CartPole-v1, a 2x256 ReLU MLP, Adam 1e-3,
+batch 32, buffer 100k, 1000 learning-free steps, one gradient step per env step
+(SB3: ``train_freq=1, gradient_steps=1``), a soft target update with ``tau=0.005``
+after every step (SB3: ``target_update_interval=1``), torch threads 1. Runs are
+interleaved (ours, SB3, ours, SB3, ...); the number is env steps / wall time of
+the training call (``train_dqn`` / ``model.learn``), median over repeats.
+
+Differences that remain (each side's defaults): SB3 uses the Huber loss and
+clips gradients at norm 10, its exploration is epsilon-greedy (1 -> 0.05 over
+20% of the run); ours runs dual-COIN (greedy) and, for reference, epsilon-greedy
+with the same schedule.
+
+stable-baselines3 is a benchmark-only dependency: ``pip install stable-baselines3``.
+
+Usage::
+
+    python benchmarks/throughput_sb3.py --steps 20000 --repeats 2 --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+import warnings
+
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from throughput import machine
+
+warnings.filterwarnings("ignore", message="No target network updater")
+
+
+def run_ours(env_id: str, steps: int, seed: int, strategy: str, fpb: int) -> float:
+    from torchrl_coin.training.dqn import DQNConfig, train_dqn
+
+    cfg = DQNConfig(
+        env_id=env_id,
+        strategy=strategy,
+        total_steps=steps,
+        seed=seed,
+        batch_size=32,
+        buffer_size=100_000,
+        learning_starts=1000,
+        lr=1e-3,
+        tau=0.005,
+        hidden=(256, 256),
+        frames_per_batch=fpb,
+    )
+    return train_dqn(cfg).steps_per_second
+
+
+def run_sb3(env_id: str, steps: int, seed: int) -> float:
+    import gymnasium as gym
+    from stable_baselines3 import DQN
+
+    model = DQN(
+        "MlpPolicy",
+        gym.make(env_id),
+        learning_rate=1e-3,
+        buffer_size=100_000,
+        learning_starts=1000,
+        batch_size=32,
+        tau=0.005,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        target_update_interval=1,
+        exploration_fraction=0.2,
+        exploration_initial_eps=1.0,
+        exploration_final_eps=0.05,
+        policy_kwargs={"net_arch": [256, 256], "activation_fn": torch.nn.ReLU},
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    return steps / (time.perf_counter() - t0)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--env", default="CartPole-v1")
+    p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames-per-batch", type=int, default=1, help="ours only (1 = as SB3)")
+    p.add_argument("--no-egreedy", action="store_true", help="skip our epsilon-greedy run")
+    p.add_argument("--json", default=None)
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    import stable_baselines3
+
+    sides = ["ours dual-coin", "sb3"] + ([] if args.no_egreedy else ["ours egreedy"])
+    rates: dict[str, list[float]] = {s: [] for s in sides}
+    for rep in range(args.repeats):
+        order = sides if rep % 2 == 0 else sides[::-1]
+        for side in order:
+            if side == "sb3":
+                r = run_sb3(args.env, args.steps, args.seed)
+            else:
+                strategy = side.split()[1]
+                r = run_ours(args.env, args.steps, args.seed, strategy, args.frames_per_batch)
+            rates[side].append(r)
+            print(f"rep {rep} {side:15s} {r:7.1f} steps/s", flush=True)
+    med = {s: statistics.median(v) for s, v in rates.items()}
+    out = {
+        "env": args.env,
+        "steps": args.steps,
+        "repeats": args.repeats,
+        "frames_per_batch_ours": args.frames_per_batch,
+        "median_steps_per_s": med,
+        "ratio_ours_dual_coin_over_sb3": med["ours dual-coin"] / med["sb3"],
+        "runs_steps_per_s": rates,
+        "stable_baselines3": stable_baselines3.__version__,
+        "machine": machine(),
+        "command": "python " + " ".join(sys.argv),
+    }
+    if "ours egreedy" in med:
+        out["ratio_ours_egreedy_over_sb3"] = med["ours egreedy"] / med["sb3"]
+    for s, v in med.items():
+        print(f"{s:15s} median {v:7.1f} steps/s")
+    print(f"ratio ours dual-coin / sb3: {out['ratio_ours_dual_coin_over_sb3']:.3f}")
+    print(out["machine"])
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()
