@@ -174,7 +174,7 @@ class TDErrorTrigger(Trigger):
 
     The statistic is computed over the last ``window`` TD-error tensors received:
     ``reduction="max"`` takes the largest absolute TD error (Definition 5: the
-    largest |TD error| along the greedy trajectories, as used by
+    largest ``|TD error|`` along the greedy trajectories, as used by
     :class:`~torchrl_coin.TabularCOIN`); ``reduction="mean"`` the mean absolute
     TD error (robust for DQN, where each tensor is one sampled minibatch).
 

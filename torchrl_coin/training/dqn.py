@@ -107,7 +107,7 @@ class DQNConfig:
     min_episodes_between: int = 10
     max_offset: float | None = None
     max_offset_ratio: float | None = None
-    """DualCOIN guard: offset at most this multiple of max |r| (None: no guard)."""
+    """DualCOIN guard: offset at most this multiple of ``max |r|`` (None: no guard)."""
     num_threads: int = 1
     """torch threads (1 is fastest for small MLPs and lets two runs share 2 cores)."""
     fast: bool = True

@@ -1,0 +1,112 @@
+"""Regenerates the benchmark pages of the docs from the committed result CSVs.
+
+Run by ``conf.py`` at every build (and runnable alone: ``python docs/make_results.py``).
+Reads only files under ``benchmarks/results/``; writes ``docs/_generated/``.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+OUT = Path(__file__).resolve().parent / "_generated"
+
+
+def _load_benchmark(name: str):
+    spec = importlib.util.spec_from_file_location(
+        f"_bench_{name}", ROOT / "benchmarks" / f"{name}.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    out = [".. list-table::", "   :header-rows: 1", ""]
+    for i, row in enumerate([header, *rows]):
+        out.append("   * - " + str(row[0]))
+        out.extend(f"     - {cell}" for cell in row[1:])
+    return "\n".join(out) + "\n"
+
+
+def coin_defaults() -> str:
+    folder = RESULTS / "coin_defaults"
+    runs = sorted((folder / "runs").glob("*.json")) if (folder / "runs").exists() else []
+    title = "Dual-COIN triggers and offsets (CartPole-v1, MountainCar-v0)\n" + "-" * 62 + "\n\n"
+    if not runs:
+        return title + "No finished runs are committed yet.\n"
+    bench = _load_benchmark("coin_defaults")
+    from torchrl_coin.analysis import area_under_curve, bootstrap_ci, final_return
+    from torchrl_coin.results import read_episode_csv
+
+    loaded = []
+    for path in runs:
+        meta = json.loads(path.read_text())
+        meta["steps"], meta["returns"] = read_episode_csv(path.with_suffix(".csv"))
+        loaded.append(meta)
+    rows = []
+    for env, budget in bench.BUDGETS.items():
+        for cfg in bench.CONFIGS:
+            group = [r for r in loaded if r["env_id"] == env and r["config"] == cfg]
+            if not group:
+                continue
+            f = bootstrap_ci([final_return(r["returns"], 10) for r in group])
+            a = bootstrap_ci([area_under_curve(r["steps"], r["returns"], budget) for r in group])
+            rows.append(
+                [
+                    env,
+                    cfg,
+                    str(len(group)),
+                    f"{f[0]:.1f} [{f[1]:.1f}, {f[2]:.1f}]",
+                    f"{a[0]:.1f} [{a[1]:.1f}, {a[2]:.1f}]",
+                    f"{sum(r['coin_iterations'] for r in group) / len(group):.1f}",
+                    f"{sum(r['final_offset'] for r in group) / len(group):.2f}",
+                ]
+            )
+    OUT.mkdir(exist_ok=True)
+    bench.plot(OUT, loaded)  # one PNG per env, from the run CSVs
+    text = title
+    text += (
+        f"{len(loaded)} finished runs (``benchmarks/coin_defaults.py``; command and machine in "
+        "``benchmarks/results/coin_defaults/README.md``). Final return: mean of the last 10 "
+        "training episodes, mean over seeds [95% bootstrap CI]; AUC: mean return per env step.\n\n"
+    )
+    text += _table(["env", "config", "seeds", "final return", "AUC", "iterations", "offset"], rows)
+    for env in bench.BUDGETS:
+        if (OUT / f"{env}.png").exists():
+            text += f"\n.. image:: _generated/{env}.png\n   :width: 90%\n"
+    return text
+
+
+def csv_table(path: Path, title: str, note: str) -> str:
+    text = f"{title}\n{'-' * len(title)}\n\n"
+    if not path.exists():
+        return text + "No results are committed yet.\n"
+    with path.open(newline="") as fh:
+        reader = list(csv.reader(fh))
+    text += note + "\n\n" + _table(reader[0], reader[1:])
+    return text
+
+
+def main() -> None:
+    OUT.mkdir(exist_ok=True)
+    parts = [
+        "Benchmark results\n=================\n\n"
+        "Every number on this page is regenerated at build time from the CSVs committed under "
+        "``benchmarks/results/``. Machine: 2 CPU cores, no GPU.\n\n",
+        coin_defaults(),
+        csv_table(
+            RESULTS / "bridge" / "summary.csv",
+            "Bridge problem (Figure 2)",
+            "``benchmarks/bridge.py``; command in ``benchmarks/results/bridge/README.md``.",
+        ),
+    ]
+    (OUT / "benchmarks.rst").write_text("\n".join(parts))
+
+
+if __name__ == "__main__":
+    main()
