@@ -27,7 +27,7 @@ def _load_benchmark(name: str):
 
 def _table(header: list[str], rows: list[list[str]]) -> str:
     out = [".. list-table::", "   :header-rows: 1", ""]
-    for i, row in enumerate([header, *rows]):
+    for row in [header, *rows]:
         out.append("   * - " + str(row[0]))
         out.extend(f"     - {cell}" for cell in row[1:])
     return "\n".join(out) + "\n"

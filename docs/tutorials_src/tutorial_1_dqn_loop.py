@@ -14,6 +14,7 @@ collected batches and raises the offset at COIN iterations.
 # An env with ``StepCounter`` and ``RewardSum`` (COIN reads the finished
 # episodes' returns that ``RewardSum`` writes), a greedy ``QValueActor``, a
 # collector. No epsilon: COIN explores by making values optimistic.
+import matplotlib.pyplot as plt
 import torch
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -90,8 +91,6 @@ print(coin.metrics())
 # What happened
 # -------------
 # Each step up of the offset is a COIN iteration.
-import matplotlib.pyplot as plt
-
 fig, ax = plt.subplots(figsize=(6, 3.5))
 ax.plot(returns, label="episode return")
 ax2 = ax.twinx()
