@@ -291,6 +291,13 @@ class DualCOIN(TrainerHookBase):
         ep_reward = self._get(batch, "episode_reward")
         if self.reward_offset.terminal_correction:
             self._get(batch, "terminated")
+        if ep_reward.shape[-1:] != (1,) or reward.shape[-1:] != (1,):
+            raise ValueError(
+                "DualCOIN.observe: rewards must be scalar per step (shape [..., 1]); got "
+                f"reward {tuple(reward.shape)} and episode return {tuple(ep_reward.shape)}. "
+                "Vector or multi-agent rewards have no single return to watch: reduce them "
+                "to one reward per step (e.g. a sum transform) before COIN."
+            )
         bad = ~torch.isfinite(reward)
         if bad.any():
             flat = bad.reshape(-1).nonzero()[0].item()
