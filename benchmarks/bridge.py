@@ -130,8 +130,9 @@ def run_group(panels: list[Panel], cfg: Config, on_step=None) -> dict:
     seed ``j``; each copy has its own slip probability and random stream).
 
     Returns ``{"returns": {panel name: [K, S, E] tensor}, "steps": env steps, ...}``.
-    ``on_step(state, action, active)`` (optional) sees every transition: a
-    measurement hook used by ``table1.py``; the agents never see it.
+    ``on_step(state, action, episode)`` (optional) sees every transition (with each
+    copy's count of completed episodes): a measurement hook used by ``table1.py``;
+    the agents never see it.
     """
     H, ns = panels[0].H, panels[0].nonstationary
     if any(p.H != H or p.nonstationary != ns for p in panels):
@@ -155,7 +156,8 @@ def run_group(panels: list[Panel], cfg: Config, on_step=None) -> dict:
     PS = P * S
     sl = {name: slice(k * PS, (k + 1) * PS) for k, name in enumerate(cfg.strategies)}
     groups = _groups(tuple(cfg.strategies), PS)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    # one generator per action group, so a group's draws do not depend on the others
+    gens = [torch.Generator().manual_seed(cfg.seed * 100 + i) for i in range(len(groups))]
     if "optimistic" in sl:
         table[sl["optimistic"]] = cfg.optimistic_value
     coin = cs = None
@@ -176,13 +178,18 @@ def run_group(panels: list[Panel], cfg: Config, on_step=None) -> dict:
     steps_in_ep = torch.zeros(C, dtype=torch.long)
     state = env.reset_tensors()
     it = 0
+    finished = [False] * len(groups)
+    coin_done = bonus_done = False
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     grad = torch.is_grad_enabled()
     torch.set_grad_enabled(False)  # tabular: no autograd bookkeeping per op
     while True:
         q_s = rows[row_off + state]
         action = q_s.argmax(-1)  # greedy: optimistic, COIN (ties: lowest index, as QValueModule)
-        for g, s_ in groups:
+        for (g, s_), gen, fin in zip(groups, gens, finished):
+            if fin:  # every copy of the group has its episodes: nothing is recorded any more
+                continue
             if g == "eps":
                 action[s_] = egreedy_action(q_s[s_], cfg.eps, generator=gen)
             elif g == "boltzmann":
@@ -190,10 +197,10 @@ def run_group(panels: list[Panel], cfg: Config, on_step=None) -> dict:
             else:
                 action[s_] = ucb.select(q_s[s_], state[s_])
         if on_step is not None:
-            on_step(state, action, ep < E)
+            on_step(state, action, ep)
         nxt, reward, term = env.step_tensors(action, validate=False)
         learn_r = reward
-        if bonus is not None:
+        if bonus is not None and not bonus_done:
             learn_r = reward.clone()
             learn_r[bs] += bonus.bonus(state[bs], action[bs])
         q_learning_update(table, state, action, learn_r, nxt, term, cfg.alpha, cfg.gamma)
@@ -208,14 +215,20 @@ def run_group(panels: list[Panel], cfg: Config, on_step=None) -> dict:
             dlogs.append(dlog)
             rlog, dlog, t = torch.empty(chunk, C), torch.empty(chunk, C, dtype=torch.bool), 0
         ep += done
-        if coin is not None:
+        if coin is not None and not coin_done:
             coin.observe(state[cs], None, done[cs])
             coin.step()
         state = env.reset_tensors(done)
         it += 1
-        if it % 64 == 0 and int(ep.min()) >= E:
-            break
+        if it % 64 == 0:
+            if int(ep.min()) >= E:
+                break
+            # skip the agent-side work of strategies whose copies are all finished
+            finished = [int(ep[s_].min()) >= E for _, s_ in groups]
+            coin_done = coin is not None and int(ep[cs].min()) >= E
+            bonus_done = bonus is not None and int(ep[bs].min()) >= E
     seconds = time.perf_counter() - t0
+    cpu_seconds = time.process_time() - cpu0
     torch.set_grad_enabled(grad)
     rlogs.append(rlog[:t])
     dlogs.append(dlog[:t])
@@ -233,6 +246,7 @@ def run_group(panels: list[Panel], cfg: Config, on_step=None) -> dict:
         "steps": it * C,
         "batched_steps": it,
         "seconds": seconds,
+        "cpu_seconds": cpu_seconds,
         "panels": [p.name for p in panels],
         "coin_iterations": {
             p.name: coin.iterations[i * S : (i + 1) * S].tolist() if coin is not None else None
@@ -438,7 +452,7 @@ def plot_panel(path: str, panel: Panel, cfg: Config, returns: torch.Tensor) -> N
         0.01, 0.01, f"mean and 2 std over {cfg.seeds} seeds", transform=ax.transAxes, fontsize=7
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
@@ -485,11 +499,13 @@ def main(argv: list[str] | None = None) -> dict:
     all_rows = []
     groups_info = []
     for res in group_results:
-        groups_info.append({k: res[k] for k in ("panels", "steps", "batched_steps", "seconds")})
+        groups_info.append(
+            {k: res[k] for k in ("panels", "steps", "batched_steps", "seconds", "cpu_seconds")}
+        )
         print(
             f"{'+'.join(res['panels'])}: {res['steps']:,} env steps ({res['batched_steps']:,} "
-            f"batched steps) in {res['seconds']:.1f} s ({res['steps'] / res['seconds']:,.0f} "
-            "env steps/s)",
+            f"batched steps) in {res['seconds']:.1f} s wall, {res['cpu_seconds']:.1f} s CPU "
+            f"({res['steps'] / res['seconds']:,.0f} env steps/s)",
             flush=True,
         )
     results = {n: (r, res) for res in group_results for n, r in res["returns"].items()}
