@@ -70,11 +70,15 @@ def run_loop(env_id: str, strategy: str, steps: int, seed: int, fpb: int, fast: 
 
 
 def bench_strategies(args) -> dict:
-    runs: dict[str, list[dict]] = {"dual-coin": [], "egreedy": []}
+    sides = ["dual-coin", "egreedy"] if not args.plain_vs_fast else ["dual-coin", "plain"]
+    runs: dict[str, list[dict]] = {s: [] for s in sides}
     for rep in range(args.repeats):
-        order = ["dual-coin", "egreedy"] if rep % 2 == 0 else ["egreedy", "dual-coin"]
+        order = sides if rep % 2 == 0 else sides[::-1]
         for strategy in order:
-            r = run_loop(args.env, strategy, args.steps, args.seed, args.frames_per_batch, True)
+            if strategy == "plain":  # the plain TorchRL pipeline, dual-COIN, fpb=1
+                r = run_loop(args.env, "dual-coin", args.steps, args.seed, 1, False)
+            else:
+                r = run_loop(args.env, strategy, args.steps, args.seed, args.frames_per_batch, True)
             runs[strategy].append(r)
             print(
                 f"rep {rep} {strategy:9s} after warm-up {r['steps_per_s_after_warmup']:.1f} "
@@ -85,18 +89,20 @@ def bench_strategies(args) -> dict:
     if any(r[key] != r[key] for rs in runs.values() for r in rs):
         key = "steps_per_s_whole_run"
     med = {s: statistics.median(r[key] for r in rs) for s, rs in runs.items()}
+    other = sides[1]
+    ratio_name = "ratio_coin_over_egreedy" if other == "egreedy" else "ratio_fast_over_plain"
     out = {
         "env": args.env,
         "steps": args.steps,
         "frames_per_batch": args.frames_per_batch,
         "metric": key,
         "median_steps_per_s": med,
-        "ratio_coin_over_egreedy": med["dual-coin"] / med["egreedy"],
+        ratio_name: med["dual-coin"] / med[other],
         "runs": runs,
     }
     print(
-        f"{args.env}: dual-coin {med['dual-coin']:.1f} steps/s, egreedy {med['egreedy']:.1f} "
-        f"steps/s, ratio {out['ratio_coin_over_egreedy']:.3f} ({key}, median of {args.repeats})"
+        f"{args.env}: dual-coin {med['dual-coin']:.1f} steps/s, {other} {med[other]:.1f} "
+        f"steps/s, {ratio_name} {out[ratio_name]:.3f} ({key}, median of {args.repeats})"
     )
     return out
 
@@ -109,10 +115,16 @@ def bench_pieces(args) -> dict:
     from torchrl.objectives import DQNLoss
 
     from torchrl_coin import RewardOffset
-    from torchrl_coin.training._fast import FastDQNLoss
+    from torchrl_coin.training._fast import (
+        FastDQNLoss,
+        LeafwiseTensorStorage,
+        lean_greedy_policy,
+        skip_private_key_filter,
+    )
     from torchrl_coin.training.dqn import (
         _FAST_COLLECTOR_KWARGS,
         PolyakUpdate,
+        _env_kwargs,
         _import_pandas_once,
         _stored_keys,
         make_env,
@@ -124,7 +136,8 @@ def bench_pieces(args) -> dict:
     _import_pandas_once()
     sides = {}
     for name, fast in (("plain", False), ("fast", True)):
-        env = make_env(args.env, 0)
+        # each side as train_dqn builds it (fast: integer actions, no StepCounter, lean policy)
+        env = make_env(args.env, 0, **_env_kwargs(fast))
         qnet = make_q_network(env)
         offset = RewardOffset(0.1, terminal_correction=True, gamma=0.99)
         loss = (FastDQNLoss if fast else DQNLoss)(qnet, action_space=env.action_spec)
@@ -132,15 +145,18 @@ def bench_pieces(args) -> dict:
         optim = torch.optim.Adam(loss.parameters(), lr=1e-3, fused=fast)
         coll = Collector(
             env,
-            qnet,
+            (lean_greedy_policy(qnet) if fast else None) or qnet,
             frames_per_batch=1,
             total_frames=-1,
             auto_register_policy_transforms=False,
             exploration_type=ExplorationType.RANDOM,
             **(_FAST_COLLECTOR_KWARGS if fast else {}),
         )
+        if fast:
+            skip_private_key_filter(coll, env)
         keys = _stored_keys(loss, offset) if fast else None
-        rb = ReplayBuffer(storage=LazyTensorStorage(100_000), transform=offset)
+        storage = (LeafwiseTensorStorage if fast else LazyTensorStorage)(100_000)
+        rb = ReplayBuffer(storage=storage, transform=offset)
         it = iter(coll)
         for _ in range(500):
             b = next(it).reshape(-1)
@@ -207,6 +223,11 @@ def main(argv=None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames-per-batch", type=int, default=1)
     p.add_argument("--pieces", action="store_true", help="time the pieces instead")
+    p.add_argument(
+        "--plain-vs-fast",
+        action="store_true",
+        help="dual-coin: fast path (--frames-per-batch) vs the plain TorchRL path (fast=False)",
+    )
     p.add_argument("--piece-iters", type=int, default=300)
     p.add_argument("--json", default=None, help="write the results here")
     args = p.parse_args(argv)
