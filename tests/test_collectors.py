@@ -2,7 +2,6 @@
 so COIN sees the same episodes whatever collected them."""
 
 import pytest
-import torch
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import Compose, GymEnv, RewardSum, StepCounter, TransformedEnv
 
@@ -13,16 +12,25 @@ def make_env():
     return TransformedEnv(GymEnv("CartPole-v1"), Compose(StepCounter(), RewardSum()))
 
 
-def episode_returns_by_hand(batch):
-    """Per-trajectory reward sums, from the collector's trajectory ids."""
-    flat = batch.reshape(-1)
-    done = flat["next", "done"].reshape(-1)
-    ids = flat["collector", "traj_ids"].reshape(-1)
-    rewards = flat["next", "reward"].reshape(-1)
-    out = []
-    for i in done.nonzero().reshape(-1).tolist():
-        out.append(float(rewards[(ids == ids[i]) & (torch.arange(len(ids)) <= i)].sum()))
-    return out
+class EpisodeSums:
+    """Per-trajectory reward sums by hand, across batches, keyed by (worker, trajectory id)."""
+
+    def __init__(self):
+        self.running = {}
+        self.finished = []
+
+    def add(self, batch):
+        rows = batch if batch.ndim == 2 else batch.unsqueeze(0)  # [workers, time]
+        for w in range(rows.shape[0]):
+            row = rows[w]
+            ids = row["collector", "traj_ids"].reshape(-1).tolist()
+            rewards = row["next", "reward"].reshape(-1).tolist()
+            dones = row["next", "done"].reshape(-1).tolist()
+            for tid, r, d in zip(ids, rewards, dones):
+                key = (w, tid)
+                self.running[key] = self.running.get(key, 0.0) + r
+                if d:
+                    self.finished.append(self.running.pop(key))
 
 
 @pytest.mark.filterwarnings("ignore")
@@ -44,15 +52,16 @@ def test_coin_sees_every_episode_of_the_collector(multi):
         min_episodes_between=5,
         dispersion_threshold=10.0,
     )
-    by_hand = []
+    sums = EpisodeSums()
     try:
         for batch in collector:
             coin.observe(batch)
-            by_hand.extend(episode_returns_by_hand(batch))
+            sums.add(batch)
             coin.step()
     finally:
         collector.shutdown()
     assert coin.frames == 400
+    by_hand = sums.finished
     assert coin.episodes == len(by_hand) > 5  # random CartPole episodes are short
     # the window holds the last returns, equal to the per-trajectory sums
     assert list(coin.trigger._returns) == pytest.approx(by_hand[-len(coin.trigger._returns) :])

@@ -5,9 +5,13 @@ The public surface:
 * :class:`RewardOffset`: a TorchRL ``Transform`` that subtracts the COIN offset from rewards,
   in an env pipeline or in a replay buffer (at sample time).
 * :class:`DualCOIN`: the dual-COIN controller (a TorchRL trainer hook, also for hand-written loops).
+* :class:`TabularCOIN`, :class:`QTable`: vanilla COIN for Q-tables.
 * :mod:`torchrl_coin.coin`: the COIN iteration and its parts (triggers, bonus rules, targets).
+* :mod:`torchrl_coin.envs`: the bridge-crossing MDP (:class:`~torchrl_coin.envs.BridgeEnv`).
+* :mod:`torchrl_coin.exploration`: Boltzmann, UCB1, count bonus, optimistic initialisation.
 """
 
+from torchrl_coin import envs
 from torchrl_coin.coin import (
     AllOf,
     AnyOf,
@@ -17,6 +21,8 @@ from torchrl_coin.coin import (
     ScheduleTrigger,
     TDErrorTrigger,
 )
+from torchrl_coin.exploration import BoltzmannModule, CountBonus, UCBModule, optimistic_q_table
+from torchrl_coin.tabular import QTable, TabularCOIN, q_learning_update
 from torchrl_coin.transforms import RewardOffset
 
 __version__ = "0.1.0"
@@ -24,11 +30,19 @@ __version__ = "0.1.0"
 __all__ = [
     "AllOf",
     "AnyOf",
+    "BoltzmannModule",
+    "CountBonus",
     "DispersionTrigger",
     "DualCOIN",
     "OneShotTrigger",
+    "QTable",
     "RewardOffset",
     "ScheduleTrigger",
     "TDErrorTrigger",
+    "TabularCOIN",
+    "UCBModule",
     "__version__",
+    "envs",
+    "optimistic_q_table",
+    "q_learning_update",
 ]

@@ -140,6 +140,24 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: sub-commands whose arguments belong to a benchmark module's own parser
+FORWARDED = {
+    "bridge": ("torchrl_coin.bench.bridge", "Figure 2: tabular strategies on the bridge problem"),
+    "table1": ("torchrl_coin.bench.table1", "Table 1 as visit counts on the bridge problem"),
+}
+
+
+def _forward(module: str, argv: list[str]) -> int:
+    """Runs a benchmark module's ``main(argv)``; its own parser handles ``--help`` and errors."""
+    import importlib
+
+    try:
+        importlib.import_module(module).main(argv)
+    except SystemExit as stop:  # argparse: 0 for --help, 2 for bad usage
+        return int(stop.code or 0)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="torchrl-coin",
@@ -148,6 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_train(sub)
     _add_plot(sub)
+    for name, (_, help_text) in FORWARDED.items():
+        sub.add_parser(name, help=f"{help_text} (see `torchrl-coin {name} --help`)")
     return parser
 
 
@@ -164,6 +184,9 @@ def _quiet() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     _quiet()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in FORWARDED:
+        return _forward(FORWARDED[argv[0]][0], argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:

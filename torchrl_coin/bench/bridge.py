@@ -1,6 +1,6 @@
 """Figure 2 of the COIN paper, measured: tabular exploration strategies on the bridge.
 
-Run ``python benchmarks/bridge.py [--quick] [--out DIR] [--workers N]``; or call
+Run ``python benchmarks/bridge.py [--quick] [--out DIR] [--workers N]`` (or ``torchrl-coin bridge``); or call
 ``main(argv)`` from Python (a CLI may import this file).
 
 Setup (fixed before any result was looked at; nothing is tuned per strategy):

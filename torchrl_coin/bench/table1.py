@@ -35,9 +35,7 @@ import time
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bridge import Config, Panel, run_group
-
+from torchrl_coin.bench.bridge import Config, Panel, run_group
 from torchrl_coin.envs import BridgeEnv
 from torchrl_coin.exploration import BoltzmannModule, CountBonus, UCBModule
 from torchrl_coin.tabular import QTable, TabularCOIN

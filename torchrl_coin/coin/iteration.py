@@ -53,9 +53,10 @@ class QTableTarget(Target):
     """Vanilla COIN: adds ``b`` to every entry of a Q-table, ``Q <- Q + b``.
 
     ``table`` is a tensor, or a callable returning the tensor to change in place
-    (for a module whose table is a parameter or buffer). ``mask`` (optional, a
-    bool tensor broadcastable to the table) limits the bonus to some copies of a
-    batched table.
+    (for a module whose table is a parameter or buffer, or one copy of a batched
+    table: ``QTableTarget(lambda: table[i])``). :meth:`apply` also takes an
+    optional ``mask`` (a bool tensor broadcastable to the table) for callers that
+    add a bonus to part of a table directly; :class:`COINIteration` passes none.
     """
 
     def __init__(self, table: torch.Tensor | Callable[[], torch.Tensor]) -> None:

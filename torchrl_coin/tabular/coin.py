@@ -36,7 +36,7 @@ class TabularCOIN:
       an iteration after every ``N`` completed episodes of the copy, as in Figure 2;
     * ``td_threshold=eps``: Definition 5, the largest |TD error| along the greedy
       trajectories is under ``eps``. COIN acts greedily, so its own episodes are the
-      greedy trajectories: the largest |TD error| of the updates made during each
+      greedy trajectories: the largest ``|TD error|`` of the updates made during each
       episode is passed, at the episode's end, to a
       :class:`~torchrl_coin.coin.TDErrorTrigger` (``reduction="max"``,
       ``relative=False``, ``window=td_window``), which fires when the largest of the

@@ -1,0 +1,8 @@
+"""Table 1 as visit counts on the bridge: ``python benchmarks/table1.py --help``."""
+
+import sys
+
+from torchrl_coin.bench.table1 import main
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,1 @@
+"""The paper's experiments as runnable benchmarks (also behind ``torchrl-coin bridge``)."""
