@@ -231,6 +231,10 @@ class DualCOIN(TrainerHookBase):
             "td_error": td_error_key,
             "action_value": action_value_key,
         }
+        self._next_subkeys = {
+            name: key[1] if isinstance(key, tuple) and len(key) == 2 and key[0] == "next" else None
+            for name, key in self.keys.items()
+        }
         self.coin = COINIteration(trig, rule, OffsetTarget(reward_offset))
         self.generator = torch.Generator().manual_seed(int(seed))
         self.frames = 0
@@ -260,9 +264,15 @@ class DualCOIN(TrainerHookBase):
         return float(self.reward_offset.offset)
 
     # ---------------------------------------------------------------- signals
-    def _get(self, batch: TensorDictBase, name: str) -> torch.Tensor:
+    def _get(
+        self, batch: TensorDictBase, name: str, nxt: TensorDictBase | None = None
+    ) -> torch.Tensor:
         key = self.keys[name]
-        value = batch.get(key, None)
+        # keys under "next" are read from the "next" sub-tensordict (one nested lookup, not four)
+        sub = self._next_subkeys[name]
+        value = (
+            nxt.get(sub, None) if (sub is not None and nxt is not None) else batch.get(key, None)
+        )
         if value is None:
             hint = {
                 "episode_reward": "append torchrl.envs.RewardSum() to the env's transforms "
@@ -286,11 +296,12 @@ class DualCOIN(TrainerHookBase):
         all count). Raises a ``ValueError`` on a NaN or infinite reward, naming the
         frame, before any state changes.
         """
-        reward = self._get(batch, "reward")
-        done = self._get(batch, "done")
-        ep_reward = self._get(batch, "episode_reward")
+        nxt = batch.get("next", None)
+        reward = self._get(batch, "reward", nxt)
+        done = self._get(batch, "done", nxt)
+        ep_reward = self._get(batch, "episode_reward", nxt)
         if self.reward_offset.terminal_correction:
-            self._get(batch, "terminated")
+            self._get(batch, "terminated", nxt)
         if ep_reward.shape[-1:] != (1,) or reward.shape[-1:] != (1,):
             raise ValueError(
                 "DualCOIN.observe: rewards must be scalar per step (shape [..., 1]); got "
@@ -298,9 +309,9 @@ class DualCOIN(TrainerHookBase):
                 "Vector or multi-agent rewards have no single return to watch: reduce them "
                 "to one reward per step (e.g. a sum transform) before COIN."
             )
-        bad = ~torch.isfinite(reward)
-        if bad.any():
-            flat = bad.reshape(-1).nonzero()[0].item()
+        # a sum is finite when every reward is (cheap); only then is the exact check skipped
+        if not math.isfinite(float(reward.sum())) and not bool(torch.isfinite(reward).all()):
+            flat = (~torch.isfinite(reward)).reshape(-1).nonzero()[0].item()
             raise ValueError(
                 f"DualCOIN.observe: non-finite reward {reward.reshape(-1)[flat].item()} at "
                 f"frame {self.frames + flat} (position {flat} of this batch); fix the env "

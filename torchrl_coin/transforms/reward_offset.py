@@ -141,9 +141,8 @@ class RewardOffset(Transform):
         summed with discount over the ``k`` steps.
         """
         offset = self.offset
-        if offset.device != reward.device:
-            offset = offset.to(reward.device)
-        offset = offset.to(reward.dtype)
+        if offset.device != reward.device or offset.dtype != reward.dtype:
+            offset = offset.to(device=reward.device, dtype=reward.dtype)
         if steps is None:
             base, terminal = offset, offset * self.terminal_factor
         else:
@@ -156,17 +155,18 @@ class RewardOffset(Transform):
             gk = torch.full_like(reward, self.gamma) ** steps.reshape(reward.shape).to(reward.dtype)
             base = offset * (1 - gk) / (1 - self.gamma)
             terminal = offset * gk / (1 - self.gamma)
-        out = reward - base
-        if self.terminal_correction:
-            if terminated is None:
-                raise KeyError(
-                    "RewardOffset(terminal_correction=True) needs the terminal flag "
-                    f"{self.terminated_key!r} next to the reward; it is missing."
-                )
-            if terminated.shape != reward.shape:
-                terminated = terminated.reshape(reward.shape)
-            out = out - terminated.to(reward.dtype) * terminal
-        return out
+        if not self.terminal_correction:
+            return reward - base
+        if terminated is None:
+            raise KeyError(
+                "RewardOffset(terminal_correction=True) needs the terminal flag "
+                f"{self.terminated_key!r} next to the reward; it is missing."
+            )
+        if terminated.shape != reward.shape:
+            terminated = terminated.reshape(reward.shape)
+        if terminated.dtype != torch.bool:
+            terminated = terminated.bool()
+        return reward - torch.where(terminated, base + terminal, base)
 
     # ---------------------------------------------------------- env path
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -203,10 +203,17 @@ class RewardOffset(Transform):
         ``("next", *terminated_key)``; n-step rewards are recognised by ``steps_key``
         (see :meth:`shift`). The sampled batch is changed, the storage is not.
         """
+        nxt = tensordict.get("next", None)
+
+        def read(key: tuple[str, ...]) -> torch.Tensor | None:
+            if nxt is None:
+                return tensordict.get(key, None)
+            return nxt.get(key[1] if len(key) == 2 else key[1:], None)
+
         terminated = None
         if self.terminal_correction:
             tkey = self._transition_key(self.terminated_key)
-            terminated = tensordict.get(tkey, None)
+            terminated = read(tkey)
             if terminated is None:
                 raise KeyError(
                     f"RewardOffset(terminal_correction=True): terminal flag {tkey!r} not found "
@@ -216,13 +223,17 @@ class RewardOffset(Transform):
         steps = tensordict.get(self.steps_key, None)
         for in_key, out_key in zip(self.in_keys, self.out_keys):
             rkey, okey = self._transition_key(in_key), self._transition_key(out_key)
-            reward = tensordict.get(rkey, None)
+            reward = read(rkey)
             if reward is None:
                 raise KeyError(
                     f"RewardOffset: reward key {rkey!r} not found in the sampled batch "
                     f"(keys: {list(tensordict.keys(True, True))}); pass in_keys=[<your reward key>]."
                 )
-            tensordict.set(okey, self.shift(reward, terminated, steps))
+            shifted = self.shift(reward, terminated, steps)
+            if nxt is not None:
+                nxt.set(okey[1] if len(okey) == 2 else okey[1:], shifted)
+            else:
+                tensordict.set(okey, shifted)
         return tensordict
 
     # ------------------------------------------------------------- specs
