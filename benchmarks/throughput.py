@@ -52,16 +52,22 @@ def run_loop(env_id: str, strategy: str, steps: int, seed: int, fpb: int, fast: 
         frames_per_batch=fpb,
         fast=fast,
     )
-    marks: list[tuple[int, float]] = []
-    res = train_dqn(cfg, on_episode=lambda step, ret: marks.append((step, time.perf_counter())))
-    after = [(s, t) for s, t in marks if s > cfg.learning_starts]
+    marks: list[tuple[int, float, float]] = []
+    res = train_dqn(
+        cfg,
+        on_episode=lambda step, ret: marks.append((step, time.perf_counter(), time.process_time())),
+    )
+    after = [m for m in marks if m[0] > cfg.learning_starts]
     if len(after) >= 2 and after[-1][0] - after[0][0] >= steps // 4:
         rate = (after[-1][0] - after[0][0]) / (after[-1][1] - after[0][1])
+        # CPU time of this process: immune to other jobs and to the VM's steal time
+        cpu_rate = (after[-1][0] - after[0][0]) / (after[-1][2] - after[0][2])
     else:  # few episode ends (MountainCar): whole-run rate
-        rate = float("nan")
+        rate = cpu_rate = float("nan")
     return {
         "strategy": strategy,
         "steps_per_s_after_warmup": rate,
+        "steps_per_cpu_s_after_warmup": cpu_rate,
         "steps_per_s_whole_run": res.steps_per_second,
         "wall_s": res.wall_time,
         "episodes": len(res.episode_returns),
@@ -82,10 +88,11 @@ def bench_strategies(args) -> dict:
             runs[strategy].append(r)
             print(
                 f"rep {rep} {strategy:9s} after warm-up {r['steps_per_s_after_warmup']:.1f} "
-                f"steps/s, whole run {r['steps_per_s_whole_run']:.1f} steps/s",
+                f"steps/s ({r['steps_per_cpu_s_after_warmup']:.1f} per CPU s), "
+                f"whole run {r['steps_per_s_whole_run']:.1f} steps/s",
                 flush=True,
             )
-    key = "steps_per_s_after_warmup"
+    key = "steps_per_cpu_s_after_warmup" if args.clock == "cpu" else "steps_per_s_after_warmup"
     if any(r[key] != r[key] for rs in runs.values() for r in rs):
         key = "steps_per_s_whole_run"
     med = {s: statistics.median(r[key] for r in rs) for s, rs in runs.items()}
@@ -222,6 +229,12 @@ def main(argv=None) -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames-per-batch", type=int, default=1)
+    p.add_argument(
+        "--clock",
+        choices=("wall", "cpu"),
+        default="wall",
+        help="rate per wall second, or per CPU second of the process (robust on a shared VM)",
+    )
     p.add_argument("--pieces", action="store_true", help="time the pieces instead")
     p.add_argument(
         "--plain-vs-fast",
