@@ -100,9 +100,20 @@ def main() -> None:
         "``benchmarks/results/``. Machine: 2 CPU cores, no GPU.\n\n",
         coin_defaults(),
         csv_table(
-            RESULTS / "bridge" / "summary.csv",
-            "Bridge problem (Figure 2)",
-            "``benchmarks/bridge.py``; command in ``benchmarks/results/bridge/README.md``.",
+            RESULTS / "bridge" / "claims.csv",
+            "Bridge problem (Figure 2): the claims of Section 4.3",
+            "``torchrl-coin bridge`` (``benchmarks/bridge.py``); command, machine and setup in "
+            "``benchmarks/results/bridge/README.md``. Criteria were fixed before the first run.",
+        ),
+        "".join(
+            f"\n.. image:: ../benchmarks/results/bridge/{panel}.png\n   :width: 48%\n"
+            for panel in ("h15_det", "h15_stoch", "h31_det", "h31_stoch", "ns7_det", "ns7_stoch")
+            if (RESULTS / "bridge" / f"{panel}.png").exists()
+        ),
+        csv_table(
+            RESULTS / "table1" / "table1.csv",
+            "Table 1 as measurements (visit counts on the bridge)",
+            "``torchrl-coin table1``; see ``benchmarks/results/table1/README.md``.",
         ),
     ]
     (OUT / "benchmarks.rst").write_text("\n".join(parts))
