@@ -22,7 +22,7 @@ from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs import Compose, GymEnv, RewardSum, StepCounter, TransformedEnv
-from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.envs.utils import ExplorationType
 from torchrl.modules import MLP, EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss
 from torchrl.objectives.utils import TargetNetUpdater
@@ -40,6 +40,7 @@ from torchrl_coin.transforms.reward_offset import RewardOffset
 __all__ = [
     "STRATEGIES",
     "DQNConfig",
+    "config_dict",
     "PolyakUpdate",
     "RunResult",
     "env_horizon",
@@ -477,6 +478,3 @@ def _import_pandas_once() -> None:
         with contextlib.suppress(ImportError):
             import pandas  # noqa: F401
 
-
-# ``set_exploration_type`` is re-exported for evaluation code that runs the greedy policy.
-__all__ += ["config_dict", "set_exploration_type"]
