@@ -40,9 +40,9 @@ from torchrl_coin.transforms.reward_offset import RewardOffset
 __all__ = [
     "STRATEGIES",
     "DQNConfig",
-    "config_dict",
     "PolyakUpdate",
     "RunResult",
+    "config_dict",
     "env_horizon",
     "make_env",
     "make_q_network",
