@@ -477,4 +477,3 @@ def _import_pandas_once() -> None:
         _PANDAS_TRIED = True
         with contextlib.suppress(ImportError):
             import pandas  # noqa: F401
-
