@@ -55,12 +55,9 @@ def test_a_failed_write_keeps_the_previous_checkpoint(tmp_path):
 def test_pickled_objects_are_not_executed(tmp_path):
     path = tmp_path / "evil.ckpt"
 
-    class Evil:
-        pass
-
-    torch.save(
-        {"format": "torchrl-coin-checkpoint-v1", "state": {"x": Evil()}}, path, pickle_module=pickle
-    )
+    # any class outside the weights-only allow-list is refused, not instantiated
+    state = {"x": argparse.Namespace(a=1)}
+    torch.save({"format": "torchrl-coin-checkpoint-v1", "state": state}, path, pickle_module=pickle)
     with pytest.raises(CheckpointError, match="cannot read"):
         load_checkpoint(path)
 
