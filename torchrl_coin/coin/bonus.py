@@ -20,6 +20,8 @@ from typing import Any
 
 import torch
 
+from torchrl_coin.coin.triggers import _check_nonnegative
+
 __all__ = [
     "BonusRule",
     "CappedBonus",
@@ -29,16 +31,6 @@ __all__ = [
     "VanillaBonus",
     "make_bonus_rule",
 ]
-
-
-def _finite_nonneg(owner: str, name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}: {name} must be a number >= 0, got {value!r}.") from None
-    if not math.isfinite(v) or v < 0:
-        raise ValueError(f"{owner}: {name} must be a finite number >= 0, got {value!r}.")
-    return v
 
 
 def check_gamma(owner: str, gamma: Any) -> float:
@@ -82,7 +74,7 @@ class VanillaBonus(BonusRule):
     """
 
     def __init__(self, eps_b: float = 0.1) -> None:
-        self.eps_b = _finite_nonneg("VanillaBonus", "eps_b", eps_b)
+        self.eps_b = _check_nonnegative("VanillaBonus", "eps_b", eps_b)
 
     def __call__(self, q_values: torch.Tensor | None) -> float | None:
         gap = action_gap_max(q_values)
@@ -109,7 +101,7 @@ class DualBonus(BonusRule):
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"DualBonus: horizon must be an integer >= 1, got {horizon!r}.")
         self.horizon = horizon
-        self.eps_b = _finite_nonneg("DualBonus", "eps_b", eps_b)
+        self.eps_b = _check_nonnegative("DualBonus", "eps_b", eps_b)
 
     @property
     def factor(self) -> float:
@@ -136,8 +128,8 @@ class ReferenceBonus(BonusRule):
 
     def __init__(self, gamma: float, eps_b: float = 0.1, scale: float = 0.1) -> None:
         self.gamma = check_gamma("ReferenceBonus", gamma)
-        self.eps_b = _finite_nonneg("ReferenceBonus", "eps_b", eps_b)
-        self.scale = _finite_nonneg("ReferenceBonus", "scale", scale)
+        self.eps_b = _check_nonnegative("ReferenceBonus", "eps_b", eps_b)
+        self.scale = _check_nonnegative("ReferenceBonus", "scale", scale)
 
     def __call__(self, q_values: torch.Tensor | None) -> float | None:
         if q_values is None or q_values.numel() == 0:
@@ -160,7 +152,7 @@ class ConstantBonus(BonusRule):
     needs_q_values = False
 
     def __init__(self, value: float) -> None:
-        self.value = _finite_nonneg("ConstantBonus", "value", value)
+        self.value = _check_nonnegative("ConstantBonus", "value", value)
 
     def __call__(self, q_values: torch.Tensor | None) -> float | None:
         return self.value
@@ -179,7 +171,7 @@ class CappedBonus(BonusRule):
         if not isinstance(rule, BonusRule):
             raise ValueError(f"CappedBonus: rule must be a BonusRule, got {rule!r}.")
         self.rule = rule
-        self.max_bonus = _finite_nonneg("CappedBonus", "max_bonus", max_bonus)
+        self.max_bonus = _check_nonnegative("CappedBonus", "max_bonus", max_bonus)
         self.needs_q_values = rule.needs_q_values
 
     def __call__(self, q_values: torch.Tensor | None) -> float | None:
