@@ -113,6 +113,7 @@ def run_one(env_id: str, config: str, seed: int, out: str) -> str:
             "wall_time_s": result.wall_time,
             "steps_per_s": result.steps_per_second,
             "resumed_at": result.resumed_at,
+            "resumed_exact": result.resumed_exact,
         },
     )
     ckpt.unlink(missing_ok=True)  # the JSON marks the run finished

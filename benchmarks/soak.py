@@ -130,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         {
             "pid": pid,
             "resumed_at": result.resumed_at,
+            "resumed_exact": result.resumed_exact,
             "rss_start_mib": round(start_rss, 1),
             "rss_end_mib": round(end_rss, 1),
             "wall_s": round(time.time() - t0, 1),

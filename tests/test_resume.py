@@ -158,3 +158,56 @@ def test_resume_from_a_mid_run_checkpoint_is_exact(tmp_path, monkeypatch, fields
     assert 0 < resumed.resumed_at < 900
     assert resumed.episode_returns == full.episode_returns
     assert resumed.episode_steps == full.episode_steps
+
+
+@pytest.mark.parametrize("n_steps", [1, 3])
+def test_mid_episode_checkpoint_when_no_episode_ends_on_a_batch_boundary(
+    tmp_path, monkeypatch, n_steps
+):
+    """Episode ends that never fall on a batch's last frame still give checkpoints.
+
+    With ``checkpoint_every=1`` and 7 frames per batch a checkpoint is due at every batch;
+    a batch whose last frame is not an episode end gets a mid-episode checkpoint. Resuming
+    from one warns, drops the interrupted episode and trains to the end of the budget.
+    """
+    import shutil
+
+    import torchrl_coin.training.dqn as dqn
+
+    cfg = DQNConfig(
+        total_steps=700, learning_starts=100, hidden=(16,), seed=4, frames_per_batch=7,
+        n_steps=n_steps,
+    )  # fmt: skip
+    full = train_dqn(cfg)
+    mid = tmp_path / "mid.ckpt"
+    real_save = dqn.save_checkpoint
+
+    def keep_mid_episode(path, state):  # a copy of the first mid-episode one after 300 steps
+        out = real_save(path, state)
+        if not state["episode_boundary"] and 300 <= state["frames"] < 700 and not mid.exists():
+            shutil.copy(path, mid)
+        return out
+
+    monkeypatch.setattr(dqn, "save_checkpoint", keep_mid_episode)
+    train_dqn(cfg, checkpoint_path=tmp_path / "run.ckpt", checkpoint_every=1)
+    monkeypatch.setattr(dqn, "save_checkpoint", real_save)
+    assert mid.is_file(), "expected a mid-episode checkpoint"
+    at = load_checkpoint(mid)["frames"]
+    with pytest.warns(UserWarning, match="mid-episode checkpoint"):
+        resumed = train_dqn(cfg, checkpoint_path=mid, resume=True)
+    assert resumed.resumed_at == at and not resumed.resumed_exact
+    # the episodes finished before the checkpoint are kept as they were
+    before = [s for s in full.episode_steps if s <= at]
+    assert resumed.episode_steps[: len(before)] == before
+    assert resumed.episode_returns[: len(before)] == full.episode_returns[: len(before)]
+    # the interrupted episode is dropped: the next recorded one starts after the checkpoint
+    nxt = resumed.episode_steps[len(before)]
+    assert nxt > at and nxt - at == resumed.episode_returns[len(before)]  # CartPole: +1 per step
+    assert resumed.episode_steps[-1] <= 700
+
+
+def test_episode_end_checkpoints_stay_exact(tmp_path):
+    cfg = DQNConfig(total_steps=500, learning_starts=100, hidden=(16,), seed=4)
+    res = train_dqn(cfg, checkpoint_path=tmp_path / "run.ckpt", checkpoint_every=100)
+    assert res.resumed_exact
+    assert load_checkpoint(tmp_path / "run.ckpt")["frames"] == 500

@@ -185,6 +185,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         "wall_time_s": result.wall_time,
         "steps_per_s": result.steps_per_second,
         "resumed_at": result.resumed_at,
+        "resumed_exact": result.resumed_exact,
         "checkpoint": str(ckpt) if ckpt is not None else None,
     }
     write_json(out / f"{name}.json", summary)

@@ -440,6 +440,7 @@ def run_one(job: Mapping[str, Any]) -> dict[str, Any]:
         "total_wall_s": time.perf_counter() - t0,
         "steps_per_s": result.steps_per_second,
         "resumed_at": result.resumed_at,
+        "resumed_exact": result.resumed_exact,
         "machine": machine_info(),
         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }

@@ -14,6 +14,7 @@ import dataclasses
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -218,6 +219,8 @@ class RunResult:
     """Mean undiscounted return of each greedy evaluation."""
     resumed_at: int | None = None
     """Env step of the checkpoint this run resumed from (``None``: started fresh)."""
+    resumed_exact: bool = True
+    """``False`` if it resumed from a mid-episode checkpoint (see :func:`train_dqn`)."""
     eval_time: float = 0.0
     """Seconds of ``wall_time`` spent in greedy evaluations."""
 
@@ -364,10 +367,19 @@ def train_dqn(
         checkpoint_every: env steps between checkpoints. A checkpoint is written at the
             first episode end (the last frame of a collected batch) after each
             ``checkpoint_every`` steps, and at the end of the run; episode ends are
-            where the env's state is known (the collector has just reset it).
+            where the env's state is known (the collector has just reset it). If no
+            episode ends on a batch boundary before the next multiple of
+            ``checkpoint_every`` (a solved CartPole with 500-step episodes and
+            ``frames_per_batch=4`` can stay out of phase for ever), a *mid-episode*
+            checkpoint is written there instead.
         resume: continue from ``checkpoint_path`` (which must exist and hold a run of
-            the same config). On CPU the resumed run repeats the uninterrupted run
-            exactly: same episodes, same COIN iterations (tested with SIGKILL).
+            the same config). From an episode-end checkpoint on CPU the resumed run
+            repeats the uninterrupted run exactly: same episodes, same COIN iterations
+            (tested with SIGKILL). From a mid-episode checkpoint it is not exact: the
+            interrupted episode is dropped (its partial return is never recorded; with
+            n-step returns its last ``n - 1`` pending transitions are not stored) and a
+            new episode starts from the env's generator as it was; a ``UserWarning``
+            says so and ``RunResult.resumed_exact`` is ``False``.
 
     Examples:
         >>> from torchrl_coin.training import DQNConfig, train_dqn
@@ -494,6 +506,20 @@ def train_dqn(
         recorder = recorder_of(env)
         if recorder is not None and saved["env_rng"] is not None:
             restore_reset_rng(recorder, saved["env_rng"])
+        if not saved["episode_boundary"] and frames < config.total_steps:
+            # mid-episode: the collector starts a new episode; the n-step window of the
+            # interrupted one must not be joined to it
+            for t in _rb_transforms(rb):
+                if isinstance(t, MultiStepTransform):
+                    t._buffer = None
+            warnings.warn(
+                f"train_dqn: resuming from a mid-episode checkpoint (env step {frames}): the "
+                "interrupted episode is dropped and a new one starts, so the run from here "
+                "is not identical to an uninterrupted one.",
+                UserWarning,
+                stacklevel=2,
+            )
+    saved_finished = frames >= config.total_steps
     remaining = config.total_steps - frames
     collector = None
     if remaining > 0:
@@ -520,7 +546,11 @@ def train_dqn(
 
     def save(last_done: bool) -> None:
         recorder = recorder_of(env)
-        env_rng = recorder.state_before_reset if recorder is not None else None
+        env_rng = None
+        if recorder is not None:
+            # at an episode end: the state before the reset the collector just did (the
+            # resumed collector redoes it); mid-episode: the generator as it is now
+            env_rng = recorder.state_before_reset if last_done else recorder.current_state()
         state = {
             "config": config_dict(config),
             "frames": frames,
@@ -531,7 +561,7 @@ def train_dqn(
             "eval_returns": list(eval_returns),
             "parts": parts.state_dict(),
             "torch_rng": torch.get_rng_state(),
-            "env_rng": env_rng if last_done else None,
+            "env_rng": env_rng,
             "episode_boundary": bool(last_done),
         }
         save_checkpoint(checkpoint_path, state)
@@ -583,9 +613,12 @@ def train_dqn(
             eval_returns.append(evaluator.evaluate(len(eval_steps)))
             eval_time += time.perf_counter() - t_eval
             next_eval = (frames // config.eval_every + 1) * config.eval_every
-        if checkpoint_path is not None and frames >= next_checkpoint and bool(done[-1]):
-            save(True)
-            next_checkpoint = (frames // checkpoint_every + 1) * checkpoint_every
+        if checkpoint_path is not None and frames >= next_checkpoint:
+            last_done = bool(done[-1])
+            # no aligned episode end for a whole interval: a mid-episode checkpoint
+            if last_done or frames >= next_checkpoint + checkpoint_every:
+                save(last_done)
+                next_checkpoint = (frames // checkpoint_every + 1) * checkpoint_every
         if bar is not None:
             bar.update(n)
             if episode_returns:
@@ -613,6 +646,7 @@ def train_dqn(
         eval_steps=eval_steps,
         eval_returns=eval_returns,
         resumed_at=int(saved["frames"]) if saved is not None else None,
+        resumed_exact=saved is None or bool(saved["episode_boundary"]) or saved_finished,
         eval_time=eval_time,
     )
 
@@ -714,8 +748,6 @@ def _load_resume_state(path: str | os.PathLike, config: DQNConfig) -> dict[str, 
             f"checkpoint {str(path)!r} was written by a run with other settings ({shown}); "
             "resume with the same settings, or start a new run without --resume."
         )
-    if not state.get("episode_boundary", False) and state.get("frames", 0) < config.total_steps:
-        raise CheckpointError(f"checkpoint {str(path)!r} was not written at an episode end.")
     return state
 
 

@@ -56,6 +56,10 @@ class ResetRNGRecorder(gym.Wrapper):
             self.state_before_reset = None
         return self.env.reset(seed=seed, options=options)
 
+    def current_state(self) -> str:
+        """The env's ``np_random`` state now (for a checkpoint taken mid-episode)."""
+        return json.dumps(self.env.unwrapped.np_random.bit_generator.state)
+
 
 def restore_reset_rng(env: gym.Env, state: str) -> None:
     """Sets the env's ``np_random`` to a state recorded by :class:`ResetRNGRecorder`."""
