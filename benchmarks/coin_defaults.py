@@ -58,6 +58,30 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "dispersion-capped/terminal": dict(
         trigger=("dispersion",), bonus_rule="paper", terminal_correction=True, max_offset_ratio=1.0
     ),
+    # the authors' loss form (untaken actions regressed to the target network,
+    # torchrl_coin.objectives.AllActionDQNLoss), added after every taken-action config
+    # failed MountainCar seed 0 (-200), the reference-equivalent one-shot/plain included
+    "one-shot/plain/all-action": dict(
+        trigger=("one-shot",), bonus_rule="reference", terminal_correction=False, loss="all-action"
+    ),
+    "one-shot/terminal/all-action": dict(
+        trigger=("one-shot",), bonus_rule="reference", terminal_correction=True, loss="all-action"
+    ),
+    "dispersion-capped/plain/all-action": dict(
+        trigger=("dispersion",),
+        bonus_rule="paper",
+        terminal_correction=False,
+        max_offset_ratio=1.0,
+        loss="all-action",
+    ),
+    "dispersion-capped/terminal/all-action": dict(
+        trigger=("dispersion",),
+        bonus_rule="paper",
+        terminal_correction=True,
+        max_offset_ratio=1.0,
+        loss="all-action",
+    ),
+    "egreedy/all-action": dict(strategy="egreedy", loss="all-action"),
 }
 
 

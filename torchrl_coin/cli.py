@@ -26,7 +26,7 @@ def _bonus_rule(text: str) -> str | float:
 
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
-    from torchrl_coin.training import STRATEGIES
+    from torchrl_coin.training import LOSSES, STRATEGIES
 
     p = sub.add_parser(
         "train",
@@ -49,6 +49,13 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
         type=_bonus_rule,
         default="paper",
         help="'paper' (b_dual), 'reference' or a constant (default: paper)",
+    )
+    p.add_argument(
+        "--loss",
+        default="dqn",
+        choices=LOSSES,
+        help="'dqn': TorchRL's DQNLoss; 'all-action': untaken actions regressed to the "
+        "target network too, as the authors' code (default: dqn)",
     )
     p.add_argument(
         "--plain-offset",
@@ -146,6 +153,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         trigger=args.trigger,
         bonus_rule=args.bonus_rule,
         terminal_correction=not args.plain_offset,
+        loss=args.loss,
         hidden=tuple(args.hidden),
         learning_starts=args.learning_starts,
         frames_per_batch=args.frames_per_batch,

@@ -1,6 +1,7 @@
 """Training loops built from TorchRL parts (used by the command line and the benchmarks)."""
 
 from torchrl_coin.training.dqn import (
+    LOSSES,
     STRATEGIES,
     DQNConfig,
     PolyakUpdate,
@@ -13,6 +14,7 @@ from torchrl_coin.training.dqn import (
 )
 
 __all__ = [
+    "LOSSES",
     "STRATEGIES",
     "DQNConfig",
     "PolyakUpdate",

@@ -55,7 +55,10 @@ from torchrl.objectives import DQNLoss
 from torchrl.objectives.utils import distance_loss
 from torchrl.objectives.value import TD0Estimator
 
+from torchrl_coin.objectives.all_action import AllActionDQNLoss
+
 __all__ = [
+    "FastAllActionDQNLoss",
     "FastDQNLoss",
     "LeafwiseTensorStorage",
     "lean_greedy_policy",
@@ -244,7 +247,35 @@ class FastDQNLoss(DQNLoss):
         tensordict.set(keys.priority, priority, inplace=True)
         loss = distance_loss(pred_val_index, target_value, self.loss_function)
         loss = self._reduce_loss(loss, tensordict=tensordict, weights=None)
+        return self._fast_output(
+            loss, tensordict, pred_val, action, tensordict.get(obs_key), target
+        )
+
+    def _fast_output(self, loss, tensordict, pred_val, action, obs, target) -> TensorDict:
+        """The output of the shortcut (subclasses add terms that reuse its tensors)."""
         return TensorDict(loss=loss)
+
+
+class FastAllActionDQNLoss(FastDQNLoss, AllActionDQNLoss):
+    """:class:`~torchrl_coin.objectives.AllActionDQNLoss` on the shortcut of :class:`FastDQNLoss`.
+
+    Same results as ``AllActionDQNLoss`` (checked in ``tests/test_all_action_loss.py``);
+    the shortcut reuses the online ``Q(s)`` of the taken-action term and adds one
+    target-network pass on ``s``. Falls back to ``AllActionDQNLoss.forward`` where
+    ``FastDQNLoss`` falls back to ``DQNLoss.forward``.
+    """
+
+    def _fast_output(self, loss, tensordict, pred_val, action, obs, target) -> TensorDict:
+        with torch.no_grad():
+            q_target = target(obs)
+        other = self._reduce_loss(
+            self._other_actions_per_sample(pred_val, q_target, action),
+            tensordict=tensordict,
+            weights=None,
+        )
+        return TensorDict(
+            loss=loss + self.other_actions_weight * other, loss_other_actions=other.detach()
+        )
 
 
 class LeafwiseTensorStorage(LazyTensorStorage):

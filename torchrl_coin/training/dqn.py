@@ -43,7 +43,9 @@ from torchrl_coin.checkpoint import CheckpointError, load_checkpoint, save_check
 from torchrl_coin.coin.dual import DualCOIN
 from torchrl_coin.coin.triggers import Trigger
 from torchrl_coin.exploration.boltzmann import BoltzmannModule
+from torchrl_coin.objectives.all_action import AllActionDQNLoss
 from torchrl_coin.training._fast import (
+    FastAllActionDQNLoss,
     FastDQNLoss,
     LeafwiseTensorStorage,
     lean_greedy_policy,
@@ -75,6 +77,7 @@ __all__ = [
 #: Boltzmann, and "Optimistic (norm.)" (greedy, rewards normalised by the first
 #: non-zero reward and shifted by ``gamma - 1``, Machado et al. 2015).
 STRATEGIES = ("dual-coin", "egreedy", "reward-shift", "boltzmann", "optimistic-norm")
+LOSSES = ("dqn", "all-action")
 
 
 @dataclass
@@ -136,6 +139,10 @@ class DQNConfig:
     max_offset: float | None = None
     max_offset_ratio: float | None = None
     """DualCOIN guard: offset at most this multiple of ``max |r|`` (None: no guard)."""
+    loss: str = "dqn"
+    """``"dqn"``: TorchRL's ``DQNLoss`` (taken action only); ``"all-action"``:
+    :class:`~torchrl_coin.objectives.AllActionDQNLoss` (the untaken actions regressed to
+    the target network too, as the authors' code does)."""
     double_dqn: bool = False
     """``DQNLoss(double_dqn=True)``: the online network picks the bootstrap action."""
     n_steps: int = 1
@@ -160,6 +167,8 @@ class DQNConfig:
     """Free-form tags written to the result (not read by the loop)."""
 
     def validate(self) -> None:
+        if self.loss not in LOSSES:
+            raise ValueError(f"DQNConfig: unknown loss {self.loss!r}; choose one of {LOSSES}.")
         if self.strategy not in STRATEGIES:
             raise ValueError(
                 f"DQNConfig: unknown strategy {self.strategy!r}; choose one of {STRATEGIES}."
@@ -456,7 +465,10 @@ def train_dqn(
         if len(rb_transforms) > 1
         else (rb_transforms or [None])[0],
     )
-    loss_cls = FastDQNLoss if config.fast else DQNLoss
+    if config.loss == "all-action":
+        loss_cls = FastAllActionDQNLoss if config.fast else AllActionDQNLoss
+    else:
+        loss_cls = FastDQNLoss if config.fast else DQNLoss
     loss = loss_cls(
         qnet, action_space=env.action_spec, delay_value=True, double_dqn=config.double_dqn
     )
@@ -737,6 +749,9 @@ def _load_resume_state(path: str | os.PathLike, config: DQNConfig) -> dict[str, 
     """Reads a checkpoint and checks that it belongs to a run of ``config``."""
     state = load_checkpoint(path)
     mine, theirs = config_dict(config), state.get("config", {})
+    # a setting added after the checkpoint was written matches if it is at its default
+    defaults = config_dict(DQNConfig())
+    theirs = {**{k: v for k, v in defaults.items() if k not in theirs}, **theirs}
     diff = sorted(
         k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k) and k != "extra"
     )

@@ -1,0 +1,197 @@
+"""AllActionDQNLoss: DQNLoss plus the untaken actions regressed to the target network."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Categorical, OneHot
+from torchrl.modules import MLP, QValueActor
+from torchrl.objectives import DQNLoss
+
+from torchrl_coin.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_coin.objectives import AllActionDQNLoss, other_actions_mask
+from torchrl_coin.training import DQNConfig, train_dqn
+from torchrl_coin.training._fast import FastAllActionDQNLoss
+
+
+def make_actor(spec, seed=0):
+    torch.manual_seed(seed)
+    return QValueActor(
+        MLP(in_features=4, out_features=3, num_cells=[16]), in_keys=["observation"], spec=spec
+    )
+
+
+def make_batch(spec, n=8, seed=1, weights=False):
+    g = torch.Generator().manual_seed(seed)
+    td = TensorDict(
+        {
+            "observation": torch.randn(n, 4, generator=g),
+            "action": spec.rand((n,)),
+            "next": {
+                "observation": torch.randn(n, 4, generator=g),
+                "reward": torch.randn(n, 1, generator=g),
+                "done": torch.rand(n, 1, generator=g) < 0.3,
+            },
+        },
+        batch_size=[n],
+    )
+    td["next", "terminated"] = td["next", "done"].clone()
+    if weights:
+        td["priority_weight"] = torch.rand(n, generator=g) + 0.5
+    return td
+
+
+def perturb_target(loss):
+    """Makes the target network differ from the online one (as after some updates)."""
+    with torch.no_grad():
+        for p in loss.target_value_network_params.values(True, True):
+            p.add_(0.1 * torch.randn_like(p))
+
+
+def grads(loss_module, batch):
+    loss_module.zero_grad(set_to_none=True)
+    out = loss_module(batch.clone())
+    out["loss"].backward()
+    return out, [p.grad.clone() for p in loss_module.value_network_params.values(True, True)]
+
+
+@pytest.mark.parametrize("spec", [OneHot(3), Categorical(3)], ids=["one-hot", "categorical"])
+def test_loss_is_dqn_loss_plus_untaken_actions_to_the_target_values(spec):
+    torch.manual_seed(0)
+    batch = make_batch(spec)
+    ours = AllActionDQNLoss(make_actor(spec), action_space=spec)
+    ours.make_value_estimator(gamma=0.9)
+    perturb_target(ours)
+    base = DQNLoss(make_actor(spec), action_space=spec)
+    base.make_value_estimator(gamma=0.9)
+    base.load_state_dict(ours.state_dict())
+    out = ours(batch.clone())
+    # by hand: the online and target Q of s, the untaken actions' squared errors
+    with ours.value_network_params.to_module(ours.value_network):
+        q = ours.value_network(batch.select("observation").clone())["action_value"]
+    with ours.target_value_network_params.to_module(ours.value_network):
+        q_t = ours.value_network(batch.select("observation").clone())["action_value"]
+    taken = batch["action"]
+    if isinstance(spec, Categorical):
+        taken = torch.nn.functional.one_hot(taken.long(), 3)
+    other = (((q - q_t) ** 2) * (1 - taken.float())).sum(-1).mean()
+    expected = base(batch.clone())["loss"] + other
+    torch.testing.assert_close(out["loss"], expected)
+    torch.testing.assert_close(out["loss_other_actions"], other.detach())
+    assert other > 0  # the target differs, so the term is not trivially zero
+
+
+def test_weight_zero_is_dqn_loss_exactly():
+    spec = OneHot(3)
+    batch = make_batch(spec)
+    ours = AllActionDQNLoss(make_actor(spec), action_space=spec, other_actions_weight=0.0)
+    base = DQNLoss(make_actor(spec), action_space=spec)
+    for m in (ours, base):
+        m.make_value_estimator(gamma=0.9)
+    perturb_target(ours)
+    base.load_state_dict(ours.state_dict())
+    (o1, g1), (o2, g2) = grads(ours, batch), grads(base, batch)
+    torch.testing.assert_close(o1["loss"], o2["loss"])
+    for a, b in zip(g1, g2):
+        torch.testing.assert_close(a, b)
+
+
+def test_untaken_actions_move_towards_the_target_and_the_taken_one_towards_y():
+    """One gradient step on the second term alone lowers every untaken action's error."""
+    spec = Categorical(3)
+    batch = make_batch(spec, n=1)
+    loss = AllActionDQNLoss(make_actor(spec), action_space=spec)
+    loss.make_value_estimator(gamma=0.9)
+    perturb_target(loss)
+    before = loss.other_actions_loss(batch.clone())
+    loss.zero_grad()
+    before.backward()
+    with torch.no_grad():
+        for p in loss.value_network_params.values(True, True):
+            p.sub_(0.05 * p.grad)
+    after = loss.other_actions_loss(batch.clone())
+    assert after < before
+
+
+@pytest.mark.parametrize("spec", [OneHot(3), Categorical(3)], ids=["one-hot", "categorical"])
+def test_fast_variant_matches_the_general_loss(spec):
+    batch = make_batch(spec)
+    slow = AllActionDQNLoss(make_actor(spec), action_space=spec, other_actions_weight=0.7)
+    fast = FastAllActionDQNLoss(make_actor(spec), action_space=spec, other_actions_weight=0.7)
+    for m in (slow, fast):
+        m.make_value_estimator(gamma=0.9)
+    perturb_target(slow)
+    fast.load_state_dict(slow.state_dict())
+    assert fast.fast_path_available
+    b1, b2 = batch.clone(), batch.clone()
+    (o1, g1), (o2, g2) = grads(slow, b1), grads(fast, b2)
+    torch.testing.assert_close(o1["loss"], o2["loss"])
+    torch.testing.assert_close(o1["loss_other_actions"], o2["loss_other_actions"])
+    for a, b in zip(g1, g2):
+        torch.testing.assert_close(a, b)
+
+
+def test_prioritized_weights_weigh_both_terms():
+    spec = OneHot(3)
+    batch = make_batch(spec, weights=True)
+    loss = FastAllActionDQNLoss(make_actor(spec), action_space=spec)
+    loss.make_value_estimator(gamma=0.9)
+    perturb_target(loss)
+    out = loss(batch.clone())  # falls back to the general path (weights present)
+    plain = batch.clone().exclude("priority_weight")
+    with loss.value_network_params.to_module(loss.value_network):
+        q = loss.value_network(plain.select("observation").clone())["action_value"]
+    with loss.target_value_network_params.to_module(loss.value_network):
+        q_t = loss.value_network(plain.select("observation").clone())["action_value"]
+    per_sample = (((q - q_t) ** 2) * (1 - batch["action"].float())).sum(-1)
+    w = batch["priority_weight"]
+    # the weighted mean DQNLoss uses for its own term: sum(w * l) / sum(w)
+    expected = (per_sample * w).sum() / w.sum()
+    torch.testing.assert_close(out["loss_other_actions"], expected.detach())
+
+
+def test_other_actions_mask_shapes():
+    q = torch.zeros(2, 4)
+    idx = torch.tensor([[3], [0]])
+    assert other_actions_mask(idx, q, "categorical").tolist() == [[1, 1, 1, 0], [0, 1, 1, 1]]
+    assert other_actions_mask(idx.squeeze(-1), q, "categorical").shape == (2, 4)
+
+
+def test_bad_arguments_are_refused():
+    spec = OneHot(3)
+    with pytest.raises(ValueError, match="delay_value"):
+        AllActionDQNLoss(make_actor(spec), action_space=spec, delay_value=False)
+    for w in (-1.0, float("nan"), "1"):
+        with pytest.raises(ValueError, match="other_actions_weight"):
+            AllActionDQNLoss(make_actor(spec), action_space=spec, other_actions_weight=w)
+    with pytest.raises(ValueError, match="unknown loss"):
+        DQNConfig(loss="c51").validate()
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_train_dqn_with_the_all_action_loss(fast):
+    cfg = DQNConfig(
+        total_steps=400, learning_starts=100, hidden=(16,), loss="all-action", fast=fast
+    )
+    res = train_dqn(cfg)
+    assert res.episode_returns and all(r == r for r in res.episode_returns)
+
+
+def test_checkpoint_of_an_older_version_resumes_when_new_settings_are_at_default(tmp_path):
+    """A checkpoint written before ``DQNConfig.loss`` existed resumes a ``loss="dqn"`` run."""
+    cfg = DQNConfig(total_steps=300, learning_starts=100, hidden=(16,))
+    path = tmp_path / "run.ckpt"
+    train_dqn(cfg, checkpoint_path=path)
+    state = load_checkpoint(path)
+    del state["config"]["loss"]
+    save_checkpoint(path, state)
+    assert train_dqn(cfg, checkpoint_path=path, resume=True).resumed_at == 300
+    from torchrl_coin.checkpoint import CheckpointError
+
+    with pytest.raises(CheckpointError, match="loss"):
+        train_dqn(
+            DQNConfig(total_steps=300, learning_starts=100, hidden=(16,), loss="all-action"),
+            checkpoint_path=path,
+            resume=True,
+        )
