@@ -75,16 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     state = {"episodes": 0, "next_log": 0, "nonfinite_returns": 0}
     coin_ref: dict = {}
 
-    import torchrl_coin.training.dqn as dqn
-
-    # read the offset and iterations from the run's DualCOIN as it goes
-    orig_init = dqn.DualCOIN.__init__
-
-    def spy_init(self, *a, **k):
-        orig_init(self, *a, **k)
-        coin_ref["coin"] = self
-
-    dqn.DualCOIN.__init__ = spy_init
+    def on_start(parts: dict) -> None:  # the run's DualCOIN, read as it goes
+        coin_ref["coin"] = parts["coin"]
 
     def on_episode(step: int, ret: float) -> None:
         state["episodes"] += 1
@@ -111,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     result = train_dqn(
         cfg,
         on_episode=on_episode,
+        on_start=on_start,
         checkpoint_path=ckpt,
         checkpoint_every=args.checkpoint_every,
         resume=resume,

@@ -97,3 +97,16 @@ def test_bad_new_options():
             train_dqn(DQNConfig(**{**TINY, **bad}))
     with pytest.raises(ValueError, match="strategy"):
         DQNConfig(strategy="ucb").validate()
+
+
+def test_on_start_hands_over_the_runs_parts():
+    from torchrl_coin import DualCOIN, RewardOffset
+    from torchrl_coin.training import DQNConfig, train_dqn
+
+    seen = {}
+    res = train_dqn(
+        DQNConfig(total_steps=300, learning_starts=100, hidden=(16,)), on_start=seen.update
+    )
+    assert isinstance(seen["coin"], DualCOIN) and isinstance(seen["offset"], RewardOffset)
+    assert seen["frames"] == 0 and len(seen["replay_buffer"]) == 300
+    assert seen["coin"].iterations == res.iterations

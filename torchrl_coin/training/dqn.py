@@ -362,6 +362,7 @@ def train_dqn(
     *,
     progress: bool = False,
     on_episode: Callable[[int, float], None] | None = None,
+    on_start: Callable[[dict[str, Any]], None] | None = None,
     checkpoint_path: str | os.PathLike | None = None,
     checkpoint_every: int = 10_000,
     resume: bool = False,
@@ -372,6 +373,10 @@ def train_dqn(
         config: the run's settings.
         progress: show a tqdm progress bar.
         on_episode: called as ``on_episode(env_step, episode_return)`` when an episode ends.
+        on_start: called once before the first collected batch (after a resume has
+            restored the state) with the run's parts: ``{"coin": DualCOIN | None,
+            "offset": RewardOffset | None, "loss": ..., "replay_buffer": ...,
+            "policy": ..., "frames": int}``; for monitoring (read, don't replace them).
         checkpoint_path: where to write checkpoints (atomically; ``None``: none).
         checkpoint_every: env steps between checkpoints. A checkpoint is written at the
             first episode end (the last frame of a collected batch) after each
@@ -548,6 +553,17 @@ def train_dqn(
             skip_private_key_filter(collector, env)
     if saved is not None:
         torch.set_rng_state(saved["torch_rng"])  # after everything that draws at construction
+    if on_start is not None:
+        on_start(
+            {
+                "coin": coin,
+                "offset": offset,
+                "loss": loss,
+                "replay_buffer": rb,
+                "policy": policy,
+                "frames": frames,
+            }
+        )
     bar = None
     if progress:
         from tqdm.auto import tqdm
