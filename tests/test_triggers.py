@@ -168,3 +168,16 @@ def test_dispersion_property(returns, threshold):
             assert float(d) < threshold
             last = i
             t.fired()
+
+
+def test_dispersion_is_recomputed_whenever_the_window_changes():
+    t = DispersionTrigger(threshold=0.05, window=3, min_episodes_between=0)
+    t.observe_episodes(torch.tensor([10.0, 10.0, 10.0]))
+    assert t.dispersion == 0.0 and t.ready()
+    t.observe_episodes(torch.tensor([40.0]))  # window [10, 10, 40]
+    expected = float(torch.tensor([10.0, 10.0, 40.0]).double().std(unbiased=False) / 20.00001)
+    assert t.dispersion == pytest.approx(expected) and not t.ready()
+    t.observe_episodes(torch.tensor([]))  # nothing new: same value
+    assert t.dispersion == pytest.approx(expected)
+    t.load_state_dict({"returns": [5.0, 5.0, 5.0], "episodes_since": 3})
+    assert t.dispersion == 0.0 and t.ready()

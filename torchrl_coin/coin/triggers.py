@@ -133,21 +133,29 @@ class DispersionTrigger(Trigger):
         )
         self._returns: deque[float] = deque(maxlen=self.window)
         self.episodes_since = 0
+        self._dispersion: float | None = None  # of the current window; None: to compute
 
     def observe_episodes(self, returns: torch.Tensor) -> None:
         values = returns.detach().reshape(-1).double().tolist()
-        self._returns.extend(values)
+        if values:
+            self._returns.extend(values)
+            self._dispersion = None
         self.episodes_since += len(values)
 
     @property
     def dispersion(self) -> float:
-        """Dispersion of the current window (``nan`` while it holds fewer than 2 returns)."""
-        if len(self._returns) < 2:
-            return float("nan")
-        values = torch.tensor(list(self._returns), dtype=torch.float64)
-        mean = values.mean()
-        std = values.std(unbiased=False)
-        return float(std / (mean.abs() + 1e-5))
+        """Dispersion of the current window (``nan`` while it holds fewer than 2 returns).
+
+        Computed once per window (the controller asks at every env step; the window
+        only changes when an episode ends)."""
+        if self._dispersion is None:
+            if len(self._returns) < 2:
+                return float("nan")
+            values = torch.tensor(list(self._returns), dtype=torch.float64)
+            mean = values.mean()
+            std = values.std(unbiased=False)
+            self._dispersion = float(std / (mean.abs() + 1e-5))
+        return self._dispersion
 
     def ready(self, value_scale: Callable[[], float | None] | None = None) -> bool:
         if len(self._returns) < self.window or self.episodes_since < self.min_episodes_between:
@@ -167,6 +175,7 @@ class DispersionTrigger(Trigger):
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self._returns = deque(state_dict.get("returns", []), maxlen=self.window)
         self.episodes_since = int(state_dict.get("episodes_since", 0))
+        self._dispersion = None
 
 
 class TDErrorTrigger(Trigger):
