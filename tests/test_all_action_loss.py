@@ -179,8 +179,8 @@ def test_train_dqn_with_the_all_action_loss(fast):
 
 
 def test_checkpoint_of_an_older_version_resumes_when_new_settings_are_at_default(tmp_path):
-    """A checkpoint written before ``DQNConfig.loss`` existed resumes a ``loss="dqn"`` run."""
-    cfg = DQNConfig(total_steps=300, learning_starts=100, hidden=(16,))
+    """A checkpoint written before ``DQNConfig.loss`` existed was a ``loss="dqn"`` run."""
+    cfg = DQNConfig(total_steps=300, learning_starts=100, hidden=(16,), loss="dqn")
     path = tmp_path / "run.ckpt"
     train_dqn(cfg, checkpoint_path=path)
     state = load_checkpoint(path)

@@ -765,9 +765,8 @@ def _load_resume_state(path: str | os.PathLike, config: DQNConfig) -> dict[str, 
     """Reads a checkpoint and checks that it belongs to a run of ``config``."""
     state = load_checkpoint(path)
     mine, theirs = config_dict(config), state.get("config", {})
-    # a setting added after the checkpoint was written matches if it is at its default
-    defaults = config_dict(DQNConfig())
-    theirs = {**{k: v for k, v in defaults.items() if k not in theirs}, **theirs}
+    # a setting added after the checkpoint was written: the run had its behaviour then
+    theirs = {**{k: v for k, v in _ADDED_SETTINGS.items() if k not in theirs}, **theirs}
     diff = sorted(
         k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k) and k != "extra"
     )
@@ -780,6 +779,11 @@ def _load_resume_state(path: str | os.PathLike, config: DQNConfig) -> dict[str, 
             "resume with the same settings, or start a new run without --resume."
         )
     return state
+
+
+# DQNConfig fields added after checkpoints were first written, with the behaviour that
+# runs without the field had (what a checkpoint lacking the field was trained with)
+_ADDED_SETTINGS: dict[str, Any] = {"loss": "dqn"}
 
 
 def _prioritized_sampler(config: DQNConfig):
