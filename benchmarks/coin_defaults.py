@@ -257,35 +257,42 @@ def plot(out: Path, runs: list[dict[str, Any]]) -> None:
     import torch
 
     for env, budget in BUDGETS.items():
-        fig, ax = plt.subplots(figsize=(8, 4.5))
+        # one panel per loss form: TorchRL's DQNLoss, the all-action regression
+        fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharey=True)
         grid = torch.linspace(0, budget, 101)
-        for cfg in CONFIGS:
-            group = [r for r in runs if r["env_id"] == env and r["config"] == cfg]
-            if not group:
-                continue
-            curves = []
-            for r in group:
-                s = torch.tensor(r["steps"], dtype=torch.float64)
-                v = torch.tensor(r["returns"], dtype=torch.float64)
-                idx = torch.searchsorted(s, grid.double(), right=True) - 1
-                curves.append(torch.where(idx >= 0, v[idx.clamp_min(0)], v[0]))
-            c = torch.stack(curves)
-            mean, std = c.mean(0), c.std(0, unbiased=False)
-            line = ax.plot(
-                grid,
-                mean,
-                label=f"{cfg} (n={len(group)})",
-                lw=1.2,
-                ls="--" if cfg.endswith("plain") else "-",
-            )
-            ax.fill_between(
-                grid, mean - 2 * std, mean + 2 * std, alpha=0.08, color=line[0].get_color()
-            )
-        ax.set_title(f"{env}: latest episode return, mean and 2 std over seeds")
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("episode return")
-        ax.legend(fontsize=7, ncol=2)
-        ax.grid(alpha=0.3)
+        for ax, all_action in zip(axes, (False, True)):
+            for cfg in CONFIGS:
+                if cfg.endswith("/all-action") != all_action:
+                    continue
+                group = [r for r in runs if r["env_id"] == env and r["config"] == cfg]
+                if not group:
+                    continue
+                curves = []
+                for r in group:
+                    s = torch.tensor(r["steps"], dtype=torch.float64)
+                    v = torch.tensor(r["returns"], dtype=torch.float64)
+                    idx = torch.searchsorted(s, grid.double(), right=True) - 1
+                    curves.append(torch.where(idx >= 0, v[idx.clamp_min(0)], v[0]))
+                c = torch.stack(curves)
+                mean, std = c.mean(0), c.std(0, unbiased=False)
+                name = cfg.removesuffix("/all-action")
+                line = ax.plot(
+                    grid,
+                    mean,
+                    label=f"{name} (n={len(group)})",
+                    lw=1.2,
+                    ls="--" if name.endswith("plain") else "-",
+                )
+                ax.fill_between(
+                    grid, mean - 2 * std, mean + 2 * std, alpha=0.08, color=line[0].get_color()
+                )
+            loss = "all-action loss (AllActionDQNLoss)" if all_action else "TorchRL DQNLoss"
+            ax.set_title(f"{env}, {loss}", fontsize=9)
+            ax.set_xlabel("environment steps")
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=7, ncol=2)
+            ax.grid(alpha=0.3)
+        axes[0].set_ylabel("latest episode return (mean, 2 std over seeds)")
         fig.tight_layout()
         fig.savefig(out / f"{env}.png", dpi=110)
         plt.close(fig)
