@@ -7,12 +7,15 @@ In one process, same seed and update ratio, interleaved repeats:
   ``learning_starts`` and the last episode end) and the ratio COIN / egreedy;
 * with ``--pieces``: milliseconds per piece (collector frame, extend, sample,
   loss forward+backward, Adam, target update), plain TorchRL path (``fast=False``)
-  against the fast path, interleaved.
+  against the fast path, interleaved;
+* with ``--strategy-pieces``: microseconds per env step of the work that differs
+  between dual-COIN and epsilon-greedy (see :func:`bench_strategy_pieces`).
 
 Usage::
 
     python benchmarks/throughput.py --steps 6000 --repeats 3 --json out.json
     python benchmarks/throughput.py --pieces --json pieces.json
+    python benchmarks/throughput.py --strategy-pieces --json strategy_pieces.json
 """
 
 from __future__ import annotations
@@ -222,6 +225,107 @@ def bench_pieces(args) -> dict:
     return {"env": args.env, "ms_per_piece_median": table, "repeats": args.repeats}
 
 
+def bench_strategy_pieces(args) -> dict:
+    """us per env step of the work that differs between dual-COIN and epsilon-greedy.
+
+    Both sides are the parts ``train_dqn`` builds (taken from a short run of each
+    through ``on_start``), timed interleaved on the same inputs:
+
+    * dual-COIN: ``DualCOIN.observe`` of a one-frame batch + ``DualCOIN.step()`` (per
+      frame), and ``rb.sample(32)`` with ``RewardOffset`` minus the same sample without
+      it (per update); acting is the lean greedy module;
+    * epsilon-greedy: its acting policy (greedy module + ``EGreedyModule``) minus the
+      greedy module alone, and ``EGreedyModule.step`` (per frame).
+
+    With one update per frame, COIN's extra cost per env step is
+    ``coin_per_step - egreedy_per_step``; with the loop's own time per step ``T``
+    (measured by the whole-loop mode) the expected steps/s ratio is
+    ``T / (T + coin - egreedy)``.
+    """
+    from tensordict import TensorDict
+
+    from torchrl_coin.training import DQNConfig, train_dqn
+
+    torch.set_num_threads(1)
+    parts = {}
+    for strategy in ("dual-coin", "egreedy"):
+        got = {}
+        train_dqn(
+            DQNConfig(env_id=args.env, strategy=strategy, total_steps=2000, seed=args.seed),
+            on_start=got.update,
+        )
+        parts[strategy] = got
+    coin = parts["dual-coin"]["coin"]
+    rb_coin = parts["dual-coin"]["replay_buffer"]
+    greedy = parts["dual-coin"]["policy"]  # the lean greedy module
+    eg_policy = parts["egreedy"]["policy"]  # greedy module + EGreedyModule
+    explore = eg_policy[-1]
+    obs_dim = rb_coin.storage[0]["observation"].shape[-1]
+    obs = TensorDict({"observation": torch.randn(1, obs_dim)}, batch_size=[1])
+    frame = TensorDict(
+        {
+            "next": {
+                "reward": torch.ones(1, 1),
+                "done": torch.zeros(1, 1, dtype=torch.bool),
+                "terminated": torch.zeros(1, 1, dtype=torch.bool),
+                "episode_reward": torch.full((1, 1), 12.0),
+            }
+        },
+        batch_size=[1],
+    )
+    transform = rb_coin._transform
+
+    def sample_without_offset():
+        rb_coin._transform = None
+        try:
+            return rb_coin.sample(32)
+        finally:
+            rb_coin._transform = transform
+
+    def coin_step():
+        coin.observe(frame)
+        coin.step()
+
+    fns = {
+        "dual-coin: observe + step (per frame)": coin_step,
+        "dual-coin: rb.sample(32) with RewardOffset": lambda: rb_coin.sample(32),
+        "dual-coin: rb.sample(32) without it": sample_without_offset,
+        "greedy acting module": lambda: greedy(obs.clone(False)),
+        "egreedy: acting policy (greedy + EGreedyModule)": lambda: eg_policy(obs.clone(False)),
+        "egreedy: EGreedyModule.step (per frame)": lambda: explore.step(1),
+    }
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(args.repeats):
+        for name, f in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(args.piece_iters):
+                f()
+            times[name].append((time.perf_counter() - t0) / args.piece_iters * 1e6)
+    us = {k: statistics.median(v) for k, v in times.items()}
+    coin_extra = (
+        us["dual-coin: observe + step (per frame)"]
+        + us["dual-coin: rb.sample(32) with RewardOffset"]
+        - us["dual-coin: rb.sample(32) without it"]
+    )
+    eg_extra = (
+        us["egreedy: acting policy (greedy + EGreedyModule)"]
+        - us["greedy acting module"]
+        + us["egreedy: EGreedyModule.step (per frame)"]
+    )
+    for k, v in us.items():
+        print(f"{k:50s} {v:9.1f} us")
+    print(f"{'COIN extra per env step':50s} {coin_extra:9.1f} us")
+    print(f"{'epsilon-greedy extra per env step':50s} {eg_extra:9.1f} us")
+    return {
+        "env": args.env,
+        "us_per_call_median": us,
+        "coin_extra_us_per_step": coin_extra,
+        "egreedy_extra_us_per_step": eg_extra,
+        "repeats": args.repeats,
+        "iters": args.piece_iters,
+    }
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--env", default="CartPole-v1")
@@ -237,6 +341,11 @@ def main(argv=None) -> None:
     )
     p.add_argument("--pieces", action="store_true", help="time the pieces instead")
     p.add_argument(
+        "--strategy-pieces",
+        action="store_true",
+        help="time the per-step work that differs between dual-COIN and epsilon-greedy",
+    )
+    p.add_argument(
         "--plain-vs-fast",
         action="store_true",
         help="dual-coin: fast path (--frames-per-batch) vs the plain TorchRL path (fast=False)",
@@ -245,7 +354,12 @@ def main(argv=None) -> None:
     p.add_argument("--json", default=None, help="write the results here")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
-    out = bench_pieces(args) if args.pieces else bench_strategies(args)
+    if args.strategy_pieces:
+        out = bench_strategy_pieces(args)
+    elif args.pieces:
+        out = bench_pieces(args)
+    else:
+        out = bench_strategies(args)
     out["machine"] = machine()
     out["command"] = "python " + " ".join(sys.argv)
     print(out["machine"])
