@@ -82,6 +82,15 @@ CONFIGS: dict[str, dict[str, Any]] = {
         loss="all-action",
     ),
     "egreedy/all-action": dict(strategy="egreedy", loss="all-action"),
+    # the ablation of the all-action results: greedy acting and the all-action loss
+    # with no offset at all (B = 0 throughout: eps_b = 0, a zero constant bonus)
+    "greedy-no-offset/all-action": dict(
+        trigger=("one-shot",),
+        bonus_rule=0.0,
+        eps_b=0.0,
+        terminal_correction=True,
+        loss="all-action",
+    ),
 }
 
 
