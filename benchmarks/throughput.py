@@ -78,16 +78,35 @@ def run_loop(env_id: str, strategy: str, steps: int, seed: int, fpb: int, fast: 
     }
 
 
+def _run_loop_fresh(*run_args) -> dict:
+    """``run_loop`` in a new process (spawned, one at a time): no heap or caches left
+    over from the previous run of the comparison."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    with cf.ProcessPoolExecutor(
+        max_workers=1, mp_context=mp.get_context("spawn"), max_tasks_per_child=1
+    ) as pool:
+        return pool.submit(_fresh_worker, run_args).result()
+
+
+def _fresh_worker(run_args) -> dict:
+    torch.set_num_threads(1)
+    warnings.filterwarnings("ignore", message="No target network updater")
+    return run_loop(*run_args)
+
+
 def bench_strategies(args) -> dict:
     sides = ["dual-coin", "egreedy"] if not args.plain_vs_fast else ["dual-coin", "plain"]
     runs: dict[str, list[dict]] = {s: [] for s in sides}
+    loop = _run_loop_fresh if args.fresh_process else run_loop
     for rep in range(args.repeats):
         order = sides if rep % 2 == 0 else sides[::-1]
         for strategy in order:
             if strategy == "plain":  # the plain TorchRL pipeline, dual-COIN, fpb=1
-                r = run_loop(args.env, "dual-coin", args.steps, args.seed, 1, False)
+                r = loop(args.env, "dual-coin", args.steps, args.seed, 1, False)
             else:
-                r = run_loop(args.env, strategy, args.steps, args.seed, args.frames_per_batch, True)
+                r = loop(args.env, strategy, args.steps, args.seed, args.frames_per_batch, True)
             runs[strategy].append(r)
             print(
                 f"rep {rep} {strategy:9s} after warm-up {r['steps_per_s_after_warmup']:.1f} "
@@ -105,6 +124,7 @@ def bench_strategies(args) -> dict:
         "env": args.env,
         "steps": args.steps,
         "frames_per_batch": args.frames_per_batch,
+        "fresh_process": args.fresh_process,
         "metric": key,
         "median_steps_per_s": med,
         ratio_name: med["dual-coin"] / med[other],
@@ -338,6 +358,11 @@ def main(argv=None) -> None:
         choices=("wall", "cpu"),
         default="wall",
         help="rate per wall second, or per CPU second of the process (robust on a shared VM)",
+    )
+    p.add_argument(
+        "--fresh-process",
+        action="store_true",
+        help="each whole-loop run in its own spawned process (no state left by the previous run)",
     )
     p.add_argument("--pieces", action="store_true", help="time the pieces instead")
     p.add_argument(
