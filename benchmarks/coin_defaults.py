@@ -31,32 +31,50 @@ OUT = Path(__file__).resolve().parent / "results" / "coin_defaults"
 BUDGETS = {"CartPole-v1": 50_000, "MountainCar-v0": 120_000}
 THRESHOLDS = {"CartPole-v1": 475.0, "MountainCar-v0": -110.0}
 
-# name -> DQNConfig fields; triggers are described as data and built in the worker
+# name -> DQNConfig fields; triggers are described as data and built in the worker.
+# Every entry names its loss, trigger, bonus rule and offset form, so that a change of
+# the package's defaults never changes what a config (and its committed runs) means.
 CONFIGS: dict[str, dict[str, Any]] = {
     "one-shot/plain": dict(
-        trigger=("one-shot",), bonus_rule="reference", terminal_correction=False
+        trigger=("one-shot",), bonus_rule="reference", terminal_correction=False, loss="dqn"
     ),
     "one-shot/terminal": dict(
-        trigger=("one-shot",), bonus_rule="reference", terminal_correction=True
+        trigger=("one-shot",), bonus_rule="reference", terminal_correction=True, loss="dqn"
     ),
     "dispersion/plain": dict(
-        trigger=("dispersion",), bonus_rule="paper", terminal_correction=False
+        trigger=("dispersion",), bonus_rule="paper", terminal_correction=False, loss="dqn"
     ),
     "dispersion/terminal": dict(
-        trigger=("dispersion",), bonus_rule="paper", terminal_correction=True
+        trigger=("dispersion",), bonus_rule="paper", terminal_correction=True, loss="dqn"
     ),
-    "td-error/plain": dict(trigger=("td-error",), bonus_rule="paper", terminal_correction=False),
-    "td-error/terminal": dict(trigger=("td-error",), bonus_rule="paper", terminal_correction=True),
-    "schedule/plain": dict(trigger=("schedule",), bonus_rule="paper", terminal_correction=False),
-    "schedule/terminal": dict(trigger=("schedule",), bonus_rule="paper", terminal_correction=True),
-    "egreedy": dict(strategy="egreedy"),
+    "td-error/plain": dict(
+        trigger=("td-error",), bonus_rule="paper", terminal_correction=False, loss="dqn"
+    ),
+    "td-error/terminal": dict(
+        trigger=("td-error",), bonus_rule="paper", terminal_correction=True, loss="dqn"
+    ),
+    "schedule/plain": dict(
+        trigger=("schedule",), bonus_rule="paper", terminal_correction=False, loss="dqn"
+    ),
+    "schedule/terminal": dict(
+        trigger=("schedule",), bonus_rule="paper", terminal_correction=True, loss="dqn"
+    ),
+    "egreedy": dict(strategy="egreedy", loss="dqn"),
     # the reward-scale guard (offset <= 1 x max |r|), added for the runaway seen with
     # continual dispersion on a stuck agent (DESIGN.md); same triggers otherwise
     "dispersion-capped/plain": dict(
-        trigger=("dispersion",), bonus_rule="paper", terminal_correction=False, max_offset_ratio=1.0
+        trigger=("dispersion",),
+        bonus_rule="paper",
+        terminal_correction=False,
+        max_offset_ratio=1.0,
+        loss="dqn",
     ),
     "dispersion-capped/terminal": dict(
-        trigger=("dispersion",), bonus_rule="paper", terminal_correction=True, max_offset_ratio=1.0
+        trigger=("dispersion",),
+        bonus_rule="paper",
+        terminal_correction=True,
+        max_offset_ratio=1.0,
+        loss="dqn",
     ),
     # the authors' loss form (untaken actions regressed to the target network,
     # torchrl_coin.objectives.AllActionDQNLoss), added after every taken-action config
