@@ -58,11 +58,16 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     ckpt = out / "soak.ckpt"
     log = out / "log.csv"
+    # continual dispersion, b_dual, TorchRL's DQNLoss: the settings the soak started with
+    # (the package's defaults until session 3), kept because they iterate COIN most often
     cfg = DQNConfig(
         env_id="CartPole-v1",
         total_steps=args.steps,
         seed=args.seed,
         frames_per_batch=args.frames_per_batch,
+        trigger="dispersion",
+        bonus_rule="paper",
+        loss="dqn",
     )
     resume = ckpt.is_file()
     pid = os.getpid()

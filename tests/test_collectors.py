@@ -48,6 +48,7 @@ def test_coin_sees_every_episode_of_the_collector(multi):
         gamma=0.99,
         horizon=500,
         bonus_rule=0.3,
+        trigger="dispersion",
         window=5,
         min_episodes_between=5,
         dispersion_threshold=10.0,

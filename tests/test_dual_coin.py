@@ -63,6 +63,7 @@ def test_b_dual_from_known_network_equals_formula():
         gamma=gamma,
         horizon=horizon,
         eps_b=eps_b,
+        bonus_rule="paper",
         trigger=ScheduleTrigger(1),
         num_states=4096,
     )
@@ -135,6 +136,7 @@ def test_observe_vectorised_batch_counts_every_episode_end():
         gamma=0.9,
         horizon=10,
         bonus_rule=0.5,
+        trigger="dispersion",
         window=3,
         min_episodes_between=3,
     )
@@ -213,6 +215,8 @@ def test_state_dict_resumes_exactly():
             num_states=8,
             window=5,
             min_episodes_between=5,
+            trigger="dispersion",
+            bonus_rule="paper",
         )
 
     a = make()

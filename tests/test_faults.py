@@ -81,6 +81,7 @@ def test_non_finite_episode_return_is_skipped_with_a_warning():
         gamma=0.99,
         horizon=10,
         bonus_rule=0.5,
+        trigger="dispersion",
         window=2,
         min_episodes_between=2,
     )

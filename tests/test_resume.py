@@ -16,7 +16,8 @@ import torch
 from torchrl_coin.checkpoint import CheckpointError, load_checkpoint
 from torchrl_coin.training import DQNConfig, train_dqn
 
-# a short CartPole run with a loose dispersion trigger, so that COIN iterates several times
+# a short CartPole run with a loose continual dispersion trigger, so that COIN iterates
+# several times
 ARGS = [
     "train",
     "--env", "CartPole-v1",
@@ -24,6 +25,8 @@ ARGS = [
     "--seed", "1",
     "--hidden", "32", "32",
     "--learning-starts", "300",
+    "--trigger", "dispersion",
+    "--bonus-rule", "paper",
     "--dispersion-threshold", "0.5",
     "--window", "5",
     "--checkpoint-every", "300",

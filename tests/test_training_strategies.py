@@ -110,3 +110,23 @@ def test_on_start_hands_over_the_runs_parts():
     assert isinstance(seen["coin"], DualCOIN) and isinstance(seen["offset"], RewardOffset)
     assert seen["frames"] == 0 and len(seen["replay_buffer"]) == 300
     assert seen["coin"].iterations == res.iterations
+
+
+def test_defaults_are_the_ones_chosen_from_the_coin_defaults_sweep():
+    """One iteration once returns are stable, the reference bonus rule, the
+    terminal-consistent offset and the all-action loss (benchmarks/coin_defaults.py)."""
+    from torchrl_coin import DualCOIN, OneShotTrigger, RewardOffset
+    from torchrl_coin.coin import ReferenceBonus
+    from torchrl_coin.training import DQNConfig
+    from torchrl_coin.training.dqn import config_dict, resolved_loss
+
+    coin = DualCOIN(RewardOffset(), None, None, gamma=0.99, horizon=500, bonus_rule=0.5)
+    assert isinstance(coin.trigger, OneShotTrigger)
+    coin = DualCOIN(RewardOffset(), torch.nn.Identity(), object(), gamma=0.99, horizon=500)
+    assert isinstance(coin.bonus_rule, ReferenceBonus)
+    cfg = DQNConfig()
+    assert cfg.trigger == "one-shot" and cfg.bonus_rule == "reference"
+    assert cfg.terminal_correction
+    assert resolved_loss(cfg) == "all-action" and config_dict(cfg)["loss"] == "all-action"
+    assert resolved_loss(DQNConfig(strategy="egreedy")) == "dqn"
+    assert resolved_loss(DQNConfig(strategy="egreedy", loss="all-action")) == "all-action"

@@ -40,22 +40,24 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument(
         "--trigger",
-        default="dispersion",
-        choices=("dispersion", "one-shot"),
-        help="COIN trigger (default: dispersion)",
+        default="one-shot",
+        choices=("one-shot", "dispersion"),
+        help="COIN trigger: 'one-shot' (one iteration once the returns are stable) or "
+        "'dispersion' (an iteration every time they are) (default: one-shot)",
     )
     p.add_argument(
         "--bonus-rule",
         type=_bonus_rule,
-        default="paper",
-        help="'paper' (b_dual), 'reference' or a constant (default: paper)",
+        default="reference",
+        help="'reference' (the authors' rule), 'paper' (b_dual) or a constant (default: reference)",
     )
     p.add_argument(
         "--loss",
-        default="dqn",
+        default="auto",
         choices=LOSSES,
         help="'dqn': TorchRL's DQNLoss; 'all-action': untaken actions regressed to the "
-        "target network too, as the authors' code (default: dqn)",
+        "target network too, as the authors' code; 'auto': all-action for dual-coin, dqn "
+        "for the other strategies (default: auto)",
     )
     p.add_argument(
         "--plain-offset",

@@ -106,11 +106,12 @@ class DualCOIN(TrainerHookBase):
         dispersion_threshold (float, optional): Defaults to ``0.05``.
         window (int, optional): dispersion window, at least 2. Defaults to ``10``.
         min_episodes_between (int, optional): Defaults to ``10``.
-        bonus_rule (str, float or BonusRule, optional): Defaults to ``"paper"``.
+        bonus_rule (str, float or BonusRule, optional): Defaults to ``"reference"``
+            (see "Defaults" below).
         initial_offset (float, optional): the offset set at construction. ``None``
             (default) means ``eps_b``, as the reference code starts its cumulative
             bonus at ``eps_b``.
-        trigger (str or Trigger, optional): Defaults to ``"dispersion"``.
+        trigger (str or Trigger, optional): Defaults to ``"one-shot"`` (see "Defaults").
         num_states (int, optional): size of the ``S_eta`` sample. Defaults to ``1024``.
         max_offset (float, optional): a guard: the offset never exceeds it (a bonus
             that would cross it is cut; at the limit iterations stop). Defaults to no limit.
@@ -126,6 +127,15 @@ class DualCOIN(TrainerHookBase):
         action_value_key (NestedKey, optional): TorchRL's defaults
             (``("next", "episode_reward")``, ``("next", "done")``, ``("next", "reward")``,
             ``("next", "terminated")``, ``"td_error"``, ``"action_value"``).
+
+    Defaults (chosen from ``benchmarks/coin_defaults.py``, see its README): one COIN
+    iteration once the returns are stable (``trigger="one-shot"``, the reference code's
+    effective behaviour) with the reference code's bonus rule, used with the
+    terminal-consistent ``RewardOffset(terminal_correction=True, gamma=...)`` and
+    :class:`~torchrl_coin.objectives.AllActionDQNLoss`. Continual iterations
+    (``trigger="dispersion"``) keep raising the offset whenever returns are stable, also
+    when the agent is stuck or has solved the task; if you use them, add a guard
+    (``max_offset_ratio=1.0``).
 
     Examples:
         >>> import torch
@@ -158,9 +168,9 @@ class DualCOIN(TrainerHookBase):
         dispersion_threshold: float = 0.05,
         window: int = 10,
         min_episodes_between: int = 10,
-        bonus_rule: str | float | BonusRule = "paper",
+        bonus_rule: str | float | BonusRule = "reference",
         initial_offset: float | None = None,
-        trigger: str | Trigger = "dispersion",
+        trigger: str | Trigger = "one-shot",
         num_states: int = 1024,
         max_offset: float | None = None,
         max_offset_ratio: float | None = None,

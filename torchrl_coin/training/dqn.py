@@ -77,7 +77,7 @@ __all__ = [
 #: Boltzmann, and "Optimistic (norm.)" (greedy, rewards normalised by the first
 #: non-zero reward and shifted by ``gamma - 1``, Machado et al. 2015).
 STRATEGIES = ("dual-coin", "egreedy", "reward-shift", "boltzmann", "optimistic-norm")
-LOSSES = ("dqn", "all-action")
+LOSSES = ("auto", "dqn", "all-action")
 
 
 @dataclass
@@ -128,10 +128,12 @@ class DQNConfig:
     # --- dual-COIN ---
     terminal_correction: bool = True
     """Terminal-consistent offset (see the docs); ``False`` is the paper's plain ``r - B``."""
-    bonus_rule: str | float = "paper"
-    """``"paper"``, ``"reference"`` or a constant."""
-    trigger: str | Trigger = "dispersion"
-    """``"dispersion"``, ``"one-shot"`` or a Trigger object."""
+    bonus_rule: str | float = "reference"
+    """``"paper"``, ``"reference"`` (default, chosen in ``benchmarks/coin_defaults.py``) or a
+    constant."""
+    trigger: str | Trigger = "one-shot"
+    """``"one-shot"`` (default, chosen in ``benchmarks/coin_defaults.py``), ``"dispersion"``
+    or a Trigger object."""
     eps_b: float = 0.1
     dispersion_threshold: float = 0.05
     window: int = 10
@@ -139,10 +141,12 @@ class DQNConfig:
     max_offset: float | None = None
     max_offset_ratio: float | None = None
     """DualCOIN guard: offset at most this multiple of ``max |r|`` (None: no guard)."""
-    loss: str = "dqn"
+    loss: str = "auto"
     """``"dqn"``: TorchRL's ``DQNLoss`` (taken action only); ``"all-action"``:
     :class:`~torchrl_coin.objectives.AllActionDQNLoss` (the untaken actions regressed to
-    the target network too, as the authors' code does)."""
+    the target network too, as the authors' code does); ``"auto"`` (default):
+    ``"all-action"`` for dual-COIN (chosen in ``benchmarks/coin_defaults.py``),
+    ``"dqn"`` for every other strategy."""
     double_dqn: bool = False
     """``DQNLoss(double_dqn=True)``: the online network picks the bootstrap action."""
     n_steps: int = 1
@@ -470,7 +474,7 @@ def train_dqn(
         if len(rb_transforms) > 1
         else (rb_transforms or [None])[0],
     )
-    if config.loss == "all-action":
+    if resolved_loss(config) == "all-action":
         loss_cls = FastAllActionDQNLoss if config.fast else AllActionDQNLoss
     else:
         loss_cls = FastDQNLoss if config.fast else DQNLoss
@@ -781,6 +785,13 @@ def _load_resume_state(path: str | os.PathLike, config: DQNConfig) -> dict[str, 
     return state
 
 
+def resolved_loss(config: DQNConfig) -> str:
+    """The loss a config trains with: ``"dqn"`` or ``"all-action"`` (``"auto"`` resolved)."""
+    if config.loss == "auto":
+        return "all-action" if config.strategy == "dual-coin" else "dqn"
+    return config.loss
+
+
 # DQNConfig fields added after checkpoints were first written, with the behaviour that
 # runs without the field had (what a checkpoint lacking the field was trained with)
 _ADDED_SETTINGS: dict[str, Any] = {"loss": "dqn"}
@@ -817,8 +828,10 @@ class _GreedyEvaluator:
 
 
 def config_dict(config: DQNConfig) -> dict[str, Any]:
-    """A JSON-friendly dict of a config (triggers are written by class name)."""
+    """A JSON-friendly dict of a config (triggers are written by class name; the loss as
+    resolved: ``"auto"`` is written as the loss it stands for)."""
     out = dataclasses.asdict(config)
+    out["loss"] = resolved_loss(config)
     if isinstance(config.trigger, Trigger):
         out["trigger"] = type(config.trigger).__name__
     out["hidden"] = list(config.hidden)
