@@ -9,8 +9,9 @@ curve into ``--out``.
 
 Everything is plain TorchRL: ``GymEnv`` + ``StepCounter`` + ``RewardSum``, an MLP
 ``QValueActor``, a ``Collector``, ``ReplayBuffer(LazyTensorStorage,
-transform=RewardOffset)``, ``DQNLoss`` + ``SoftUpdate``. COIN adds two objects:
-the ``RewardOffset`` in the replay buffer and the ``DualCOIN`` controller.
+transform=RewardOffset)``, ``DQNLoss`` (with COIN by default its all-action form,
+``AllActionDQNLoss``) + ``SoftUpdate``. COIN adds two objects: the ``RewardOffset`` in
+the replay buffer and the ``DualCOIN`` controller.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from torchrl.objectives import DQNLoss, SoftUpdate
 from tqdm import tqdm
 
 from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.objectives import AllActionDQNLoss
 
 
 @dataclass
@@ -61,8 +63,12 @@ class Args:
     """Terminal-consistent offset (the package default; the paper's plain r - B is False)."""
     dispersion_threshold: float = 0.05
     """COIN fires when std/|mean| of the last 10 returns is under this."""
-    bonus_rule: str = "paper"
-    """'paper' (b_dual) or 'reference' (the authors' code)."""
+    bonus_rule: str = "reference"
+    """'reference' (the authors' code, the package default) or 'paper' (b_dual)."""
+    trigger: str = "one-shot"
+    """'one-shot' (one COIN iteration, the package default) or 'dispersion' (continual)."""
+    loss: str = "auto"
+    """'all-action' (AllActionDQNLoss), 'dqn' (DQNLoss) or 'auto': all-action with COIN, dqn otherwise."""
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -91,6 +97,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = Args(**vars(parser.parse_args(argv)))
     if args.strategy not in ("dual-coin", "egreedy"):
         parser.error(f"--strategy must be 'dual-coin' or 'egreedy', got {args.strategy!r}")
+    if args.loss not in ("auto", "all-action", "dqn"):
+        parser.error(f"--loss must be 'auto', 'all-action' or 'dqn', got {args.loss!r}")
     return args
 
 
@@ -139,10 +147,13 @@ def run(args: Args, progress: bool = True) -> dict:
             horizon=horizon,
             dispersion_threshold=args.dispersion_threshold,
             bonus_rule=args.bonus_rule,
+            trigger=args.trigger,
             seed=args.seed,
         )
 
-    loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
+    all_action = args.loss == "all-action" or (args.loss == "auto" and coin is not None)
+    loss_cls = AllActionDQNLoss if all_action else DQNLoss
+    loss = loss_cls(qnet, action_space=env.action_spec, delay_value=True)
     loss.make_value_estimator(gamma=args.gamma)
     target_update = SoftUpdate(loss, tau=0.005)
     optim = torch.optim.Adam(loss.parameters(), lr=args.lr)
