@@ -38,6 +38,39 @@ def rss_mib() -> float:
     return float("nan")
 
 
+def plot_log(out: Path) -> Path:
+    """``soak.png``: RSS, return, offset and COIN iterations against env steps (``log.csv``
+    (rows of every process segment; a resumed segment repeats the steps after its
+    checkpoint, drawn as its own line))."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with (out / "log.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    segments: dict[str, list[dict]] = {}
+    for r in rows:
+        segments.setdefault(r["pid"], []).append(r)
+    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    for pid, seg in segments.items():
+        steps = [int(r["env_step"]) for r in seg]
+        for ax, key in zip(axes, ("rss_mib", "last_return", "offset", "iterations")):
+            ax.plot(steps, [float(r[key]) for r in seg], lw=1.2, label=f"process {pid}")
+    labels = ("RSS (MiB)", "latest episode return", "offset B", "COIN iterations")
+    for ax, label in zip(axes, labels):
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("environment steps")
+    fig.suptitle("Soak: dual-COIN on CartPole-v1 (continual dispersion, no guard)", fontsize=10)
+    fig.tight_layout()
+    path = out / "soak.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--steps", type=int, default=1_000_000)
@@ -46,7 +79,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--log-every", type=int, default=10_000)
     p.add_argument("--frames-per-batch", type=int, default=4)
     p.add_argument("--out", default=str(OUT))
+    p.add_argument("--plot-only", action="store_true", help="only redraw soak.png from log.csv")
     args = p.parse_args(argv)
+    if args.plot_only:
+        print(plot_log(Path(args.out)))
+        return 0
 
     import torch
 
@@ -156,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         "coin_history": [list(h) for h in result.coin_history],
     }
     atomic_write(out / "summary.json", lambda f: f.write(json.dumps(summary, indent=1)))
+    plot_log(out)
     print(json.dumps({k: v for k, v in summary.items() if k != "coin_history"}, indent=1))
     return 0
 
