@@ -55,8 +55,10 @@ Boltzmann and Optimistic (norm.) = :data:`PAPER_BASELINES`):
   has fewer than 3 seeds in that env. The reward-shift baseline is reported next to
   it but is not part of the paper's claim.
 
-Both COIN variants are judged: ``dual-coin`` (terminal-consistent offset, this
-package's default) and ``dual-coin-plain`` (the paper's ``r - B``).
+Both COIN variants are judged: ``dual-coin`` (this package's defaults: one COIN
+iteration, the reference bonus rule, the terminal-consistent offset and
+``AllActionDQNLoss``) and ``dual-coin-plain`` (the same with the paper's ``r - B``). The
+baselines train with TorchRL's ``DQNLoss`` (``DQNConfig(loss="auto")``).
 
 **Plots.** One PNG per env: left, the training return smoothed per seed as the
 trailing mean of the last 10 episodes, read on 101 evenly spaced env steps, then
