@@ -44,7 +44,9 @@ def machine() -> str:
     )
 
 
-def run_loop(env_id: str, strategy: str, steps: int, seed: int, fpb: int, fast: bool) -> dict:
+def run_loop(
+    env_id: str, strategy: str, steps: int, seed: int, fpb: int, fast: bool, loss: str = "dqn"
+) -> dict:
     from torchrl_coin.training.dqn import DQNConfig, train_dqn
 
     cfg = DQNConfig(
@@ -54,6 +56,7 @@ def run_loop(env_id: str, strategy: str, steps: int, seed: int, fpb: int, fast: 
         seed=seed,
         frames_per_batch=fpb,
         fast=fast,
+        loss=loss,
     )
     marks: list[tuple[int, float, float]] = []
     res = train_dqn(
@@ -104,9 +107,17 @@ def bench_strategies(args) -> dict:
         order = sides if rep % 2 == 0 else sides[::-1]
         for strategy in order:
             if strategy == "plain":  # the plain TorchRL pipeline, dual-COIN, fpb=1
-                r = loop(args.env, "dual-coin", args.steps, args.seed, 1, False)
+                r = loop(args.env, "dual-coin", args.steps, args.seed, 1, False, args.loss)
             else:
-                r = loop(args.env, strategy, args.steps, args.seed, args.frames_per_batch, True)
+                r = loop(
+                    args.env,
+                    strategy,
+                    args.steps,
+                    args.seed,
+                    args.frames_per_batch,
+                    True,
+                    args.loss,
+                )
             runs[strategy].append(r)
             print(
                 f"rep {rep} {strategy:9s} after warm-up {r['steps_per_s_after_warmup']:.1f} "
@@ -125,6 +136,7 @@ def bench_strategies(args) -> dict:
         "steps": args.steps,
         "frames_per_batch": args.frames_per_batch,
         "fresh_process": args.fresh_process,
+        "loss": args.loss,
         "metric": key,
         "median_steps_per_s": med,
         ratio_name: med["dual-coin"] / med[other],
@@ -358,6 +370,13 @@ def main(argv=None) -> None:
         choices=("wall", "cpu"),
         default="wall",
         help="rate per wall second, or per CPU second of the process (robust on a shared VM)",
+    )
+    p.add_argument(
+        "--loss",
+        default="dqn",
+        choices=("dqn", "all-action", "auto"),
+        help="the loss of both sides (default dqn: the same loss, so the ratio is COIN's own "
+        "cost; 'auto' is train_dqn's default, all-action for dual-COIN only)",
     )
     p.add_argument(
         "--fresh-process",
