@@ -10,9 +10,9 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Categorical, LazyTensorStorage, OneHot, ReplayBuffer
 from torchrl.modules import MLP, QValueActor
-from torchrl.objectives import DQNLoss
+from torchrl.objectives import DQNLoss, ValueEstimators
 
-from torchrl_coin import RewardOffset
+from torchrl_coin import RewardOffset, ScheduleTrigger
 from torchrl_coin.training._fast import FastDQNLoss
 from torchrl_coin.training.dqn import (
     DQNConfig,
@@ -56,10 +56,11 @@ def _batch(spec, n=32, obs_dim=4, seed=1):
     )
 
 
-def _pair(spec, gamma=0.97):
+def _pair(spec, gamma=0.97, double_dqn=False):
     actor = _actor(spec)
-    plain = DQNLoss(copy.deepcopy(actor), action_space=spec, delay_value=True)
-    fast = FastDQNLoss(copy.deepcopy(actor), action_space=spec, delay_value=True)
+    kw = {"action_space": spec, "delay_value": True, "double_dqn": double_dqn}
+    plain = DQNLoss(copy.deepcopy(actor), **kw)
+    fast = FastDQNLoss(copy.deepcopy(actor), **kw)
     for loss in (plain, fast):
         loss.make_value_estimator(gamma=gamma)
     # make target != online, identically in both, so a mix-up would show
@@ -75,11 +76,37 @@ def _grads(loss):
     return [p.grad.clone() for p in loss.value_network_params.values(True, True)]
 
 
+def _with_extras(batch, n_step: bool, weights: bool):
+    """Adds what MultiStepTransform (steps_to_next_obs) and a prioritized buffer
+    (priority_weight) put in a sampled batch."""
+    n = batch.shape[0]
+    g = torch.Generator().manual_seed(7)
+    if n_step:
+        batch.set("steps_to_next_obs", torch.randint(1, 4, (n, 1), generator=g))
+    if weights:
+        batch.set("priority_weight", torch.rand(n, generator=g) + 0.1)
+    return batch
+
+
 @pytest.mark.parametrize("spec", [OneHot(3), Categorical(3)], ids=["one-hot", "categorical"])
-def test_fast_loss_matches_dqn_loss(spec):
-    plain, fast = _pair(spec)
+@pytest.mark.parametrize(
+    "double_dqn,n_step,weights",
+    [
+        (False, False, False),
+        (True, False, False),
+        (False, True, False),
+        (False, False, True),
+        (True, True, True),
+    ],
+    ids=["plain", "double", "n-step", "per-weights", "all"],
+)
+def test_fast_loss_matches_dqn_loss(spec, double_dqn, n_step, weights):
+    """Bit-identical to DQNLoss: loss, gradients and td_error, also with double DQN,
+    n-step transitions and prioritized-replay weights."""
+    plain, fast = _pair(spec, double_dqn=double_dqn)
     assert fast.fast_path_available
-    batch_p, batch_f = _batch(spec), _batch(spec)
+    batch_p = _with_extras(_batch(spec), n_step, weights)
+    batch_f = _with_extras(_batch(spec), n_step, weights)
     out_p, out_f = plain(batch_p), fast(batch_f)
     assert out_f["loss"].item() > 0
     torch.testing.assert_close(out_f["loss"], out_p["loss"], rtol=0, atol=0)
@@ -118,14 +145,18 @@ def test_fast_loss_follows_target_updates_and_state_dict():
 
 def test_fast_loss_falls_back_when_not_plain():
     spec = OneHot(2)
-    loss = FastDQNLoss(_actor(spec), action_space=spec, delay_value=True, double_dqn=True)
+    loss = FastDQNLoss(_actor(spec), action_space=spec, delay_value=False)
     loss.make_value_estimator(gamma=0.9)
-    assert not loss.fast_path_available
-    plain, fast = _pair(spec)
+    assert not loss.fast_path_available  # no target network: DQNLoss.forward
+    loss = FastDQNLoss(_actor(spec), action_space=spec, delay_value=True)
+    loss.make_value_estimator(ValueEstimators.TD1, gamma=0.9)
+    assert not loss.fast_path_available  # another estimator
     batch = _batch(spec)
-    batch.set("priority_weight", torch.linspace(0.1, 1.0, 32))
+    plain = DQNLoss(copy.deepcopy(loss.value_network), action_space=spec, delay_value=True)
+    plain.make_value_estimator(ValueEstimators.TD1, gamma=0.9)
+    plain.load_state_dict(loss.state_dict())
     torch.testing.assert_close(
-        fast(batch.clone())["loss"], plain(batch.clone())["loss"], rtol=0, atol=0
+        loss(batch.clone())["loss"], plain(batch.clone())["loss"], rtol=0, atol=0
     )
 
 
@@ -234,3 +265,71 @@ def test_lean_greedy_policy_acts_as_the_actor(spec):
         for p in actor.parameters():
             p.mul_(-1.0)
     assert torch.equal(lean(obs.clone())["action"], actor(obs.clone())["action"])
+
+
+def test_flush_denormals_sets_and_restores_the_mode():
+    from torchrl_coin.training import denormals_flushed, flush_denormals
+
+    tiny = torch.tensor(1e-39)  # float32 subnormal
+    assert not denormals_flushed() and float(tiny * 1.0) > 0
+    with flush_denormals() as on:
+        assert on and denormals_flushed() and float(tiny * 1.0) == 0.0
+        with flush_denormals(False):  # nested: off inside, back on after
+            assert not denormals_flushed()
+        assert denormals_flushed()
+    assert not denormals_flushed()
+    with pytest.raises(RuntimeError), flush_denormals():
+        raise RuntimeError("boom")
+    assert not denormals_flushed()  # restored on an exception too
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_train_dqn_flushes_denormals_on_the_fast_path_only(fast):
+    """Adam's decaying moments go subnormal and slow its step 3-4x (denormals.py); the
+    fast path flushes them during the run and leaves the caller's mode as it was."""
+    from torchrl_coin.training import denormals_flushed
+
+    seen = []
+    cfg = DQNConfig(
+        total_steps=200, learning_starts=100, hidden=(8,), seed=0, fast=fast, eval_every=0
+    )
+    train_dqn(cfg, on_start=lambda parts: seen.append(denormals_flushed()))
+    assert seen == [fast]
+    assert not denormals_flushed()
+
+
+def test_n_step_run_keeps_only_the_read_keys_with_the_same_result(monkeypatch):
+    """With MultiStepTransform the buffer stores the keys the loss, the offset and the
+    transform read (not the collector's others): the same run, bit for bit."""
+    from torchrl_coin.training import dqn
+
+    cfg = DQNConfig(
+        total_steps=600,
+        learning_starts=100,
+        hidden=(16,),
+        seed=3,
+        n_steps=3,
+        double_dqn=True,
+        strategy="dual-coin",
+        trigger=ScheduleTrigger(100, unit="steps"),
+        eval_every=0,
+    )
+    boxes = []
+
+    def run():
+        box = {}
+        res = train_dqn(cfg, on_start=box.update)
+        boxes.append(box)
+        return res
+
+    lean = run()
+    monkeypatch.setattr(dqn, "_stored_keys", lambda *a, **k: None)
+    full = run()
+    assert lean.episode_returns == full.episode_returns
+    assert lean.coin_history == full.coin_history
+    for a, b in zip(boxes[0]["loss"].parameters(), boxes[1]["loss"].parameters()):
+        assert torch.equal(a, b)
+    kept = set(boxes[0]["replay_buffer"].storage[torch.arange(4)].keys(True, True))
+    every = set(boxes[1]["replay_buffer"].storage[torch.arange(4)].keys(True, True))
+    assert "steps_to_next_obs" in kept and ("next", "episode_reward") not in kept
+    assert kept < every

@@ -1,8 +1,9 @@
 """Fast paths for the DQN loop: the same TorchRL parts with less per-call overhead.
 
-:class:`FastDQNLoss` is TorchRL's ``DQNLoss`` with a shortcut ``forward`` for the
-plain case (one observation key, an MLP inside a ``QValueActor``, TD(0), no
-double DQN, no action mask, no prioritized weights). It computes exactly what
+:class:`FastDQNLoss` is TorchRL's ``DQNLoss`` with a shortcut ``forward`` for an
+MLP inside a ``QValueActor`` (one observation key, no action mask) with the TD(0)
+estimator, including double DQN, n-step transitions (``steps_to_next_obs`` from
+``MultiStepTransform``) and prioritized-replay weights. It computes exactly what
 ``DQNLoss.forward`` computes, with the same operations in the same order:
 
 * ``pred = Q(s)`` with the online parameters (the very ``Parameter`` objects of
@@ -10,8 +11,12 @@ double DQN, no action mask, no prioritized weights). It computes exactly what
   (one-hot product-sum or ``gather``);
 * ``next = Q_target(s')`` with ``target_value_network_params``, the greedy value
   chosen by the ``QValueModule``'s own functions (so ties count as it counts them);
+* with ``double_dqn``, the action at ``s'`` chosen by the online network (no
+  gradient) and valued by the target network, as ``DQNLoss`` does;
 * the TD(0) target ``r + gamma * (~terminated).int() * next`` with the value
-  estimator's own ``gamma`` buffer, ``distance_loss`` and ``_reduce_loss`` of TorchRL;
+  estimator's own ``gamma`` buffer (``gamma ** steps_to_next_obs`` for n-step
+  transitions), ``distance_loss`` and ``_reduce_loss`` of TorchRL (with the
+  batch's ``priority_weight`` when ``DQNLoss`` would use it);
 * ``(pred - target) ** 2`` written at the priority key (``"td_error"``) of the
   input tensordict, as ``DQNLoss`` does for prioritized replay buffers.
 
@@ -36,8 +41,8 @@ slice cursor, not yet initialised) goes to the parent.
 ``QValueActor`` (its ``QValueModule``'s own argmax function on the MLP's output),
 as one ``TensorDictModule`` that writes only the action, for the collector.
 
-Any other configuration, or an input that needs more (a ``steps_to_next_obs``
-key, prioritized weights, reward averaging), falls back to ``DQNLoss.forward``.
+Any other configuration (another estimator, reward averaging, ``delay_value=False``,
+lazy layers, an action mask) falls back to ``DQNLoss.forward``.
 ``tests/test_training_fast.py`` checks that both give the same loss, gradients and
 ``td_error`` on the same batch.
 """
@@ -169,7 +174,7 @@ class FastDQNLoss(DQNLoss):
     def _build_fast_parts(self) -> tuple | None:
         net = self.value_network
         est = self._value_estimator
-        if self.double_dqn or not self.delay_value or type(est) is not TD0Estimator:
+        if not self.delay_value or type(est) is not TD0Estimator:
             return None
         if getattr(est, "average_rewards", False):
             return None
@@ -207,15 +212,8 @@ class FastDQNLoss(DQNLoss):
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         parts = self._fast_parts
         keys = self.tensor_keys
-        if (
-            parts is None
-            or self._value_estimator is None
-            or tensordict.get(self._value_estimator.tensor_keys.steps_to_next_obs, None) is not None
-            or (
-                self.use_prioritized_weights in (True, "auto")
-                and tensordict.get(keys.priority_weight, None) is not None
-            )
-        ):
+        est = self._value_estimator
+        if parts is None or est is None:
             return super().forward(tensordict)
         online, target, obs_key, choose, chosen_value = parts
         # online Q of the taken action (as DQNLoss.forward)
@@ -227,29 +225,52 @@ class FastDQNLoss(DQNLoss):
             pred_val_index = torch.gather(pred_val, -1, index=action).squeeze(-1)
         else:
             pred_val_index = (pred_val * action.to(torch.float)).sum(-1)
-        # TD(0) target with the target network (as TD0Estimator.value_estimate)
+        # the TD(0) target (as TD0Estimator.value_estimate); n-step transitions carry
+        # steps_to_next_obs and bootstrap with gamma ** steps
         reward = tensordict.get(("next", keys.reward))
-        est = self._value_estimator
         if est.gamma.device != reward.device:
             est.gamma = est.gamma.to(reward.device)
+        gamma = est.gamma
+        steps = tensordict.get(est.tensor_keys.steps_to_next_obs, None)
+        if steps is not None:
+            gamma = gamma ** steps.view_as(reward)
         with torch.no_grad():
-            next_values = target(tensordict.get(("next", obs_key)))
-            next_value = chosen_value(next_values, choose(next_values))
+            next_obs = tensordict.get(("next", obs_key))
+            next_values = target(next_obs)
+            if self.double_dqn:  # the online network picks the action, the target values it
+                next_action = choose(online(next_obs))
+                if self.action_space == "categorical":
+                    if next_action.ndim != next_values.ndim:
+                        next_action = next_action.unsqueeze(-1)
+                    next_value = torch.gather(next_values, -1, index=next_action)
+                else:
+                    next_value = (next_values * next_action).sum(-1, keepdim=True)
+            else:
+                next_value = chosen_value(next_values, choose(next_values))
             terminated = tensordict.get(("next", keys.terminated), None)
             if terminated is None:
                 terminated = tensordict.get(("next", keys.done))
             if not (next_value.shape == reward.shape == terminated.shape):
                 return super().forward(tensordict)
-            target_value = (reward + est.gamma * (~terminated).int() * next_value).squeeze(-1)
+            target_value = (reward + gamma * (~terminated).int() * next_value).squeeze(-1)
             priority = (pred_val_index - target_value).pow(2).unsqueeze(-1)
         if tensordict.device is not None:
             priority = priority.to(tensordict.device)
         tensordict.set(keys.priority, priority, inplace=True)
         loss = distance_loss(pred_val_index, target_value, self.loss_function)
-        loss = self._reduce_loss(loss, tensordict=tensordict, weights=None)
+        loss = self._reduce_loss(loss, tensordict=tensordict, weights=self._weights(tensordict))
         return self._fast_output(
             loss, tensordict, pred_val, action, tensordict.get(obs_key), target
         )
+
+    def _weights(self, tensordict: TensorDictBase) -> torch.Tensor | None:
+        """Prioritized-replay importance weights, read as ``DQNLoss.forward`` reads them."""
+        if (
+            self.use_prioritized_weights in (True, "auto")
+            and self.tensor_keys.priority_weight in tensordict.keys()  # noqa: SIM118 (TensorDict)
+        ):
+            return tensordict.get(self.tensor_keys.priority_weight)
+        return None
 
     def _fast_output(self, loss, tensordict, pred_val, action, obs, target) -> TensorDict:
         """The output of the shortcut (subclasses add terms that reuse its tensors)."""
@@ -271,7 +292,7 @@ class FastAllActionDQNLoss(FastDQNLoss, AllActionDQNLoss):
         other = self._reduce_loss(
             self._other_actions_per_sample(pred_val, q_target, action),
             tensordict=tensordict,
-            weights=None,
+            weights=self._weights(tensordict),
         )
         return TensorDict(
             loss=loss + self.other_actions_weight * other, loss_other_actions=other.detach()

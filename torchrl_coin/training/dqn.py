@@ -51,6 +51,7 @@ from torchrl_coin.training._fast import (
     lean_greedy_policy,
     skip_private_key_filter,
 )
+from torchrl_coin.training.denormals import flush_denormals
 from torchrl_coin.training.gym_envs import (
     build_gym_env,
     is_minigrid,
@@ -163,7 +164,9 @@ class DQNConfig:
     fast: bool = True
     """Fast paths with the same algorithm (see ``benchmarks/results/throughput``): the
     :class:`~torchrl_coin.training._fast.FastDQNLoss` shortcut of ``DQNLoss``, fused
-    Adam, integer action encoding, a lean greedy acting module, only the keys the loss reads kept in the replay buffer, stored through
+    Adam, float subnormals flushed to zero during the run
+    (:mod:`~torchrl_coin.training.denormals`), integer action encoding, a lean greedy
+    acting module, only the keys the loss reads kept in the replay buffer, stored through
     :class:`~torchrl_coin.training._fast.LeafwiseTensorStorage`, the updates of one
     collected batch drawn in one ``rb.sample`` call, collector bookkeeping off.
     ``False`` runs the plain TorchRL pipeline (same targets, unfused Adam)."""
@@ -407,6 +410,31 @@ def train_dqn(
         (True, True)
     """
     config.validate()
+    # fast path: flush float subnormals for the run (Adam's decaying moments otherwise
+    # slow its step down 3-4x; see torchrl_coin.training.denormals)
+    with flush_denormals(config.fast):
+        return _train(
+            config,
+            progress=progress,
+            on_episode=on_episode,
+            on_start=on_start,
+            checkpoint_path=checkpoint_path,
+            checkpoint_every=checkpoint_every,
+            resume=resume,
+        )
+
+
+def _train(
+    config: DQNConfig,
+    *,
+    progress: bool,
+    on_episode: Callable[[int, float], None] | None,
+    on_start: Callable[[dict[str, Any]], None] | None,
+    checkpoint_path: str | os.PathLike | None,
+    checkpoint_every: int,
+    resume: bool,
+) -> RunResult:
+    """The body of :func:`train_dqn` (its arguments, the config validated)."""
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise ValueError(
             f"train_dqn: checkpoint_every must be an integer >= 1, got {checkpoint_every!r}."
@@ -485,7 +513,7 @@ def train_dqn(
     updater = PolyakUpdate(loss, tau=config.tau)
     optim = torch.optim.Adam(loss.parameters(), lr=config.lr, **_adam_kwargs(config.fast))
     # what the replay buffer stores: the keys the loss and the offset read (fast path)
-    stored_keys = _stored_keys(loss, offset) if config.fast and config.n_steps == 1 else None
+    stored_keys = _stored_keys(loss, offset, n_step=config.n_steps > 1) if config.fast else None
 
     coin = None
     if use_coin:
@@ -506,7 +534,7 @@ def train_dqn(
             seed=config.seed,
         )
     evaluator = _GreedyEvaluator(config, qnet) if config.eval_every > 0 else None
-    parts = _Parts(loss, optim, rb, coin, explore, offset, norm)
+    parts = _Parts(loss, optim, rb, coin, explore, offset, norm, stored_keys)
 
     episode_steps: list[int] = []
     episode_returns: list[float] = []
@@ -617,7 +645,7 @@ def train_dqn(
                 episode_returns.append(float(rets[i]))
                 if on_episode is not None:
                     on_episode(frames + i + 1, float(rets[i]))
-        rb.extend(batch if stored_keys is None else batch.select(*stored_keys))
+        rb.extend(batch if stored_keys is None else batch.select(*stored_keys, strict=False))
         frames += n
         if frames >= config.learning_starts:
             update_debt += config.updates_per_frame * n
@@ -686,9 +714,10 @@ def train_dqn(
 class _Parts:
     """The stateful pieces of a run, saved and restored together."""
 
-    def __init__(self, loss, optim, rb, coin, explore, offset, norm) -> None:
+    def __init__(self, loss, optim, rb, coin, explore, offset, norm, stored_keys=None) -> None:
         self.loss, self.optim, self.rb = loss, optim, rb
         self.coin, self.explore, self.offset, self.norm = coin, explore, offset, norm
+        self.stored_keys = stored_keys
 
     def state_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -705,7 +734,7 @@ class _Parts:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.loss.load_state_dict(state["loss"])
         self.optim.load_state_dict(state["optim"])
-        _load_replay_state(self.rb, state["replay_buffer"])
+        _load_replay_state(self.rb, state["replay_buffer"], self.stored_keys)
         for name in ("offset", "norm", "explore", "coin"):
             part = getattr(self, name)
             if part is not None:
@@ -732,12 +761,18 @@ def _replay_state(rb: ReplayBuffer) -> dict[str, Any]:
     return state
 
 
-def _load_replay_state(rb: ReplayBuffer, state: dict[str, Any]) -> None:
+def _load_replay_state(
+    rb: ReplayBuffer, state: dict[str, Any], stored_keys: list | None = None
+) -> None:
+    """Restores :func:`_replay_state`. ``stored_keys``: what this run keeps of each frame
+    (a checkpoint written when an n-step run still stored every key is reduced to it)."""
     from tensordict import TensorDict
 
     n = int(state["len"])
     if n:
         data = TensorDict.from_dict(state["data"], batch_size=[n])
+        if stored_keys is not None:
+            data = data.select(*stored_keys, *_MULTISTEP_OUT_KEYS, strict=False)
         rb.storage.set(torch.arange(n), data)
     rb._writer._cursor = int(state["cursor"])
     rb._sampler.load_state_dict(state["sampler"])
@@ -746,6 +781,8 @@ def _load_replay_state(rb: ReplayBuffer, state: dict[str, Any]) -> None:
         if key in state:
             buf = state[key]
             t._buffer = TensorDict.from_dict(buf, batch_size=[next(iter(_leaves(buf))).shape[0]])
+            if stored_keys is not None:
+                t._buffer = t._buffer.select(*stored_keys, strict=False)
 
 
 def _leaves(d: dict) -> Any:
@@ -861,15 +898,24 @@ def _adam_kwargs(fast: bool) -> dict[str, Any]:
     return {"fused": True} if fast else {}
 
 
-def _stored_keys(loss: DQNLoss, offset: RewardOffset | None) -> list:
-    """The keys the replay buffer must keep: what ``DQNLoss`` reads, plus the offset's keys.
+#: what TorchRL's ``MultiStepTransform`` adds to each stored n-step transition
+_MULTISTEP_OUT_KEYS = ("steps_to_next_obs", "gamma", "nonterminal", ("next", "original_reward"))
+
+
+def _stored_keys(loss: DQNLoss, offset: RewardOffset | None, *, n_step: bool = False) -> list:
+    """The keys of a collected frame the replay buffer must keep: what ``DQNLoss`` reads,
+    plus the offset's keys (with ``n_step``: plus the done flags ``MultiStepTransform``
+    reads; keys it creates itself are skipped by ``select(strict=False)``).
 
     The collector also writes ``step_count``, ``episode_reward``, ``truncated`` and
     the collector's own keys; nobody reads them from the buffer, and each extra key
-    costs time in every ``extend`` and ``sample``.
+    costs time in every ``extend`` and ``sample`` (and, with n-step returns, in the
+    transform's concatenation and gather of every collected batch).
     """
     keys = {_unravel(k) for k in loss.in_keys}
     keys.add(("next", "terminated"))
+    if n_step:  # MultiStepTransform's done_key and done_keys
+        keys |= {("next", "done"), ("next", "truncated")}
     for k in offset.in_keys if offset is not None else ():
         keys.add(offset._transition_key(k))
     return sorted(keys, key=str)
