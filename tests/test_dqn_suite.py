@@ -72,6 +72,64 @@ def test_quick_mode_trains_every_pair_and_writes_outputs(tmp_path, capsys):
     assert time.perf_counter() - t1 < 30
 
 
+def test_quick_mode_value_family_writes_its_comparison(tmp_path, capsys):
+    """Issue 8's variants train in quick mode; a value-family folder gets the with/without
+    COIN table and plot instead of the paper's claims (its baselines are not there)."""
+    out = tmp_path / "family"
+    strategies = ["egreedy", "dual-coin", *suite.VALUE_FAMILY]
+    code = suite.main(
+        ["run", "--quick", "--out", str(out), "--envs", "CartPole-v1", "--strategies", *strategies]
+    )
+    assert code == 0, capsys.readouterr().err[-3000:]
+    for strategy in strategies:
+        meta = json.loads(
+            (out / "runs" / f"{run_name('CartPole-v1', strategy, 0)}.json").read_text()
+        )
+        assert meta["strategy"] == strategy
+    for name in ("summary.md", "value_family.csv", "CartPole-v1_value_family.png"):
+        assert (out / name).is_file(), name
+    assert not (out / "claims.csv").exists()
+    text = (out / "summary.md").read_text()
+    assert "COIN within each value-based variant" in text and "not judged" in text
+    assert "No finished run yet" not in text  # every cell of this folder's plan ran
+    rows = (out / "value_family.csv").read_text().splitlines()
+    assert len(rows) == 1 + len(suite.VALUE_FAMILY_PAIRS)
+    assert all("not enough runs" in r for r in rows[1:])  # one seed
+
+
+def _fake_run(env, strategy, seed, value, budget=1000):
+    steps = list(range(100, budget + 1, 100))
+    return {
+        "env_id": env,
+        "strategy": strategy,
+        "seed": seed,
+        "settings": {"total_steps": budget},
+        "steps": steps,
+        "returns": [float(value)] * len(steps),
+        "eval_steps": [],
+        "eval_returns": [],
+    }
+
+
+def test_value_family_comparison_on_crafted_runs():
+    env = "CartPole-v1"
+    runs = [_fake_run(env, "egreedy", s, 10 + s) for s in range(3)]
+    runs += [_fake_run(env, "dual-coin", s, 30 + s) for s in range(3)]
+    runs += [_fake_run(env, "egreedy-per", s, 50 + s) for s in range(3)]
+    runs += [_fake_run(env, "dual-coin-per", s, 20 + s) for s in range(3)]
+    runs += [_fake_run(env, "egreedy-double-n3", s, 10 + 5 * s) for s in range(3)]
+    runs += [_fake_run(env, "dual-coin-double-n3", s, 12 - s) for s in range(2)]
+    rows = {r["variant"]: r for r in suite.compare_value_family(runs)}
+    assert rows["vanilla DQN"]["effect"] == "COIN better"
+    assert rows["vanilla DQN"]["auc_diff"] == pytest.approx(20.0)
+    assert rows["vanilla DQN"]["final_diff"] == pytest.approx(20.0)
+    assert rows["prioritized replay"]["effect"] == "COIN worse"
+    assert rows["prioritized replay"]["auc_diff_hi"] < 0
+    assert rows["Double DQN + 3-step"]["effect"] == "not enough runs"  # 2 seeds with COIN
+    # a six-domain folder (no value-family runs) gets no comparison
+    assert suite.compare_value_family(runs[:6]) == []
+
+
 def test_quick_mode_covers_all_six_envs():
     """CI must have the extras for the two MiniGrid envs and LunarLander."""
     missing = [e for e in ENVS if not _available(e)]

@@ -96,9 +96,11 @@ __all__ = [
     "QUICK",
     "STRATEGIES",
     "VALUE_FAMILY",
+    "VALUE_FAMILY_PAIRS",
     "ClaimResult",
     "bootstrap_diff_ci",
     "claim_verdict",
+    "compare_value_family",
     "job_settings",
     "load_runs",
     "main",
@@ -189,6 +191,13 @@ VALUE_FAMILY: dict[str, dict[str, Any]] = {
     },
     "egreedy-per": {"strategy": "egreedy", "prioritized": True},
     "dual-coin-per": {"strategy": "dual-coin", "terminal_correction": True, "prioritized": True},
+}
+
+#: issue 8's comparisons: value-based variant -> (strategy without COIN, with COIN)
+VALUE_FAMILY_PAIRS: dict[str, tuple[str, str]] = {
+    "vanilla DQN": ("egreedy", "dual-coin"),
+    "Double DQN + 3-step": ("egreedy-double-n3", "dual-coin-double-n3"),
+    "prioritized replay": ("egreedy-per", "dual-coin-per"),
 }
 
 #: every strategy name the suite knows (the six-domain default is :data:`STRATEGIES`)
@@ -1038,6 +1047,56 @@ def judge_claims(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def compare_value_family(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One row per env and value-based variant with runs: COIN minus epsilon-greedy.
+
+    For each pair of :data:`VALUE_FAMILY_PAIRS`: mean AUC and final return of each side
+    and the difference (with COIN - without) with a 95% percentile-bootstrap CI
+    (:func:`bootstrap_diff_ci`). ``effect``: ``"COIN better"`` / ``"COIN worse"`` when the
+    AUC difference's CI excludes 0, ``"no clear difference"`` otherwise, ``"not enough
+    runs"`` below :data:`CLAIM_MIN_SEEDS` seeds on a side.
+    """
+    cells = _cells(runs)
+    rows = []
+    for env in ENVS:
+        for variant, (base, coin) in VALUE_FAMILY_PAIRS.items():
+            if (
+                base in STRATEGIES
+                and coin in STRATEGIES
+                and not any((env, s) in cells for s in VALUE_FAMILY)
+            ):
+                continue  # vanilla DQN only where the folder holds value-family runs
+            b = [_run_scores(r) for r in cells.get((env, base), [])]
+            c = [_run_scores(r) for r in cells.get((env, coin), [])]
+            if not b and not c:
+                continue
+            row: dict[str, Any] = {
+                "env": env,
+                "variant": variant,
+                "without_coin": base,
+                "with_coin": coin,
+                "seeds_without": len(b),
+                "seeds_with": len(c),
+            }
+            for key in ("auc", "final"):
+                xb = [x[key] for x in b]
+                xc = [x[key] for x in c]
+                row[f"{key}_without"] = sum(xb) / len(xb) if xb else math.nan
+                row[f"{key}_with"] = sum(xc) / len(xc) if xc else math.nan
+                d = bootstrap_diff_ci(xc, xb)
+                row[f"{key}_diff"], row[f"{key}_diff_lo"], row[f"{key}_diff_hi"] = d
+            if min(len(b), len(c)) < CLAIM_MIN_SEEDS:
+                row["effect"] = "not enough runs"
+            elif row["auc_diff_lo"] > 0:
+                row["effect"] = "COIN better"
+            elif row["auc_diff_hi"] < 0:
+                row["effect"] = "COIN worse"
+            else:
+                row["effect"] = "no clear difference"
+            rows.append(row)
+    return rows
+
+
 def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]], fields: Sequence[str]) -> None:
     from torchrl_coin.results import atomic_write_text
 
@@ -1082,22 +1141,39 @@ def write_summary(out: str | os.PathLike, *, plots: bool = True) -> dict[str, Pa
         raise SuiteError(f"no finished runs under {out / 'runs'}")
     rows = summarise(runs)
     agg, agg_envs = aggregate(runs)
-    claims = judge_claims(runs)
+    strategies_run = {r["strategy"] for r in runs}
+    # the paper's claims need its baselines; a value-family folder has only epsilon-greedy
+    judged = any(b in strategies_run for b in PAPER_BASELINES if b != "egreedy")
+    claims = judge_claims(runs) if judged else []
+    family = compare_value_family(runs) if strategies_run & set(VALUE_FAMILY) else []
     written = {
         "summary.csv": out / "summary.csv",
         "claims.csv": out / "claims.csv",
         "aggregate.csv": out / "aggregate.csv",
+        "value_family.csv": out / "value_family.csv",
         "summary.md": out / "summary.md",
     }
     _write_csv(written["summary.csv"], rows, list(rows[0]))
-    _write_csv(written["claims.csv"], claims, list(claims[0]))
+    if claims:
+        _write_csv(written["claims.csv"], claims, list(claims[0]))
+    else:
+        del written["claims.csv"]
+    if family:
+        _write_csv(written["value_family.csv"], family, list(family[0]))
+    else:
+        del written["value_family.csv"]
     if agg:
         _write_csv(written["aggregate.csv"], agg, list(agg[0]))
     else:
         del written["aggregate.csv"]
 
     quick = any(r.get("suite", {}).get("quick") for r in runs)
-    lines = ["# DQN suite: dual-COIN and baselines on six domains (paper Section 5.2)", ""]
+    title = (
+        "# DQN suite: dual-COIN and baselines on six domains (paper Section 5.2)"
+        if judged or not family
+        else "# DQN suite: COIN across the value-based family (Double DQN, n-step, PER)"
+    )
+    lines = [title, ""]
     if quick:
         lines += ["**Quick mode (smoke test): tiny budgets, not a measurement.**", ""]
     lines += [
@@ -1144,7 +1220,13 @@ def write_summary(out: str | os.PathLike, *, plots: bool = True) -> dict[str, Pa
             f"| {r['steps_per_s_mean']:.0f} |"
         )
     cells = _cells(runs)
-    missing = [f"{e} x {s}" for e in ENVS for s in STRATEGIES if (e, s) not in cells]
+    if family and not judged:  # a value-family folder: its own envs and strategies
+        envs_run = {r["env_id"] for r in runs}
+        wanted = [(e, s) for e in ENVS if e in envs_run for s in ALL_STRATEGIES]
+        wanted = [(e, s) for e, s in wanted if s in strategies_run]
+    else:
+        wanted = [(e, s) for e in ENVS for s in STRATEGIES]
+    missing = [f"{e} x {s}" for e, s in wanted if (e, s) not in cells]
     if missing:
         lines += ["", f"No finished run yet: {', '.join(missing)}."]
     lines += [
@@ -1164,18 +1246,51 @@ def write_summary(out: str | os.PathLike, *, plots: bool = True) -> dict[str, Pa
             f"| {_fmt(a['iqm_auc'], 3)} [{_fmt(a['iqm_auc_lo'], 3)}, {_fmt(a['iqm_auc_hi'], 3)}] "
             f"| {_fmt(a['iqm_final'], 3)} [{_fmt(a['iqm_final_lo'], 3)}, {_fmt(a['iqm_final_hi'], 3)}] |"
         )
-    lines += [
-        "",
-        "## Paper claims",
-        "",
-        "more sample-efficient: the 95% CI of mean AUC(COIN) - mean AUC(b) above 0 for every "
-        "paper baseline b (egreedy, boltzmann, optimistic-norm); on par: that CI vs the best "
-        f"paper baseline inside +-{PAR_MARGIN:g} x (threshold - random); not enough runs: "
-        f"fewer than {CLAIM_MIN_SEEDS} seeds in a cell.",
-        "",
-        "| env | claim | COIN variant | verdict | COIN AUC [95% CI] (n) | AUC difference vs baselines [95% CI] | vs reward-shift | detail |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+    if family:
+        lines += [
+            "",
+            "## COIN within each value-based variant",
+            "",
+            "Difference with COIN - without (epsilon-greedy), mean over seeds [95% bootstrap "
+            "CI]; effect from the AUC difference's CI (excludes 0 or not; fewer than "
+            f"{CLAIM_MIN_SEEDS} seeds a side: not enough runs).",
+            "",
+            "| env | variant | seeds (without / with) | AUC without / with | AUC difference [95% CI] | final without / with | final difference [95% CI] | effect |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for f in family:
+            d = _digits(f["env"])
+            lines.append(
+                f"| {f['env']} | {f['variant']} (`{f['without_coin']}` / `{f['with_coin']}`) "
+                f"| {f['seeds_without']} / {f['seeds_with']} "
+                f"| {_fmt(f['auc_without'], d)} / {_fmt(f['auc_with'], d)} "
+                f"| {_fmt(f['auc_diff'], d)} [{_fmt(f['auc_diff_lo'], d)}, {_fmt(f['auc_diff_hi'], d)}] "
+                f"| {_fmt(f['final_without'], d)} / {_fmt(f['final_with'], d)} "
+                f"| {_fmt(f['final_diff'], d)} [{_fmt(f['final_diff_lo'], d)}, {_fmt(f['final_diff_hi'], d)}] "
+                f"| **{f['effect']}** |"
+            )
+    if not judged:
+        lines += [
+            "",
+            "Paper claims: not judged here (no runs of the paper's baselines "
+            f"{', '.join(b for b in PAPER_BASELINES if b != 'egreedy')}).",
+        ]
+    lines += (
+        [
+            "",
+            "## Paper claims",
+            "",
+            "more sample-efficient: the 95% CI of mean AUC(COIN) - mean AUC(b) above 0 for every "
+            "paper baseline b (egreedy, boltzmann, optimistic-norm); on par: that CI vs the best "
+            f"paper baseline inside +-{PAR_MARGIN:g} x (threshold - random); not enough runs: "
+            f"fewer than {CLAIM_MIN_SEEDS} seeds in a cell.",
+            "",
+            "| env | claim | COIN variant | verdict | COIN AUC [95% CI] (n) | AUC difference vs baselines [95% CI] | vs reward-shift | detail |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        if judged
+        else []
+    )
     for c in claims:
         d = _digits(c["env"])
         lines.append(
@@ -1188,6 +1303,8 @@ def write_summary(out: str | os.PathLike, *, plots: bool = True) -> dict[str, Pa
             for env in ENVS:
                 if any(k[0] == env for k in cells):
                     written[f"{env}.png"] = plot_env(out, env, cells)
+                if any(f["env"] == env for f in family):
+                    written[f"{env}_value_family.png"] = plot_value_family(out, env, cells)
             if agg:
                 written["aggregate.png"] = plot_aggregate(out, agg, agg_envs)
         except ImportError as err:  # pragma: no cover - depends on the install
@@ -1282,6 +1399,36 @@ def plot_env(out: Path, env: str, cells) -> Path:
     ax1.legend(fontsize=7)
     fig.tight_layout()
     path = out / f"{env}.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_value_family(out: Path, env: str, cells) -> Path:
+    """``<env>_value_family.png``: one panel per value-based variant, without and with COIN
+    (smoothed training returns, mean +-2 std over seeds)."""
+    import numpy as np
+
+    plt = _pyplot()
+    pairs = list(VALUE_FAMILY_PAIRS.items())
+    fig, axes = plt.subplots(1, len(pairs), figsize=(4.2 * len(pairs), 3.8), sharey=True)
+    for ax, (variant, (base, coin)) in zip(axes, pairs):
+        for strategy, color in ((base, "tab:blue"), (coin, "tab:red")):
+            group = cells.get((env, strategy))
+            if not group:
+                continue
+            budget = max(int(r["settings"]["total_steps"]) for r in group)
+            grid = np.linspace(0, budget, 101)
+            curves = [_smoothed_on_grid(r["steps"], r["returns"], grid) for r in group]
+            _band(ax, grid, curves, f"{strategy} (n={len(group)})", color=color)
+        ax.axhline(ENVS[env]["threshold"], color="grey", lw=0.8, ls=":")
+        ax.set_title(f"{env}: {variant}", fontsize=9)
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel(f"training return (trailing mean of {LAST_EPISODES} episodes)")
+    fig.tight_layout()
+    path = out / f"{env}_value_family.png"
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
