@@ -115,10 +115,17 @@ def test_untaken_actions_move_towards_the_target_and_the_taken_one_towards_y():
 
 
 @pytest.mark.parametrize("spec", [OneHot(3), Categorical(3)], ids=["one-hot", "categorical"])
-def test_fast_variant_matches_the_general_loss(spec):
-    batch = make_batch(spec)
-    slow = AllActionDQNLoss(make_actor(spec), action_space=spec, other_actions_weight=0.7)
-    fast = FastAllActionDQNLoss(make_actor(spec), action_space=spec, other_actions_weight=0.7)
+@pytest.mark.parametrize("variant", ["plain", "double-n-step-per"])
+def test_fast_variant_matches_the_general_loss(spec, variant):
+    """Same loss and gradients (to rounding: the shortcut runs Q(s) once for both terms),
+    also with double DQN, n-step transitions and prioritized weights."""
+    extras = variant != "plain"
+    batch = make_batch(spec, weights=extras)
+    if extras:
+        batch.set("steps_to_next_obs", torch.tensor([1, 2, 3, 3, 1, 2, 3, 3]).unsqueeze(-1))
+    kw = {"action_space": spec, "other_actions_weight": 0.7, "double_dqn": extras}
+    slow = AllActionDQNLoss(make_actor(spec), **kw)
+    fast = FastAllActionDQNLoss(make_actor(spec), **kw)
     for m in (slow, fast):
         m.make_value_estimator(gamma=0.9)
     perturb_target(slow)
