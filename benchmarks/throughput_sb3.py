@@ -2,7 +2,7 @@
 
 Same task and update schedule for both: CartPole-v1, a 2x256 ReLU MLP, Adam 1e-3,
 batch 32, buffer 100k, 1000 learning-free steps, one gradient step per env step
-(SB3: ``train_freq=1, gradient_steps=1``), a soft target update with ``tau=0.005``
+(SB3: ``train_freq=k, gradient_steps=k`` for our ``frames_per_batch=k``), a soft target update with ``tau=0.005``
 after every step (SB3: ``target_update_interval=1``), torch threads 1. Runs are
 interleaved (ours, SB3, ours, SB3, ...); the number is env steps / wall time of
 the training call (``train_dqn`` / ``model.learn``), median over repeats.
@@ -17,6 +17,11 @@ stable-baselines3 is a benchmark-only dependency: ``pip install stable-baselines
 Usage::
 
     python benchmarks/throughput_sb3.py --steps 20000 --repeats 2 --json out.json
+    python benchmarks/throughput_sb3.py --suite --steps 20000 --repeats 2 --json out.json
+
+``--suite`` runs our side with the six-domain suite's own settings (4 frames per
+batch, then 4 updates; dual-COIN with its default all-action loss) against SB3 with
+``train_freq=4, gradient_steps=4``.
 """
 
 from __future__ import annotations
@@ -37,9 +42,15 @@ from throughput import machine
 warnings.filterwarnings("ignore", message="No target network updater")
 
 
-def run_ours(env_id: str, steps: int, seed: int, strategy: str, fpb: int) -> float:
+def run_ours(env_id: str, steps: int, seed: int, strategy: str, fpb: int, suite: bool) -> float:
     from torchrl_coin.training.dqn import DQNConfig, train_dqn
 
+    if suite:  # the six-domain suite's own settings for this env and strategy, no evaluation
+        from torchrl_coin.bench.dqn_suite import job_settings, make_config
+
+        settings = job_settings(env_id, strategy, seed, steps)
+        settings["eval_every"] = 0
+        return train_dqn(make_config(settings)).steps_per_second
     cfg = DQNConfig(
         env_id=env_id,
         strategy=strategy,
@@ -56,9 +67,11 @@ def run_ours(env_id: str, steps: int, seed: int, strategy: str, fpb: int) -> flo
     return train_dqn(cfg).steps_per_second
 
 
-def run_sb3(env_id: str, steps: int, seed: int) -> float:
+def run_sb3(env_id: str, steps: int, seed: int, train_freq: int, flush: bool = False) -> float:
     import gymnasium as gym
     from stable_baselines3 import DQN
+
+    from torchrl_coin.training import flush_denormals
 
     model = DQN(
         "MlpPolicy",
@@ -69,8 +82,8 @@ def run_sb3(env_id: str, steps: int, seed: int) -> float:
         batch_size=32,
         tau=0.005,
         gamma=0.99,
-        train_freq=1,
-        gradient_steps=1,
+        train_freq=train_freq,
+        gradient_steps=train_freq,
         target_update_interval=1,
         exploration_fraction=0.2,
         exploration_initial_eps=1.0,
@@ -80,9 +93,10 @@ def run_sb3(env_id: str, steps: int, seed: int) -> float:
         device="cpu",
         verbose=0,
     )
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=steps)
-    return steps / (time.perf_counter() - t0)
+    with flush_denormals(flush):  # off by default: SB3 as its users run it
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=steps)
+        return steps / (time.perf_counter() - t0)
 
 
 def main(argv=None) -> None:
@@ -91,23 +105,50 @@ def main(argv=None) -> None:
     p.add_argument("--steps", type=int, default=20_000)
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--frames-per-batch", type=int, default=1, help="ours only (1 = as SB3)")
+    p.add_argument(
+        "--frames-per-batch",
+        type=int,
+        default=1,
+        help="ours: frames per collected batch (as many updates after each); SB3 gets "
+        "train_freq = gradient_steps = this value: the same update ratio and batching",
+    )
+    p.add_argument(
+        "--suite",
+        action="store_true",
+        help="ours runs the six-domain suite's settings (dqn_suite.job_settings: "
+        "frames_per_batch 4, its loss per strategy), evaluation off; implies "
+        "--frames-per-batch 4",
+    )
     p.add_argument("--no-egreedy", action="store_true", help="skip our epsilon-greedy run")
+    p.add_argument(
+        "--sb3-flush-denormal",
+        action="store_true",
+        help="also run SB3 with float subnormals flushed to zero (what our loop does)",
+    )
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
+    if args.suite:
+        from torchrl_coin.bench.dqn_suite import COMMON
+
+        args.frames_per_batch = COMMON["frames_per_batch"]
     torch.set_num_threads(1)
     import stable_baselines3
 
     sides = ["ours dual-coin", "sb3"] + ([] if args.no_egreedy else ["ours egreedy"])
+    if args.sb3_flush_denormal:
+        sides.append("sb3 flushed")
     rates: dict[str, list[float]] = {s: [] for s in sides}
     for rep in range(args.repeats):
         order = sides if rep % 2 == 0 else sides[::-1]
         for side in order:
-            if side == "sb3":
-                r = run_sb3(args.env, args.steps, args.seed)
+            if side.startswith("sb3"):
+                flush = side == "sb3 flushed"
+                r = run_sb3(args.env, args.steps, args.seed, args.frames_per_batch, flush)
             else:
                 strategy = side.split()[1]
-                r = run_ours(args.env, args.steps, args.seed, strategy, args.frames_per_batch)
+                r = run_ours(
+                    args.env, args.steps, args.seed, strategy, args.frames_per_batch, args.suite
+                )
             rates[side].append(r)
             print(f"rep {rep} {side:15s} {r:7.1f} steps/s", flush=True)
     med = {s: statistics.median(v) for s, v in rates.items()}
@@ -116,6 +157,8 @@ def main(argv=None) -> None:
         "steps": args.steps,
         "repeats": args.repeats,
         "frames_per_batch_ours": args.frames_per_batch,
+        "sb3_train_freq_and_gradient_steps": args.frames_per_batch,
+        "ours_suite_settings": args.suite,
         "median_steps_per_s": med,
         "ratio_ours_dual_coin_over_sb3": med["ours dual-coin"] / med["sb3"],
         "runs_steps_per_s": rates,
@@ -125,6 +168,8 @@ def main(argv=None) -> None:
     }
     if "ours egreedy" in med:
         out["ratio_ours_egreedy_over_sb3"] = med["ours egreedy"] / med["sb3"]
+    if "sb3 flushed" in med:
+        out["ratio_ours_dual_coin_over_sb3_flushed"] = med["ours dual-coin"] / med["sb3 flushed"]
     for s, v in med.items():
         print(f"{s:15s} median {v:7.1f} steps/s")
     print(f"ratio ours dual-coin / sb3: {out['ratio_ours_dual_coin_over_sb3']:.3f}")
