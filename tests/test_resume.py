@@ -163,6 +163,41 @@ def test_resume_from_a_mid_run_checkpoint_is_exact(tmp_path, monkeypatch, fields
     assert resumed.episode_steps == full.episode_steps
 
 
+def test_n_step_checkpoint_that_stored_every_key_resumes_exactly(tmp_path, monkeypatch):
+    """Before n-step runs kept only the keys read, their checkpoints held every key of
+    each frame (and of the transform's pending window); such a checkpoint resumes into
+    the reduced buffer with the uninterrupted run's result."""
+    import shutil
+
+    import torchrl_coin.training.dqn as dqn
+
+    cfg = DQNConfig(
+        total_steps=900, learning_starts=100, hidden=(16,), seed=2, strategy="egreedy", n_steps=3
+    )
+    full = train_dqn(cfg)
+    mid = tmp_path / "mid.ckpt"
+    real_save, real_keys = dqn.save_checkpoint, dqn._stored_keys
+
+    def keep_first(path, state):
+        out = real_save(path, state)
+        if state["episode_boundary"] and not mid.exists():
+            shutil.copy(path, mid)
+        return out
+
+    monkeypatch.setattr(dqn, "save_checkpoint", keep_first)
+    monkeypatch.setattr(dqn, "_stored_keys", lambda *a, **k: None)  # the old behaviour
+    train_dqn(cfg, checkpoint_path=tmp_path / "run.ckpt", checkpoint_every=300)
+    from torchrl_coin.checkpoint import load_checkpoint
+
+    stored = load_checkpoint(mid)["parts"]["replay_buffer"]["data"]
+    assert "episode_reward" in stored["next"]  # the old checkpoint holds every key
+    monkeypatch.setattr(dqn, "save_checkpoint", real_save)
+    monkeypatch.setattr(dqn, "_stored_keys", real_keys)
+    resumed = train_dqn(cfg, checkpoint_path=mid, resume=True)
+    assert 0 < resumed.resumed_at < 900
+    assert resumed.episode_returns == full.episode_returns
+
+
 @pytest.mark.parametrize("n_steps", [1, 3])
 def test_mid_episode_checkpoint_when_no_episode_ends_on_a_batch_boundary(
     tmp_path, monkeypatch, n_steps
