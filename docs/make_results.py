@@ -92,6 +92,55 @@ def csv_table(path: Path, title: str, note: str) -> str:
     return text
 
 
+def value_family() -> str:
+    """Issue 8's table: each value-based variant without and with dual-COIN."""
+    folder = RESULTS / "value_family"
+    path = folder / "value_family.csv"
+    title = "COIN across the value-based family (Double DQN + 3-step, prioritized replay)"
+    text = f"{title}\n{'-' * len(title)}\n\n"
+    if not path.exists():
+        return text + "No results are committed yet.\n"
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+
+    def num(x: str) -> str:
+        return "nan" if x in ("", "nan") else f"{float(x):.1f}"
+
+    body = [
+        [
+            r["env"],
+            f"{r['variant']} (``{r['without_coin']}`` / ``{r['with_coin']}``)",
+            f"{r['seeds_without']} / {r['seeds_with']}",
+            f"{num(r['auc_without'])} / {num(r['auc_with'])}",
+            f"{num(r['auc_diff'])} [{num(r['auc_diff_lo'])}, {num(r['auc_diff_hi'])}]",
+            f"{num(r['final_without'])} / {num(r['final_with'])}",
+            r["effect"],
+        ]
+        for r in rows
+    ]
+    header = [
+        "env",
+        "variant (without / with COIN)",
+        "seeds",
+        "AUC without / with",
+        "AUC difference [95% CI]",
+        "final without / with",
+        "effect",
+    ]
+    text += (
+        "``python benchmarks/dqn_suite.py run --envs CartPole-v1 MountainCar-v0 --strategies "
+        "egreedy dual-coin egreedy-double-n3 dual-coin-double-n3 egreedy-per dual-coin-per "
+        "--out benchmarks/results/value_family``; see ``benchmarks/results/value_family/"
+        "README.md``. Difference: with COIN minus without, 95% bootstrap CI.\n\n"
+    )
+    text += _table(header, body)
+    text += "".join(
+        f"\n.. image:: ../benchmarks/results/value_family/{png.name}\n   :width: 100%\n"
+        for png in sorted(folder.glob("*_value_family.png"))
+    )
+    return text
+
+
 def main() -> None:
     OUT.mkdir(exist_ok=True)
     parts = [
@@ -110,6 +159,7 @@ def main() -> None:
             for panel in ("h15_det", "h15_stoch", "h31_det", "h31_stoch", "ns7_det", "ns7_stoch")
             if (RESULTS / "bridge" / f"{panel}.png").exists()
         ),
+        value_family(),
         csv_table(
             RESULTS / "table1" / "table1.csv",
             "Table 1 as measurements (visit counts on the bridge)",
