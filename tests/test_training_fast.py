@@ -267,9 +267,16 @@ def test_lean_greedy_policy_acts_as_the_actor(spec):
     assert torch.equal(lean(obs.clone())["action"], actor(obs.clone())["action"])
 
 
+def _needs_flush_to_zero():
+    if not torch.set_flush_denormal(True):  # x86 without SSE3, some other CPUs
+        pytest.skip("this CPU has no flush-to-zero mode")
+    torch.set_flush_denormal(False)
+
+
 def test_flush_denormals_sets_and_restores_the_mode():
     from torchrl_coin.training import denormals_flushed, flush_denormals
 
+    _needs_flush_to_zero()
     tiny = torch.tensor(1e-39)  # float32 subnormal
     assert not denormals_flushed() and float(tiny * 1.0) > 0
     with flush_denormals() as on:
@@ -289,6 +296,7 @@ def test_train_dqn_flushes_denormals_on_the_fast_path_only(fast):
     fast path flushes them during the run and leaves the caller's mode as it was."""
     from torchrl_coin.training import denormals_flushed
 
+    _needs_flush_to_zero()
     seen = []
     cfg = DQNConfig(
         total_steps=200, learning_starts=100, hidden=(8,), seed=0, fast=fast, eval_every=0
