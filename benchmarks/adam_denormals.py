@@ -25,7 +25,7 @@ import time
 import warnings
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from throughput import machine
+from throughput import machine, write_result
 
 warnings.filterwarnings("ignore", category=UserWarning)
 
@@ -127,11 +127,7 @@ def main(argv=None) -> None:
         "machine": machine(),
         "command": "python " + " ".join(sys.argv),
     }
-    print(out["machine"])
-    if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+    write_result(out, args.json)
 
 
 if __name__ == "__main__":

@@ -44,6 +44,15 @@ def machine() -> str:
     )
 
 
+def write_result(out: dict, path: str | None) -> None:
+    """Prints the machine line and writes ``out`` as JSON to ``path`` (if given)."""
+    print(out["machine"])
+    if path:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        with open(path, "w") as f:
+            json.dump(out, f, indent=2)
+
+
 def run_loop(
     env_id: str, strategy: str, steps: int, seed: int, fpb: int, fast: bool, loss: str = "dqn"
 ) -> dict:
@@ -406,11 +415,7 @@ def main(argv=None) -> None:
         out = bench_strategies(args)
     out["machine"] = machine()
     out["command"] = "python " + " ".join(sys.argv)
-    print(out["machine"])
-    if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+    write_result(out, args.json)
 
 
 if __name__ == "__main__":

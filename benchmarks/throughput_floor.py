@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import os
 import statistics
 import sys
@@ -41,7 +40,7 @@ import warnings
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from throughput import machine
+from throughput import machine, write_result
 
 warnings.filterwarnings("ignore", category=UserWarning)
 
@@ -219,11 +218,7 @@ def main(argv=None) -> None:
 
     with flush_denormals():
         out = _measure(args)
-    print(out["machine"])
-    if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+    write_result(out, args.json)
 
 
 def _measure(args) -> dict:

@@ -27,7 +27,6 @@ batch, then 4 updates; dual-COIN with its default all-action loss) against SB3 w
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -37,7 +36,7 @@ import warnings
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from throughput import machine
+from throughput import machine, write_result
 
 warnings.filterwarnings("ignore", message="No target network updater")
 
@@ -173,11 +172,7 @@ def main(argv=None) -> None:
     for s, v in med.items():
         print(f"{s:15s} median {v:7.1f} steps/s")
     print(f"ratio ours dual-coin / sb3: {out['ratio_ours_dual_coin_over_sb3']:.3f}")
-    print(out["machine"])
-    if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+    write_result(out, args.json)
 
 
 if __name__ == "__main__":

@@ -887,6 +887,11 @@ def _fmt(x: Any, digits: int = 1) -> str:
     return str(x)
 
 
+def _ci(mean: Any, lo: Any, hi: Any, digits: int) -> str:
+    """``mean [lo, hi]`` as the summary tables write it."""
+    return f"{_fmt(mean, digits)} [{_fmt(lo, digits)}, {_fmt(hi, digits)}]"
+
+
 def _digits(env_id: str) -> int:
     return 3 if env_id.startswith("MiniGrid-") else 1
 
@@ -1212,8 +1217,8 @@ def write_summary(out: str | os.PathLike, *, plots: bool = True) -> dict[str, Pa
         d = _digits(r["env"])
         lines.append(
             f"| {r['env']} | {r['strategy']} | {r['seeds']} | {r['budget']} "
-            f"| {_fmt(r['auc_mean'], d)} [{_fmt(r['auc_lo'], d)}, {_fmt(r['auc_hi'], d)}] "
-            f"| {_fmt(r['final_mean'], d)} [{_fmt(r['final_lo'], d)}, {_fmt(r['final_hi'], d)}] "
+            f"| {_ci(r['auc_mean'], r['auc_lo'], r['auc_hi'], d)} "
+            f"| {_ci(r['final_mean'], r['final_lo'], r['final_hi'], d)} "
             f"| {_fmt(r['eval_final_mean'], d)} "
             f"| {_fmt(r['stt_median'], 0)} ({r['stt_reached']}/{r['seeds']}) "
             f"| {r['coin_iterations_mean']:.1f} / {r['final_offset_mean']:.3g} "
@@ -1264,9 +1269,9 @@ def write_summary(out: str | os.PathLike, *, plots: bool = True) -> dict[str, Pa
                 f"| {f['env']} | {f['variant']} (`{f['without_coin']}` / `{f['with_coin']}`) "
                 f"| {f['seeds_without']} / {f['seeds_with']} "
                 f"| {_fmt(f['auc_without'], d)} / {_fmt(f['auc_with'], d)} "
-                f"| {_fmt(f['auc_diff'], d)} [{_fmt(f['auc_diff_lo'], d)}, {_fmt(f['auc_diff_hi'], d)}] "
+                f"| {_ci(f['auc_diff'], f['auc_diff_lo'], f['auc_diff_hi'], d)} "
                 f"| {_fmt(f['final_without'], d)} / {_fmt(f['final_with'], d)} "
-                f"| {_fmt(f['final_diff'], d)} [{_fmt(f['final_diff_lo'], d)}, {_fmt(f['final_diff_hi'], d)}] "
+                f"| {_ci(f['final_diff'], f['final_diff_lo'], f['final_diff_hi'], d)} "
                 f"| **{f['effect']}** |"
             )
     if not judged:
