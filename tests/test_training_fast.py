@@ -304,6 +304,14 @@ def test_train_dqn_flushes_denormals_on_the_fast_path_only(fast):
     train_dqn(cfg, on_start=lambda parts: seen.append(denormals_flushed()))
     assert seen == [fast]
     assert not denormals_flushed()
+    if not fast:  # the plain path leaves a caller's mode alone
+        from torchrl_coin.training import flush_denormals
+
+        seen.clear()
+        with flush_denormals():
+            train_dqn(cfg, on_start=lambda parts: seen.append(denormals_flushed()))
+            assert denormals_flushed()
+        assert seen == [True]
 
 
 def test_n_step_run_keeps_only_the_read_keys_with_the_same_result(monkeypatch):

@@ -411,8 +411,9 @@ def train_dqn(
     """
     config.validate()
     # fast path: flush float subnormals for the run (Adam's decaying moments otherwise
-    # slow its step down 3-4x; see torchrl_coin.training.denormals)
-    with flush_denormals(config.fast):
+    # slow its step down 3-4x; see torchrl_coin.training.denormals); the plain path
+    # leaves the thread's mode as the caller set it
+    with flush_denormals() if config.fast else contextlib.nullcontext():
         return _train(
             config,
             progress=progress,
