@@ -141,6 +141,95 @@ def value_family() -> str:
     return text
 
 
+def dqn_suite() -> str:
+    """Issue 5's tables: per env and strategy, the paper's claims, the aggregate."""
+    folder = RESULTS / "dqn_suite"
+    title = "Six-domain DQN benchmark (Figure 3)"
+    text = f"{title}\n{'-' * len(title)}\n\n"
+    summary = folder / "summary.csv"
+    if not summary.exists():
+        return text + "No results are committed yet.\n"
+    with summary.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+
+    def num(x: str, digits: int = 1) -> str:
+        return "nan" if x in ("", "nan") else f"{float(x):.{digits}f}"
+
+    def ci(r: dict, key: str, digits: int) -> str:
+        return (
+            f"{num(r[key + '_mean'], digits)} "
+            f"[{num(r[key + '_lo'], digits)}, {num(r[key + '_hi'], digits)}]"
+        )
+
+    body = []
+    for r in rows:
+        d = 3 if r["env"].startswith("MiniGrid") else 1
+        stt = r["stt_median"]
+        body.append(
+            [
+                r["env"],
+                f"``{r['strategy']}``",
+                r["seeds"],
+                r["budget"],
+                ci(r, "auc", d),
+                ci(r, "final", d),
+                f"{'never' if stt == 'inf' else num(stt, 0)} ({r['stt_reached']}/{r['seeds']})",
+            ]
+        )
+    text += (
+        "``python benchmarks/dqn_suite.py run --out benchmarks/results/dqn_suite`` (resumable) "
+        "and ``python benchmarks/dqn_suite.py summary --out benchmarks/results/dqn_suite``; "
+        "command, machine and what is still running in ``benchmarks/results/dqn_suite/"
+        "README.md``. AUC: mean training return over the budget; final: mean of the last 10 "
+        "training episodes; both mean over seeds [95% bootstrap CI]. Steps to threshold: "
+        "median over seeds (seeds that reached it / seeds).\n\n"
+    )
+    text += _table(
+        ["env", "strategy", "seeds", "budget", "AUC", "final return", "steps to threshold"], body
+    )
+    claims = folder / "claims.csv"
+    if claims.exists():
+        with claims.open(newline="") as fh:
+            crow = list(csv.DictReader(fh))
+        text += "\nThe paper's claims (criterion in :mod:`torchrl_coin.bench.dqn_suite`):\n\n"
+        text += _table(
+            ["env", "claim", "COIN variant", "verdict", "AUC difference vs the baselines"],
+            [
+                [
+                    c["env"],
+                    c["claim"],
+                    f"``{c['coin_variant']}``",
+                    f"**{c['verdict']}**",
+                    c["auc_difference_vs_baselines"],
+                ]
+                for c in crow
+            ],
+        )
+    agg = folder / "aggregate.csv"
+    if agg.exists():
+        with agg.open(newline="") as fh:
+            arow = list(csv.DictReader(fh))
+        text += "\nAggregate: interquartile mean of per-env normalised scores [95% stratified bootstrap CI]:\n\n"
+        text += _table(
+            ["strategy", "envs", "runs", "IQM AUC", "IQM final"],
+            [
+                [
+                    f"``{a['strategy']}``",
+                    a["envs"],
+                    a["runs"],
+                    f"{num(a['iqm_auc'], 3)} [{num(a['iqm_auc_lo'], 3)}, {num(a['iqm_auc_hi'], 3)}]",
+                    f"{num(a['iqm_final'], 3)} [{num(a['iqm_final_lo'], 3)}, {num(a['iqm_final_hi'], 3)}]",
+                ]
+                for a in arow
+            ],
+        )
+    text += "".join(
+        f"\n.. image:: ../benchmarks/results/dqn_suite/{png.name}\n   :width: 100%\n"
+        for png in sorted(folder.glob("*.png"))
+    )
+    return text
+
+
 def main() -> None:
     OUT.mkdir(exist_ok=True)
     parts = [
@@ -159,6 +248,7 @@ def main() -> None:
             for panel in ("h15_det", "h15_stoch", "h31_det", "h31_stoch", "ns7_det", "ns7_stoch")
             if (RESULTS / "bridge" / f"{panel}.png").exists()
         ),
+        dqn_suite(),
         value_family(),
         csv_table(
             RESULTS / "table1" / "table1.csv",
