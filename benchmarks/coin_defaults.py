@@ -99,6 +99,28 @@ CONFIGS: dict[str, dict[str, Any]] = {
         max_offset_ratio=1.0,
         loss="all-action",
     ),
+    # session 5 (2026-12-14), before any of their results: the chosen default's loss with
+    # a smaller weight on the untaken actions' term (issue 3: "other_actions_weight < 1").
+    # The all-action loss is what makes MountainCar work (taken-action DQNLoss: -200 with
+    # every trigger) and what seems to hurt CartPole (DQNLoss one-shot/terminal seed 0:
+    # 500; all-action: 304.1 mean over 5 seeds). Screen both weights on CartPole (5
+    # seeds), then run MountainCar (5 seeds) for the one with the higher CartPole mean
+    # final return if that beats the default's 304.1; the rule for the default (README)
+    # is unchanged.
+    "one-shot/terminal/all-action-w0.1": dict(
+        trigger=("one-shot",),
+        bonus_rule="reference",
+        terminal_correction=True,
+        loss="all-action",
+        other_actions_weight=0.1,
+    ),
+    "one-shot/terminal/all-action-w0.3": dict(
+        trigger=("one-shot",),
+        bonus_rule="reference",
+        terminal_correction=True,
+        loss="all-action",
+        other_actions_weight=0.3,
+    ),
     "egreedy/all-action": dict(strategy="egreedy", loss="all-action"),
     # the ablation of the all-action results: greedy acting and the all-action loss
     # with no offset at all (B = 0 throughout: eps_b = 0, a zero constant bonus)
@@ -289,7 +311,7 @@ def plot(out: Path, runs: list[dict[str, Any]]) -> None:
         grid = torch.linspace(0, budget, 101)
         for ax, all_action in zip(axes, (False, True)):
             for cfg in CONFIGS:
-                if cfg.endswith("/all-action") != all_action:
+                if ("/all-action" in cfg) != all_action:
                     continue
                 group = [r for r in runs if r["env_id"] == env and r["config"] == cfg]
                 if not group:
@@ -302,7 +324,7 @@ def plot(out: Path, runs: list[dict[str, Any]]) -> None:
                     curves.append(torch.where(idx >= 0, v[idx.clamp_min(0)], v[0]))
                 c = torch.stack(curves)
                 mean, std = c.mean(0), c.std(0, unbiased=False)
-                name = cfg.removesuffix("/all-action")
+                name = cfg.replace("/all-action", "")
                 line = ax.plot(
                     grid,
                     mean,

@@ -202,3 +202,26 @@ def test_checkpoint_of_an_older_version_resumes_when_new_settings_are_at_default
             checkpoint_path=path,
             resume=True,
         )
+
+
+def test_other_actions_weight_reaches_the_loss():
+    """``other_actions_weight=0`` trains exactly as ``DQNLoss``; another weight changes the run."""
+    common = dict(total_steps=1200, learning_starts=100, hidden=(16,), frames_per_batch=4)
+    dqn = train_dqn(DQNConfig(loss="dqn", **common))
+    w0 = train_dqn(DQNConfig(loss="all-action", other_actions_weight=0.0, **common))
+    w1 = train_dqn(DQNConfig(loss="all-action", **common))
+    assert w0.episode_returns == dqn.episode_returns
+    assert w1.episode_returns != w0.episode_returns
+    for w in (-0.5, float("nan"), float("inf"), True, "0.1"):
+        with pytest.raises(ValueError, match="other_actions_weight"):
+            DQNConfig(other_actions_weight=w).validate()
+
+
+def test_checkpoint_without_other_actions_weight_resumes_as_weight_one(tmp_path):
+    cfg = DQNConfig(total_steps=300, learning_starts=100, hidden=(16,), loss="all-action")
+    path = tmp_path / "run.ckpt"
+    train_dqn(cfg, checkpoint_path=path)
+    state = load_checkpoint(path)
+    del state["config"]["other_actions_weight"]
+    save_checkpoint(path, state)
+    assert train_dqn(cfg, checkpoint_path=path, resume=True).resumed_at == 300

@@ -60,6 +60,13 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
         "for the other strategies (default: auto)",
     )
     p.add_argument(
+        "--other-actions-weight",
+        type=float,
+        default=1.0,
+        help="all-action loss: weight of the untaken actions' term (0: DQNLoss's gradient; "
+        "default: 1, the authors' loss)",
+    )
+    p.add_argument(
         "--plain-offset",
         action="store_true",
         help="the paper's plain r - B instead of the terminal-consistent offset",
@@ -156,6 +163,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         bonus_rule=args.bonus_rule,
         terminal_correction=not args.plain_offset,
         loss=args.loss,
+        other_actions_weight=args.other_actions_weight,
         hidden=tuple(args.hidden),
         learning_starts=args.learning_starts,
         frames_per_batch=args.frames_per_batch,

@@ -148,6 +148,9 @@ class DQNConfig:
     the target network too, as the authors' code does); ``"auto"`` (default):
     ``"all-action"`` for dual-COIN (chosen in ``benchmarks/coin_defaults.py``),
     ``"dqn"`` for every other strategy."""
+    other_actions_weight: float = 1.0
+    """Weight of the untaken actions' term of the all-action loss (``0`` gives
+    ``DQNLoss``'s gradient, ``1`` the authors' loss); not read by ``loss="dqn"``."""
     double_dqn: bool = False
     """``DQNLoss(double_dqn=True)``: the online network picks the bootstrap action."""
     n_steps: int = 1
@@ -195,6 +198,11 @@ class DQNConfig:
             raise ValueError(f"DQNConfig: gamma must be in [0, 1), got {self.gamma!r}.")
         if not (0.0 < self.tau <= 1.0):
             raise ValueError(f"DQNConfig: tau must be in (0, 1], got {self.tau!r}.")
+        w = self.other_actions_weight
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (0.0 <= w < math.inf):
+            raise ValueError(
+                f"DQNConfig: other_actions_weight must be a finite number >= 0, got {w!r}."
+            )
         if not isinstance(self.eval_every, int) or self.eval_every < 0:
             raise ValueError(
                 f"DQNConfig: eval_every must be an integer >= 0, got {self.eval_every!r}."
@@ -507,8 +515,17 @@ def _train(
         loss_cls = FastAllActionDQNLoss if config.fast else AllActionDQNLoss
     else:
         loss_cls = FastDQNLoss if config.fast else DQNLoss
+    loss_kwargs = (
+        {"other_actions_weight": config.other_actions_weight}
+        if resolved_loss(config) == "all-action"
+        else {}
+    )
     loss = loss_cls(
-        qnet, action_space=env.action_spec, delay_value=True, double_dqn=config.double_dqn
+        qnet,
+        action_space=env.action_spec,
+        delay_value=True,
+        double_dqn=config.double_dqn,
+        **loss_kwargs,
     )
     loss.make_value_estimator(gamma=config.gamma)
     updater = PolyakUpdate(loss, tau=config.tau)
@@ -832,7 +849,7 @@ def resolved_loss(config: DQNConfig) -> str:
 
 # DQNConfig fields added after checkpoints were first written, with the behaviour that
 # runs without the field had (what a checkpoint lacking the field was trained with)
-_ADDED_SETTINGS: dict[str, Any] = {"loss": "dqn"}
+_ADDED_SETTINGS: dict[str, Any] = {"loss": "dqn", "other_actions_weight": 1.0}
 
 
 def _prioritized_sampler(config: DQNConfig):
