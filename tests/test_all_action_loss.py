@@ -185,20 +185,30 @@ def test_train_dqn_with_the_all_action_loss(fast):
     assert res.episode_returns and all(r == r for r in res.episode_returns)
 
 
-def test_checkpoint_of_an_older_version_resumes_when_new_settings_are_at_default(tmp_path):
-    """A checkpoint written before ``DQNConfig.loss`` existed was a ``loss="dqn"`` run."""
-    cfg = DQNConfig(total_steps=300, learning_starts=100, hidden=(16,), loss="dqn")
+@pytest.mark.parametrize("added, loss", [("loss", "dqn"), ("other_actions_weight", "all-action")])
+def test_checkpoint_of_an_older_version_resumes_when_new_settings_are_at_default(
+    tmp_path, added, loss
+):
+    """A checkpoint written before a ``DQNConfig`` field existed had that field's default
+    behaviour (before ``loss``: ``"dqn"``; before ``other_actions_weight``: 1)."""
+    cfg = DQNConfig(total_steps=300, learning_starts=100, hidden=(16,), loss=loss)
     path = tmp_path / "run.ckpt"
     train_dqn(cfg, checkpoint_path=path)
     state = load_checkpoint(path)
-    del state["config"]["loss"]
+    del state["config"][added]
     save_checkpoint(path, state)
     assert train_dqn(cfg, checkpoint_path=path, resume=True).resumed_at == 300
     from torchrl_coin.checkpoint import CheckpointError
 
-    with pytest.raises(CheckpointError, match="loss"):
+    other = {"loss": "all-action"} if added == "loss" else {"other_actions_weight": 0.5}
+    with pytest.raises(CheckpointError, match=added):
         train_dqn(
-            DQNConfig(total_steps=300, learning_starts=100, hidden=(16,), loss="all-action"),
+            DQNConfig(
+                total_steps=300,
+                learning_starts=100,
+                hidden=(16,),
+                **{"loss": loss, **other},
+            ),
             checkpoint_path=path,
             resume=True,
         )
@@ -215,13 +225,3 @@ def test_other_actions_weight_reaches_the_loss():
     for w in (-0.5, float("nan"), float("inf"), True, "0.1"):
         with pytest.raises(ValueError, match="other_actions_weight"):
             DQNConfig(other_actions_weight=w).validate()
-
-
-def test_checkpoint_without_other_actions_weight_resumes_as_weight_one(tmp_path):
-    cfg = DQNConfig(total_steps=300, learning_starts=100, hidden=(16,), loss="all-action")
-    path = tmp_path / "run.ckpt"
-    train_dqn(cfg, checkpoint_path=path)
-    state = load_checkpoint(path)
-    del state["config"]["other_actions_weight"]
-    save_checkpoint(path, state)
-    assert train_dqn(cfg, checkpoint_path=path, resume=True).resumed_at == 300
