@@ -171,6 +171,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
         window=args.window,
         min_episodes_between=args.window,
     )
+    try:
+        config.validate()  # every other bad value (e.g. --dispersion-threshold) before a run
+    except ValueError as err:
+        print(f"torchrl-coin train: {err}", file=sys.stderr)
+        return EXIT_USAGE
     name = f"{args.env}__{args.strategy}__{args.seed}"
     ckpt = None if args.no_checkpoint else Path(args.checkpoint or Path(args.out) / f"{name}.ckpt")
     if args.resume and not ckpt.is_file():

@@ -215,6 +215,54 @@ class DQNConfig:
             raise ValueError(
                 f"DQNConfig: updates_per_frame must be >= 0, got {self.updates_per_frame!r}."
             )
+        _check_number("lr", self.lr, low=0.0, strict=True)
+        for name in ("eps_init", "eps_end"):
+            _check_number(name, getattr(self, name), low=0.0, high=1.0)
+        _check_number("eps_fraction", self.eps_fraction, low=0.0, high=1.0, strict=True)
+        _check_number("shift", self.shift)
+        _check_number("eps_b", self.eps_b, low=0.0)
+        _check_number("dispersion_threshold", self.dispersion_threshold, low=0.0)
+        for name in ("max_offset", "max_offset_ratio"):
+            if getattr(self, name) is not None:
+                _check_number(name, getattr(self, name), low=0.0)
+        for name, low in (("window", 1), ("min_episodes_between", 0), ("learning_starts", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"DQNConfig: {name} must be an integer >= {low}, got {v!r}.")
+        if not isinstance(self.bonus_rule, (int, float)) or isinstance(self.bonus_rule, bool):
+            if self.bonus_rule not in ("paper", "reference", "vanilla"):
+                raise ValueError(
+                    f"DQNConfig: unknown bonus_rule {self.bonus_rule!r}; use 'paper', "
+                    "'reference', 'vanilla' or a number >= 0 (a constant bonus)."
+                )
+        else:
+            _check_number("bonus_rule", self.bonus_rule, low=0.0)
+        if not isinstance(self.trigger, Trigger) and self.trigger not in ("one-shot", "dispersion"):
+            raise ValueError(
+                f"DQNConfig: unknown trigger {self.trigger!r}; use 'one-shot', 'dispersion' "
+                "or a Trigger object (torchrl_coin.coin.triggers)."
+            )
+
+
+def _check_number(
+    name: str,
+    value: Any,
+    *,
+    low: float = -math.inf,
+    high: float = math.inf,
+    strict: bool = False,
+) -> None:
+    """A finite real number in ``[low, high]`` (``(low, high]`` with ``strict``), else a clear error."""
+    ok = (
+        isinstance(value, (int, float))
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and (value > low if strict else value >= low)
+        and value <= high
+    )
+    if not ok:
+        where = f"in ({low}, {high}]" if strict else f"in [{low}, {high}]"
+        raise ValueError(f"DQNConfig: {name} must be a finite number {where}, got {value!r}.")
 
 
 @dataclass
