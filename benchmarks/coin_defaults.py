@@ -79,11 +79,21 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # the authors' loss form (untaken actions regressed to the target network,
     # torchrl_coin.objectives.AllActionDQNLoss), added after every taken-action config
     # failed MountainCar seed 0 (-200), the reference-equivalent one-shot/plain included
+    # (other_actions_weight=1.0: these ran before the weight was a setting, with the
+    # authors' loss; pinned so that the names keep their meaning as the default moves)
     "one-shot/plain/all-action": dict(
-        trigger=("one-shot",), bonus_rule="reference", terminal_correction=False, loss="all-action"
+        trigger=("one-shot",),
+        bonus_rule="reference",
+        terminal_correction=False,
+        loss="all-action",
+        other_actions_weight=1.0,
     ),
     "one-shot/terminal/all-action": dict(
-        trigger=("one-shot",), bonus_rule="reference", terminal_correction=True, loss="all-action"
+        trigger=("one-shot",),
+        bonus_rule="reference",
+        terminal_correction=True,
+        loss="all-action",
+        other_actions_weight=1.0,
     ),
     "dispersion-capped/plain/all-action": dict(
         trigger=("dispersion",),
@@ -91,6 +101,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
         terminal_correction=False,
         max_offset_ratio=1.0,
         loss="all-action",
+        other_actions_weight=1.0,
     ),
     "dispersion-capped/terminal/all-action": dict(
         trigger=("dispersion",),
@@ -98,6 +109,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
         terminal_correction=True,
         max_offset_ratio=1.0,
         loss="all-action",
+        other_actions_weight=1.0,
     ),
     # session 5 (2026-12-14), before any of their results: the chosen default's loss with
     # a smaller weight on the untaken actions' term (issue 3: "other_actions_weight < 1").
@@ -121,7 +133,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
         loss="all-action",
         other_actions_weight=0.3,
     ),
-    "egreedy/all-action": dict(strategy="egreedy", loss="all-action"),
+    "egreedy/all-action": dict(strategy="egreedy", loss="all-action", other_actions_weight=1.0),
     # the ablation of the all-action results: greedy acting and the all-action loss
     # with no offset at all (B = 0 throughout: eps_b = 0, a zero constant bonus)
     "greedy-no-offset/all-action": dict(
@@ -130,6 +142,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
         eps_b=0.0,
         terminal_correction=True,
         loss="all-action",
+        other_actions_weight=1.0,
     ),
 }
 

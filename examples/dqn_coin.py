@@ -10,7 +10,7 @@ curve into ``--out``.
 Everything is plain TorchRL: ``GymEnv`` + ``StepCounter`` + ``RewardSum``, an MLP
 ``QValueActor``, a ``Collector``, ``ReplayBuffer(LazyTensorStorage,
 transform=RewardOffset)``, ``DQNLoss`` (with COIN by default its all-action form,
-``AllActionDQNLoss``) + ``SoftUpdate``. COIN adds two objects: the ``RewardOffset`` in
+``AllActionDQNLoss`` with weight 0.3 on the untaken actions) + ``SoftUpdate``. COIN adds two objects: the ``RewardOffset`` in
 the replay buffer and the ``DualCOIN`` controller.
 """
 
@@ -69,6 +69,8 @@ class Args:
     """'one-shot' (one COIN iteration, the package default) or 'dispersion' (continual)."""
     loss: str = "auto"
     """'all-action' (AllActionDQNLoss), 'dqn' (DQNLoss) or 'auto': all-action with COIN, dqn otherwise."""
+    other_actions_weight: float = 0.3
+    """All-action loss: weight of the untaken actions' term (the package default; 1 is the authors' loss)."""
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -153,7 +155,8 @@ def run(args: Args, progress: bool = True) -> dict:
 
     all_action = args.loss == "all-action" or (args.loss == "auto" and coin is not None)
     loss_cls = AllActionDQNLoss if all_action else DQNLoss
-    loss = loss_cls(qnet, action_space=env.action_spec, delay_value=True)
+    extra = {"other_actions_weight": args.other_actions_weight} if all_action else {}
+    loss = loss_cls(qnet, action_space=env.action_spec, delay_value=True, **extra)
     loss.make_value_estimator(gamma=args.gamma)
     target_update = SoftUpdate(loss, tau=0.005)
     optim = torch.optim.Adam(loss.parameters(), lr=args.lr)

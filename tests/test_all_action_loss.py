@@ -185,33 +185,35 @@ def test_train_dqn_with_the_all_action_loss(fast):
     assert res.episode_returns and all(r == r for r in res.episode_returns)
 
 
-@pytest.mark.parametrize("added, loss", [("loss", "dqn"), ("other_actions_weight", "all-action")])
-def test_checkpoint_of_an_older_version_resumes_when_new_settings_are_at_default(
-    tmp_path, added, loss
+@pytest.mark.parametrize(
+    "added, before, now",
+    [
+        ("loss", {"loss": "dqn"}, {"loss": "all-action"}),
+        # an all-action run from before the weight existed had weight 1: it resumes as
+        # such, and not as a run of today's default weight (0.3)
+        ("other_actions_weight", {"loss": "all-action", "other_actions_weight": 1.0}, {}),
+    ],
+)
+def test_checkpoint_of_an_older_version_resumes_with_the_old_behaviour(
+    tmp_path, added, before, now
 ):
-    """A checkpoint written before a ``DQNConfig`` field existed had that field's default
+    """A checkpoint written before a ``DQNConfig`` field existed had that field's old
     behaviour (before ``loss``: ``"dqn"``; before ``other_actions_weight``: 1)."""
-    cfg = DQNConfig(total_steps=300, learning_starts=100, hidden=(16,), loss=loss)
+    common = dict(total_steps=300, learning_starts=100, hidden=(16,))
     path = tmp_path / "run.ckpt"
-    train_dqn(cfg, checkpoint_path=path)
+    train_dqn(DQNConfig(**common, **before), checkpoint_path=path)
     state = load_checkpoint(path)
     del state["config"][added]
     save_checkpoint(path, state)
-    assert train_dqn(cfg, checkpoint_path=path, resume=True).resumed_at == 300
+    resumed = train_dqn(DQNConfig(**common, **before), checkpoint_path=path, resume=True)
+    assert resumed.resumed_at == 300
     from torchrl_coin.checkpoint import CheckpointError
 
-    other = {"loss": "all-action"} if added == "loss" else {"other_actions_weight": 0.5}
+    other = {**before, **now}
+    if not now:  # the field at today's default
+        del other[added]
     with pytest.raises(CheckpointError, match=added):
-        train_dqn(
-            DQNConfig(
-                total_steps=300,
-                learning_starts=100,
-                hidden=(16,),
-                **{"loss": loss, **other},
-            ),
-            checkpoint_path=path,
-            resume=True,
-        )
+        train_dqn(DQNConfig(**common, **other), checkpoint_path=path, resume=True)
 
 
 def test_other_actions_weight_reaches_the_loss():

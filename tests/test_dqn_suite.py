@@ -325,3 +325,24 @@ def test_bootstrap_diff_ci():
     est, lo, hi = suite.bootstrap_diff_ci([1.0, 2.0, 3.0], [1.0, 2.0, 3.0])
     assert est == 0.0 and lo < 0 < hi
     assert all(math.isnan(v) for v in suite.bootstrap_diff_ci([], [1.0]))
+
+
+def test_coin_jobs_carry_the_package_default_weight_and_old_runs_are_refused(tmp_path):
+    """A dual-COIN run finished before ``other_actions_weight`` existed had weight 1: the
+    planner refuses it for a job of the current default, and still accepts old baselines."""
+    from torchrl_coin.training import DQNConfig
+
+    assert DQNConfig().other_actions_weight == suite.COIN_OTHER_ACTIONS_WEIGHT
+    for name in ("dual-coin", "dual-coin-plain", "dual-coin-double-n3", "dual-coin-per"):
+        assert (
+            suite.ALL_STRATEGIES[name]["other_actions_weight"] == DQNConfig().other_actions_weight
+        )
+    for strategy in ("egreedy", "dual-coin"):
+        _finish(tmp_path, "CartPole-v1", strategy, 0, 50_000)
+        meta = tmp_path / "runs" / f"CartPole-v1__{strategy}__0.json"
+        data = json.loads(meta.read_text())
+        data["settings"].pop("other_actions_weight", None)  # as written before the field
+        meta.write_text(json.dumps(data))
+    assert plan_sweep(tmp_path, ["CartPole-v1"], ["egreedy"], [0]).done
+    with pytest.raises(SuiteError, match=r"other_actions_weight: 1.0 there, 0.3 now"):
+        plan_sweep(tmp_path, ["CartPole-v1"], ["dual-coin"], [0])

@@ -62,9 +62,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--other-actions-weight",
         type=float,
-        default=1.0,
-        help="all-action loss: weight of the untaken actions' term (0: DQNLoss's gradient; "
-        "default: 1, the authors' loss)",
+        default=0.3,
+        help="all-action loss: weight of the untaken actions' term (0: DQNLoss's gradient, "
+        "1: the authors' loss; default: 0.3)",
     )
     p.add_argument(
         "--plain-offset",

@@ -57,7 +57,7 @@ Boltzmann and Optimistic (norm.) = :data:`PAPER_BASELINES`):
 
 Both COIN variants are judged: ``dual-coin`` (this package's defaults: one COIN
 iteration, the reference bonus rule, the terminal-consistent offset and
-``AllActionDQNLoss``) and ``dual-coin-plain`` (the same with the paper's ``r - B``). The
+``AllActionDQNLoss`` with weight 0.3 on the untaken actions) and ``dual-coin-plain`` (the same with the paper's ``r - B``). The
 baselines train with TorchRL's ``DQNLoss`` (``DQNConfig(loss="auto")``).
 
 **Plots.** One PNG per env: left, the training return smoothed per seed as the
@@ -167,15 +167,32 @@ ENVS: dict[str, dict[str, Any]] = {
     },
 }
 
+#: the package default of the all-action loss's weight on untaken actions, written into
+#: every COIN job's settings so that a finished run of another weight is never taken for
+#: one of this default (runs before the setting existed had 1.0: see :data:`SETTINGS_BEFORE`)
+COIN_OTHER_ACTIONS_WEIGHT: float = 0.3
+
 #: strategy name -> ``DQNConfig`` fields (everything else from :data:`COMMON` and the defaults)
 STRATEGIES: dict[str, dict[str, Any]] = {
     "egreedy": {"strategy": "egreedy"},
     "boltzmann": {"strategy": "boltzmann"},
     "optimistic-norm": {"strategy": "optimistic-norm"},
     "reward-shift": {"strategy": "reward-shift"},
-    "dual-coin": {"strategy": "dual-coin", "terminal_correction": True},
-    "dual-coin-plain": {"strategy": "dual-coin", "terminal_correction": False},
+    "dual-coin": {
+        "strategy": "dual-coin",
+        "terminal_correction": True,
+        "other_actions_weight": COIN_OTHER_ACTIONS_WEIGHT,
+    },
+    "dual-coin-plain": {
+        "strategy": "dual-coin",
+        "terminal_correction": False,
+        "other_actions_weight": COIN_OTHER_ACTIONS_WEIGHT,
+    },
 }
+
+#: job settings added after runs were first written, with the value those runs had: a
+#: finished run whose JSON lacks the key is compared as if it held this value
+SETTINGS_BEFORE: dict[str, Any] = {"other_actions_weight": 1.0}
 
 #: issue 8's value-family variants, each with and without dual-COIN (epsilon-greedy
 #: without): Double DQN + 3-step returns, and prioritized replay. Not part of the
@@ -186,11 +203,17 @@ VALUE_FAMILY: dict[str, dict[str, Any]] = {
     "dual-coin-double-n3": {
         "strategy": "dual-coin",
         "terminal_correction": True,
+        "other_actions_weight": COIN_OTHER_ACTIONS_WEIGHT,
         "double_dqn": True,
         "n_steps": 3,
     },
     "egreedy-per": {"strategy": "egreedy", "prioritized": True},
-    "dual-coin-per": {"strategy": "dual-coin", "terminal_correction": True, "prioritized": True},
+    "dual-coin-per": {
+        "strategy": "dual-coin",
+        "terminal_correction": True,
+        "other_actions_weight": COIN_OTHER_ACTIONS_WEIGHT,
+        "prioritized": True,
+    },
 }
 
 #: issue 8's comparisons: value-based variant -> (strategy without COIN, with COIN)
@@ -535,6 +558,7 @@ def _check_same_setup(meta_path: Path, settings: Mapping[str, Any]) -> None:
             f"{meta_path}: unreadable finished run ({err}); delete it to redo"
         ) from err
     want = _comparable(settings)
+    stored = {**SETTINGS_BEFORE, **stored}
     diff = {k: (stored.get(k), v) for k, v in want.items() if stored.get(k) != v}
     if diff:
         raise SuiteError(

@@ -67,7 +67,9 @@ class AllActionDQNLoss(DQNLoss):
 
     Args:
         value_network: as for :class:`~torchrl.objectives.DQNLoss`.
-        other_actions_weight: ``w`` above (``0`` gives ``DQNLoss`` exactly). Default 1.
+        other_actions_weight: ``w`` above (``0`` gives ``DQNLoss`` exactly). Default 1,
+            the authors' loss; the package's dual-COIN default (``DQNConfig``, the CLI)
+            is 0.3, chosen in ``benchmarks/coin_defaults.py``.
         **kwargs: the other ``DQNLoss`` keywords (``action_space``, ``double_dqn``,
             ``loss_function``, ``reduction``, ...). ``delay_value`` must stay ``True``:
             the untaken actions are regressed to the *target* network.

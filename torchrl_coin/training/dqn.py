@@ -148,9 +148,10 @@ class DQNConfig:
     the target network too, as the authors' code does); ``"auto"`` (default):
     ``"all-action"`` for dual-COIN (chosen in ``benchmarks/coin_defaults.py``),
     ``"dqn"`` for every other strategy."""
-    other_actions_weight: float = 1.0
+    other_actions_weight: float = 0.3
     """Weight of the untaken actions' term of the all-action loss (``0`` gives
-    ``DQNLoss``'s gradient, ``1`` the authors' loss); not read by ``loss="dqn"``."""
+    ``DQNLoss``'s gradient, ``1`` the authors' loss); not read by ``loss="dqn"``. Default
+    ``0.3``, chosen in ``benchmarks/coin_defaults.py`` (runs before 2026-12-14 used ``1``)."""
     double_dqn: bool = False
     """``DQNLoss(double_dqn=True)``: the online network picks the bootstrap action."""
     n_steps: int = 1
