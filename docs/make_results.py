@@ -131,7 +131,8 @@ def value_family() -> str:
         "``python benchmarks/dqn_suite.py run --envs CartPole-v1 MountainCar-v0 --strategies "
         "egreedy dual-coin egreedy-double-n3 dual-coin-double-n3 egreedy-per dual-coin-per "
         "--out benchmarks/results/value_family``; see ``benchmarks/results/value_family/"
-        "README.md``. Difference: with COIN minus without, 95% bootstrap CI.\n\n"
+        "README.md``. Difference: with COIN minus without, 95% bootstrap CI. These dual-COIN "
+        "runs used the all-action loss at weight 1 (the default before 2026-12-14; now 0.3).\n\n"
     )
     text += _table(header, body)
     text += "".join(
