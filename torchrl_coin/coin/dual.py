@@ -132,8 +132,9 @@ class DualCOIN(TrainerHookBase):
     iteration once the returns are stable (``trigger="one-shot"``, the reference code's
     effective behaviour) with the reference code's bonus rule, used with the
     terminal-consistent ``RewardOffset(terminal_correction=True, gamma=...)`` and
-    :class:`~torchrl_coin.objectives.AllActionDQNLoss`. Continual iterations
-    (``trigger="dispersion"``) keep raising the offset whenever returns are stable, also
+    :class:`~torchrl_coin.objectives.AllActionDQNLoss` with ``other_actions_weight=0.3``
+    (MountainCar-v0 -97.6 over 5 seeds; CartPole-v1 3 of 5 seeds at 475 or more).
+    Continual iterations (``trigger="dispersion"``) keep raising the offset whenever returns are stable, also
     when the agent is stuck or has solved the task; if you use them, add a guard
     (``max_offset_ratio=1.0``).
 
