@@ -199,11 +199,7 @@ class DQNConfig:
             raise ValueError(f"DQNConfig: gamma must be in [0, 1), got {self.gamma!r}.")
         if not (0.0 < self.tau <= 1.0):
             raise ValueError(f"DQNConfig: tau must be in (0, 1], got {self.tau!r}.")
-        w = self.other_actions_weight
-        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (0.0 <= w < math.inf):
-            raise ValueError(
-                f"DQNConfig: other_actions_weight must be a finite number >= 0, got {w!r}."
-            )
+        _check_number("other_actions_weight", self.other_actions_weight, low=0.0)
         if not isinstance(self.eval_every, int) or self.eval_every < 0:
             raise ValueError(
                 f"DQNConfig: eval_every must be an integer >= 0, got {self.eval_every!r}."
@@ -562,13 +558,10 @@ def _train(
     )
     if resolved_loss(config) == "all-action":
         loss_cls = FastAllActionDQNLoss if config.fast else AllActionDQNLoss
+        loss_kwargs = {"other_actions_weight": config.other_actions_weight}
     else:
         loss_cls = FastDQNLoss if config.fast else DQNLoss
-    loss_kwargs = (
-        {"other_actions_weight": config.other_actions_weight}
-        if resolved_loss(config) == "all-action"
-        else {}
-    )
+        loss_kwargs = {}
     loss = loss_cls(
         qnet,
         action_space=env.action_spec,
