@@ -133,6 +133,34 @@ CONFIGS: dict[str, dict[str, Any]] = {
         loss="all-action",
         other_actions_weight=0.3,
     ),
+    # session 6 (2026-12-15), before any of their results: what session 5 listed as not
+    # measured at the new default weight. The no-offset ablation at w = 0.3 (what the
+    # offset adds to greedy acting + the w = 0.3 loss) and the TD-error and schedule
+    # triggers with the default's loss and offset form (the triggers as above). They do
+    # not change the rule for the default (README); a config that beats the default by
+    # that rule on 5 seeds of both envs would become the default.
+    "greedy-no-offset/all-action-w0.3": dict(
+        trigger=("one-shot",),
+        bonus_rule=0.0,
+        eps_b=0.0,
+        terminal_correction=True,
+        loss="all-action",
+        other_actions_weight=0.3,
+    ),
+    "td-error/terminal/all-action-w0.3": dict(
+        trigger=("td-error",),
+        bonus_rule="paper",
+        terminal_correction=True,
+        loss="all-action",
+        other_actions_weight=0.3,
+    ),
+    "schedule/terminal/all-action-w0.3": dict(
+        trigger=("schedule",),
+        bonus_rule="paper",
+        terminal_correction=True,
+        loss="all-action",
+        other_actions_weight=0.3,
+    ),
     "egreedy/all-action": dict(strategy="egreedy", loss="all-action", other_actions_weight=1.0),
     # the ablation of the all-action results: greedy acting and the all-action loss
     # with no offset at all (B = 0 throughout: eps_b = 0, a zero constant bonus)
