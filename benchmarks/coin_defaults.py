@@ -161,6 +161,25 @@ CONFIGS: dict[str, dict[str, Any]] = {
         loss="all-action",
         other_actions_weight=0.3,
     ),
+    # session 8 (2026-12-15), before any of their results: the default's loss (w = 0.3)
+    # with the guarded continual dispersion trigger, and with the plain offset (the two
+    # cells of the grid session 7 listed as not run at the default weight). The rule for
+    # the default is unchanged.
+    "dispersion-capped/terminal/all-action-w0.3": dict(
+        trigger=("dispersion",),
+        bonus_rule="paper",
+        terminal_correction=True,
+        max_offset_ratio=1.0,
+        loss="all-action",
+        other_actions_weight=0.3,
+    ),
+    "one-shot/plain/all-action-w0.3": dict(
+        trigger=("one-shot",),
+        bonus_rule="reference",
+        terminal_correction=False,
+        loss="all-action",
+        other_actions_weight=0.3,
+    ),
     "egreedy/all-action": dict(strategy="egreedy", loss="all-action", other_actions_weight=1.0),
     # the ablation of the all-action results: greedy acting and the all-action loss
     # with no offset at all (B = 0 throughout: eps_b = 0, a zero constant bonus)
