@@ -236,7 +236,7 @@ class FastDQNLoss(DQNLoss):
             gamma = gamma ** steps.view_as(reward)
         with torch.no_grad():
             next_obs = tensordict.get(("next", obs_key))
-            next_values = target(next_obs)
+            next_values, extra = self._target_values(target, next_obs, tensordict.get(obs_key))
             if self.double_dqn:  # the online network picks the action, the target values it
                 next_action = choose(online(next_obs))
                 if self.action_space == "categorical":
@@ -259,9 +259,7 @@ class FastDQNLoss(DQNLoss):
         tensordict.set(keys.priority, priority, inplace=True)
         loss = distance_loss(pred_val_index, target_value, self.loss_function)
         loss = self._reduce_loss(loss, tensordict=tensordict, weights=self._weights(tensordict))
-        return self._fast_output(
-            loss, tensordict, pred_val, action, tensordict.get(obs_key), target
-        )
+        return self._fast_output(loss, tensordict, pred_val, action, extra)
 
     def _weights(self, tensordict: TensorDictBase) -> torch.Tensor | None:
         """Prioritized-replay importance weights, read as ``DQNLoss.forward`` reads them."""
@@ -272,7 +270,15 @@ class FastDQNLoss(DQNLoss):
             return tensordict.get(self.tensor_keys.priority_weight)
         return None
 
-    def _fast_output(self, loss, tensordict, pred_val, action, obs, target) -> TensorDict:
+    def _target_values(self, target, next_obs: torch.Tensor, obs: torch.Tensor) -> tuple:
+        """``(Q_target(s'), extra)``: the target pass of the TD target (no gradient).
+
+        ``extra`` is handed to :meth:`_fast_output`; subclasses that need more of the
+        target network compute it here, in the same pass.
+        """
+        return target(next_obs), None
+
+    def _fast_output(self, loss, tensordict, pred_val, action, extra) -> TensorDict:
         """The output of the shortcut (subclasses add terms that reuse its tensors)."""
         return TensorDict(loss=loss)
 
@@ -282,13 +288,16 @@ class FastAllActionDQNLoss(FastDQNLoss, AllActionDQNLoss):
 
     Same results as ``AllActionDQNLoss`` (checked in ``tests/test_all_action_loss.py``);
     the shortcut reuses the online ``Q(s)`` of the taken-action term and adds one
-    target-network pass on ``s``. Falls back to ``AllActionDQNLoss.forward`` where
-    ``FastDQNLoss`` falls back to ``DQNLoss.forward``.
+    target-network pass on ``s`` (one call on ``s`` and ``s'`` stacked saves nothing
+    measurable: ``benchmarks/update_pieces.py``). Falls back to
+    ``AllActionDQNLoss.forward`` where ``FastDQNLoss`` falls back to ``DQNLoss.forward``.
     """
 
-    def _fast_output(self, loss, tensordict, pred_val, action, obs, target) -> TensorDict:
-        with torch.no_grad():
-            q_target = target(obs)
+    def _target_values(self, target, next_obs: torch.Tensor, obs: torch.Tensor) -> tuple:
+        return target(next_obs), target(obs)
+
+    def _fast_output(self, loss, tensordict, pred_val, action, extra) -> TensorDict:
+        q_target = extra
         other = self._reduce_loss(
             self._other_actions_per_sample(pred_val, q_target, action),
             tensordict=tensordict,

@@ -572,6 +572,9 @@ def _train(
     loss.make_value_estimator(gamma=config.gamma)
     updater = PolyakUpdate(loss, tau=config.tau)
     optim = torch.optim.Adam(loss.parameters(), lr=config.lr, **_adam_kwargs(config.fast))
+    # fast path: the optimizer's parameters, whose gradients each update clears
+    # (Optimizer.zero_grad's profiler and dynamo wrappers cost ~3% of a suite step)
+    grads_of = [p for g in optim.param_groups for p in g["params"]] if config.fast else None
     # what the replay buffer stores: the keys the loss and the offset read (fast path)
     stored_keys = _stored_keys(loss, offset, n_step=config.n_steps > 1) if config.fast else None
 
@@ -715,7 +718,11 @@ def _train(
                 rb, num_updates, config.batch_size, config.fast, split=not config.prioritized
             ):
                 loss_td = loss(sample)
-                optim.zero_grad(set_to_none=True)
+                if grads_of is None:
+                    optim.zero_grad(set_to_none=True)
+                else:  # what zero_grad(set_to_none=True) does, without its wrappers
+                    for p in grads_of:
+                        p.grad = None
                 loss_td["loss"].backward()
                 optim.step()
                 updater.step()
