@@ -1,11 +1,16 @@
-"""Two pieces of the suite's update, each timed against an alternative (session 8).
+"""Three pieces of the suite's update, each timed against an alternative (session 8).
 
 * ``target_pass``: ``FastAllActionDQNLoss.forward`` as it is (two target-network calls,
   on ``s'`` and on ``s``) against the same loss with one call on both batches stacked
   (tried in session 8, not kept), on one batch with CartPole-v1 shapes (the
   suite's 2x256 ReLU MLP, batch 32, weight 0.3);
 * ``zero_grad``: ``Optimizer.zero_grad(set_to_none=True)`` against setting each
-  parameter's ``grad`` to ``None`` (what the fast loop does now).
+  parameter's ``grad`` to ``None`` (what the fast loop does now);
+* ``adam``: ``Adam(fused=True).step()`` against calling the fused kernel it ends in
+  (``torch._fused_adam_`` on the optimizer's own state lists, after the step-count
+  increment ``Adam`` does), i.e. what the optimizer's Python wrappers cost. The two
+  give bit-identical parameters (checked here); the loop keeps ``Adam.step``: the
+  kernel is a private torch op.
 
 Interleaved in one process, median over ``--repeats`` of ``--iters`` calls each, with
 float subnormals flushed to zero (as ``train_dqn`` runs), torch threads 1.
@@ -71,6 +76,78 @@ def _losses():
     return merged, separate
 
 
+class _AdamSide:
+    """A 2x256 MLP with gradients and a fused ``Adam``, stepped one of two ways."""
+
+    def __init__(self, direct: bool) -> None:
+        torch.manual_seed(0)
+        self.net = torch.nn.Sequential(
+            torch.nn.Linear(4, 256),
+            torch.nn.ReLU(),
+            torch.nn.Linear(256, 256),
+            torch.nn.ReLU(),
+            torch.nn.Linear(256, 2),
+        )
+        self.params = list(self.net.parameters())
+        self.optim = torch.optim.Adam(self.params, lr=1e-3, fused=True)
+        self.direct = direct
+        self.fill(0)
+        self.optim.step()  # creates the state
+        self.read_state()
+
+    def read_state(self) -> None:
+        """The optimizer's state tensors, as lists for the kernel."""
+        state = [self.optim.state[p] for p in self.params]
+        self.exp_avg = [s["exp_avg"] for s in state]
+        self.exp_avg_sq = [s["exp_avg_sq"] for s in state]
+        self.steps = [s["step"] for s in state]
+
+    def fill(self, seed: int) -> None:
+        g = torch.Generator().manual_seed(seed)
+        for p in self.params:
+            p.grad = torch.randn(p.shape, generator=g)
+
+    def step(self) -> None:
+        if not self.direct:
+            self.optim.step()
+            return
+        group = self.optim.param_groups[0]
+        torch._foreach_add_(self.steps, 1)
+        torch._fused_adam_(
+            self.params,
+            [p.grad for p in self.params],
+            self.exp_avg,
+            self.exp_avg_sq,
+            [],
+            self.steps,
+            amsgrad=False,
+            lr=group["lr"],
+            beta1=group["betas"][0],
+            beta2=group["betas"][1],
+            weight_decay=group["weight_decay"],
+            eps=group["eps"],
+            maximize=False,
+            grad_scale=None,
+            found_inf=None,
+        )
+
+    def same_after(self, other: _AdamSide, n: int) -> bool:
+        """``n`` steps of both sides on the same gradients: the same parameters?
+
+        Call on a fresh pair (both start from the same seed and the same first step).
+        """
+        for i in range(n):
+            self.fill(i + 1)
+            other.fill(i + 1)
+            self.step()
+            other.step()
+        return all(torch.equal(a, b) for a, b in zip(self.params, other.params))
+
+
+def _adam_pair() -> tuple[_AdamSide, _AdamSide]:
+    return _AdamSide(direct=False), _AdamSide(direct=True)
+
+
 def _batch(n: int = 32) -> TensorDict:
     g = torch.Generator().manual_seed(0)
     return TensorDict(
@@ -117,11 +194,17 @@ def main(argv=None) -> None:
         for q in params:
             q.grad = None
 
+    check_a, check_b = _adam_pair()
+    same_adam = check_a.same_after(check_b, 50)
+    adam_a, adam_b = _adam_pair()
+
     pieces = {
         "loss forward, target s' and s in one call (tried)": lambda: merged(batch),
         "loss forward, two target calls (kept)": lambda: separate(batch),
         "grads filled + Optimizer.zero_grad(set_to_none=True) (before)": with_zero_grad,
         "grads filled + p.grad = None per parameter (now)": with_none,
+        "Adam(fused=True).step() (kept)": adam_a.step,
+        "torch._fused_adam_ on Adam's state (tried)": adam_b.step,
     }
     times: dict[str, list[float]] = {k: [] for k in pieces}
     with flush_denormals(True):
@@ -136,6 +219,7 @@ def main(argv=None) -> None:
         "median_us": med,
         "runs_us": times,
         "same_loss_value": same,
+        "same_parameters_after_50_adam_steps": same_adam,
         "repeats": args.repeats,
         "iters": args.iters,
         "machine": machine(),
