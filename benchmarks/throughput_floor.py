@@ -65,19 +65,23 @@ def _timed(fn, iters: int) -> float:
     return (time.perf_counter() - t0) / iters * 1e6
 
 
-def env_pieces(env_id: str) -> dict:
-    """Callables for one env step: TorchRL's env, a minimal EnvBase, bare gymnasium."""
+def minimal_gym_env(env_id: str):
+    """The least a TorchRL ``EnvBase`` can do for a discrete-action gymnasium env.
+
+    Gym step, one ``TensorDict`` out, the episode return kept in Python and written at
+    ``episode_reward`` (what ``RewardSum`` writes), no transforms. A benchmark-only
+    comparison point for TorchRL's ``GymWrapper`` + ``TransformedEnv``; the suite does
+    not use it.
+    """
     import gymnasium as gym
     from tensordict import TensorDict
     from torchrl.data import Categorical, Composite, Unbounded
     from torchrl.envs import EnvBase
 
-    from torchrl_coin.training.dqn import make_env
-
     class MinimalGymEnv(EnvBase):
         """The least an EnvBase can do for a discrete-action gymnasium env."""
 
-        def __init__(self) -> None:
+        def __init__(self, env_id: str) -> None:
             super().__init__()
             self.gym_env = gym.make(env_id)
             shape = self.gym_env.observation_space.shape
@@ -116,6 +120,15 @@ def env_pieces(env_id: str) -> dict:
         def _set_seed(self, seed):
             self.gym_env.reset(seed=seed)
 
+    return MinimalGymEnv(env_id)
+
+
+def env_pieces(env_id: str) -> dict:
+    """Callables for one env step: TorchRL's env, a minimal EnvBase, bare gymnasium."""
+    import gymnasium as gym
+
+    from torchrl_coin.training.dqn import make_env
+
     def stepper(env):
         state = {"td": env.reset(), "i": 0}
 
@@ -128,7 +141,7 @@ def env_pieces(env_id: str) -> dict:
         return step
 
     torchrl_env = make_env(env_id, 0, categorical_action_encoding=True, step_counter=False)
-    minimal = MinimalGymEnv()
+    minimal = minimal_gym_env(env_id)
     minimal.set_seed(0)
     bare = gym.make(env_id)
     bare.reset(seed=0)

@@ -21,7 +21,9 @@ Usage::
 
 ``--suite`` runs our side with the six-domain suite's own settings (4 frames per
 batch, then 4 updates; dual-COIN with its default all-action loss) against SB3 with
-``train_freq=4, gradient_steps=4``.
+``train_freq=4, gradient_steps=4``. ``--minimal-env`` adds our dual-COIN loop on a
+minimal ``EnvBase`` of our own (``throughput_floor.minimal_gym_env``) in place of
+TorchRL's ``GymWrapper`` + ``RewardSum``: what the env wrapper costs the loop.
 """
 
 from __future__ import annotations
@@ -41,7 +43,23 @@ from throughput import machine, write_result
 warnings.filterwarnings("ignore", message="No target network updater")
 
 
-def run_ours(env_id: str, steps: int, seed: int, strategy: str, fpb: int, suite: bool) -> float:
+def run_ours(
+    env_id: str, steps: int, seed: int, strategy: str, fpb: int, suite: bool, minimal: bool = False
+) -> float:
+    if minimal:  # the same loop on a minimal EnvBase of our own (benchmark only)
+        from unittest import mock
+
+        from throughput_floor import minimal_gym_env
+
+        from torchrl_coin.training import dqn
+
+        def make_minimal(env_id, seed=0, **_):
+            env = minimal_gym_env(env_id)
+            env.set_seed(seed)
+            return env
+
+        with mock.patch.object(dqn, "make_env", make_minimal):
+            return run_ours(env_id, steps, seed, strategy, fpb, suite)
     from torchrl_coin.training.dqn import DQNConfig, train_dqn
 
     if suite:  # the six-domain suite's own settings for this env and strategy, no evaluation
@@ -124,6 +142,13 @@ def main(argv=None) -> None:
         action="store_true",
         help="also run SB3 with float subnormals flushed to zero (what our loop does)",
     )
+    p.add_argument(
+        "--minimal-env",
+        action="store_true",
+        help="also run our dual-COIN loop on a minimal EnvBase of our own in place of "
+        "TorchRL's GymWrapper + RewardSum (what the env wrapper costs; the suite keeps "
+        "GymEnv)",
+    )
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     if args.suite:
@@ -136,6 +161,8 @@ def main(argv=None) -> None:
     sides = ["ours dual-coin", "sb3"] + ([] if args.no_egreedy else ["ours egreedy"])
     if args.sb3_flush_denormal:
         sides.append("sb3 flushed")
+    if args.minimal_env:
+        sides.append("ours dual-coin minimal-env")
     rates: dict[str, list[float]] = {s: [] for s in sides}
     for rep in range(args.repeats):
         order = sides if rep % 2 == 0 else sides[::-1]
@@ -146,7 +173,13 @@ def main(argv=None) -> None:
             else:
                 strategy = side.split()[1]
                 r = run_ours(
-                    args.env, args.steps, args.seed, strategy, args.frames_per_batch, args.suite
+                    args.env,
+                    args.steps,
+                    args.seed,
+                    strategy,
+                    args.frames_per_batch,
+                    args.suite,
+                    minimal=side.endswith("minimal-env"),
                 )
             rates[side].append(r)
             print(f"rep {rep} {side:15s} {r:7.1f} steps/s", flush=True)
@@ -167,6 +200,10 @@ def main(argv=None) -> None:
     }
     if "ours egreedy" in med:
         out["ratio_ours_egreedy_over_sb3"] = med["ours egreedy"] / med["sb3"]
+    if "ours dual-coin minimal-env" in med:
+        out["ratio_ours_dual_coin_minimal_env_over_sb3"] = (
+            med["ours dual-coin minimal-env"] / med["sb3"]
+        )
     if "sb3 flushed" in med:
         out["ratio_ours_dual_coin_over_sb3_flushed"] = med["ours dual-coin"] / med["sb3 flushed"]
     for s, v in med.items():
