@@ -198,6 +198,14 @@ def main(argv=None) -> None:
         "machine": machine(),
         "command": "python " + " ".join(sys.argv),
     }
+    # each repeat runs every side once, back to back: a per-repeat ratio compares runs
+    # made minutes apart, less exposed to the VM's drift than the ratio of medians
+    out["per_repeat_ratio_ours_dual_coin_over_sb3"] = [
+        a / b for a, b in zip(rates["ours dual-coin"], rates["sb3"])
+    ]
+    out["median_per_repeat_ratio_ours_dual_coin_over_sb3"] = statistics.median(
+        out["per_repeat_ratio_ours_dual_coin_over_sb3"]
+    )
     if "ours egreedy" in med:
         out["ratio_ours_egreedy_over_sb3"] = med["ours egreedy"] / med["sb3"]
     if "ours dual-coin minimal-env" in med:
