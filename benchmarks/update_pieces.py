@@ -26,7 +26,6 @@ import argparse
 import os
 import statistics
 import sys
-import time
 import warnings
 
 import torch
@@ -34,18 +33,9 @@ from tensordict import TensorDict
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from throughput import machine, write_result
+from throughput_floor import _timed
 
 warnings.filterwarnings("ignore", category=UserWarning)
-
-
-def _timed(fn, iters: int) -> float:
-    """Microseconds per call of ``fn`` (after a short warm-up)."""
-    for _ in range(max(1, iters // 10)):
-        fn()
-    t0 = time.perf_counter()
-    for _ in range(iters):
-        fn()
-    return (time.perf_counter() - t0) / iters * 1e6
 
 
 def _losses():
