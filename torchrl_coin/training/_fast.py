@@ -274,7 +274,7 @@ class FastDQNLoss(DQNLoss):
         """``(Q_target(s'), extra)``: the target pass of the TD target (no gradient).
 
         ``extra`` is handed to :meth:`_fast_output`; subclasses that need more of the
-        target network compute it here, in the same pass.
+        target network compute it here (called under ``torch.no_grad``).
         """
         return target(next_obs), None
 

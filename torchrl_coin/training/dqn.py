@@ -573,7 +573,7 @@ def _train(
     updater = PolyakUpdate(loss, tau=config.tau)
     optim = torch.optim.Adam(loss.parameters(), lr=config.lr, **_adam_kwargs(config.fast))
     # fast path: the optimizer's parameters, whose gradients each update clears
-    # (Optimizer.zero_grad's profiler and dynamo wrappers cost ~3% of a suite step)
+    # (Optimizer.zero_grad's wrappers: ~10 us an update, benchmarks/update_pieces.py)
     grads_of = [p for g in optim.param_groups for p in g["params"]] if config.fast else None
     # what the replay buffer stores: the keys the loss and the offset read (fast path)
     stored_keys = _stored_keys(loss, offset, n_step=config.n_steps > 1) if config.fast else None
