@@ -33,7 +33,7 @@ from tensordict import TensorDict
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from throughput import machine, write_result
-from throughput_floor import _timed
+from throughput_floor import _mlp, _timed
 
 warnings.filterwarnings("ignore", category=UserWarning)
 
@@ -71,13 +71,7 @@ class _AdamSide:
 
     def __init__(self, direct: bool) -> None:
         torch.manual_seed(0)
-        self.net = torch.nn.Sequential(
-            torch.nn.Linear(4, 256),
-            torch.nn.ReLU(),
-            torch.nn.Linear(256, 256),
-            torch.nn.ReLU(),
-            torch.nn.Linear(256, 2),
-        )
+        self.net = _mlp(4, 2)
         self.params = list(self.net.parameters())
         self.optim = torch.optim.Adam(self.params, lr=1e-3, fused=True)
         self.direct = direct

@@ -217,7 +217,8 @@ class FastDQNLoss(DQNLoss):
             return super().forward(tensordict)
         online, target, obs_key, choose, chosen_value = parts
         # online Q of the taken action (as DQNLoss.forward)
-        pred_val = online(tensordict.get(obs_key))
+        obs = tensordict.get(obs_key)
+        pred_val = online(obs)
         action = tensordict.get(keys.action)
         if self.action_space == "categorical":
             if action.ndim != pred_val.ndim:
@@ -236,7 +237,7 @@ class FastDQNLoss(DQNLoss):
             gamma = gamma ** steps.view_as(reward)
         with torch.no_grad():
             next_obs = tensordict.get(("next", obs_key))
-            next_values, extra = self._target_values(target, next_obs, tensordict.get(obs_key))
+            next_values, extra = self._target_values(target, next_obs, obs)
             if self.double_dqn:  # the online network picks the action, the target values it
                 next_action = choose(online(next_obs))
                 if self.action_space == "categorical":
