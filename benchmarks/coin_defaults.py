@@ -13,7 +13,9 @@ its CSV); a run whose JSON exists is never redone. Two runs at a time on 2 cores
 
 The summary writes ``summary.md``/``summary.csv`` (final return = mean of the last
 10 training episodes, mean and 95% bootstrap CI over seeds; area under the return
-curve; COIN iterations and offset at the end) and one PNG per env.
+curve; COIN iterations and offset at the end) and one PNG per env, from seeds 0-4,
+the seeds the defaults were chosen on. Runs of seeds from 5 on (held out: run after
+the choice) get their own table in ``summary.md`` and ``summary_heldout.csv``.
 """
 
 from __future__ import annotations
@@ -30,6 +32,10 @@ from typing import Any
 OUT = Path(__file__).resolve().parent / "results" / "coin_defaults"
 BUDGETS = {"CartPole-v1": 50_000, "MountainCar-v0": 120_000}
 THRESHOLDS = {"CartPole-v1": 475.0, "MountainCar-v0": -110.0}
+# The defaults were chosen on seeds 0-4 (the rule in results/coin_defaults/README.md).
+# Seeds from 5 on were run after the choice, to see how it carries to seeds it was not
+# chosen on; the summary keeps them in their own table and never pools the two.
+SELECTION_SEEDS = frozenset(range(5))
 
 # name -> DQNConfig fields; triggers are described as data and built in the worker.
 # Every entry names its loss, trigger, bonus rule and offset form, so that a change of
@@ -291,24 +297,29 @@ def load_runs(out: Path) -> list[dict[str, Any]]:
     return runs
 
 
-def cmd_summary(args: argparse.Namespace) -> int:
-    from torchrl_coin.analysis import area_under_curve, bootstrap_ci, final_return
+def summary_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (env, config) over the given runs: final return, AUC, targets met."""
+    from torchrl_coin.analysis import (
+        area_under_curve,
+        bootstrap_ci,
+        final_return,
+        steps_to_threshold,
+    )
 
-    out = Path(args.out)
-    runs = load_runs(out)
-    if not runs:
-        print("no finished runs yet", file=sys.stderr)
-        return 1
     rows = []
     for env in BUDGETS:
         for cfg in CONFIGS:
             group = [r for r in runs if r["env_id"] == env and r["config"] == cfg]
             if not group:
                 continue
+            group.sort(key=lambda r: r["seed"])
             finals = [final_return(r["returns"], 10) for r in group]
             aucs = [area_under_curve(r["steps"], r["returns"], BUDGETS[env]) for r in group]
             f, flo, fhi = bootstrap_ci(finals)
             a, alo, ahi = bootstrap_ci(aucs)
+            reached = [
+                steps_to_threshold(r["steps"], r["returns"], THRESHOLDS[env], 10) for r in group
+            ]
             rows.append(
                 {
                     "env": env,
@@ -321,40 +332,81 @@ def cmd_summary(args: argparse.Namespace) -> int:
                     "auc_lo": alo,
                     "auc_hi": ahi,
                     "solved": sum(x >= THRESHOLDS[env] for x in finals),
+                    # seeds whose last-10 mean reached the target at some point in the budget
+                    "reached": sum(s <= BUDGETS[env] for s in reached),
                     "iterations_mean": sum(r["coin_iterations"] for r in group) / len(group),
                     "offset_mean": sum(r["final_offset"] for r in group) / len(group),
                     "offset_max": max(r["final_offset"] for r in group),
+                    "seed_list": [r["seed"] for r in group],
                     "finals": [round(x, 1) for x in finals],
                     "steps_per_s": sum(r["steps_per_s"] for r in group) / len(group),
                 }
             )
+    return rows
+
+
+def write_rows_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     import csv
 
-    with (out / "summary.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=[k for k in rows[0] if k != "finals"] + ["finals"])
+    lists = ("seed_list", "finals")
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=[k for k in rows[0] if k not in lists] + list(lists))
         w.writeheader()
         for r in rows:
-            w.writerow({**r, "finals": " ".join(map(str, r["finals"]))})
+            w.writerow({**r, **{k: " ".join(map(str, r[k])) for k in lists}})
+
+
+def rows_table(rows: list[dict[str, Any]]) -> list[str]:
+    lines = [
+        "| env | config | seeds | final return [95% CI] | AUC [95% CI] | solved | reached | iterations | offset (mean / max) | per-seed final |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['env']} | {r['config']} | {r['seeds']} | {r['final_mean']:.1f} [{r['final_lo']:.1f}, {r['final_hi']:.1f}] "
+            f"| {r['auc_mean']:.1f} [{r['auc_lo']:.1f}, {r['auc_hi']:.1f}] | {r['solved']}/{r['seeds']} "
+            f"| {r['reached']}/{r['seeds']} | {r['iterations_mean']:.1f} | {r['offset_mean']:.2f} / {r['offset_max']:.2f} "
+            f"| {' '.join(map(str, r['finals']))} |"
+        )
+    return lines
+
+
+def cmd_summary(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    runs = load_runs(out)
+    selection = [r for r in runs if r["seed"] in SELECTION_SEEDS]
+    heldout = [r for r in runs if r["seed"] not in SELECTION_SEEDS]
+    if not selection:
+        print("no finished runs yet", file=sys.stderr)
+        return 1
+    rows = summary_rows(selection)
+    write_rows_csv(out / "summary.csv", rows)
     lines = [
         "# Dual-COIN triggers x offsets (issue 3)",
         "",
         "Final return: mean of the last 10 training episodes; mean over seeds with a 95% percentile-bootstrap CI.",
         "AUC: average over env steps of the latest episode return. `solved`: seeds with final return >= "
         + ", ".join(f"{THRESHOLDS[e]:g} ({e})" for e in BUDGETS)
-        + ".",
+        + ". `reached`: seeds whose mean of 10 consecutive returns reached that level at some "
+        "point within the budget (it may have fallen back by the end; the defaults were chosen "
+        "on `solved`).",
         "",
-        "| env | config | seeds | final return [95% CI] | AUC [95% CI] | solved | iterations | offset (mean / max) | per-seed final |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "## Seeds 0-4 (the seeds the defaults were chosen on)",
+        "",
+        *rows_table(rows),
     ]
-    for r in rows:
-        lines.append(
-            f"| {r['env']} | {r['config']} | {r['seeds']} | {r['final_mean']:.1f} [{r['final_lo']:.1f}, {r['final_hi']:.1f}] "
-            f"| {r['auc_mean']:.1f} [{r['auc_lo']:.1f}, {r['auc_hi']:.1f}] | {r['solved']}/{r['seeds']} "
-            f"| {r['iterations_mean']:.1f} | {r['offset_mean']:.2f} / {r['offset_max']:.2f} | {' '.join(map(str, r['finals']))} |"
-        )
+    if heldout:
+        held_rows = summary_rows(heldout)
+        write_rows_csv(out / "summary_heldout.csv", held_rows)
+        lines += [
+            "",
+            "## Held-out seeds (run after the choice; not pooled with seeds 0-4)",
+            "",
+            *rows_table(held_rows),
+        ]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    plot(out, runs)
+    plot(out, selection)
     return 0
 
 
