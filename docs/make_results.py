@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import importlib.util
-import json
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,42 +39,41 @@ def coin_defaults() -> str:
     if not runs:
         return title + "No finished runs are committed yet.\n"
     bench = _load_benchmark("coin_defaults")
-    from torchrl_coin.analysis import area_under_curve, bootstrap_ci, final_return
-    from torchrl_coin.results import read_episode_csv
+    loaded = bench.load_runs(folder)
+    selection = [r for r in loaded if r["seed"] in bench.SELECTION_SEEDS]
+    heldout = [r for r in loaded if r["seed"] not in bench.SELECTION_SEEDS]
+    header = ["env", "config", "seeds", "final return", "AUC", "solved", "iterations", "offset"]
 
-    loaded = []
-    for path in runs:
-        meta = json.loads(path.read_text())
-        meta["steps"], meta["returns"] = read_episode_csv(path.with_suffix(".csv"))
-        loaded.append(meta)
-    rows = []
-    for env, budget in bench.BUDGETS.items():
-        for cfg in bench.CONFIGS:
-            group = [r for r in loaded if r["env_id"] == env and r["config"] == cfg]
-            if not group:
-                continue
-            f = bootstrap_ci([final_return(r["returns"], 10) for r in group])
-            a = bootstrap_ci([area_under_curve(r["steps"], r["returns"], budget) for r in group])
-            rows.append(
-                [
-                    env,
-                    cfg,
-                    str(len(group)),
-                    f"{f[0]:.1f} [{f[1]:.1f}, {f[2]:.1f}]",
-                    f"{a[0]:.1f} [{a[1]:.1f}, {a[2]:.1f}]",
-                    f"{sum(r['coin_iterations'] for r in group) / len(group):.1f}",
-                    f"{sum(r['final_offset'] for r in group) / len(group):.2f}",
-                ]
-            )
+    def table(runs: list[dict]) -> str:
+        rows = [
+            [
+                r["env"],
+                r["config"],
+                str(r["seeds"]),
+                f"{r['final_mean']:.1f} [{r['final_lo']:.1f}, {r['final_hi']:.1f}]",
+                f"{r['auc_mean']:.1f} [{r['auc_lo']:.1f}, {r['auc_hi']:.1f}]",
+                f"{r['solved']}/{r['seeds']}",
+                f"{r['iterations_mean']:.1f}",
+                f"{r['offset_mean']:.2f}",
+            ]
+            for r in bench.summary_rows(runs)
+        ]
+        return _table(header, rows)
+
     OUT.mkdir(exist_ok=True)
-    bench.plot(OUT, loaded)  # one PNG per env, from the run CSVs
+    bench.plot(OUT, selection)  # one PNG per env, from the run CSVs of seeds 0-4
     text = title
     text += (
         f"{len(loaded)} finished runs (``benchmarks/coin_defaults.py``; command and machine in "
         "``benchmarks/results/coin_defaults/README.md``). Final return: mean of the last 10 "
-        "training episodes, mean over seeds [95% bootstrap CI]; AUC: mean return per env step.\n\n"
+        "training episodes, mean over seeds [95% bootstrap CI]; AUC: mean return per env step; "
+        "solved: seeds whose final return meets the target (CartPole-v1 475, MountainCar-v0 "
+        "-110). Seeds 0-4, the seeds the defaults were chosen on:\n\n"
     )
-    text += _table(["env", "config", "seeds", "final return", "AUC", "iterations", "offset"], rows)
+    text += table(selection)
+    if heldout:
+        text += "\nHeld-out seeds, run after the defaults were chosen (not pooled with 0-4):\n\n"
+        text += table(heldout)
     for env in bench.BUDGETS:
         if (OUT / f"{env}.png").exists():
             text += f"\n.. image:: _generated/{env}.png\n   :width: 90%\n"
