@@ -186,6 +186,32 @@ CONFIGS: dict[str, dict[str, Any]] = {
         loss="all-action",
         other_actions_weight=0.3,
     ),
+    # session 9 (2026-12-15), before any of their results: the plain offset with the
+    # default's loss (w = 0.3) for the three other triggers, so that the all-action
+    # option has every trigger x offset cell of issue 3's grid (dispersion with the
+    # guard only: unguarded it runs away, above). The rule for the default is unchanged.
+    "dispersion-capped/plain/all-action-w0.3": dict(
+        trigger=("dispersion",),
+        bonus_rule="paper",
+        terminal_correction=False,
+        max_offset_ratio=1.0,
+        loss="all-action",
+        other_actions_weight=0.3,
+    ),
+    "td-error/plain/all-action-w0.3": dict(
+        trigger=("td-error",),
+        bonus_rule="paper",
+        terminal_correction=False,
+        loss="all-action",
+        other_actions_weight=0.3,
+    ),
+    "schedule/plain/all-action-w0.3": dict(
+        trigger=("schedule",),
+        bonus_rule="paper",
+        terminal_correction=False,
+        loss="all-action",
+        other_actions_weight=0.3,
+    ),
     "egreedy/all-action": dict(strategy="egreedy", loss="all-action", other_actions_weight=1.0),
     # the ablation of the all-action results: greedy acting and the all-action loss
     # with no offset at all (B = 0 throughout: eps_b = 0, a zero constant bonus)
