@@ -133,7 +133,8 @@ class DualCOIN(TrainerHookBase):
     effective behaviour) with the reference code's bonus rule, used with the
     terminal-consistent ``RewardOffset(terminal_correction=True, gamma=...)`` and
     :class:`~torchrl_coin.objectives.AllActionDQNLoss` with ``other_actions_weight=0.3``
-    (MountainCar-v0 -97.6 over 5 seeds; CartPole-v1 3 of 5 seeds at 475 or more).
+    (seeds 0-4, the seeds they were chosen on: MountainCar-v0 -97.6, CartPole-v1 3 of 5
+    seeds at 475 or more; held-out seeds 5-9: -103.5 and 0 of 5, mean 373.7).
     Continual iterations (``trigger="dispersion"``) keep raising the offset whenever returns are stable, also
     when the agent is stuck or has solved the task; if you use them, add a guard
     (``max_offset_ratio=1.0``).
