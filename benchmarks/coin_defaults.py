@@ -443,13 +443,20 @@ def plot(out: Path, runs: list[dict[str, Any]]) -> None:
     import matplotlib.pyplot as plt
     import torch
 
+    panels = (
+        ("TorchRL DQNLoss", lambda c: "/all-action" not in c),
+        ("all-action loss, w = 1 (0.1)", lambda c: "/all-action" in c and "-w0.3" not in c),
+        ("all-action loss, w = 0.3 (the default's)", lambda c: c.endswith("-w0.3")),
+    )
+    colors = plt.get_cmap("tab10").colors
     for env, budget in BUDGETS.items():
-        # one panel per loss form: TorchRL's DQNLoss, the all-action regression
-        fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharey=True)
+        # one panel per loss form: TorchRL's DQNLoss, the all-action regression at w = 1, 0.3
+        fig, axes = plt.subplots(1, len(panels), figsize=(19, 5), sharey=True)
         grid = torch.linspace(0, budget, 101)
-        for ax, all_action in zip(axes, (False, True)):
+        for ax, (title, in_panel) in zip(axes, panels):
+            shown = 0
             for cfg in CONFIGS:
-                if ("/all-action" in cfg) != all_action:
+                if not in_panel(cfg):
                     continue
                 group = [r for r in runs if r["env_id"] == env and r["config"] == cfg]
                 if not group:
@@ -463,18 +470,18 @@ def plot(out: Path, runs: list[dict[str, Any]]) -> None:
                 c = torch.stack(curves)
                 mean, std = c.mean(0), c.std(0, unbiased=False)
                 name = cfg.replace("/all-action", "")
-                line = ax.plot(
+                color = colors[shown % len(colors)]
+                shown += 1
+                ax.plot(
                     grid,
                     mean,
                     label=f"{name} (n={len(group)})",
                     lw=1.2,
-                    ls="--" if name.endswith("plain") else "-",
+                    color=color,
+                    ls="--" if "/plain" in name else "-",  # dashed: the plain offset r - B
                 )
-                ax.fill_between(
-                    grid, mean - 2 * std, mean + 2 * std, alpha=0.08, color=line[0].get_color()
-                )
-            loss = "all-action loss (AllActionDQNLoss)" if all_action else "TorchRL DQNLoss"
-            ax.set_title(f"{env}, {loss}", fontsize=9)
+                ax.fill_between(grid, mean - 2 * std, mean + 2 * std, alpha=0.05, color=color)
+            ax.set_title(f"{env}, {title}", fontsize=9)
             ax.set_xlabel("environment steps")
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=7, ncol=2)
