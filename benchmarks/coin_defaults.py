@@ -448,13 +448,11 @@ def plot(out: Path, runs: list[dict[str, Any]]) -> None:
         ("all-action loss, w = 1 (0.1)", lambda c: "/all-action" in c and "-w0.3" not in c),
         ("all-action loss, w = 0.3 (the default's)", lambda c: c.endswith("-w0.3")),
     )
-    colors = plt.get_cmap("tab10").colors
     for env, budget in BUDGETS.items():
         # one panel per loss form: TorchRL's DQNLoss, the all-action regression at w = 1, 0.3
         fig, axes = plt.subplots(1, len(panels), figsize=(19, 5), sharey=True)
         grid = torch.linspace(0, budget, 101)
         for ax, (title, in_panel) in zip(axes, panels):
-            shown = 0
             for cfg in CONFIGS:
                 if not in_panel(cfg):
                     continue
@@ -470,17 +468,16 @@ def plot(out: Path, runs: list[dict[str, Any]]) -> None:
                 c = torch.stack(curves)
                 mean, std = c.mean(0), c.std(0, unbiased=False)
                 name = cfg.replace("/all-action", "")
-                color = colors[shown % len(colors)]
-                shown += 1
-                ax.plot(
+                (line,) = ax.plot(
                     grid,
                     mean,
                     label=f"{name} (n={len(group)})",
                     lw=1.2,
-                    color=color,
                     ls="--" if "/plain" in name else "-",  # dashed: the plain offset r - B
                 )
-                ax.fill_between(grid, mean - 2 * std, mean + 2 * std, alpha=0.05, color=color)
+                ax.fill_between(
+                    grid, mean - 2 * std, mean + 2 * std, alpha=0.05, color=line.get_color()
+                )
             ax.set_title(f"{env}, {title}", fontsize=9)
             ax.set_xlabel("environment steps")
             if ax.get_legend_handles_labels()[0]:
