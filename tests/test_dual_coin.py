@@ -1,6 +1,8 @@
+
 """DualCOIN: observe/step, b_dual on a known network, bad statistics, resume, bad input."""
 
 import copy
+import math
 
 import pytest
 import torch
@@ -242,8 +244,10 @@ def test_state_dict_resumes_exactly():
 def test_metrics_are_floats_for_loggers():
     coin = DualCOIN(RewardOffset(), None, None, gamma=0.9, horizon=10, bonus_rule=0.5)
     m = coin.metrics()
-    assert {"coin/offset", "coin/last_bonus", "coin/iterations", "coin/dispersion"} <= m.keys()
-    assert all(isinstance(v, float) for v in m.values())
+    # before any iteration or return there is no last bonus and no dispersion: left out, not NaN
+    assert {"coin/offset", "coin/iterations"} <= m.keys()
+    assert "coin/last_bonus" not in m and "coin/dispersion" not in m
+    assert all(isinstance(v, float) and math.isfinite(v) for v in m.values())
 
     class Recorder:
         def __init__(self):
@@ -257,10 +261,17 @@ def test_metrics_are_floats_for_loggers():
     assert ("coin/offset", pytest.approx(0.1), 7) in rec.rows
 
 
-def test_initial_offset():
+def test_initial_offset_never_overwrites_an_explicit_offset():
     off = RewardOffset(0.7)
-    DualCOIN(off, None, None, gamma=0.9, horizon=10, bonus_rule=0.5, initial_offset=0.0)
-    assert float(off.offset) == 0.0
+    with pytest.raises(ValueError, match="overwrite the RewardOffset's offset"):
+        DualCOIN(off, None, None, gamma=0.9, bonus_rule=0.5, initial_offset=0.0)
+    assert float(off.offset) == pytest.approx(0.7)  # untouched by the failed construction
+    DualCOIN(off, None, None, gamma=0.9, bonus_rule=0.5)  # None keeps the user's offset
+    assert float(off.offset) == pytest.approx(0.7)
+    fresh = RewardOffset()
+    DualCOIN(fresh, None, None, gamma=0.9, bonus_rule=0.5, initial_offset=0.3)
+    assert float(fresh.offset) == pytest.approx(0.3)
+    DualCOIN(RewardOffset(), None, None, gamma=0.9, bonus_rule=0.5)
 
 
 @pytest.mark.parametrize(

@@ -17,6 +17,7 @@ from torchrl_coin import envs
 from torchrl_coin.coin import (
     AllOf,
     AnyOf,
+    ConvergedTrigger,
     DispersionTrigger,
     DualCOIN,
     OneShotTrigger,
@@ -34,6 +35,7 @@ __all__ = [
     "AllOf",
     "AnyOf",
     "BoltzmannModule",
+    "ConvergedTrigger",
     "CountBonus",
     "DispersionTrigger",
     "DualCOIN",

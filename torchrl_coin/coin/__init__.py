@@ -6,12 +6,16 @@ from torchrl_coin.coin.bonus import (
     ConstantBonus,
     DualBonus,
     ReferenceBonus,
+    ScaledBonus,
     VanillaBonus,
     make_bonus_rule,
 )
+from torchrl_coin.coin.convergence import ConvergedTrigger
 from torchrl_coin.coin.dual import DualCOIN
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget, QTableTarget, Target
+from torchrl_coin.coin.scale import RewardScale
 from torchrl_coin.coin.triggers import (
+    TRIGGER_NAMES,
     AllOf,
     AnyOf,
     DispersionTrigger,
@@ -23,12 +27,14 @@ from torchrl_coin.coin.triggers import (
 )
 
 __all__ = [
+    "TRIGGER_NAMES",
     "AllOf",
     "AnyOf",
     "BonusRule",
     "COINIteration",
     "CappedBonus",
     "ConstantBonus",
+    "ConvergedTrigger",
     "DispersionTrigger",
     "DualBonus",
     "DualCOIN",
@@ -36,6 +42,8 @@ __all__ = [
     "OneShotTrigger",
     "QTableTarget",
     "ReferenceBonus",
+    "RewardScale",
+    "ScaledBonus",
     "ScheduleTrigger",
     "TDErrorTrigger",
     "Target",

@@ -11,6 +11,9 @@ iteration and the offset or table stays as it was.
   with max and min over all Q-values.
 * :class:`ConstantBonus`: a fixed ``b``.
 * :class:`CappedBonus`: any rule, capped at ``max_bonus`` (a guard).
+* :class:`ScaledBonus`: optimism on the task's scale, ``b = fraction * (1 - gamma) * V_scale``
+  with ``V_scale`` the observed value scale (:class:`~torchrl_coin.coin.RewardScale`), so
+  that each iteration lowers every value by ``fraction * V_scale``.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from typing import Any
 
 import torch
 
+from torchrl_coin.coin.scale import RewardScale
 from torchrl_coin.coin.triggers import _check_nonnegative
 
 __all__ = [
@@ -28,6 +32,7 @@ __all__ = [
     "ConstantBonus",
     "DualBonus",
     "ReferenceBonus",
+    "ScaledBonus",
     "VanillaBonus",
     "make_bonus_rule",
 ]
@@ -179,17 +184,67 @@ class CappedBonus(BonusRule):
         return None if b is None else min(b, self.max_bonus)
 
 
+class ScaledBonus(BonusRule):
+    """Optimism sized by the task: ``b = fraction * (1 - gamma) * V_scale``.
+
+    By Lemma 2 a bonus ``b`` lowers every value by ``b / (1 - gamma)``; this rule makes
+    that drop a set ``fraction`` of the value scale observed so far,
+    ``V_scale = min(max |G|, max |r| / (1 - gamma))`` (:class:`RewardScale`). Rescaling
+    every reward by ``c`` rescales the bonus by ``c``: the same ``fraction`` means the
+    same optimism on MiniGrid (returns at most 1) and on LunarLander (hundreds), which
+    an absolute ``eps_b`` cannot. Skips the iteration (returns ``None``) while no
+    non-zero reward has been seen.
+
+    Args:
+        gamma (float): discount factor of the loss, in ``[0, 1)``.
+        scale (RewardScale): the tracker that the controller feeds.
+
+    Keyword Args:
+        fraction (float, optional): the value drop per iteration, in units of
+            ``V_scale``. Defaults to ``0.5``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_coin.coin import RewardScale, ScaledBonus
+        >>> scale = RewardScale()
+        >>> rule = ScaledBonus(0.9, scale, fraction=0.5)
+        >>> rule(None) is None  # nothing observed
+        True
+        >>> scale.observe(rewards=torch.tensor([2.0]), returns=torch.tensor([4.0]))
+        >>> round(rule(None), 6)  # 0.5 * (1 - 0.9) * min(4, 2 / 0.1)
+        0.2
+    """
+
+    needs_q_values = False
+
+    def __init__(self, gamma: float, scale: RewardScale, *, fraction: float = 0.5) -> None:
+        self.gamma = check_gamma("ScaledBonus", gamma)
+        if not isinstance(scale, RewardScale):
+            raise ValueError(f"ScaledBonus: scale must be a RewardScale, got {scale!r}.")
+        self.scale = scale
+        self.fraction = _check_nonnegative("ScaledBonus", "fraction", fraction)
+
+    def __call__(self, q_values: torch.Tensor | None) -> float | None:
+        v = self.scale.value_scale(self.gamma)
+        if v <= 0.0:
+            return None
+        return self.fraction * (1.0 - self.gamma) * v
+
+
 def make_bonus_rule(
     rule: str | float | BonusRule,
     *,
     gamma: float,
     horizon: int | None,
     eps_b: float,
+    scale: RewardScale | None = None,
+    fraction: float = 0.5,
 ) -> BonusRule:
     """Builds a bonus rule from a name, a number (constant bonus) or returns the object given.
 
     Names: ``"paper"`` (:class:`DualBonus`), ``"reference"`` (:class:`ReferenceBonus`),
-    ``"vanilla"`` (:class:`VanillaBonus`).
+    ``"vanilla"`` (:class:`VanillaBonus`), ``"scaled"`` (:class:`ScaledBonus` with
+    ``fraction``; needs ``scale``).
     """
     if isinstance(rule, BonusRule):
         return rule
@@ -205,7 +260,11 @@ def make_bonus_rule(
         return ReferenceBonus(gamma, eps_b)
     if rule == "vanilla":
         return VanillaBonus(eps_b)
+    if rule == "scaled":
+        if scale is None:
+            raise ValueError("bonus_rule='scaled' needs the RewardScale tracker; pass scale=...")
+        return ScaledBonus(gamma, scale, fraction=fraction)
     raise ValueError(
-        f"unknown bonus_rule {rule!r}: use 'paper', 'reference', 'vanilla', a number "
+        f"unknown bonus_rule {rule!r}: use 'paper', 'reference', 'vanilla', 'scaled', a number "
         "(constant bonus) or a BonusRule object."
     )

@@ -14,6 +14,7 @@ from torchrl.data import Categorical, Composite, OneHot
 from torchrl_coin._compat import TrainerHookBase
 from torchrl_coin.coin.bonus import BonusRule, check_gamma, make_bonus_rule
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
+from torchrl_coin.coin.scale import RewardScale
 from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, make_trigger
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
@@ -50,6 +51,64 @@ def _check_discrete(value_network: Any) -> None:
             "DualCOIN: the value network's action spec must be discrete (OneHot or "
             f"Categorical) as in DQN, got {type(spec).__name__}. COIN needs a Q-value per action."
         )
+
+
+def loss_discount(loss_module: Any) -> float | None:
+    """The discount factor of a TorchRL loss's value estimator (``None`` if it has none)."""
+    if loss_module is None:
+        return None
+    estimator = getattr(loss_module, "_value_estimator", None)
+    if estimator is None:
+        estimator = getattr(loss_module, "value_estimator", None)
+    gamma = getattr(estimator, "gamma", None)
+    if gamma is None:
+        return None
+    return float(gamma.item() if isinstance(gamma, torch.Tensor) else gamma)
+
+
+def _find_offset(replay_buffer: Any) -> RewardOffset:
+    transform = getattr(replay_buffer, "transform", None)
+    stack = [transform] if transform is not None else []
+    while stack:
+        t = stack.pop(0)
+        if isinstance(t, RewardOffset):
+            return t
+        stack.extend(getattr(t, "transforms", []) or [])
+    raise ValueError(
+        "DualCOIN.from_loss: no RewardOffset among the replay buffer's transforms; build the "
+        "buffer with ReplayBuffer(..., transform=RewardOffset(...)) or pass reward_offset=..."
+    )
+
+
+def _trigger_options(
+    trigger: Any,
+    options: dict[str, Any] | None,
+    dispersion_threshold: float | None,
+    window: int | None,
+    min_episodes_between: int | None,
+) -> dict[str, Any]:
+    """The named trigger's options; the three dispersion shortcuts map onto them."""
+    out = dict(options or {})
+    for name, value in (
+        ("threshold", dispersion_threshold),
+        ("window", window),
+        ("min_episodes_between", min_episodes_between),
+    ):
+        if value is not None:
+            out[name] = value
+    if isinstance(trigger, Trigger) and out:
+        raise ValueError(
+            f"DualCOIN: trigger options {out} were given beside a {type(trigger).__name__} "
+            "object; its options are its own: set them when you build the trigger."
+        )
+    if trigger in ("converged", "converged-once") and (
+        dispersion_threshold is not None or window is not None or min_episodes_between is not None
+    ):
+        raise ValueError(
+            "DualCOIN: dispersion_threshold, window and min_episodes_between are options of "
+            f"the dispersion triggers, not of trigger={trigger!r}; pass trigger_options=... instead."
+        )
+    return out
 
 
 class DualCOIN(TrainerHookBase):
@@ -165,15 +224,20 @@ class DualCOIN(TrainerHookBase):
         replay_buffer: Any,
         *,
         gamma: float,
-        horizon: int | None,
+        horizon: int | None = None,
         eps_b: float = 0.1,
-        dispersion_threshold: float = 0.05,
-        window: int = 10,
-        min_episodes_between: int = 10,
+        dispersion_threshold: float | None = None,
+        window: int | None = None,
+        min_episodes_between: int | None = None,
         bonus_rule: str | float | BonusRule = "reference",
+        bonus_fraction: float = 0.5,
         initial_offset: float | None = None,
+        initial_fraction: float | None = None,
         trigger: str | Trigger = "one-shot",
+        trigger_options: dict[str, Any] | None = None,
+        loss_module: Any = None,
         num_states: int = 1024,
+        num_probe: int = 256,
         max_offset: float | None = None,
         max_offset_ratio: float | None = None,
         seed: int = 0,
@@ -190,38 +254,72 @@ class DualCOIN(TrainerHookBase):
                 f"your replay buffer), got {type(reward_offset).__name__}."
             )
         self.gamma = check_gamma("DualCOIN", gamma)
-        if reward_offset.gamma is not None and not math.isclose(reward_offset.gamma, self.gamma):
+        if reward_offset.gamma is not None and not math.isclose(
+            reward_offset.gamma, self.gamma, rel_tol=1e-6
+        ):
             raise ValueError(
                 f"DualCOIN: gamma={gamma} differs from the RewardOffset's gamma="
                 f"{reward_offset.gamma}; use the loss's discount factor for both."
+            )
+        loss_gamma = loss_discount(loss_module)
+        if loss_gamma is not None and not math.isclose(loss_gamma, self.gamma, rel_tol=1e-6):
+            raise ValueError(
+                f"DualCOIN: gamma={gamma} differs from the loss's value estimator gamma="
+                f"{loss_gamma}; Lemma 2 needs the loss's discount: build it with "
+                "DualCOIN.from_loss(loss, ...) or pass gamma=<the loss's gamma>."
             )
         eps_b = _check_nonnegative("DualCOIN", "eps_b", eps_b)
         if horizon is not None and (
             isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1
         ):
             raise ValueError(f"DualCOIN: horizon must be an integer >= 1, got {horizon!r}.")
-        if isinstance(num_states, bool) or not isinstance(num_states, int) or num_states < 1:
-            raise ValueError(f"DualCOIN: num_states must be an integer >= 1, got {num_states!r}.")
+        for name, value in (("num_states", num_states), ("num_probe", num_probe)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"DualCOIN: {name} must be an integer >= 1, got {value!r}.")
         if max_offset is not None:
             max_offset = _check_nonnegative("DualCOIN", "max_offset", max_offset)
         if max_offset_ratio is not None:
             max_offset_ratio = _check_nonnegative("DualCOIN", "max_offset_ratio", max_offset_ratio)
+        if initial_fraction is not None:
+            initial_fraction = _check_nonnegative("DualCOIN", "initial_fraction", initial_fraction)
         _check_discrete(value_network)
         _check_not_distributional(value_network)
         trig = make_trigger(
             trigger,
-            dispersion_threshold=dispersion_threshold,
-            window=window,
-            min_episodes_between=min_episodes_between,
+            **_trigger_options(
+                trigger, trigger_options, dispersion_threshold, window, min_episodes_between
+            ),
         )
-        rule = make_bonus_rule(bonus_rule, gamma=self.gamma, horizon=horizon, eps_b=eps_b)
+        self.scale = RewardScale()
+        rule = make_bonus_rule(
+            bonus_rule,
+            gamma=self.gamma,
+            horizon=horizon,
+            eps_b=eps_b,
+            scale=self.scale,
+            fraction=bonus_fraction,
+        )
         if rule.needs_q_values and (value_network is None or replay_buffer is None):
             raise ValueError(
                 "DualCOIN: this bonus rule reads Q-values of visited states, so it needs the "
                 "value_network and the replay_buffer; pass both, or a constant bonus_rule."
             )
+        if trig.uses_convergence and (value_network is None or replay_buffer is None):
+            raise ValueError(
+                "DualCOIN: the converged trigger measures the values of probe states from the "
+                "replay buffer, so it needs the value_network and the replay_buffer."
+            )
+        current = float(reward_offset.offset)
         if initial_offset is None:
-            initial_offset = eps_b
+            # an offset the user set on the RewardOffset is kept; else the reference's eps_b
+            initial_offset = (
+                current if current != 0.0 else (0.0 if initial_fraction is not None else eps_b)
+            )
+        elif current != 0.0 and not math.isclose(float(initial_offset), current):
+            raise ValueError(
+                f"DualCOIN: initial_offset={initial_offset} would overwrite the RewardOffset's "
+                f"offset {current}; pass one of them (initial_offset=None keeps the offset)."
+            )
         initial_offset = float(initial_offset)
         if not math.isfinite(initial_offset):
             raise ValueError(f"DualCOIN: initial_offset must be finite, got {initial_offset!r}.")
@@ -229,12 +327,14 @@ class DualCOIN(TrainerHookBase):
         self.reward_offset = reward_offset
         self.value_network = value_network
         self.replay_buffer = replay_buffer
+        self.loss_module = loss_module
         self.horizon = horizon
         self.eps_b = eps_b
         self.num_states = num_states
+        self.num_probe = num_probe
+        self.initial_fraction = initial_fraction
         self.max_offset = max_offset
         self.max_offset_ratio = max_offset_ratio
-        self.reward_scale = 0.0  # max |r| observed (tracked when max_offset_ratio is set)
         self.keys = {
             "episode_reward": episode_reward_key,
             "done": done_key,
@@ -251,10 +351,72 @@ class DualCOIN(TrainerHookBase):
         self.generator = torch.Generator().manual_seed(int(seed))
         self.frames = 0
         self.episodes = 0
+        self.updates = 0
+        self.initialised = initial_fraction is None  # the scaled start offset is set
         self.history: list[tuple[int, float, float]] = []  # (frames, bonus, offset after)
         self._pending_sample: TensorDictBase | None = None
+        self._recent: list[TensorDictBase] = []  # the last collected transitions
+        self._recent_frames = 0
+        self._probe: TensorDictBase | None = None
+        self._next_check = 0
+        self._recent_td: list[float] = []  # fallback without a loss module
         with torch.no_grad():
             reward_offset.offset.fill_(initial_offset)
+
+    @classmethod
+    def from_loss(
+        cls,
+        loss_module: Any,
+        replay_buffer: Any,
+        reward_offset: RewardOffset | None = None,
+        **kwargs: Any,
+    ) -> DualCOIN:
+        """Builds the controller from a TorchRL loss: its discount and its value network.
+
+        ``gamma`` is read from the loss's value estimator (call
+        ``loss.make_value_estimator(gamma=...)`` first) and the value network is the
+        loss's; the ``reward_offset`` defaults to the first :class:`RewardOffset` among
+        the replay buffer's transforms. Other keyword arguments go to the constructor.
+
+        Examples:
+            >>> from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
+            >>> from torchrl.modules import MLP, QValueActor
+            >>> from torchrl.objectives import DQNLoss
+            >>> from torchrl_coin import DualCOIN, RewardOffset
+            >>> qnet = QValueActor(MLP(in_features=4, out_features=2, num_cells=[8]),
+            ...                    in_keys=["observation"], spec=OneHot(2))
+            >>> loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
+            >>> loss.make_value_estimator(gamma=0.98)
+            >>> rb = ReplayBuffer(storage=LazyTensorStorage(1000), transform=RewardOffset())
+            >>> coin = DualCOIN.from_loss(loss, rb)
+            >>> round(coin.gamma, 6), coin.reward_offset is rb.transform[0]
+            (0.98, True)
+        """
+        gamma = loss_discount(loss_module)
+        if gamma is None:
+            raise ValueError(
+                "DualCOIN.from_loss: the loss has no value estimator with a gamma; call "
+                "loss.make_value_estimator(gamma=...) first, or use DualCOIN(..., gamma=...)."
+            )
+        if "gamma" in kwargs and not math.isclose(float(kwargs["gamma"]), gamma, rel_tol=1e-6):
+            raise ValueError(
+                f"DualCOIN.from_loss: gamma={kwargs['gamma']} differs from the loss's "
+                f"gamma={gamma}; leave gamma out, it is read from the loss."
+            )
+        kwargs.pop("gamma", None)
+        if reward_offset is None:
+            reward_offset = _find_offset(replay_buffer)
+        value_network = getattr(loss_module, "value_network", None)
+        if value_network is None:
+            raise ValueError("DualCOIN.from_loss: the loss has no value_network attribute.")
+        return cls(
+            reward_offset,
+            value_network,
+            replay_buffer,
+            gamma=gamma,
+            loss_module=loss_module,
+            **kwargs,
+        )
 
     # ------------------------------------------------------------ properties
     @property
@@ -332,10 +494,9 @@ class DualCOIN(TrainerHookBase):
         if done.shape != ep_reward.shape:
             done = done.expand_as(ep_reward) if done.numel() < ep_reward.numel() else done
         num_frames = int(batch.numel())
-        if self.max_offset_ratio is not None and reward.numel():
-            self.reward_scale = max(self.reward_scale, float(reward.abs().max()))
         self.frames += num_frames
         self.trigger.observe_steps(num_frames)
+        returns = None
         if done.any():
             returns = ep_reward[done.reshape(ep_reward.shape)]
             finite = torch.isfinite(returns)
@@ -344,11 +505,48 @@ class DualCOIN(TrainerHookBase):
                 returns = returns[finite]
             self.episodes += int(returns.numel())
             self.trigger.observe_episodes(returns)
+        self.scale.observe(rewards=reward, returns=returns)
+        if self.trigger.uses_convergence:
+            self._keep_recent(batch)
 
-    def observe_loss(self, sample: TensorDictBase) -> None:
-        """Reads the TD errors the loss wrote into a sampled batch (``DQNLoss`` writes
-        the squared TD error at ``"td_error"``). A no-op unless the trigger uses TD errors."""
-        if not self.trigger.uses_td_errors:
+    def _keep_recent(self, batch: TensorDictBase) -> None:
+        """Keeps the last ``recent`` collected transitions (what the greedy policy did lately)."""
+        keep = int(getattr(self._convergence_trigger(), "recent", 1000))
+        flat = batch.reshape(-1)
+        keys = getattr(self.loss_module, "in_keys", None)
+        if keys:
+            flat = flat.select(*keys, strict=False)
+        self._recent.append(flat.clone())
+        self._recent_frames += flat.numel()
+        while self._recent and self._recent_frames - self._recent[0].numel() >= keep:
+            self._recent_frames -= self._recent.pop(0).numel()
+
+    def _convergence_trigger(self) -> Any:
+        stack = [self.trigger]
+        while stack:
+            t = stack.pop(0)
+            if type(t).__name__ == "ConvergedTrigger":
+                return t
+            stack.extend(getattr(t, "triggers", []) or [])
+            inner = getattr(t, "trigger", None)
+            if inner is not None:
+                stack.append(inner)
+        return None
+
+    def observe_loss(self, sample: TensorDictBase | None = None) -> None:
+        """Counts one learner update; call it after each update, with the sampled batch.
+
+        It advances the absorbing terminal value of a ``RewardOffset(terminal="absorbing")``
+        by one update, and hands the TD errors that the loss wrote into ``sample``
+        (``DQNLoss`` writes the squared TD error at ``"td_error"``) to a trigger that
+        reads them.
+        """
+        self.updates += 1
+        self.reward_offset.update_absorbing(1)
+        needs_td = self.trigger.uses_td_errors or (
+            self.trigger.uses_convergence and self.loss_module is None
+        )
+        if not needs_td or sample is None:
             return
         td = sample.get(self.keys["td_error"], None)
         if td is None:
@@ -356,7 +554,65 @@ class DualCOIN(TrainerHookBase):
                 f"DualCOIN.observe_loss: key {self.keys['td_error']!r} not found in the sampled "
                 "batch; call observe_loss after the loss (DQNLoss writes it), or pass td_error_key=..."
             )
-        self.trigger.observe_td_errors(td.detach().clamp_min(0).sqrt())
+        abs_td = td.detach().clamp_min(0).sqrt()
+        if self.trigger.uses_td_errors:
+            self.trigger.observe_td_errors(abs_td)
+        if self.trigger.uses_convergence and self.loss_module is None:
+            self._recent_td.append(float(abs_td.mean()))
+            del self._recent_td[:-100]
+
+    # ---------------------------------------------------- convergence signals
+    def _probe_states(self) -> TensorDictBase | None:
+        if self._probe is None:
+            states = self.sample_states(self.num_probe)
+            if states is None:
+                return None
+            in_keys = getattr(self.value_network, "in_keys", None)
+            self._probe = states.select(*in_keys, strict=False) if in_keys else states
+            self._probe = self._probe.clone()
+        return self._probe
+
+    def probe_value(self) -> float | None:
+        """Mean of ``max_a Q(s, a)`` over a fixed probe set of visited states (drawn once)."""
+        probe = self._probe_states()
+        if probe is None or self.value_network is None:
+            return None
+        q = self._forward_q(probe.clone())
+        return float(q.max(-1).values.mean()) if q is not None else None
+
+    def recent_td_error(self) -> float | None:
+        """Mean ``|TD error|`` of the last collected transitions, with the current offset.
+
+        With a ``loss_module``, the loss is run (without gradients) on those transitions,
+        their rewards shifted by the replay buffer's ``RewardOffset``; without one, the
+        mean of the last 100 TD errors reported to :meth:`observe_loss` stands in.
+        """
+        if self.loss_module is None:
+            return sum(self._recent_td) / len(self._recent_td) if self._recent_td else None
+        if not self._recent:
+            return None
+        batch = torch.cat(self._recent, 0) if len(self._recent) > 1 else self._recent[0].clone()
+        batch = self.reward_offset(batch)
+        with torch.no_grad():
+            self.loss_module(batch)
+        td = batch.get(self.keys["td_error"], None)
+        if td is None:
+            return None
+        return float(td.detach().clamp_min(0).sqrt().mean())
+
+    def _measure_convergence(self) -> None:
+        trig = self._convergence_trigger()
+        every = int(getattr(trig, "check_every", 1000))
+        if self.frames < self._next_check or self.updates == 0:
+            return
+        self._next_check = self.frames + every
+        self.trigger.observe_convergence(
+            updates=self.updates,
+            probe_value=self.probe_value(),
+            td_error=self.recent_td_error(),
+            reward_scale=self.scale.reward_scale,
+            value_scale=self.scale.value_scale(self.gamma),
+        )
 
     # ------------------------------------------------------------ Q-values
     def sample_states(self, num_states: int | None = None) -> TensorDictBase | None:
@@ -381,6 +637,9 @@ class DualCOIN(TrainerHookBase):
         in_keys = getattr(self.value_network, "in_keys", None)
         if in_keys:
             states = states.select(*in_keys, strict=False)
+        return self._forward_q(states)
+
+    def _forward_q(self, states: TensorDictBase) -> torch.Tensor:
         device = next(iter(self.value_network.parameters()), torch.empty(0)).device
         states = states.to(device)
         with torch.no_grad():
@@ -411,12 +670,39 @@ class DualCOIN(TrainerHookBase):
             limits.append(self.max_offset_ratio * self.reward_scale)
         return min(limits) if limits else None
 
+    @property
+    def reward_scale(self) -> float:
+        """``max |r|`` observed so far."""
+        return self.scale.reward_scale
+
+    def _initialise(self) -> float | None:
+        """Sets the scaled start offset once learning has begun: ``B0 / (1 - gamma)`` is
+        ``initial_fraction`` value scales. Returns the offset set, or ``None`` (not yet)."""
+        if self.updates == 0:
+            return None
+        v = self.scale.value_scale(self.gamma)
+        if v <= 0:
+            return None
+        b0 = self.initial_fraction * (1.0 - self.gamma) * v
+        limit = self.offset_limit
+        if limit is not None:
+            b0 = min(b0, limit)
+        with torch.no_grad():
+            self.reward_offset.offset.fill_(b0)
+        self.initialised = True
+        return b0
+
     def step(self) -> float | None:
         """Performs a COIN iteration if the trigger fires; returns the bonus added or ``None``.
 
         With a guard (``max_offset``, ``max_offset_ratio``), the bonus is cut so that
         the offset stays within :attr:`offset_limit`; at the limit no iteration happens.
         """
+        if not self.initialised:
+            self._initialise()
+            return None
+        if self.trigger.uses_convergence:
+            self._measure_convergence()
         limit = self.offset_limit
         if limit is not None and self.offset >= limit:
             return None
@@ -429,6 +715,7 @@ class DualCOIN(TrainerHookBase):
                 self.reward_offset.offset.fill_(limit)
             bonus = limit - before
             self.coin.last_bonus = bonus
+        self.trigger.observe_bonus(bonus / (1.0 - self.gamma))
         self.history.append((self.frames, bonus, self.offset))
         return bonus
 
@@ -440,13 +727,18 @@ class DualCOIN(TrainerHookBase):
         """
         out = {
             "coin/offset": self.offset,
-            "coin/last_bonus": self.coin.last_bonus,
             "coin/iterations": float(self.iterations),
             "coin/episodes": float(self.episodes),
+            "coin/updates": float(self.updates),
+            "coin/value_scale": self.scale.value_scale(self.gamma),
         }
+        if self.iterations:
+            out["coin/last_bonus"] = float(self.coin.last_bonus)
+        if self.reward_offset.terminal == "absorbing":
+            out["coin/absorbing_value"] = float(self.reward_offset.absorbing_value)
         for k, v in self.trigger.metrics().items():
             out[f"coin/{k}"] = float(v)
-        return out
+        return {k: v for k, v in out.items() if math.isfinite(v)}
 
     def log(self, logger: Any, step: int | None = None) -> None:
         """Writes :meth:`metrics` to a TorchRL logger (``logger.log_scalar``)."""
@@ -461,7 +753,12 @@ class DualCOIN(TrainerHookBase):
             "coin": self.coin.state_dict(),
             "frames": self.frames,
             "episodes": self.episodes,
-            "reward_scale": self.reward_scale,
+            "scale": self.scale.state_dict(),
+            "updates": self.updates,
+            "initialised": self.initialised,
+            "absorbing_value": self.reward_offset.absorbing_value.detach().cpu().clone(),
+            "probe": None if self._probe is None else self._probe.to_dict(),
+            "next_check": self._next_check,
             "history": [list(h) for h in self.history],
             "generator": self.generator.get_state(),
         }
@@ -477,7 +774,22 @@ class DualCOIN(TrainerHookBase):
         self.coin.load_state_dict(state_dict.get("coin", {}))
         self.frames = int(state_dict.get("frames", 0))
         self.episodes = int(state_dict.get("episodes", 0))
-        self.reward_scale = float(state_dict.get("reward_scale", 0.0))
+        scale = state_dict.get("scale")
+        if scale is None:  # checkpoints from before the RewardScale tracker
+            scale = {"max_abs_reward": state_dict.get("reward_scale", 0.0)}
+        self.scale.load_state_dict(scale)
+        self.updates = int(state_dict.get("updates", 0))
+        self.initialised = bool(state_dict.get("initialised", True))
+        self._next_check = int(state_dict.get("next_check", 0))
+        probe = state_dict.get("probe")
+        if probe is not None:
+            from tensordict import TensorDict
+
+            self._probe = TensorDict.from_dict(probe)
+        absorbing = state_dict.get("absorbing_value")
+        if absorbing is not None:
+            with torch.no_grad():
+                self.reward_offset.absorbing_value.copy_(torch.as_tensor(absorbing))
         self.history = [tuple(h) for h in state_dict.get("history", [])]
         gen = state_dict.get("generator")
         if gen is not None:

@@ -27,6 +27,7 @@ from typing import Any
 import torch
 
 __all__ = [
+    "TRIGGER_NAMES",
     "AllOf",
     "AnyOf",
     "DispersionTrigger",
@@ -61,6 +62,9 @@ class Trigger:
     uses_td_errors: bool = False
     #: whether the trigger needs the value scale of the Q-function (see TDErrorTrigger)
     uses_value_scale: bool = False
+    #: whether the trigger takes the controller's convergence measurements
+    #: (:class:`~torchrl_coin.coin.ConvergedTrigger`)
+    uses_convergence: bool = False
 
     def observe_episodes(self, returns: torch.Tensor) -> None:
         """Receives the returns of episodes that just ended, in order of ending."""
@@ -79,6 +83,12 @@ class Trigger:
         forward pass of the Q-network).
         """
         raise NotImplementedError
+
+    def observe_convergence(self, **measurements: Any) -> None:
+        """Receives the controller's convergence measurements (see ConvergedTrigger)."""
+
+    def observe_bonus(self, value_drop: float) -> None:
+        """Receives the value drop ``b / (1 - gamma)`` that the iteration just made asks for."""
 
     def fired(self) -> None:
         """Called after a COIN iteration was performed."""
@@ -354,6 +364,7 @@ class _Composite(Trigger):
         self.triggers = list(triggers)
         self.uses_td_errors = any(t.uses_td_errors for t in self.triggers)
         self.uses_value_scale = any(t.uses_value_scale for t in self.triggers)
+        self.uses_convergence = any(t.uses_convergence for t in self.triggers)
 
     def observe_episodes(self, returns: torch.Tensor) -> None:
         for t in self.triggers:
@@ -366,6 +377,14 @@ class _Composite(Trigger):
     def observe_td_errors(self, td_errors: torch.Tensor) -> None:
         for t in self.triggers:
             t.observe_td_errors(td_errors)
+
+    def observe_convergence(self, **measurements: Any) -> None:
+        for t in self.triggers:
+            t.observe_convergence(**measurements)
+
+    def observe_bonus(self, value_drop: float) -> None:
+        for t in self.triggers:
+            t.observe_bonus(value_drop)
 
     def fired(self) -> None:
         for t in self.triggers:
@@ -443,6 +462,7 @@ class OneShotTrigger(Trigger):
         self.trigger = trigger
         self.uses_td_errors = trigger.uses_td_errors
         self.uses_value_scale = trigger.uses_value_scale
+        self.uses_convergence = trigger.uses_convergence
         self.done = False
 
     def observe_episodes(self, returns: torch.Tensor) -> None:
@@ -453,6 +473,12 @@ class OneShotTrigger(Trigger):
 
     def observe_td_errors(self, td_errors: torch.Tensor) -> None:
         self.trigger.observe_td_errors(td_errors)
+
+    def observe_convergence(self, **measurements: Any) -> None:
+        self.trigger.observe_convergence(**measurements)
+
+    def observe_bonus(self, value_drop: float) -> None:
+        self.trigger.observe_bonus(value_drop)
 
     def ready(self, value_scale: Callable[[], float | None] | None = None) -> bool:
         return not self.done and self.trigger.ready(value_scale)
@@ -472,24 +498,46 @@ class OneShotTrigger(Trigger):
         self.trigger.load_state_dict(state_dict.get("trigger", {}))
 
 
-def make_trigger(
-    trigger: str | Trigger,
-    *,
-    dispersion_threshold: float = 0.05,
-    window: int = 10,
-    min_episodes_between: int = 10,
-) -> Trigger:
-    """Builds a trigger from a name (``"dispersion"``, ``"one-shot"``) or returns the object given.
+#: the trigger names that :func:`make_trigger` builds
+TRIGGER_NAMES = ("converged", "converged-once", "dispersion", "one-shot")
 
-    ``"dispersion"`` and ``"one-shot"`` use the three dispersion settings.
+
+def make_trigger(trigger: str | Trigger, **options: Any) -> Trigger:
+    """Builds a trigger from a name, or returns the object given.
+
+    Names: ``"dispersion"`` (:class:`DispersionTrigger`), ``"one-shot"`` (the same, at
+    most once), ``"converged"`` (:class:`~torchrl_coin.coin.ConvergedTrigger`, continual)
+    and ``"converged-once"`` (the same with ``once=True``). ``options`` are the chosen
+    trigger's keyword arguments (for the dispersion triggers: ``threshold``, ``window``,
+    ``min_episodes_between``); a trigger object takes none: its options are its own.
+
+    Examples:
+        >>> make_trigger("one-shot", window=5).trigger.window
+        5
+        >>> make_trigger(ScheduleTrigger(3), window=5)
+        Traceback (most recent call last):
+        ...
+        ValueError: make_trigger: options {'window': 5} were given beside a ScheduleTrigger object; a trigger object's options are its own: set them when you build it.
     """
     if isinstance(trigger, Trigger):
+        if options:
+            raise ValueError(
+                f"make_trigger: options {options} were given beside a {type(trigger).__name__} "
+                "object; a trigger object's options are its own: set them when you build it."
+            )
         return trigger
     if trigger == "dispersion":
-        return DispersionTrigger(dispersion_threshold, window, min_episodes_between)
+        return DispersionTrigger(**options)
     if trigger in ("one-shot", "oneshot", "reference"):
-        return OneShotTrigger(DispersionTrigger(dispersion_threshold, window, min_episodes_between))
+        return OneShotTrigger(DispersionTrigger(**options))
+    if trigger in ("converged", "converged-once"):
+        from torchrl_coin.coin.convergence import ConvergedTrigger
+
+        if trigger == "converged-once":
+            options = {**options, "once": True}
+        return ConvergedTrigger(**options)
     raise ValueError(
-        f"unknown trigger {trigger!r}: use 'dispersion', 'one-shot' or a Trigger object "
-        "(DispersionTrigger, TDErrorTrigger, ScheduleTrigger, OneShotTrigger, AllOf, AnyOf)."
+        f"unknown trigger {trigger!r}: use one of {TRIGGER_NAMES} or a Trigger object "
+        "(DispersionTrigger, TDErrorTrigger, ScheduleTrigger, OneShotTrigger, AllOf, AnyOf, "
+        "ConvergedTrigger)."
     )

@@ -41,7 +41,7 @@ from torchrl.objectives.utils import TargetNetUpdater
 
 from torchrl_coin.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_coin.coin.dual import DualCOIN
-from torchrl_coin.coin.triggers import Trigger
+from torchrl_coin.coin.triggers import TRIGGER_NAMES, Trigger
 from torchrl_coin.exploration.boltzmann import BoltzmannModule
 from torchrl_coin.objectives.all_action import AllActionDQNLoss
 from torchrl_coin.training._fast import (
@@ -59,7 +59,7 @@ from torchrl_coin.training.gym_envs import (
     restore_reset_rng,
 )
 from torchrl_coin.transforms.optimistic_norm import OptimisticRewardNormalization
-from torchrl_coin.transforms.reward_offset import RewardOffset
+from torchrl_coin.transforms.reward_offset import TERMINAL_MODES, RewardOffset
 
 __all__ = [
     "STRATEGIES",
@@ -76,8 +76,10 @@ __all__ = [
 #: strategies the loop knows: greedy dual-COIN, annealed epsilon-greedy, the
 #: reward-shift baseline (a constant offset with annealed epsilon-greedy), annealed
 #: Boltzmann, and "Optimistic (norm.)" (greedy, rewards normalised by the first
-#: non-zero reward and shifted by ``gamma - 1``, Machado et al. 2015).
-STRATEGIES = ("dual-coin", "egreedy", "reward-shift", "boltzmann", "optimistic-norm")
+#: non-zero reward and shifted by ``gamma - 1``, Machado et al. 2015), and ``greedy``
+#: (greedy acting on the raw reward: no offset, no exploration; the ablation that says
+#: what COIN's offset adds to greedy acting and the loss).
+STRATEGIES = ("dual-coin", "egreedy", "reward-shift", "boltzmann", "optimistic-norm", "greedy")
 LOSSES = ("auto", "dqn", "all-action")
 
 
@@ -128,7 +130,20 @@ class DQNConfig:
     """Reward-shift baseline's constant offset (Sun et al. 2022, as the reference)."""
     # --- dual-COIN ---
     terminal_correction: bool = True
-    """Terminal-consistent offset (see the docs); ``False`` is the paper's plain ``r - B``."""
+    """Terminal-consistent offset (see the docs); ``False`` is the paper's plain ``r - B``.
+    Read only when ``terminal`` is ``None``."""
+    terminal: str | None = None
+    """Terminal mode of the offset: ``"plain"``, ``"closed-form"`` or ``"absorbing"``
+    (:class:`~torchrl_coin.RewardOffset`); ``None``: from ``terminal_correction``. Also
+    used by the reward-shift baseline."""
+    initial_fraction: float | None = None
+    """DualCOIN: a start offset on the task's scale, ``B0 / (1 - gamma)`` this many value
+    scales, set once learning begins (``None``: ``eps_b``)."""
+    bonus_fraction: float = 0.5
+    """DualCOIN's ``bonus_rule="scaled"``: each iteration lowers the values by this many
+    value scales."""
+    trigger_options: dict[str, Any] = field(default_factory=dict)
+    """Options of the named trigger (e.g. ``{"threshold": 0.1}`` for ``"converged"``)."""
     bonus_rule: str | float = "reference"
     """``"paper"``, ``"reference"`` (default, chosen in ``benchmarks/coin_defaults.py``) or a
     constant."""
@@ -222,23 +237,54 @@ class DQNConfig:
         for name in ("max_offset", "max_offset_ratio"):
             if getattr(self, name) is not None:
                 _check_number(name, getattr(self, name), low=0.0)
-        for name, low in (("window", 1), ("min_episodes_between", 0), ("learning_starts", 0)):
+        for name, low in (("window", 2), ("min_episodes_between", 0), ("learning_starts", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"DQNConfig: {name} must be an integer >= {low}, got {v!r}.")
         if not isinstance(self.bonus_rule, (int, float)) or isinstance(self.bonus_rule, bool):
-            if self.bonus_rule not in ("paper", "reference", "vanilla"):
+            if self.bonus_rule not in ("paper", "reference", "vanilla", "scaled"):
                 raise ValueError(
                     f"DQNConfig: unknown bonus_rule {self.bonus_rule!r}; use 'paper', "
-                    "'reference', 'vanilla' or a number >= 0 (a constant bonus)."
+                    "'reference', 'vanilla', 'scaled' or a number >= 0 (a constant bonus)."
                 )
         else:
             _check_number("bonus_rule", self.bonus_rule, low=0.0)
-        if not isinstance(self.trigger, Trigger) and self.trigger not in ("one-shot", "dispersion"):
+        if not isinstance(self.trigger, Trigger) and self.trigger not in TRIGGER_NAMES:
             raise ValueError(
-                f"DQNConfig: unknown trigger {self.trigger!r}; use 'one-shot', 'dispersion' "
+                f"DQNConfig: unknown trigger {self.trigger!r}; use one of {TRIGGER_NAMES} "
                 "or a Trigger object (torchrl_coin.coin.triggers)."
             )
+        if self.terminal is not None and self.terminal not in TERMINAL_MODES:
+            raise ValueError(
+                f"DQNConfig: unknown terminal {self.terminal!r}; use one of {TERMINAL_MODES} "
+                "or None (from terminal_correction)."
+            )
+        if self.initial_fraction is not None:
+            _check_number("initial_fraction", self.initial_fraction, low=0.0)
+        _check_number("bonus_fraction", self.bonus_fraction, low=0.0)
+        if not isinstance(self.trigger_options, dict):
+            raise ValueError(
+                f"DQNConfig: trigger_options must be a dict, got {self.trigger_options!r}."
+            )
+
+
+def terminal_mode(config: DQNConfig) -> str:
+    """The offset's terminal mode: ``config.terminal``, else from ``terminal_correction``."""
+    if config.terminal is not None:
+        return config.terminal
+    return "closed-form" if config.terminal_correction else "plain"
+
+
+def _trigger_options(config: DQNConfig) -> dict[str, Any]:
+    """The named trigger's options: the dispersion settings go to the dispersion triggers."""
+    if isinstance(config.trigger, Trigger):
+        return {}
+    options = dict(config.trigger_options)
+    if config.trigger in ("dispersion", "one-shot"):
+        options.setdefault("threshold", config.dispersion_threshold)
+        options.setdefault("window", config.window)
+        options.setdefault("min_episodes_between", config.min_episodes_between)
+    return options
 
 
 def _check_number(
@@ -510,12 +556,16 @@ def _train(
     actor = (None if needs_values or not config.fast else lean_greedy_policy(qnet)) or qnet
     offset = None
     if config.strategy == "reward-shift":
-        offset = RewardOffset(config.shift)
+        # gamma always: n-step rewards need it too
+        offset = RewardOffset(
+            config.shift,
+            terminal=config.terminal or "plain",
+            gamma=config.gamma,
+            absorbing_tau=config.tau,
+        )
     elif use_coin:
         offset = RewardOffset(
-            0.0,
-            terminal_correction=config.terminal_correction,
-            gamma=config.gamma if config.terminal_correction else None,
+            0.0, terminal=terminal_mode(config), gamma=config.gamma, absorbing_tau=config.tau
         )
     norm = (
         OptimisticRewardNormalization(config.gamma)
@@ -587,11 +637,12 @@ def _train(
             gamma=config.gamma,
             horizon=horizon,
             eps_b=config.eps_b,
-            dispersion_threshold=config.dispersion_threshold,
-            window=config.window,
-            min_episodes_between=config.min_episodes_between,
             bonus_rule=config.bonus_rule,
+            bonus_fraction=config.bonus_fraction,
+            initial_fraction=config.initial_fraction,
             trigger=config.trigger,
+            trigger_options=_trigger_options(config),
+            loss_module=loss,
             max_offset=config.max_offset,
             max_offset_ratio=config.max_offset_ratio,
             seed=config.seed,

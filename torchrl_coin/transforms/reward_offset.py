@@ -11,7 +11,12 @@ from tensordict.utils import NestedKey
 from torchrl.data import Bounded, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 
-__all__ = ["RewardOffset"]
+__all__ = ["TERMINAL_MODES", "RewardOffset"]
+
+#: how a terminal transition is valued: ``"plain"`` (the paper's ``r - B``, terminal value
+#: 0), ``"closed-form"`` (the converged absorbing value ``-B / (1 - gamma)`` at once) and
+#: ``"absorbing"`` (a learned absorbing value that lags behind the offset)
+TERMINAL_MODES = ("plain", "closed-form", "absorbing")
 
 
 def _as_tuple(key: NestedKey) -> tuple[str, ...]:
@@ -21,17 +26,26 @@ def _as_tuple(key: NestedKey) -> tuple[str, ...]:
 class RewardOffset(Transform):
     r"""Subtracts an offset ``B`` from the reward.
 
-    With ``terminal_correction=False`` the reward becomes ``r - B``. With
-    ``terminal_correction=True`` a terminal transition also pays the value of an
-    absorbing state that keeps receiving ``-B``:
+    The reward becomes ``r - B`` (the paper's dual-COIN reward). What a *terminal*
+    transition is worth is the ``terminal`` option. An episode that ends is treated
+    as entering an absorbing state that keeps receiving ``-B``, whose value ``V_T`` the
+    terminal transition bootstraps from: ``r' = r - B + terminated * gamma * V_T``.
 
-    .. math::
-        r' = r - B - \mathrm{terminated} \cdot \gamma B / (1 - \gamma)
+    * ``"plain"`` (default): ``V_T = 0``, the paper's ``r - B``. Ending an episode early
+      pays once ``B`` exceeds the rewards.
+    * ``"closed-form"`` (``terminal_correction=True``): ``V_T = -B / (1 - gamma)``, the
+      converged absorbing value, so that every converged Q-value shifts by exactly
+      ``B / (1 - gamma)`` and the greedy policy is unchanged (Lemma 2 carried to
+      episodic tasks): :math:`r' = r - B - \mathrm{terminated} \cdot \gamma B / (1 - \gamma)`.
+      While values are still learned it makes terminal transitions look worse than
+      anything else (non-terminal values reach theirs only through backups).
+    * ``"absorbing"``: ``V_T`` is the learned :attr:`absorbing_value`, trained on its own
+      self-loop target ``-B + gamma * V_T`` with the target network's lag
+      (:meth:`update_absorbing`, one call per learner update; :class:`~torchrl_coin.DualCOIN`
+      makes it in ``observe_loss``). It converges to the closed form but lags behind a
+      raised offset as the other values do. Replay buffer only.
 
-    so that every Q-value shifts by exactly ``B / (1 - gamma)`` and the greedy
-    policy of the converged values is unchanged (Lemma 2 of the COIN paper carried
-    to episodic tasks). Truncation (a time limit) is not termination and gets no
-    correction.
+    Truncation (a time limit) is not termination and gets no terminal value.
 
     The same object works in two places:
 
@@ -51,10 +65,16 @@ class RewardOffset(Transform):
         offset (float or torch.Tensor, optional): the starting offset ``B``. Defaults to ``0.0``.
 
     Keyword Args:
-        terminal_correction (bool, optional): also subtract ``gamma * B / (1 - gamma)``
-            on terminal transitions. Needs ``gamma``. Defaults to ``False``.
-        gamma (float, optional): discount factor, in ``[0, 1)``. Required with
-            ``terminal_correction=True``.
+        terminal_correction (bool, optional): the same as ``terminal="closed-form"``.
+            Defaults to ``False``.
+        terminal (str, optional): ``"plain"``, ``"closed-form"`` or ``"absorbing"`` (see
+            above). Defaults to ``"plain"`` (or ``"closed-form"`` with
+            ``terminal_correction=True``).
+        gamma (float, optional): discount factor of the loss, in ``[0, 1)``. Required
+            by every terminal mode but ``"plain"`` and by n-step rewards.
+        absorbing_tau (float, optional): soft-update rate of the absorbing value's
+            target, in ``(0, 1]``: use the target network's (TorchRL's ``SoftUpdate``
+            default, ``eps=0.995``, is ``tau = 0.005``). Defaults to ``0.005``.
         in_keys (sequence of NestedKey, optional): reward keys, as seen inside an env step.
             Defaults to ``["reward"]``. In a replay buffer the same keys are read under
             ``"next"``; keys that already start with ``"next"`` are used as given.
@@ -83,6 +103,12 @@ class RewardOffset(Transform):
         tensor(1.)
         >>> t.state_dict()["offset"]
         tensor(1.)
+        >>> a = RewardOffset(1.0, terminal="absorbing", gamma=0.9, absorbing_tau=0.5)
+        >>> a.update_absorbing(1)  # V <- V + tau * (-B - (1 - gamma) V) from V = 0
+        >>> a.absorbing_value, a.shift(torch.ones(1), terminated=torch.tensor([True]))
+        (tensor(-0.5000), tensor([-0.4500]))
+        >>> a.update_absorbing(1000); round(float(a.absorbing_value), 4)  # -B / (1 - gamma)
+        -10.0
     """
 
     def __init__(
@@ -90,7 +116,9 @@ class RewardOffset(Transform):
         offset: float | torch.Tensor = 0.0,
         *,
         terminal_correction: bool = False,
+        terminal: str | None = None,
         gamma: float | None = None,
+        absorbing_tau: float = 0.005,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
         terminated_key: NestedKey = "terminated",
@@ -101,29 +129,87 @@ class RewardOffset(Transform):
             raise ValueError(f"RewardOffset: offset must be a finite number, got {offset!r}.")
         if gamma is not None and not (0.0 <= float(gamma) < 1.0):
             raise ValueError(f"RewardOffset: gamma must be in [0, 1), got {gamma!r}.")
-        if terminal_correction and gamma is None:
+        if terminal is None:
+            terminal = "closed-form" if terminal_correction else "plain"
+        elif terminal_correction and terminal != "closed-form":
             raise ValueError(
-                "RewardOffset: terminal_correction=True needs the discount factor; "
+                f"RewardOffset: terminal_correction=True is terminal='closed-form', but "
+                f"terminal={terminal!r} was passed too; pass only terminal=..."
+            )
+        if terminal not in TERMINAL_MODES:
+            raise ValueError(
+                f"RewardOffset: terminal must be one of {TERMINAL_MODES}, got {terminal!r}."
+            )
+        if terminal != "plain" and gamma is None:
+            raise ValueError(
+                f"RewardOffset(terminal={terminal!r}) needs the discount factor; "
                 "pass gamma=<your loss's gamma>."
+            )
+        tau = float(absorbing_tau) if isinstance(absorbing_tau, (int, float)) else math.nan
+        if isinstance(absorbing_tau, bool) or not (0.0 < tau <= 1.0):
+            raise ValueError(
+                f"RewardOffset: absorbing_tau must be in (0, 1] (the target network's "
+                f"soft-update rate), got {absorbing_tau!r}."
             )
         if in_keys is None:
             in_keys = ["reward"]
         if out_keys is None:
             out_keys = list(in_keys)
         super().__init__(in_keys=in_keys, out_keys=out_keys)
-        self.terminal_correction = bool(terminal_correction)
+        self.terminal = terminal
         self.gamma = None if gamma is None else float(gamma)
+        self.absorbing_tau = tau
         self.terminated_key = terminated_key
         self.steps_key = steps_key
         self.register_buffer("offset", torch.tensor(offset_value, dtype=torch.float32))
+        # the learned value of the absorbing state (terminal="absorbing"); starts where an
+        # untrained network's values start
+        self.register_buffer("absorbing_value", torch.tensor(0.0, dtype=torch.float32))
 
     # ------------------------------------------------------------------ math
     @property
+    def terminal_correction(self) -> bool:
+        """Whether terminal transitions get a value for the absorbing state (any mode but plain)."""
+        return self.terminal != "plain"
+
+    @property
     def terminal_factor(self) -> float:
-        """Extra multiple of the offset paid on a terminal transition: ``gamma / (1 - gamma)``."""
-        if not self.terminal_correction:
+        """Extra multiple of the offset paid on a terminal transition in the closed form:
+        ``gamma / (1 - gamma)`` (``0`` in the other modes)."""
+        if self.terminal != "closed-form":
             return 0.0
         return self.gamma / (1.0 - self.gamma)
+
+    def terminal_value(self) -> torch.Tensor:
+        """The value a terminal transition bootstraps from (0-d tensor): ``0`` (plain),
+        ``-B / (1 - gamma)`` (closed form) or the learned :attr:`absorbing_value`."""
+        if self.terminal == "absorbing":
+            return self.absorbing_value
+        if self.terminal == "closed-form":
+            return -self.offset / (1.0 - self.gamma)
+        return torch.zeros_like(self.offset)
+
+    @torch.no_grad()
+    def update_absorbing(self, num_updates: int = 1) -> None:
+        r"""Advances the absorbing state's value by ``num_updates`` learner updates.
+
+        The absorbing state loops on itself with reward ``-B``; its value is "trained"
+        like a one-state network on the self-loop target ``-B + gamma * V`` and tracked
+        by a soft target update of rate ``absorbing_tau``:
+        ``V <- V + tau * (-B - (1 - gamma) V)``. ``k`` such updates have the closed form
+
+        .. math::
+            V_k = V^* + (V_0 - V^*) (1 - \tau (1 - \gamma))^k, \quad V^* = -B / (1 - \gamma),
+
+        so the value converges to the closed-form ``-B / (1 - gamma)`` (Lemma 2 holds at
+        convergence) but lags behind a raised offset as every bootstrapped value does.
+        A no-op unless ``terminal="absorbing"``.
+        """
+        if self.terminal != "absorbing" or num_updates <= 0:
+            return
+        target = -self.offset / (1.0 - self.gamma)
+        decay = (1.0 - self.absorbing_tau * (1.0 - self.gamma)) ** int(num_updates)
+        self.absorbing_value.copy_(target + (self.absorbing_value - target) * decay)
 
     def shift(
         self,
@@ -133,18 +219,19 @@ class RewardOffset(Transform):
     ) -> torch.Tensor:
         """Returns the shifted reward for raw ``reward`` (and ``terminated`` flags).
 
-        ``terminated`` is required when ``terminal_correction=True``. ``steps`` (the
+        ``terminated`` is required unless ``terminal="plain"``: a terminal transition
+        adds ``gamma^k * V_T`` with ``V_T`` the :meth:`terminal_value`. ``steps`` (the
         number ``k`` of real steps summed in an n-step reward, TorchRL's
         ``"steps_to_next_obs"``) switches to the n-step shift
-        ``B (1 - gamma^k) / (1 - gamma)`` (plus ``gamma^k B / (1 - gamma)`` on terminal
-        transitions with the correction), which equals the 1-step shifted rewards
+        ``B (1 - gamma^k) / (1 - gamma)``, which equals the 1-step shifted rewards
         summed with discount over the ``k`` steps.
         """
         offset = self.offset
         if offset.device != reward.device or offset.dtype != reward.dtype:
             offset = offset.to(device=reward.device, dtype=reward.dtype)
         if steps is None:
-            base, terminal = offset, offset * self.terminal_factor
+            base = offset
+            gk = None
         else:
             if self.gamma is None:
                 raise ValueError(
@@ -154,22 +241,32 @@ class RewardOffset(Transform):
                 )
             gk = torch.full_like(reward, self.gamma) ** steps.reshape(reward.shape).to(reward.dtype)
             base = offset * (1 - gk) / (1 - self.gamma)
-            terminal = offset * gk / (1 - self.gamma)
-        if not self.terminal_correction:
+        if self.terminal == "plain":
             return reward - base
         if terminated is None:
             raise KeyError(
-                "RewardOffset(terminal_correction=True) needs the terminal flag "
+                f"RewardOffset(terminal={self.terminal!r}) needs the terminal flag "
                 f"{self.terminated_key!r} next to the reward; it is missing."
             )
         if terminated.shape != reward.shape:
             terminated = terminated.reshape(reward.shape)
         if terminated.dtype != torch.bool:
             terminated = terminated.bool()
-        return reward - torch.where(terminated, base + terminal, base)
+        if self.terminal == "closed-form":  # r - B - terminated * gamma^k B / (1 - gamma)
+            extra = offset * self.terminal_factor if gk is None else offset * gk / (1 - self.gamma)
+            return reward - torch.where(terminated, base + extra, base)
+        v_abs = self.absorbing_value.to(device=reward.device, dtype=reward.dtype)
+        bootstrap = (self.gamma if gk is None else gk) * v_abs
+        return reward - base + torch.where(terminated, bootstrap, torch.zeros_like(reward))
 
     # ---------------------------------------------------------- env path
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if self.terminal == "absorbing":
+            raise ValueError(
+                "RewardOffset(terminal='absorbing') learns its terminal value from the "
+                "learner's updates, which an env step does not see: put it in the replay "
+                "buffer (ReplayBuffer(transform=...)), or use terminal='closed-form' in an env."
+            )
         terminated = (
             next_tensordict.get(self.terminated_key, None) if self.terminal_correction else None
         )
@@ -216,7 +313,7 @@ class RewardOffset(Transform):
             terminated = read(tkey)
             if terminated is None:
                 raise KeyError(
-                    f"RewardOffset(terminal_correction=True): terminal flag {tkey!r} not found "
+                    f"RewardOffset(terminal={self.terminal!r}): terminal flag {tkey!r} not found "
                     "in the sampled batch; store it in the replay buffer or pass "
                     "terminated_key=<your key>."
                 )
@@ -270,5 +367,5 @@ class RewardOffset(Transform):
         extra = f", gamma={self.gamma}" if self.terminal_correction else ""
         return (
             f"{self.__class__.__name__}(offset={float(self.offset):.4f}, "
-            f"terminal_correction={self.terminal_correction}{extra}, keys={self.in_keys})"
+            f"terminal={self.terminal!r}{extra}, keys={self.in_keys})"
         )

@@ -1,0 +1,87 @@
+"""The reward and return scale observed so far: what optimism is measured against.
+
+Optimism in dual-COIN is ``B / (1 - gamma)`` in value units. An absolute bonus (``eps_b =
+0.1``) is 20 times the whole return range of a MiniGrid task (returns at most 1) and
+negligible next to LunarLander's hundreds. :class:`RewardScale` keeps the numbers from
+which a rule can size the offset against the task instead: the largest absolute reward
+and the largest absolute episode return seen so far.
+
+Its :meth:`RewardScale.value_scale` is the tighter of the two bounds on a discounted
+value, ``min(max |G|, max |r| / (1 - gamma))``: on sparse tasks the returns bound it
+(MiniGrid: about 1, where the reward bound says 100), on long dense ones the discount
+does (CartPole: returns up to 500, but no discounted value above 100 at gamma 0.99).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+
+__all__ = ["RewardScale"]
+
+
+class RewardScale:
+    """Largest absolute reward and episode return observed so far.
+
+    Examples:
+        >>> import torch
+        >>> scale = RewardScale()
+        >>> scale.value_scale(0.99)  # nothing observed yet
+        0.0
+        >>> scale.observe(rewards=torch.tensor([0.0, 1.0, 0.0]), returns=torch.tensor([0.6]))
+        >>> scale.max_abs_reward, round(scale.max_abs_return, 6)
+        (1.0, 0.6)
+        >>> round(scale.value_scale(0.99), 6)  # min(0.6, 1 / (1 - 0.99))
+        0.6
+        >>> scale.observe(rewards=torch.ones(3), returns=torch.tensor([500.0]))
+        >>> round(scale.value_scale(0.99), 6)  # min(500, 100)
+        100.0
+    """
+
+    def __init__(self) -> None:
+        self.max_abs_reward = 0.0
+        self.max_abs_return = 0.0
+
+    def observe(
+        self, rewards: torch.Tensor | None = None, returns: torch.Tensor | None = None
+    ) -> None:
+        """Takes raw rewards and finished-episode returns (non-finite values are ignored)."""
+        for name, values in (("max_abs_reward", rewards), ("max_abs_return", returns)):
+            if values is None or values.numel() == 0:
+                continue
+            v = values.detach().abs()
+            v = v[torch.isfinite(v)]
+            if v.numel():
+                setattr(self, name, max(getattr(self, name), float(v.max())))
+
+    @property
+    def reward_scale(self) -> float:
+        """``max |r|`` observed (0 before any non-zero reward)."""
+        return self.max_abs_reward
+
+    def value_scale(self, gamma: float) -> float:
+        """``min(max |G|, max |r| / (1 - gamma))``: a bound on the size of a discounted value."""
+        if self.max_abs_reward == 0.0:
+            return 0.0
+        bound = self.max_abs_reward / (1.0 - gamma)
+        if self.max_abs_return == 0.0:  # no episode ended yet: only the reward bound is known
+            return bound
+        return min(self.max_abs_return, bound)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"max_abs_reward": self.max_abs_reward, "max_abs_return": self.max_abs_return}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        for name in ("max_abs_reward", "max_abs_return"):
+            v = float(state_dict.get(name, 0.0))
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"RewardScale.load_state_dict: {name} must be >= 0, got {v!r}.")
+            setattr(self, name, v)
+
+    def __repr__(self) -> str:
+        return (
+            f"RewardScale(max_abs_reward={self.max_abs_reward:.4g}, "
+            f"max_abs_return={self.max_abs_return:.4g})"
+        )
