@@ -188,8 +188,9 @@ class ScaledBonus(BonusRule):
     """Optimism sized by the task: ``b = fraction * (1 - gamma) * V_scale``.
 
     By Lemma 2 a bonus ``b`` lowers every value by ``b / (1 - gamma)``; this rule makes
-    that drop a set ``fraction`` of the value scale observed so far,
-    ``V_scale = min(max |G|, max |r| / (1 - gamma))`` (:class:`RewardScale`). Rescaling
+    that drop a set ``fraction`` of the value scale observed so far
+    (:meth:`RewardScale.value_scale`: ``V_max = max |r| / (1 - gamma)``, so ``b = fraction *
+    max |r|``; or with ``basis="return"`` the tighter ``min(max |G|, V_max)``). Rescaling
     every reward by ``c`` rescales the bonus by ``c``: the same ``fraction`` means the
     same optimism on MiniGrid (returns at most 1) and on LunarLander (hundreds), which
     an absolute ``eps_b`` cannot. Skips the iteration (returns ``None``) while no
@@ -202,6 +203,8 @@ class ScaledBonus(BonusRule):
     Keyword Args:
         fraction (float, optional): the value drop per iteration, in units of
             ``V_scale``. Defaults to ``0.5``.
+        basis (str, optional): ``"reward"`` or ``"return"`` (see above). Defaults to
+            ``"reward"``.
 
     Examples:
         >>> import torch
@@ -211,21 +214,27 @@ class ScaledBonus(BonusRule):
         >>> rule(None) is None  # nothing observed
         True
         >>> scale.observe(rewards=torch.tensor([2.0]), returns=torch.tensor([4.0]))
-        >>> round(rule(None), 6)  # 0.5 * (1 - 0.9) * min(4, 2 / 0.1)
+        >>> round(rule(None), 6)  # 0.5 * (1 - 0.9) * 2 / (1 - 0.9): half the largest reward
+        1.0
+        >>> round(ScaledBonus(0.9, scale, basis="return")(None), 6)  # 0.5 * 0.1 * min(4, 20)
         0.2
     """
 
     needs_q_values = False
 
-    def __init__(self, gamma: float, scale: RewardScale, *, fraction: float = 0.5) -> None:
+    def __init__(
+        self, gamma: float, scale: RewardScale, *, fraction: float = 0.5, basis: str = "reward"
+    ) -> None:
         self.gamma = check_gamma("ScaledBonus", gamma)
         if not isinstance(scale, RewardScale):
             raise ValueError(f"ScaledBonus: scale must be a RewardScale, got {scale!r}.")
         self.scale = scale
         self.fraction = _check_nonnegative("ScaledBonus", "fraction", fraction)
+        scale.value_scale(self.gamma, basis)  # checks the basis
+        self.basis = basis
 
     def __call__(self, q_values: torch.Tensor | None) -> float | None:
-        v = self.scale.value_scale(self.gamma)
+        v = self.scale.value_scale(self.gamma, self.basis)
         if v <= 0.0:
             return None
         return self.fraction * (1.0 - self.gamma) * v
@@ -239,6 +248,7 @@ def make_bonus_rule(
     eps_b: float,
     scale: RewardScale | None = None,
     fraction: float = 0.5,
+    basis: str = "reward",
 ) -> BonusRule:
     """Builds a bonus rule from a name, a number (constant bonus) or returns the object given.
 
@@ -263,7 +273,7 @@ def make_bonus_rule(
     if rule == "scaled":
         if scale is None:
             raise ValueError("bonus_rule='scaled' needs the RewardScale tracker; pass scale=...")
-        return ScaledBonus(gamma, scale, fraction=fraction)
+        return ScaledBonus(gamma, scale, fraction=fraction, basis=basis)
     raise ValueError(
         f"unknown bonus_rule {rule!r}: use 'paper', 'reference', 'vanilla', 'scaled', a number "
         "(constant bonus) or a BonusRule object."

@@ -63,7 +63,8 @@ def loss_discount(loss_module: Any) -> float | None:
     gamma = getattr(estimator, "gamma", None)
     if gamma is None:
         return None
-    return float(gamma.item() if isinstance(gamma, torch.Tensor) else gamma)
+    value = float(gamma.item() if isinstance(gamma, torch.Tensor) else gamma)
+    return float(f"{value:.7g}")  # a float32 buffer's 0.9900000095 is the 0.99 it was given
 
 
 def _find_offset(replay_buffer: Any) -> RewardOffset:
@@ -160,18 +161,46 @@ class DualCOIN(TrainerHookBase):
 
     Keyword Args:
         gamma (float): discount factor of the loss, in ``[0, 1)``.
-        horizon (int): the horizon ``T`` of ``b_dual`` (the env's time limit).
+        horizon (int, optional): the horizon ``T`` of ``b_dual`` (the env's time limit);
+            only ``bonus_rule="paper"`` reads it.
         eps_b (float, optional): ``eps_b`` of the bonus rules. Defaults to ``0.1``.
-        dispersion_threshold (float, optional): Defaults to ``0.05``.
-        window (int, optional): dispersion window, at least 2. Defaults to ``10``.
-        min_episodes_between (int, optional): Defaults to ``10``.
-        bonus_rule (str, float or BonusRule, optional): Defaults to ``"reference"``
-            (see "Defaults" below).
+        dispersion_threshold (float, optional): the dispersion triggers' threshold
+            (:class:`~torchrl_coin.coin.DispersionTrigger`'s default ``0.05``).
+        window (int, optional): the dispersion triggers' window, at least 2 (default 10).
+        min_episodes_between (int, optional): the dispersion triggers' spacing (default 10).
+            These three are shortcuts for ``trigger_options``; with a trigger object or
+            another named trigger they raise.
+        bonus_rule (str, float or BonusRule, optional): ``"paper"``, ``"reference"``,
+            ``"vanilla"``, ``"scaled"`` (:class:`~torchrl_coin.coin.ScaledBonus`), a
+            number or a rule. Defaults to ``"reference"`` (see "Defaults" below).
+        bonus_fraction (float, optional): ``"scaled"``'s value drop per iteration, in
+            value scales. Defaults to ``0.5``.
         initial_offset (float, optional): the offset set at construction. ``None``
-            (default) means ``eps_b``, as the reference code starts its cumulative
-            bonus at ``eps_b``.
-        trigger (str or Trigger, optional): Defaults to ``"one-shot"`` (see "Defaults").
+            (default) keeps an offset already set on the ``RewardOffset``, else means
+            ``eps_b`` (the reference code starts its cumulative bonus there), or ``0``
+            until the scaled start when ``initial_fraction`` is given. An explicit value
+            that would overwrite a non-zero offset raises.
+        initial_fraction (float, optional): a start offset on the task's scale: once
+            learning has begun (the first :meth:`observe_loss`), ``B0 / (1 - gamma)``
+            is set to this many value scales. ``1.0`` with ``scale_basis="reward"`` is
+            ``B0 = max |r|``: every shifted reward of a task with non-negative rewards
+            is at most 0, so a network that starts near 0 is optimistic. Defaults to
+            ``None`` (no scaled start).
+        scale_basis (str, optional): ``"reward"`` (``V_max = max |r| / (1 - gamma)``) or
+            ``"return"`` (``min(max |G|, V_max)``) for the scaled start and bonus
+            (:class:`~torchrl_coin.coin.RewardScale`). Defaults to ``"reward"``.
+        trigger (str or Trigger, optional): ``"one-shot"``, ``"dispersion"``,
+            ``"converged"``, ``"converged-once"`` or a trigger object. Defaults to
+            ``"one-shot"`` (see "Defaults").
+        trigger_options (dict, optional): keyword arguments of the named trigger (e.g.
+            ``{"threshold": 0.1}`` for :class:`~torchrl_coin.ConvergedTrigger`); a trigger
+            object takes none.
+        loss_module (optional): the TorchRL loss (``DQNLoss``); its gamma is checked
+            against ``gamma`` and the converged trigger runs it (without gradients) on
+            the latest transitions to measure their TD errors. :meth:`from_loss` sets it.
         num_states (int, optional): size of the ``S_eta`` sample. Defaults to ``1024``.
+        num_probe (int, optional): size of the converged trigger's fixed probe set.
+            Defaults to ``256``.
         max_offset (float, optional): a guard: the offset never exceeds it (a bonus
             that would cross it is cut; at the limit iterations stop). Defaults to no limit.
         max_offset_ratio (float, optional): a guard relative to the reward scale: the
@@ -233,6 +262,7 @@ class DualCOIN(TrainerHookBase):
         bonus_fraction: float = 0.5,
         initial_offset: float | None = None,
         initial_fraction: float | None = None,
+        scale_basis: str = "reward",
         trigger: str | Trigger = "one-shot",
         trigger_options: dict[str, Any] | None = None,
         loss_module: Any = None,
@@ -298,7 +328,10 @@ class DualCOIN(TrainerHookBase):
             eps_b=eps_b,
             scale=self.scale,
             fraction=bonus_fraction,
+            basis=scale_basis,
         )
+        self.scale_basis = scale_basis
+        self.scale.value_scale(self.gamma, scale_basis)  # checks the basis
         if rule.needs_q_values and (value_network is None or replay_buffer is None):
             raise ValueError(
                 "DualCOIN: this bonus rule reads Q-values of visited states, so it needs the "
@@ -389,7 +422,7 @@ class DualCOIN(TrainerHookBase):
             >>> loss.make_value_estimator(gamma=0.98)
             >>> rb = ReplayBuffer(storage=LazyTensorStorage(1000), transform=RewardOffset())
             >>> coin = DualCOIN.from_loss(loss, rb)
-            >>> round(coin.gamma, 6), coin.reward_offset is rb.transform[0]
+            >>> coin.gamma, coin.reward_offset is rb.transform[0]
             (0.98, True)
         """
         gamma = loss_discount(loss_module)
@@ -611,7 +644,7 @@ class DualCOIN(TrainerHookBase):
             probe_value=self.probe_value(),
             td_error=self.recent_td_error(),
             reward_scale=self.scale.reward_scale,
-            value_scale=self.scale.value_scale(self.gamma),
+            value_scale=self.scale.value_scale(self.gamma, self.scale_basis),
         )
 
     # ------------------------------------------------------------ Q-values
@@ -680,7 +713,7 @@ class DualCOIN(TrainerHookBase):
         ``initial_fraction`` value scales. Returns the offset set, or ``None`` (not yet)."""
         if self.updates == 0:
             return None
-        v = self.scale.value_scale(self.gamma)
+        v = self.scale.value_scale(self.gamma, self.scale_basis)
         if v <= 0:
             return None
         b0 = self.initial_fraction * (1.0 - self.gamma) * v
@@ -730,7 +763,7 @@ class DualCOIN(TrainerHookBase):
             "coin/iterations": float(self.iterations),
             "coin/episodes": float(self.episodes),
             "coin/updates": float(self.updates),
-            "coin/value_scale": self.scale.value_scale(self.gamma),
+            "coin/value_scale": self.scale.value_scale(self.gamma, self.scale_basis),
         }
         if self.iterations:
             out["coin/last_bonus"] = float(self.coin.last_bonus)

@@ -6,9 +6,10 @@ negligible next to LunarLander's hundreds. :class:`RewardScale` keeps the number
 which a rule can size the offset against the task instead: the largest absolute reward
 and the largest absolute episode return seen so far.
 
-Its :meth:`RewardScale.value_scale` is the tighter of the two bounds on a discounted
-value, ``min(max |G|, max |r| / (1 - gamma))``: on sparse tasks the returns bound it
-(MiniGrid: about 1, where the reward bound says 100), on long dense ones the discount
+Its :meth:`RewardScale.value_scale` is the reward bound on a discounted value,
+``V_max = max |r| / (1 - gamma)`` (the scale of optimistic initialisation), or with
+``basis="return"`` the tighter ``min(max |G|, V_max)``: on sparse tasks the returns bound
+it (MiniGrid: about 1, where the reward bound says 100), on long dense ones the discount
 does (CartPole: returns up to 500, but no discounted value above 100 at gamma 0.99).
 """
 
@@ -19,7 +20,10 @@ from typing import Any
 
 import torch
 
-__all__ = ["RewardScale"]
+__all__ = ["SCALE_BASES", "RewardScale"]
+
+#: what a value scale is measured from (see :meth:`RewardScale.value_scale`)
+SCALE_BASES = ("reward", "return")
 
 
 class RewardScale:
@@ -33,10 +37,12 @@ class RewardScale:
         >>> scale.observe(rewards=torch.tensor([0.0, 1.0, 0.0]), returns=torch.tensor([0.6]))
         >>> scale.max_abs_reward, round(scale.max_abs_return, 6)
         (1.0, 0.6)
-        >>> round(scale.value_scale(0.99), 6)  # min(0.6, 1 / (1 - 0.99))
+        >>> round(scale.value_scale(0.99), 6)  # max |r| / (1 - 0.99)
+        100.0
+        >>> round(scale.value_scale(0.99, "return"), 6)  # min(0.6, 1 / (1 - 0.99))
         0.6
         >>> scale.observe(rewards=torch.ones(3), returns=torch.tensor([500.0]))
-        >>> round(scale.value_scale(0.99), 6)  # min(500, 100)
+        >>> round(scale.value_scale(0.99, "return"), 6)  # min(500, 100)
         100.0
     """
 
@@ -61,12 +67,21 @@ class RewardScale:
         """``max |r|`` observed (0 before any non-zero reward)."""
         return self.max_abs_reward
 
-    def value_scale(self, gamma: float) -> float:
-        """``min(max |G|, max |r| / (1 - gamma))``: a bound on the size of a discounted value."""
+    def value_scale(self, gamma: float, basis: str = "reward") -> float:
+        """The size of a discounted value, from the rewards or also from the returns.
+
+        ``basis="reward"``: ``max |r| / (1 - gamma)``, the bound ``V_max`` of optimistic
+        initialisation (R-max), known from the first non-zero reward. ``basis="return"``:
+        the tighter ``min(max |G|, max |r| / (1 - gamma))``, which is the scale of what
+        the agent has *achieved*: tight on sparse tasks, but a stuck agent's returns
+        understate what is possible (CartPole: 11 against 100).
+        """
+        if basis not in SCALE_BASES:
+            raise ValueError(f"RewardScale: basis must be one of {SCALE_BASES}, got {basis!r}.")
         if self.max_abs_reward == 0.0:
             return 0.0
         bound = self.max_abs_reward / (1.0 - gamma)
-        if self.max_abs_return == 0.0:  # no episode ended yet: only the reward bound is known
+        if basis == "reward" or self.max_abs_return == 0.0:
             return bound
         return min(self.max_abs_return, bound)
 

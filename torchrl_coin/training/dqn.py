@@ -41,6 +41,7 @@ from torchrl.objectives.utils import TargetNetUpdater
 
 from torchrl_coin.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_coin.coin.dual import DualCOIN
+from torchrl_coin.coin.scale import SCALE_BASES
 from torchrl_coin.coin.triggers import TRIGGER_NAMES, Trigger
 from torchrl_coin.exploration.boltzmann import BoltzmannModule
 from torchrl_coin.objectives.all_action import AllActionDQNLoss
@@ -139,6 +140,9 @@ class DQNConfig:
     initial_fraction: float | None = None
     """DualCOIN: a start offset on the task's scale, ``B0 / (1 - gamma)`` this many value
     scales, set once learning begins (``None``: ``eps_b``)."""
+    scale_basis: str = "reward"
+    """DualCOIN: what the scaled start and bonus are measured from: ``"reward"``
+    (``max |r| / (1 - gamma)``) or ``"return"`` (also bounded by ``max |G|``)."""
     bonus_fraction: float = 0.5
     """DualCOIN's ``bonus_rule="scaled"``: each iteration lowers the values by this many
     value scales."""
@@ -262,6 +266,10 @@ class DQNConfig:
         if self.initial_fraction is not None:
             _check_number("initial_fraction", self.initial_fraction, low=0.0)
         _check_number("bonus_fraction", self.bonus_fraction, low=0.0)
+        if self.scale_basis not in SCALE_BASES:
+            raise ValueError(
+                f"DQNConfig: unknown scale_basis {self.scale_basis!r}; use one of {SCALE_BASES}."
+            )
         if not isinstance(self.trigger_options, dict):
             raise ValueError(
                 f"DQNConfig: trigger_options must be a dict, got {self.trigger_options!r}."
@@ -640,6 +648,7 @@ def _train(
             bonus_rule=config.bonus_rule,
             bonus_fraction=config.bonus_fraction,
             initial_fraction=config.initial_fraction,
+            scale_basis=config.scale_basis,
             trigger=config.trigger,
             trigger_options=_trigger_options(config),
             loss_module=loss,

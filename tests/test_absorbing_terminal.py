@@ -1,0 +1,140 @@
+"""RewardOffset's terminal modes: the learned absorbing value, its lag and Lemma 2 at convergence."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+from torchrl_coin import RewardOffset
+
+GAMMA = 0.9
+
+
+def _transitions(rewards, terminated):
+    n = len(rewards)
+    return TensorDict(
+        {
+            "next": {
+                "reward": torch.tensor(rewards, dtype=torch.float32).reshape(n, 1),
+                "terminated": torch.tensor(terminated).reshape(n, 1),
+            }
+        },
+        batch_size=[n],
+    )
+
+
+def test_absorbing_update_is_the_self_loop_backup_with_target_lag():
+    # one update: V_target <- (1 - tau) V_target + tau * (-B + gamma * V_target)
+    off = RewardOffset(2.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1)
+    v = 0.0
+    for _ in range(7):
+        v = (1 - 0.1) * v + 0.1 * (-2.0 + GAMMA * v)
+        off.update_absorbing(1)
+        assert float(off.absorbing_value) == pytest.approx(v, rel=1e-5)
+    # k updates at once: the closed form equals k single steps
+    other = RewardOffset(2.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1)
+    other.update_absorbing(7)
+    assert float(other.absorbing_value) == pytest.approx(float(off.absorbing_value), rel=1e-5)
+
+
+def test_absorbing_value_converges_to_the_closed_form_and_lags_a_raised_offset():
+    off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.05)
+    closed = RewardOffset(1.0, terminal="closed-form", gamma=GAMMA)
+    off.update_absorbing(100_000)
+    assert float(off.absorbing_value) == pytest.approx(-1.0 / (1 - GAMMA), rel=1e-5)
+    batch = _transitions([1.0, 5.0], [False, True])
+    a = off(batch.clone())["next", "reward"]
+    c = closed(batch.clone())["next", "reward"]
+    torch.testing.assert_close(a, c)  # at convergence: exactly the closed form
+    # a raised offset: the non-terminal shift moves at once, the terminal value lags
+    off.offset.add_(1.0)
+    off.update_absorbing(1)
+    assert float(off.absorbing_value) > -2.0 / (1 - GAMMA) + 1.0
+    assert float(off.absorbing_value) < -1.0 / (1 - GAMMA)
+
+
+def test_terminal_modes_on_one_batch():
+    batch = _transitions([1.0, 1.0], [False, True])
+    plain = RewardOffset(0.5, gamma=GAMMA)(batch.clone())["next", "reward"].squeeze(-1)
+    closed = RewardOffset(0.5, terminal="closed-form", gamma=GAMMA)(batch.clone())
+    absorbing = RewardOffset(0.5, terminal="absorbing", gamma=GAMMA)(batch.clone())
+    torch.testing.assert_close(plain, torch.tensor([0.5, 0.5]))
+    torch.testing.assert_close(
+        closed["next", "reward"].squeeze(-1), torch.tensor([0.5, 0.5 - GAMMA * 0.5 / (1 - GAMMA)])
+    )
+    # a fresh absorbing value is 0: at the start it pays what the plain offset pays
+    torch.testing.assert_close(absorbing["next", "reward"].squeeze(-1), plain)
+
+
+def test_absorbing_n_step_bootstrap_is_discounted_by_gamma_to_the_k():
+    off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.5)
+    off.update_absorbing(3)
+    v = float(off.absorbing_value)
+    batch = _transitions([2.0], [True])
+    batch["steps_to_next_obs"] = torch.tensor([[3]])
+    out = float(off(batch)["next", "reward"])
+    expected = 2.0 - 1.0 * (1 - GAMMA**3) / (1 - GAMMA) + GAMMA**3 * v
+    assert out == pytest.approx(expected, rel=1e-5)
+
+
+def test_lemma2_holds_at_convergence_with_the_absorbing_value():
+    """Q-iteration on a 2-state episodic MDP: with the converged absorbing value every
+    Q-value moves by exactly B / (1 - gamma); the plain offset changes the greedy action."""
+    # state 0: action 0 ends the episode with reward 1; action 1 goes to state 1 with 0
+    # state 1: action 0 ends with reward 3; action 1 stays with reward 0
+    B = 2.0
+    off = RewardOffset(B, terminal="absorbing", gamma=GAMMA, absorbing_tau=1.0)
+    off.update_absorbing(10_000)
+
+    def q_iteration(shift):
+        q = torch.zeros(2, 2)
+        for _ in range(2_000):
+            new = torch.empty(2, 2)
+            new[0, 0] = shift(1.0, True)
+            new[0, 1] = shift(0.0, False) + GAMMA * q[1].max()
+            new[1, 0] = shift(3.0, True)
+            new[1, 1] = shift(0.0, False) + GAMMA * q[1].max()
+            q = new
+        return q
+
+    def shifted(transform):
+        def f(r, term):
+            return float(transform.shift(torch.tensor([r]), torch.tensor([term])))
+
+        return f
+
+    raw = q_iteration(lambda r, term: r)
+    absorbing = q_iteration(shifted(off))
+    torch.testing.assert_close(absorbing, raw - B / (1 - GAMMA), rtol=1e-4, atol=1e-4)
+    plain = q_iteration(shifted(RewardOffset(B)))
+    assert raw[0].argmax() == 1 and plain[0].argmax() == 0  # plain: ending early pays
+
+
+def test_absorbing_in_a_replay_buffer_keeps_storage_raw():
+    off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA)
+    rb = ReplayBuffer(storage=LazyTensorStorage(10), batch_size=2, transform=off)
+    rb.extend(_transitions([1.0, 2.0], [False, True]))
+    rb.sample()
+    torch.testing.assert_close(
+        rb.storage[:]["next", "reward"].squeeze(-1), torch.tensor([1.0, 2.0])
+    )
+    sd = off.state_dict()
+    assert "absorbing_value" in sd
+
+
+def test_bad_terminal_arguments():
+    with pytest.raises(ValueError, match="terminal must be one of"):
+        RewardOffset(terminal="sometimes", gamma=GAMMA)
+    with pytest.raises(ValueError, match="needs the discount factor"):
+        RewardOffset(terminal="absorbing")
+    with pytest.raises(ValueError, match="absorbing_tau"):
+        RewardOffset(terminal="absorbing", gamma=GAMMA, absorbing_tau=0.0)
+    with pytest.raises(ValueError, match="pass only terminal"):
+        RewardOffset(terminal_correction=True, terminal="absorbing", gamma=GAMMA)
+    assert RewardOffset(terminal_correction=True, gamma=GAMMA).terminal == "closed-form"
+
+
+def test_absorbing_refuses_the_env_path():
+    off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA)
+    with pytest.raises(ValueError, match="replay buffer"):
+        off._call(TensorDict({"reward": torch.ones(1), "terminated": torch.ones(1, dtype=bool)}))

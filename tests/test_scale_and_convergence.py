@@ -1,0 +1,269 @@
+"""Optimism on the task's scale (RewardScale, ScaledBonus, the scaled start offset) and the
+converged trigger (Definition 5 for DQN: waits for learning, TD errors on the reward's
+scale, the last iteration absorbed), alone and inside DualCOIN."""
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
+from torchrl.modules import MLP, QValueActor
+from torchrl.objectives import DQNLoss
+
+from torchrl_coin import ConvergedTrigger, DualCOIN, RewardOffset
+from torchrl_coin.coin import RewardScale, ScaledBonus, ScheduleTrigger, make_trigger
+
+GAMMA = 0.9
+
+
+def _batch(rewards, done, returns, n_obs=3):
+    n = len(rewards)
+    obs = torch.randn(n, n_obs)
+    return TensorDict(
+        {
+            "observation": obs,
+            "action": torch.nn.functional.one_hot(torch.randint(2, (n,)), 2),
+            "next": {
+                "observation": torch.randn(n, n_obs),
+                "reward": torch.tensor(rewards, dtype=torch.float32).reshape(n, 1),
+                "done": torch.tensor(done).reshape(n, 1),
+                "terminated": torch.tensor(done).reshape(n, 1),
+                "episode_reward": torch.tensor(returns, dtype=torch.float32).reshape(n, 1),
+            },
+        },
+        batch_size=[n],
+    )
+
+
+# ------------------------------------------------------------------ the scale
+def test_value_scale_reward_bound_and_return_bound():
+    s = RewardScale()
+    s.observe(rewards=torch.tensor([0.0, 0.5]), returns=torch.tensor([0.5]))
+    assert s.value_scale(0.99) == pytest.approx(50.0)  # V_max = max |r| / (1 - gamma)
+    assert s.value_scale(0.99, "return") == pytest.approx(0.5)  # sparse: the return bounds it
+    s.observe(rewards=torch.ones(4), returns=torch.tensor([400.0]))
+    assert s.value_scale(0.99, "return") == pytest.approx(100.0)  # long dense: the discount
+    with pytest.raises(ValueError, match="basis"):
+        s.value_scale(0.99, "median")
+    s.observe(rewards=torch.tensor([float("nan"), -3.0]), returns=torch.tensor([float("inf")]))
+    assert s.max_abs_reward == 3.0 and s.max_abs_return == 400.0  # non-finite ignored
+
+
+def test_scale_state_round_trip_and_bad_state():
+    s = RewardScale()
+    s.observe(rewards=torch.tensor([2.0]), returns=torch.tensor([-7.0]))
+    t = RewardScale()
+    t.load_state_dict(s.state_dict())
+    assert (t.max_abs_reward, t.max_abs_return) == (2.0, 7.0)
+    with pytest.raises(ValueError, match="max_abs_reward"):
+        t.load_state_dict({"max_abs_reward": -1.0})
+
+
+@pytest.mark.parametrize("c", [0.01, 1.0, 300.0])
+def test_scaled_bonus_follows_the_reward_scale(c):
+    """The same fraction means the same optimism on any reward scale: b scales with c and
+    lowers every value (Lemma 2: by b / (1 - gamma)) by fraction * V_scale."""
+    s = RewardScale()
+    rule = ScaledBonus(GAMMA, s, fraction=0.25, basis="return")
+    s.observe(rewards=c * torch.tensor([1.0, 0.0]), returns=c * torch.tensor([4.0]))
+    b = rule(None)
+    assert b == pytest.approx(0.25 * (1 - GAMMA) * 4.0 * c, rel=1e-5)
+    assert b / (1 - GAMMA) == pytest.approx(0.25 * s.value_scale(GAMMA, "return"), rel=1e-5)
+    # on the reward basis the bonus is a fraction of the largest reward
+    assert ScaledBonus(GAMMA, s, fraction=0.25)(None) == pytest.approx(0.25 * c, rel=1e-5)
+
+
+def test_scaled_bonus_skips_before_any_reward():
+    assert ScaledBonus(GAMMA, RewardScale())(None) is None
+    with pytest.raises(ValueError, match="RewardScale"):
+        ScaledBonus(GAMMA, 1.0)
+
+
+# ------------------------------------------------------------ the trigger alone
+def _measure(t, updates, probe, td=0.01, r=1.0, v=10.0):
+    t.observe_convergence(
+        updates=updates, probe_value=probe, td_error=td, reward_scale=r, value_scale=v
+    )
+    return t.ready()
+
+
+def test_converged_waits_for_updates_and_for_values_to_move():
+    t = ConvergedTrigger(threshold=0.1, min_updates=100, min_value_change=0.1)
+    assert not _measure(t, 0, 0.0)  # no learning: never, however small the TD errors
+    assert not _measure(t, 50, 0.0)  # too few updates
+    assert not _measure(t, 200, 0.5)  # values moved by 0.05 scales only
+    assert _measure(t, 300, 2.0)  # moved by 0.2 scales, TD errors small
+
+
+def test_converged_td_errors_are_measured_on_the_reward_scale():
+    t = ConvergedTrigger(threshold=0.1, min_updates=0)
+    _measure(t, 1, 0.0)
+    assert not _measure(t, 2, 5.0, td=0.5, r=1.0)  # 0.5 of a reward: not converged
+    assert _measure(t, 3, 5.0, td=0.5, r=10.0)  # 0.05 of a reward: converged
+
+
+def test_converged_waits_until_the_last_bonus_is_absorbed():
+    t = ConvergedTrigger(threshold=0.1, min_updates=10, absorbed=0.8)
+    _measure(t, 1, 0.0)
+    assert _measure(t, 20, 5.0)
+    t.fired()
+    t.observe_bonus(10.0)
+    assert not _measure(t, 25, 0.0)  # too few updates since
+    assert not _measure(t, 40, -2.0)  # fell by 7 of 10
+    assert _measure(t, 60, -3.5)  # fell by 8.5 >= 0.8 * 10
+    assert t.metrics()["absorbed"] == pytest.approx(0.85)
+
+
+def test_converged_once_and_state_round_trip():
+    t = make_trigger("converged-once", min_updates=0)
+    _measure(t, 1, 0.0)
+    assert _measure(t, 2, 5.0)
+    t.fired()
+    t.observe_bonus(0.0)
+    u = ConvergedTrigger(min_updates=0, once=True)
+    u.load_state_dict(t.state_dict())
+    assert not _measure(u, 3, 5.0) and u.fired_count == 1
+
+
+def test_converged_bad_arguments():
+    for kwargs, match in [
+        ({"threshold": -1}, "threshold"),
+        ({"absorbed": 1.5}, "absorbed"),
+        ({"min_updates": -1}, "min_updates"),
+        ({"check_every": 0}, "check_every"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            ConvergedTrigger(**kwargs)
+
+
+# --------------------------------------------------------- inside DualCOIN
+def _parts(gamma=GAMMA):
+    qnet = QValueActor(
+        MLP(in_features=3, out_features=2, num_cells=[16]), in_keys=["observation"], spec=OneHot(2)
+    )
+    loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
+    loss.make_value_estimator(gamma=gamma)
+    off = RewardOffset(terminal="absorbing", gamma=GAMMA)
+    rb = ReplayBuffer(storage=LazyTensorStorage(1000), batch_size=8, transform=off)
+    return qnet, loss, off, rb
+
+
+def test_dual_coin_converged_never_fires_before_learning():
+    torch.manual_seed(0)
+    _qnet, loss, _off, rb = _parts()
+    coin = DualCOIN.from_loss(
+        loss,
+        rb,
+        trigger="converged",
+        bonus_rule=0.5,
+        trigger_options={"threshold": 1e9, "min_updates": 0, "check_every": 1},
+    )
+    for _ in range(50):  # stable returns, no gradient step: an untrained agent
+        batch = _batch([1.0] * 4, [False, False, False, True], [9.0] * 4)
+        coin.observe(batch)
+        rb.extend(batch)
+        assert coin.step() is None
+    assert coin.iterations == 0
+    coin.observe_loss(rb.sample())  # one update: the values still have not moved
+    coin.step()
+    assert coin.iterations == 0
+
+
+def test_dual_coin_observe_loss_advances_the_absorbing_value():
+    _qnet, loss, off, rb = _parts()
+    coin = DualCOIN.from_loss(loss, rb, bonus_rule=0.5, initial_offset=1.0)
+    coin.observe_loss()
+    assert coin.updates == 1
+    assert float(off.absorbing_value) == pytest.approx(-1.0 * 0.005, rel=1e-4)
+
+
+def test_dual_coin_scaled_start_offset_waits_for_learning():
+    _qnet, loss, _off, rb = _parts()
+    coin = DualCOIN.from_loss(
+        loss, rb, bonus_rule="scaled", initial_fraction=2.0, scale_basis="return"
+    )
+    assert coin.offset == 0.0
+    batch = _batch([0.0, 1.0, 0.0, 0.0], [False, False, False, True], [0.0, 0.0, 0.0, 1.0])
+    coin.observe(batch)
+    rb.extend(batch)
+    assert coin.step() is None and coin.offset == 0.0  # no update yet
+    coin.observe_loss()
+    coin.step()
+    # B0 / (1 - gamma) = 2 value scales; value scale min(1, 1 / (1 - 0.9)) = 1
+    assert coin.offset == pytest.approx(2.0 * (1 - GAMMA) * 1.0, rel=1e-5)
+    assert coin.iterations == 0  # the start offset is not a COIN iteration
+
+
+def test_dual_coin_gamma_from_the_loss_and_mismatch_errors():
+    qnet, loss, _off, rb = _parts(gamma=0.95)
+    with pytest.raises(ValueError, match=r"0\.9.*0\.95|0\.95.*0\.9"):
+        DualCOIN.from_loss(loss, rb)  # the offset says 0.9, the loss 0.95
+    with pytest.raises(ValueError, match="value estimator gamma"):
+        DualCOIN(RewardOffset(), qnet, rb, gamma=0.9, loss_module=loss)
+    with pytest.raises(ValueError, match="leave gamma out"):
+        DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), gamma=0.9)
+
+
+def test_dual_coin_trigger_options_beside_an_object_raise():
+    with pytest.raises(ValueError, match="options are its own"):
+        DualCOIN(
+            RewardOffset(),
+            None,
+            None,
+            gamma=GAMMA,
+            bonus_rule=0.5,
+            trigger=ScheduleTrigger(3),
+            window=5,
+        )
+    with pytest.raises(ValueError, match="trigger_options"):
+        DualCOIN(
+            RewardOffset(),
+            *_parts()[:1],
+            _parts()[3],
+            gamma=GAMMA,
+            bonus_rule=0.5,
+            trigger="converged",
+            window=5,
+        )
+
+
+def test_dual_coin_horizon_only_for_the_rules_that_read_it():
+    DualCOIN(RewardOffset(), None, None, gamma=GAMMA, bonus_rule=0.5)  # no horizon needed
+    with pytest.raises(ValueError, match="horizon"):
+        _qnet, loss, _off, rb = _parts()
+        DualCOIN.from_loss(loss, rb, bonus_rule="paper")
+
+
+def test_dual_coin_state_round_trip_with_the_new_state():
+    _qnet, loss, off, rb = _parts()
+    coin = DualCOIN.from_loss(
+        loss,
+        rb,
+        trigger="converged",
+        bonus_rule="scaled",
+        initial_fraction=1.0,
+        trigger_options={"min_updates": 0, "check_every": 1},
+    )
+    batch = _batch([1.0] * 4, [False, False, False, True], [4.0] * 4)
+    coin.observe(batch)
+    rb.extend(batch)
+    for _ in range(3):
+        coin.observe_loss()
+        coin.step()
+    sd = coin.state_dict()
+    _qnet2, loss2, off2, rb2 = _parts()
+    rb2.extend(batch)
+    other = DualCOIN.from_loss(
+        loss2,
+        rb2,
+        trigger="converged",
+        bonus_rule="scaled",
+        initial_fraction=1.0,
+        trigger_options={"min_updates": 0, "check_every": 1},
+    )
+    other.load_state_dict(sd)
+    assert other.offset == coin.offset and other.updates == 3
+    assert float(off2.absorbing_value) == float(off.absorbing_value)
+    assert other.scale.state_dict() == coin.scale.state_dict()
+    assert all(math.isfinite(v) for v in other.metrics().values())
