@@ -22,13 +22,19 @@ Until the first non-zero reward arrives the scale is 1 (every reward so far was
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.data import TensorSpec
+from torchrl.data import TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 
-from torchrl_coin.transforms.reward_offset import _as_tuple
+from torchrl_coin.transforms._keys import (
+    step_key,
+    transform_reward_spec,
+    transition_key,
+)
 
 __all__ = ["OptimisticRewardNormalization"]
 
@@ -40,12 +46,26 @@ class OptimisticRewardNormalization(Transform):
     non-zero reward that passes through) and in a replay buffer
     (``ReplayBuffer(transform=...)``, at sample time, storage untouched): there the
     training loop calls :meth:`observe` on each collected batch, so "first" means
-    first in collection order, not in sampling order.
+    first in collection order, not in sampling order. The transform has no inverse:
+    ``ReplayBuffer.extend`` stores the raw rewards.
+
+    The reward spec becomes :class:`~torchrl.data.Unbounded` (same shape and
+    device, a floating dtype), whatever it was: a ``Bounded`` spec's bounds
+    ``[low, high]`` would map to ``[low / s + gamma - 1, high / s + gamma - 1]``,
+    but the scale ``s = |r_first|`` is only known after the first non-zero reward,
+    later than the env builds (and caches) its specs, and it can be any positive
+    number up to ``max(|low|, |high|)``, arbitrarily close to 0; no finite bounds
+    hold for every ``s``.
 
     Args:
-        gamma: discount factor in ``[0, 1)``; the shift is ``gamma - 1``.
-        in_keys: reward keys (default ``["reward"]``).
-        out_keys: where to write (default: same as ``in_keys``).
+        gamma (float): discount factor in ``[0, 1)``; the shift is ``gamma - 1``.
+
+    Keyword Args:
+        in_keys (sequence of NestedKey, optional): reward keys, as seen inside an env
+            step. Defaults to ``["reward"]``. In a replay buffer the same keys are read
+            under ``"next"``; keys that already start with ``"next"`` are used as given.
+        out_keys (sequence of NestedKey, optional): where to write. Defaults to
+            ``in_keys`` (in place). A new key is registered in the reward spec.
 
     Examples:
         >>> import torch
@@ -57,14 +77,24 @@ class OptimisticRewardNormalization(Transform):
         >>> batch = TensorDict({"next": {"reward": torch.tensor([[4.0], [0.0]])}}, [2])
         >>> norm(batch)["next", "reward"].squeeze(-1)
         tensor([ 1.9000, -0.1000])
+        >>> from torchrl.data import Bounded
+        >>> norm.transform_reward_spec(Bounded(-1.0, 1.0, shape=(1,)))
+        UnboundedContinuous(
+            shape=torch.Size([1]),
+            space=ContinuousBox(
+                low=Tensor(shape=torch.Size([1]), device=cpu, dtype=torch.float32, contiguous=True),
+                high=Tensor(shape=torch.Size([1]), device=cpu, dtype=torch.float32, contiguous=True)),
+            device=cpu,
+            dtype=torch.float32,
+            domain=continuous)
     """
 
     def __init__(
         self,
         gamma: float,
         *,
-        in_keys: list[NestedKey] | None = None,
-        out_keys: list[NestedKey] | None = None,
+        in_keys: Sequence[NestedKey] | None = None,
+        out_keys: Sequence[NestedKey] | None = None,
     ) -> None:
         if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 <= gamma < 1:
             raise ValueError(
@@ -94,7 +124,7 @@ class OptimisticRewardNormalization(Transform):
         if bool(self.seen):
             return
         if isinstance(reward, TensorDictBase):
-            reward = reward.get(("next", *_as_tuple(self.in_keys[0])))
+            reward = reward.get(transition_key(self.in_keys[0]))
         flat = torch.as_tensor(reward).reshape(-1)
         if not bool(torch.isfinite(flat).all()):
             raise ValueError(
@@ -110,38 +140,68 @@ class OptimisticRewardNormalization(Transform):
         """``reward / scale + (gamma - 1)`` with the current scale (a new tensor)."""
         return reward / self.scale.to(reward.dtype) + (self.gamma - 1.0)
 
+    def _apply_transform(self, reward: torch.Tensor) -> torch.Tensor:
+        return self.normalize(reward)
+
     # ------------------------------------------------------------ env path
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        for in_key in self.in_keys:
+            reward = next_tensordict.get(step_key(in_key), None)
+            if reward is not None:
+                self.observe(reward)
         for in_key, out_key in zip(self.in_keys, self.out_keys):
-            reward = next_tensordict.get(in_key, None)
+            reward = next_tensordict.get(step_key(in_key), None)
             if reward is None:
-                continue
-            self.observe(reward)
-            next_tensordict.set(out_key, self.normalize(reward))
+                if self.missing_tolerance:
+                    continue
+                raise KeyError(
+                    f"OptimisticRewardNormalization: reward key {step_key(in_key)!r} not found "
+                    f"in the step's 'next' tensordict (keys: "
+                    f"{list(next_tensordict.keys(True, True))}); pass in_keys=[<your reward key>]."
+                )
+            next_tensordict.set(step_key(out_key), self._apply_transform(reward))
         return next_tensordict
-
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
-        return tensordict_reset
 
     # ------------------------------------------------------------ replay-buffer path
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Normalises the rewards of a sampled batch (read at ``("next", in_key)``)."""
+        """Normalises the rewards of a batch of transitions (read at ``("next", in_key)``).
+
+        What ``ReplayBuffer.sample`` calls: the sampled batch is changed, the storage
+        is not. The scale is not updated here (call :meth:`observe` on collected data).
+        """
         for in_key, out_key in zip(self.in_keys, self.out_keys):
-            rkey = ("next", *_as_tuple(in_key))
+            rkey = transition_key(in_key)
             reward = tensordict.get(rkey, None)
             if reward is None:
                 raise KeyError(
                     f"OptimisticRewardNormalization: reward key {rkey!r} not found in the "
-                    "sampled batch; pass in_keys=[<your reward key>]."
+                    f"batch (keys: {list(tensordict.keys(True, True))}); pass "
+                    "in_keys=[<your reward key>]."
                 )
-            tensordict.set(("next", *_as_tuple(out_key)), self.normalize(reward))
+            tensordict.set(transition_key(out_key), self._apply_transform(reward))
         return tensordict
 
+    # ------------------------------------------------------------ specs
     def transform_reward_spec(self, reward_spec: TensorSpec) -> TensorSpec:
-        # the range depends on a scale that is not known yet: keep the spec's shape and dtype
-        return reward_spec
+        """An unbounded float spec of the same shape and device, for a leaf or each ``in_key``.
+
+        See the class docstring for why bounds cannot be carried over. With
+        ``out_keys != in_keys`` the new key is added to the reward spec and the raw
+        reward keeps its spec.
+        """
+        return transform_reward_spec(
+            type(self).__name__,
+            reward_spec,
+            self.in_keys,
+            self.out_keys,
+            self._unbounded,
+            missing_ok=self.missing_tolerance,
+        )
+
+    @staticmethod
+    def _unbounded(spec: TensorSpec) -> TensorSpec:
+        dtype = spec.dtype if spec.dtype.is_floating_point else torch.get_default_dtype()
+        return Unbounded(shape=spec.shape, device=spec.device, dtype=dtype)
 
     def __repr__(self) -> str:
         return (

@@ -11,11 +11,9 @@ from tensordict.utils import NestedKey
 from torchrl.data import Bounded, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 
+from torchrl_coin.transforms._keys import _as_tuple, transform_reward_spec
+
 __all__ = ["RewardOffset"]
-
-
-def _as_tuple(key: NestedKey) -> tuple[str, ...]:
-    return (key,) if isinstance(key, str) else tuple(key)
 
 
 class RewardOffset(Transform):
@@ -238,18 +236,30 @@ class RewardOffset(Transform):
 
     # ------------------------------------------------------------- specs
     def transform_reward_spec(self, reward_spec: TensorSpec) -> TensorSpec:
-        for in_key, out_key in zip(self.in_keys, self.out_keys):
-            spec = reward_spec[in_key] if in_key in reward_spec.keys(True, True) else None
-            if spec is None:
-                continue
-            reward_spec[out_key] = self._shift_spec(spec)
-        return reward_spec
+        """Shifts a reward spec: a leaf spec, or the entries ``in_keys`` of a ``Composite``.
 
-    def transform_output_spec(self, output_spec):
-        output_spec["full_reward_spec"] = self.transform_reward_spec(
-            output_spec["full_reward_spec"]
+        A :class:`~torchrl.data.Bounded` spec gets bounds that cover every reward
+        :meth:`shift` can return with the current offset ``B``: ``[low - B, high - B]``,
+        widened on the side ``B`` points to by the terminal payment
+        ``gamma * B / (1 - gamma)`` when ``terminal_correction=True`` (for ``B > 0``
+        the low bound is ``low - B - gamma * B / (1 - gamma)``). An
+        :class:`~torchrl.data.Unbounded` spec stays unbounded. With
+        ``out_keys != in_keys`` the shifted spec is registered under the out key and
+        the raw reward keeps its spec.
+
+        The bounds use the offset in force when the spec is built, and
+        :class:`~torchrl.envs.TransformedEnv` caches its specs: when the offset
+        changes during training and the reward spec is ``Bounded``, build the env
+        with ``TransformedEnv(env, t, cache_specs=False)`` so that the spec follows.
+        """
+        return transform_reward_spec(
+            type(self).__name__,
+            reward_spec,
+            self.in_keys,
+            self.out_keys,
+            self._shift_spec,
+            missing_ok=self.missing_tolerance,
         )
-        return output_spec
 
     def _shift_spec(self, spec: TensorSpec) -> TensorSpec:
         if isinstance(spec, Unbounded):
