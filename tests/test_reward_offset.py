@@ -3,7 +3,15 @@
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.data import Bounded, LazyTensorStorage, ReplayBuffer, Unbounded
+import _transform_envs as envs
+from torchrl.data import (
+    Bounded,
+    Composite,
+    LazyTensorStorage,
+    ReplayBuffer,
+    TensorDictReplayBuffer,
+    Unbounded,
+)
 from torchrl.envs import GymEnv, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
@@ -151,3 +159,228 @@ def test_missing_keys_are_named():
     t2 = RewardOffset(1.0, in_keys=["cost"])
     with pytest.raises(KeyError, match="cost"):
         t2(transitions())
+
+
+# --------------------------------------------------------------------------------------
+# TorchRL's transform test template: env checks, no env, compose, env, model, buffer,
+# inverse; then the reward spec for leaf and Composite, Bounded and Unbounded specs.
+# --------------------------------------------------------------------------------------
+GAMMA = 0.9
+B = 0.5
+TERMINAL_EXTRA = GAMMA * B / (1 - GAMMA)  # 4.5
+
+
+def expected_shift(reward, terminated, b=B, terminal=True):
+    extra = GAMMA * b / (1 - GAMMA) if terminal else 0.0
+    return reward - b - terminated.to(reward.dtype) * extra
+
+
+def make_offset(out_keys=None):
+    return RewardOffset(B, terminal_correction=True, gamma=GAMMA, out_keys=out_keys)
+
+
+def make_offset_new_key():
+    return make_offset(out_keys=["shifted_reward"])
+
+
+class TestRewardOffsetTemplate:
+    @pytest.mark.parametrize("out_keys", [None, ["shifted_reward"]])
+    @pytest.mark.parametrize("bounded", [False, True])
+    def test_single_trans_env_check(self, out_keys, bounded):
+        env = envs.transformed(lambda: make_offset(out_keys), bounded=bounded)
+        check_env_specs(env)
+        out_key = "reward" if out_keys is None else "shifted_reward"
+        assert out_key in env.full_reward_spec.keys()
+        if out_keys is not None:  # the raw reward keeps its own spec
+            assert env.full_reward_spec["reward"] == envs.bridge(bounded).full_reward_spec["reward"]
+
+    def test_serial_trans_env_check(self):
+        env = envs.serial_of_transformed(make_offset_new_key, bounded=True)
+        try:
+            check_env_specs(env)
+            low = env.full_reward_spec["shifted_reward"].space.low
+            assert torch.allclose(low, torch.full((2, 1), envs.REWARD_LOW - B - TERMINAL_EXTRA))
+        finally:
+            env.close()
+
+    def test_parallel_trans_env_check(self):
+        env = envs.parallel_of_transformed(make_offset_new_key, bounded=True)
+        try:
+            check_env_specs(env)
+            td = env.rollout(20, break_when_any_done=False)
+            torch.testing.assert_close(
+                td["next", "shifted_reward"],
+                expected_shift(td["next", "reward"], td["next", "terminated"]),
+            )
+        finally:
+            env.close()
+
+    def test_trans_serial_env_check(self):
+        env = envs.transformed_serial(make_offset(), bounded=True)
+        try:
+            check_env_specs(env)
+            torch.manual_seed(0)
+            td = env.rollout(20, break_when_any_done=False)
+            raw = td["next", "reward"] + B + td["next", "terminated"].float() * TERMINAL_EXTRA
+            assert set(raw.flatten().tolist()) <= set(envs.BRIDGE_REWARDS)
+            assert td["next", "terminated"].any()
+        finally:
+            env.close()
+
+    def test_trans_parallel_env_check(self):
+        env = envs.transformed_parallel(make_offset_new_key(), bounded=True)
+        try:
+            check_env_specs(env)
+            td = env.rollout(20, break_when_any_done=False)
+            torch.testing.assert_close(
+                td["next", "shifted_reward"],
+                expected_shift(td["next", "reward"], td["next", "terminated"]),
+            )
+        finally:
+            env.close()
+
+    def test_transform_no_env(self):
+        data = envs.transitions([1.0, 2.0, -3.0], terminated=[False, True, False])
+        out = make_offset()(data)
+        assert out is data  # in place, as TorchRL transforms do
+        torch.testing.assert_close(
+            out["next", "reward"].squeeze(-1), torch.tensor([0.5, 1.5 - TERMINAL_EXTRA, -3.5])
+        )
+        # a key given with its "next" prefix means the same entry
+        data = envs.transitions([1.0, 2.0])
+        RewardOffset(B, in_keys=[("next", "reward")])(data)
+        torch.testing.assert_close(data["next", "reward"].squeeze(-1), torch.tensor([0.5, 1.5]))
+
+    def test_transform_compose(self):
+        from torchrl.envs import Compose, RewardScaling
+
+        t = Compose(
+            RewardOffset(1.0),
+            RewardScaling(loc=0.0, scale=2.0, in_keys=[("next", "reward")]),
+        )
+        out = t(envs.transitions([1.0, 3.0, -1.0]))
+        torch.testing.assert_close(
+            out["next", "reward"].squeeze(-1), torch.tensor([0.0, 4.0, -4.0])
+        )
+        # in an env, the episode return is summed from the shifted rewards
+        env = TransformedEnv(envs.bridge(), Compose(make_offset(), RewardSum()))
+        check_env_specs(env)
+        torch.manual_seed(0)
+        td = env.rollout(30)  # stops at the first episode end
+        torch.testing.assert_close(
+            td["next", "episode_reward"][-1], td["next", "reward"].sum(0)
+        )
+
+    def test_transform_env(self):
+        raw, out = envs.paired_rollouts(make_offset())
+        assert raw["next", "terminated"].any() and (~raw["next", "terminated"]).any()
+        torch.testing.assert_close(
+            out["next", "reward"],
+            expected_shift(raw["next", "reward"], raw["next", "terminated"]),
+        )
+        # reset is untouched: no reward appears at reset
+        env = TransformedEnv(envs.bridge(), make_offset())
+        assert "reward" not in env.reset().keys()
+
+    def test_transform_model(self):
+        from tensordict.nn import TensorDictModule, TensorDictSequential
+
+        double = TensorDictModule(
+            lambda r: 2 * r, in_keys=[("next", "reward")], out_keys=[("next", "doubled")]
+        )
+        model = TensorDictSequential(RewardOffset(1.0), double)
+        out = model(envs.transitions([1.0, 4.0]))
+        torch.testing.assert_close(out["next", "doubled"].squeeze(-1), torch.tensor([0.0, 6.0]))
+        model = torch.nn.Sequential(RewardOffset(1.0), torch.nn.Identity())
+        out = model(envs.transitions([1.0, 4.0]))
+        torch.testing.assert_close(out["next", "reward"].squeeze(-1), torch.tensor([0.0, 3.0]))
+
+    @pytest.mark.parametrize("rbclass", [ReplayBuffer, TensorDictReplayBuffer])
+    def test_transform_rb(self, rbclass):
+        rb = rbclass(storage=LazyTensorStorage(10), batch_size=8)
+        rb.append_transform(make_offset_new_key())
+        data = envs.transitions(torch.arange(8.0), terminated=torch.arange(8) % 3 == 0)
+        rb.extend(data)
+        sample = rb.sample()
+        raw = rb.storage[torch.arange(8)]
+        assert torch.equal(raw["next", "reward"], data["next", "reward"])  # storage untouched
+        assert "shifted_reward" not in raw["next"].keys()
+        # each sampled transition: raw reward kept, shifted reward beside it
+        torch.testing.assert_close(
+            sample["next", "shifted_reward"],
+            expected_shift(sample["next", "reward"], sample["next", "terminated"]),
+        )
+        assert set(sample["next", "reward"].flatten().tolist()) <= set(range(8))
+
+    def test_transform_inverse(self):
+        t = make_offset()
+        assert not t.in_keys_inv
+        data = envs.transitions([1.0, 2.0], terminated=[False, True])
+        assert torch.equal(t.inv(data.clone())["next", "reward"], data["next", "reward"])
+        rb = ReplayBuffer(storage=LazyTensorStorage(4), transform=t)
+        rb.extend(data)  # extend runs the inverse: the storage keeps raw rewards
+        assert torch.equal(rb.storage[torch.arange(2)]["next", "reward"], data["next", "reward"])
+
+
+class TestRewardOffsetSpecs:
+    @pytest.mark.parametrize("b", [0.5, -0.5])
+    @pytest.mark.parametrize("composite", [False, True])
+    def test_bounded_bounds_shift(self, b, composite):
+        t = RewardOffset(b, terminal_correction=True, gamma=GAMMA)
+        leaf = Bounded(low=-1.0, high=2.0, shape=(1,))
+        spec = Composite(reward=leaf) if composite else leaf
+        out = t.transform_reward_spec(spec)
+        out = out["reward"] if composite else out
+        assert isinstance(out, Bounded)
+        extra = GAMMA * abs(b) / (1 - GAMMA)
+        low = -1.0 - b - (extra if b > 0 else 0.0)
+        high = 2.0 - b + (extra if b < 0 else 0.0)
+        assert float(out.space.low) == pytest.approx(low)
+        assert float(out.space.high) == pytest.approx(high)
+        # both extremes of shift() lie inside the new bounds, the next float outside does not
+        extremes = t.shift(torch.tensor([[-1.0], [2.0]]), torch.tensor([[b > 0], [b < 0]]))
+        assert out.is_in(extremes[:1]) and out.is_in(extremes[1:])
+        assert not out.is_in(extremes[:1] - 1e-3) and not out.is_in(extremes[1:] + 1e-3)
+
+    @pytest.mark.parametrize("composite", [False, True])
+    def test_unbounded_stays_unbounded(self, composite):
+        leaf = Unbounded(shape=(1,), dtype=torch.float64)
+        spec = Composite(reward=leaf) if composite else leaf
+        out = make_offset().transform_reward_spec(spec)
+        out = out["reward"] if composite else out
+        assert isinstance(out, Unbounded)
+        assert out.shape == (1,) and out.dtype == torch.float64
+
+    def test_composite_new_key_registered_raw_kept(self):
+        raw = Bounded(low=-1.0, high=1.0, shape=(1,))
+        out = make_offset_new_key().transform_reward_spec(Composite(reward=raw.clone()))
+        assert set(out.keys()) == {"reward", "shifted_reward"}
+        assert out["reward"] == raw
+        assert float(out["shifted_reward"].space.low) == pytest.approx(-1.0 - B - TERMINAL_EXTRA)
+        assert float(out["shifted_reward"].space.high) == pytest.approx(1.0 - B)
+
+    def test_nested_key(self):
+        spec = Composite(agent=Composite(reward=Bounded(low=0.0, high=1.0, shape=(1,))))
+        out = RewardOffset(1.0, in_keys=[("agent", "reward")]).transform_reward_spec(spec)
+        assert float(out["agent", "reward"].space.low) == pytest.approx(-1.0)
+
+    def test_missing_key_in_composite_is_named(self):
+        spec = Composite(reward=Unbounded(shape=(1,)))
+        with pytest.raises(KeyError, match="cost"):
+            RewardOffset(1.0, in_keys=["cost"]).transform_reward_spec(spec)
+
+    def test_env_rewards_stay_inside_the_bounded_spec(self):
+        raw, out = envs.paired_rollouts(make_offset(), steps=60, bounded=True)
+        env = TransformedEnv(envs.bridge(bounded=True), make_offset())
+        spec = env.full_reward_spec["reward"]
+        assert float(spec.space.low) == pytest.approx(envs.REWARD_LOW - B - TERMINAL_EXTRA)
+        assert spec.is_in(out["next", "reward"])  # every step, terminal falls included
+        assert float(out["next", "reward"].min()) == pytest.approx(float(spec.space.low))
+
+    def test_uncached_env_spec_follows_the_offset(self):
+        t = make_offset()
+        env = TransformedEnv(envs.bridge(bounded=True), t, cache_specs=False)
+        t.offset.fill_(2.0)
+        low = float(env.full_reward_spec["reward"].space.low)
+        assert low == pytest.approx(envs.REWARD_LOW - 2.0 - GAMMA * 2.0 / (1 - GAMMA))
+        check_env_specs(env)
