@@ -1,9 +1,9 @@
 """RewardOffset: the env path, the replay-buffer path, specs, state and bad input."""
 
+import _transform_envs as envs
 import pytest
 import torch
 from tensordict import TensorDict
-import _transform_envs as envs
 from torchrl.data import (
     Bounded,
     Composite,
@@ -190,7 +190,7 @@ class TestRewardOffsetTemplate:
         env = envs.transformed(lambda: make_offset(out_keys), bounded=bounded)
         check_env_specs(env)
         out_key = "reward" if out_keys is None else "shifted_reward"
-        assert out_key in env.full_reward_spec.keys()
+        assert out_key in env.full_reward_spec
         if out_keys is not None:  # the raw reward keeps its own spec
             assert env.full_reward_spec["reward"] == envs.bridge(bounded).full_reward_spec["reward"]
 
@@ -267,9 +267,7 @@ class TestRewardOffsetTemplate:
         check_env_specs(env)
         torch.manual_seed(0)
         td = env.rollout(30)  # stops at the first episode end
-        torch.testing.assert_close(
-            td["next", "episode_reward"][-1], td["next", "reward"].sum(0)
-        )
+        torch.testing.assert_close(td["next", "episode_reward"][-1], td["next", "reward"].sum(0))
 
     def test_transform_env(self):
         raw, out = envs.paired_rollouts(make_offset())
@@ -280,7 +278,7 @@ class TestRewardOffsetTemplate:
         )
         # reset is untouched: no reward appears at reset
         env = TransformedEnv(envs.bridge(), make_offset())
-        assert "reward" not in env.reset().keys()
+        assert "reward" not in env.reset()
 
     def test_transform_model(self):
         from tensordict.nn import TensorDictModule, TensorDictSequential
@@ -304,7 +302,7 @@ class TestRewardOffsetTemplate:
         sample = rb.sample()
         raw = rb.storage[torch.arange(8)]
         assert torch.equal(raw["next", "reward"], data["next", "reward"])  # storage untouched
-        assert "shifted_reward" not in raw["next"].keys()
+        assert "shifted_reward" not in raw["next"]
         # each sampled transition: raw reward kept, shifted reward beside it
         torch.testing.assert_close(
             sample["next", "shifted_reward"],
@@ -370,7 +368,7 @@ class TestRewardOffsetSpecs:
             RewardOffset(1.0, in_keys=["cost"]).transform_reward_spec(spec)
 
     def test_env_rewards_stay_inside_the_bounded_spec(self):
-        raw, out = envs.paired_rollouts(make_offset(), steps=60, bounded=True)
+        _, out = envs.paired_rollouts(make_offset(), steps=60, bounded=True)
         env = TransformedEnv(envs.bridge(bounded=True), make_offset())
         spec = env.full_reward_spec["reward"]
         assert float(spec.space.low) == pytest.approx(envs.REWARD_LOW - B - TERMINAL_EXTRA)
