@@ -11,16 +11,14 @@ from tensordict.utils import NestedKey
 from torchrl.data import Bounded, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 
+from torchrl_coin.transforms._keys import _as_tuple, transform_reward_spec
+
 __all__ = ["TERMINAL_MODES", "RewardOffset"]
 
 #: how a terminal transition is valued: ``"plain"`` (the paper's ``r - B``, terminal value
 #: 0), ``"closed-form"`` (the converged absorbing value ``-B / (1 - gamma)`` at once) and
 #: ``"absorbing"`` (a learned absorbing value that lags behind the offset)
 TERMINAL_MODES = ("plain", "closed-form", "absorbing")
-
-
-def _as_tuple(key: NestedKey) -> tuple[str, ...]:
-    return (key,) if isinstance(key, str) else tuple(key)
 
 
 class RewardOffset(Transform):
@@ -335,26 +333,40 @@ class RewardOffset(Transform):
 
     # ------------------------------------------------------------- specs
     def transform_reward_spec(self, reward_spec: TensorSpec) -> TensorSpec:
-        for in_key, out_key in zip(self.in_keys, self.out_keys):
-            spec = reward_spec[in_key] if in_key in reward_spec.keys(True, True) else None
-            if spec is None:
-                continue
-            reward_spec[out_key] = self._shift_spec(spec)
-        return reward_spec
+        """Shifts a reward spec: a leaf spec, or the entries ``in_keys`` of a ``Composite``.
 
-    def transform_output_spec(self, output_spec):
-        output_spec["full_reward_spec"] = self.transform_reward_spec(
-            output_spec["full_reward_spec"]
+        A :class:`~torchrl.data.Bounded` spec gets bounds that cover every reward
+        :meth:`shift` can return with the current offset ``B``: ``[low - B, high - B]``,
+        widened on the side ``B`` points to by the terminal payment
+        ``gamma * B / (1 - gamma)`` when ``terminal_correction=True`` (for ``B > 0``
+        the low bound is ``low - B - gamma * B / (1 - gamma)``). An
+        :class:`~torchrl.data.Unbounded` spec stays unbounded. With
+        ``out_keys != in_keys`` the shifted spec is registered under the out key and
+        the raw reward keeps its spec.
+
+        The bounds use the offset in force when the spec is built, and
+        :class:`~torchrl.envs.TransformedEnv` caches its specs: when the offset
+        changes during training and the reward spec is ``Bounded``, build the env
+        with ``TransformedEnv(env, t, cache_specs=False)`` so that the spec follows.
+        """
+        return transform_reward_spec(
+            type(self).__name__,
+            reward_spec,
+            self.in_keys,
+            self.out_keys,
+            self._shift_spec,
+            missing_ok=self.missing_tolerance,
         )
-        return output_spec
 
     def _shift_spec(self, spec: TensorSpec) -> TensorSpec:
         if isinstance(spec, Unbounded):
             return spec.clone()
         if isinstance(spec, Bounded):
             b = float(self.offset)
-            low = spec.space.low - b - (b * self.terminal_factor if b > 0 else 0.0)
-            high = spec.space.high - b - (b * self.terminal_factor if b < 0 else 0.0)
+            # a terminal value lies between 0 and -B / (1 - gamma) in every mode but plain
+            f = 0.0 if self.terminal == "plain" else self.gamma / (1.0 - self.gamma)
+            low = spec.space.low - b - (b * f if b > 0 else 0.0)
+            high = spec.space.high - b - (b * f if b < 0 else 0.0)
             return Bounded(
                 low=low, high=high, shape=spec.shape, dtype=spec.dtype, device=spec.device
             )
