@@ -44,6 +44,12 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "coin-absorbing@dqn": {**_COIN, "terminal": "absorbing", **DQN},
     "greedy@dqn": {"strategy": "greedy", **DQN},
     "coin-absorbing-once@aa": {**_COIN, "trigger": "converged-once", "terminal": "absorbing", **AA},
+    "coin-absorbing-return@aa": {
+        **_COIN,
+        "terminal": "absorbing",
+        "scale_basis": "return",
+        **AA,
+    },
 }
 
 #: the screening envs and seeds (selection seeds only)
