@@ -2,7 +2,7 @@
 
 import sys
 
-from torchrl_coin.bench.bridge import main
+from coinbench.bridge import main
 
 if __name__ == "__main__":
     main(sys.argv[1:])

@@ -325,7 +325,7 @@ def load_runs(out: Path) -> list[dict[str, Any]]:
 
 def summary_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (env, config) over the given runs: final return, AUC, targets met."""
-    from torchrl_coin.analysis import (
+    from coinbench.stats import (
         area_under_curve,
         bootstrap_ci,
         final_return,

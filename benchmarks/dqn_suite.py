@@ -1,11 +1,11 @@
 """Six-domain DQN benchmark (paper Section 5.2): ``python benchmarks/dqn_suite.py --help``.
 
-The logic lives in :mod:`torchrl_coin.bench.dqn_suite` (also ``torchrl-coin bench``).
+The logic lives in :mod:`coinbench.suite` (also ``torchrl-coin bench``).
 """
 
 import sys
 
-from torchrl_coin.bench.dqn_suite import main
+from coinbench.suite import main
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))

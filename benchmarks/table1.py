@@ -2,7 +2,7 @@
 
 import sys
 
-from torchrl_coin.bench.table1 import main
+from coinbench.table1 import main
 
 if __name__ == "__main__":
     main(sys.argv[1:])

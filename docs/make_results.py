@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -16,6 +17,8 @@ OUT = Path(__file__).resolve().parent / "_generated"
 
 
 def _load_benchmark(name: str):
+    if str(ROOT / "benchmarks") not in sys.path:  # the harness (coinbench) is not installed
+        sys.path.insert(0, str(ROOT / "benchmarks"))
     spec = importlib.util.spec_from_file_location(
         f"_bench_{name}", ROOT / "benchmarks" / f"{name}.py"
     )
@@ -190,7 +193,7 @@ def dqn_suite() -> str:
     if claims.exists():
         with claims.open(newline="") as fh:
             crow = list(csv.DictReader(fh))
-        text += "\nThe paper's claims (criterion in :mod:`torchrl_coin.bench.dqn_suite`):\n\n"
+        text += "\nThe paper's claims (criterion in :mod:`coinbench.suite`):\n\n"
         text += _table(
             ["env", "claim", "COIN variant", "verdict", "AUC difference vs the baselines"],
             [

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from torchrl_coin.bench.bridge import PANELS, STRATEGIES, Config, Panel, make_groups, run_group
+from coinbench.bridge import PANELS, STRATEGIES, Config, Panel, make_groups, run_group
 
 
 def test_make_groups_covers_every_panel_strategy_once():

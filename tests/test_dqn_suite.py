@@ -11,9 +11,9 @@ import time
 import pytest
 import torch
 
-from torchrl_coin.analysis import iqm
-from torchrl_coin.bench import dqn_suite as suite
-from torchrl_coin.bench.dqn_suite import (
+from coinbench.stats import iqm
+from coinbench import suite
+from coinbench.suite import (
     ENVS,
     STRATEGIES,
     SuiteError,

@@ -259,10 +259,10 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 #: sub-commands whose arguments belong to a benchmark module's own parser
 FORWARDED = {
-    "bridge": ("torchrl_coin.bench.bridge", "Figure 2: tabular strategies on the bridge problem"),
-    "table1": ("torchrl_coin.bench.table1", "Table 1 as visit counts on the bridge problem"),
+    "bridge": ("coinbench.bridge", "Figure 2: tabular strategies on the bridge problem"),
+    "table1": ("coinbench.table1", "Table 1 as visit counts on the bridge problem"),
     "bench": (
-        "torchrl_coin.bench.dqn_suite",
+        "coinbench.suite",
         "six-domain DQN benchmark (Figure 3): run/resume the sweep, summary, --quick",
     ),
 }

@@ -36,7 +36,7 @@ import time
 
 import torch
 
-from torchrl_coin.bench.bridge import Config, Panel, run_group
+from coinbench.bridge import Config, Panel, run_group
 from torchrl_coin.envs import BridgeEnv
 from torchrl_coin.exploration import BoltzmannModule, CountBonus, UCBModule
 from torchrl_coin.tabular import QTable, TabularCOIN

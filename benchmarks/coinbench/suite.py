@@ -22,7 +22,7 @@ fresh ``spawn`` process (``max_tasks_per_child=1``) with one torch thread.
 
 **Statistics** (per env and strategy, over seeds):
 
-- *AUC*: :func:`~torchrl_coin.analysis.area_under_curve` of the training return
+- *AUC*: :func:`~coinbench.stats.area_under_curve` of the training return
   curve (average over env steps of the return of the episode each step belongs
   to; in return units).
 - *final return*: mean of the last 10 training episodes.
@@ -435,7 +435,7 @@ def run_one(job: Mapping[str, Any]) -> dict[str, Any]:
     warnings.filterwarnings("ignore", category=FutureWarning)
     warnings.filterwarnings("ignore", category=DeprecationWarning)
     warnings.filterwarnings("ignore", message=".*target network updater.*")
-    from torchrl_coin.analysis import final_return
+    from coinbench.stats import final_return
     from torchrl_coin.results import write_episode_csv, write_json
     from torchrl_coin.training import config_dict, train_dqn
 
@@ -757,7 +757,7 @@ def stratified_iqm_ci(
     """
     import torch
 
-    from torchrl_coin.analysis import iqm
+    from coinbench.stats import iqm
 
     groups = [
         torch.tensor([float(v) for v in vals if not math.isnan(float(v))], dtype=torch.float64)
@@ -928,7 +928,7 @@ def _cells(runs: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], list[Mapp
 
 
 def _run_scores(r: Mapping[str, Any]) -> dict[str, float]:
-    from torchrl_coin.analysis import area_under_curve, final_return, steps_to_threshold
+    from coinbench.stats import area_under_curve, final_return, steps_to_threshold
 
     budget = int(r["settings"]["total_steps"])
     return {
@@ -943,7 +943,7 @@ def _run_scores(r: Mapping[str, Any]) -> dict[str, float]:
 
 def summarise(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """One row per (env, strategy) with runs: the per-env statistics of the docstring."""
-    from torchrl_coin.analysis import bootstrap_ci
+    from coinbench.stats import bootstrap_ci
 
     rows = []
     cells = _cells(runs)
@@ -1033,7 +1033,7 @@ def _diff_text(ci: tuple[float, float, float], n_coin: int, n_base: int, digits:
 
 def judge_claims(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """One row per env and COIN variant: the paper's claim and its verdict with the numbers."""
-    from torchrl_coin.analysis import bootstrap_ci
+    from coinbench.stats import bootstrap_ci
 
     cells = _cells(runs)
 
@@ -1207,7 +1207,7 @@ def write_summary(out: str | os.PathLike, *, plots: bool = True) -> dict[str, Pa
         lines += ["**Quick mode (smoke test): tiny budgets, not a measurement.**", ""]
     lines += [
         f"{len(runs)} finished runs. Definitions and the claim criterion (fixed before any "
-        "result): `torchrl_coin/bench/dqn_suite.py` docstring.",
+        "result): `benchmarks/coinbench/suite.py` docstring.",
         "",
         "## Setup",
         "",
