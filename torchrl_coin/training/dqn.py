@@ -76,8 +76,9 @@ __all__ = [
 #: strategies the loop knows: greedy dual-COIN, annealed epsilon-greedy, the
 #: reward-shift baseline (a constant offset with annealed epsilon-greedy), annealed
 #: Boltzmann, and "Optimistic (norm.)" (greedy, rewards normalised by the first
-#: non-zero reward and shifted by ``gamma - 1``, Machado et al. 2015).
-STRATEGIES = ("dual-coin", "egreedy", "reward-shift", "boltzmann", "optimistic-norm")
+#: non-zero reward and shifted by ``gamma - 1``, Machado et al. 2015), and plain greedy
+#: acting (no offset, no exploration: what the offset adds is measured against it).
+STRATEGIES = ("dual-coin", "egreedy", "reward-shift", "boltzmann", "optimistic-norm", "greedy")
 LOSSES = ("auto", "dqn", "all-action")
 
 
