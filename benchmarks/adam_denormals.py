@@ -36,7 +36,7 @@ def one_run(steps: int, flush: bool, env_id: str, seed: int) -> dict:
 
     import torch
 
-    from coinbench.suite import job_settings, make_config
+    from coinbench.protocol import job_settings, make_config
     from torchrl_coin.training import dqn as dqn_module
     from torchrl_coin.training import train_dqn
 

@@ -1,11 +1,11 @@
 """Six-domain DQN benchmark (paper Section 5.2): ``python benchmarks/dqn_suite.py --help``.
 
-The logic lives in :mod:`coinbench.suite` (also ``torchrl-coin bench``).
+The harness is :mod:`coinbench` (next to this file; not installed with the package).
 """
 
 import sys
 
-from coinbench.suite import main
+from coinbench.suite_cli import main
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(main(sys.argv[1:], prog="python benchmarks/dqn_suite.py"))

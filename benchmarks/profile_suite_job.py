@@ -12,7 +12,7 @@ import sys
 
 import torch
 
-from coinbench import suite as dqn_suite
+from coinbench import protocol as dqn_suite
 from torchrl_coin.training import train_dqn
 
 torch.set_num_threads(1)

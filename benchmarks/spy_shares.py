@@ -24,7 +24,7 @@ import sys
 def job(strategy: str, steps: int) -> None:
     import torch
 
-    from coinbench import suite as dqn_suite
+    from coinbench import protocol as dqn_suite
     from torchrl_coin.training import train_dqn
 
     torch.set_num_threads(1)

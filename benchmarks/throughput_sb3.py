@@ -63,7 +63,7 @@ def run_ours(
     from torchrl_coin.training.dqn import DQNConfig, train_dqn
 
     if suite:  # the six-domain suite's own settings for this env and strategy, no evaluation
-        from coinbench.suite import job_settings, make_config
+        from coinbench.protocol import job_settings, make_config
 
         settings = job_settings(env_id, strategy, seed, steps)
         settings["eval_every"] = 0
@@ -152,7 +152,7 @@ def main(argv=None) -> None:
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     if args.suite:
-        from coinbench.suite import COMMON
+        from coinbench.protocol import COMMON
 
         args.frames_per_batch = COMMON["frames_per_batch"]
     torch.set_num_threads(1)

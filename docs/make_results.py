@@ -170,7 +170,7 @@ def dqn_suite() -> str:
         body.append(
             [
                 r["env"],
-                f"``{r['strategy']}``",
+                f"``{r['strategy']}`` / {r.get('loss', '')}",
                 r["seeds"],
                 r["budget"],
                 ci(r, "auc", d),
@@ -193,14 +193,15 @@ def dqn_suite() -> str:
     if claims.exists():
         with claims.open(newline="") as fh:
             crow = list(csv.DictReader(fh))
-        text += "\nThe paper's claims (criterion in :mod:`coinbench.suite`):\n\n"
+        text += "\nThe paper's claims (criterion in :mod:`coinbench.protocol`):\n\n"
         text += _table(
             ["env", "claim", "COIN variant", "verdict", "AUC difference vs the baselines"],
             [
                 [
                     c["env"],
                     c["claim"],
-                    f"``{c['coin_variant']}``",
+                    f"``{c['coin_variant']}`` / {c.get('loss', '')}"
+                    + (" (mixed losses)" if c.get("protocol", "same loss") != "same loss" else ""),
                     f"**{c['verdict']}**",
                     c["auc_difference_vs_baselines"],
                 ]
@@ -216,7 +217,7 @@ def dqn_suite() -> str:
             ["strategy", "envs", "runs", "IQM AUC", "IQM final"],
             [
                 [
-                    f"``{a['strategy']}``",
+                    f"``{a['strategy']}`` / {a.get('loss', '')}",
                     a["envs"],
                     a["runs"],
                     f"{num(a['iqm_auc'], 3)} [{num(a['iqm_auc_lo'], 3)}, {num(a['iqm_auc_hi'], 3)}]",

@@ -223,13 +223,10 @@ def save(args: Args, result: dict) -> Path:
         return csv_path
     steps = [r[0] for r in result["rows"]]
     rets = [r[1] for r in result["rows"]]
-    smooth = [
-        sum(rets[max(0, i - 9) : i + 1]) / len(rets[max(0, i - 9) : i + 1])
-        for i in range(len(rets))
-    ]
+    from torchrl_coin.results import smooth
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(steps, rets, alpha=0.3, label="episode return")
-    ax.plot(steps, smooth, label="mean of last 10")
+    ax.plot(steps, smooth(rets, 10), label="mean of last 10")
     ax.set_xlabel("environment steps")
     ax.set_ylabel("return")
     ax.set_title(f"{args.env_id}: {args.strategy} (seed {args.seed})")

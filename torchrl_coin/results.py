@@ -11,6 +11,8 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
+
 __all__ = [
     "atomic_write",
     "atomic_write_text",
@@ -52,35 +54,42 @@ def write_episode_csv(
     steps: Sequence[int],
     returns: Sequence[float],
     extra: Mapping[str, Sequence[Any]] | None = None,
+    *,
+    value_column: str = "episode_return",
 ) -> Path:
-    """Writes ``env_step,episode_return[,extra columns]`` rows atomically."""
+    """Writes ``env_step,<value_column>[,extra columns]`` rows atomically (``value_column``:
+    ``episode_return`` for training episodes, e.g. ``eval_return`` for greedy evaluations)."""
     extra = dict(extra or {})
-    for name, col in extra.items():
+    for name, col in [("returns", returns), *extra.items()]:
         if len(col) != len(steps):
             raise ValueError(
-                f"write_episode_csv: column {name!r} has {len(col)} rows, expected {len(steps)}."
+                f"write_episode_csv: column {name!r} has {len(col)} rows, expected "
+                f"{len(steps)} (one per env_step)."
             )
     import io
 
     buf = io.StringIO()
     writer = csv.writer(buf)
-    writer.writerow(["env_step", "episode_return", *extra])
+    writer.writerow(["env_step", value_column, *extra])
     for i, (s, r) in enumerate(zip(steps, returns)):
         writer.writerow([s, r, *(extra[k][i] for k in extra)])
     return atomic_write_text(path, buf.getvalue())
 
 
-def read_episode_csv(path: str | os.PathLike) -> tuple[list[int], list[float]]:
-    """Reads the ``env_step`` and ``episode_return`` columns of a CSV written by this package."""
+def read_episode_csv(
+    path: str | os.PathLike, *, value_column: str = "episode_return"
+) -> tuple[list[int], list[float]]:
+    """Reads the ``env_step`` and ``value_column`` columns of a CSV written by
+    :func:`write_episode_csv`."""
     steps, returns = [], []
     with Path(path).open(newline="") as fh:
         reader = csv.DictReader(fh)
-        missing = {"env_step", "episode_return"} - set(reader.fieldnames or [])
+        missing = {"env_step", value_column} - set(reader.fieldnames or [])
         if missing:
             raise ValueError(f"read_episode_csv: {path} lacks the column(s) {sorted(missing)}.")
         for row in reader:
             steps.append(int(float(row["env_step"])))
-            returns.append(float(row["episode_return"]))
+            returns.append(float(row[value_column]))
     return steps, returns
 
 
@@ -99,15 +108,21 @@ def write_json(path: str | os.PathLike, obj: Any) -> Path:
     return atomic_write_text(path, json.dumps(clean(obj), indent=2, sort_keys=True) + "\n")
 
 
-def smooth(values: Sequence[float], window: int = 10) -> list[float]:
-    """Trailing mean over the last ``window`` values (shorter at the start)."""
-    out, acc = [], 0.0
-    for i, v in enumerate(values):
-        acc += v
-        if i >= window:
-            acc -= values[i - window]
-        out.append(acc / min(i + 1, window))
-    return out
+def smooth(values: Any, window: int = 10) -> np.ndarray:
+    """Trailing mean over the last ``window`` values along the last axis (shorter windows
+    at the start); ``values`` a sequence or an array of any shape.
+
+    Examples:
+        >>> smooth([1.0, 3.0, 5.0, 7.0], window=2).tolist()
+        [1.0, 2.0, 4.0, 6.0]
+    """
+    if window < 1:
+        raise ValueError(f"smooth: window must be >= 1, got {window}; pass a positive count.")
+    x = np.asarray(values, dtype=np.float64)
+    c = np.cumsum(x, axis=-1)
+    out = c.copy()
+    out[..., window:] = c[..., window:] - c[..., :-window]
+    return out / np.minimum(np.arange(1, x.shape[-1] + 1), window)
 
 
 def plot_curves(
@@ -128,7 +143,7 @@ def plot_curves(
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     for label, (steps, returns) in curves.items():
         if len(steps):
-            ax.plot(steps, smooth(list(returns), window), label=label)
+            ax.plot(steps, smooth(returns, window), label=label)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(f"episode return (mean of last {window})")
     if title:
