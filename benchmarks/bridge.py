@@ -1,9 +1,11 @@
-"""Figure 2 on the bridge problem: ``python benchmarks/bridge.py --help`` (same as ``torchrl-coin bridge``)."""
+"""Figure 2 on the bridge problem: ``python benchmarks/bridge.py --help``.
+
+The harness is :mod:`coinbench` (next to this file; not installed with the package).
+"""
 
 import sys
 
-from coinbench.bridge import main
+from coinbench.bridge_cli import main
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
-    sys.exit(0)
+    sys.exit(main(sys.argv[1:], prog="python benchmarks/bridge.py"))

@@ -257,29 +257,57 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-#: sub-commands whose arguments belong to a benchmark module's own parser
+#: sub-commands that run the benchmark harness (``benchmarks/coinbench`` of a checkout of the
+#: repository, not installed with the package): name -> (harness module, script, help)
 FORWARDED = {
-    "bridge": ("coinbench.bridge", "Figure 2: tabular strategies on the bridge problem"),
-    "table1": ("coinbench.table1", "Table 1 as visit counts on the bridge problem"),
+    "bridge": (
+        "coinbench.bridge_cli",
+        "bridge.py",
+        "Figure 2: tabular strategies on the bridge problem",
+    ),
+    "table1": ("coinbench.table1", "table1.py", "Table 1 as visit counts on the bridge problem"),
     "bench": (
-        "coinbench.suite",
+        "coinbench.suite_cli",
+        "dqn_suite.py",
         "six-domain DQN benchmark (Figure 3): run/resume the sweep, summary, --quick",
     ),
 }
 
 
-def _forward(module: str, argv: list[str]) -> int:
-    """Runs a benchmark module's ``main(argv)``; its own parser handles ``--help`` and errors.
+def find_benchmarks(start: Path | None = None) -> Path | None:
+    """The ``benchmarks/`` folder of a checkout: in ``start`` (default: the current
+    directory) or a folder above it, else beside the package's source (an editable
+    install); ``None`` when neither has the harness."""
+    here = Path.cwd() if start is None else Path(start)
+    candidates = [d / "benchmarks" for d in (here.resolve(), *here.resolve().parents)]
+    candidates.append(Path(__file__).resolve().parents[1] / "benchmarks")
+    for folder in candidates:
+        if (folder / "coinbench" / "__init__.py").is_file():
+            return folder
+    return None
 
-    A ``main`` that returns an int returns an exit code; any other result means success.
-    """
+
+def _forward(name: str, argv: list[str]) -> int:
+    """Runs a harness command's ``main(argv, prog=...)``; its own parser handles ``--help``
+    and bad usage. Without a checkout: a one-line error and exit code 2."""
     import importlib
 
+    module, script, _ = FORWARDED[name]
+    folder = find_benchmarks()
+    if folder is None:
+        print(
+            f"torchrl-coin {name}: the benchmark harness is not installed with the package; "
+            f"run it from a checkout of the repository: python benchmarks/{script} "
+            f"{' '.join(argv) or '--help'}",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    if str(folder) not in sys.path:
+        sys.path.insert(0, str(folder))
     try:
-        result = importlib.import_module(module).main(argv)
-    except SystemExit as stop:  # argparse: 0 for --help, 2 for bad usage
+        return int(importlib.import_module(module).main(argv, prog=f"torchrl-coin {name}"))
+    except SystemExit as stop:  # pragma: no cover - the harness's parsers return codes
         return int(stop.code or 0)
-    return result if isinstance(result, int) and not isinstance(result, bool) else EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -290,8 +318,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_train(sub)
     _add_plot(sub)
-    for name, (_, help_text) in FORWARDED.items():
-        sub.add_parser(name, help=f"{help_text} (see `torchrl-coin {name} --help`)")
+    for name, (_, script, help_text) in FORWARDED.items():
+        sub.add_parser(
+            name,
+            help=f"{help_text}; needs a checkout of the repository (= python "
+            f"benchmarks/{script}; see `torchrl-coin {name} --help`)",
+        )
     return parser
 
 
@@ -310,7 +342,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     _quiet()
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in FORWARDED:
-        return _forward(FORWARDED[argv[0]][0], argv[1:])
+        return _forward(argv[0], argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:

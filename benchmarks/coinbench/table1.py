@@ -1,11 +1,11 @@
 """Table 1 of the COIN paper, measured: who keeps visiting every (s, a) pair, who tracks visits.
 
-Run ``python benchmarks/table1.py [--out DIR] [--quick]`` (or ``main(argv)``).
+Run ``python benchmarks/table1.py [--out DIR] [--quick]`` from a checkout of the repository.
 
 Setup (fixed before the first run): the non-stationary bridge, H = 7, deterministic,
 the layout switching after each copy's 4,000th episode (window-aligned), 10,000
-episodes, 5 seeds, the six strategies and settings of ``benchmarks/bridge.py``
-(COIN: a b addition every 2,000 episodes). A visit counter *outside the agents*
+episodes, 5 seeds, the six strategies and settings of the bridge benchmark
+(COIN: a b addition every 2,000 episodes; :mod:`coinbench.bridge`). A visit counter *outside the agents*
 (the ``on_step`` hook of ``run_group``) counts, per copy and per window of 2,000
 episodes, how often each (state, action) pair was taken.
 
@@ -33,10 +33,13 @@ import os
 import platform
 import sys
 import time
+from collections.abc import Sequence
 
 import torch
 
 from coinbench.bridge import Config, Panel, run_group
+from coinbench.paths import fresh_out, prepare_out
+from coinbench.report import SMOKE_TEST
 from torchrl_coin.envs import BridgeEnv
 from torchrl_coin.exploration import BoltzmannModule, CountBonus, UCBModule
 from torchrl_coin.tabular import QTable, TabularCOIN
@@ -80,11 +83,42 @@ def tracks_visits(state_dict: dict, num_states: int, num_actions: int) -> bool:
     return any(found)
 
 
-def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default=os.path.join("benchmarks", "results", "table1"))
-    parser.add_argument("--quick", action="store_true", help="2,000 episodes (smoke test)")
-    args = parser.parse_args(argv)
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    """The command's argument parser; ``prog`` names the command in ``--help``."""
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default: a fresh runs/bench/table1-<timestamp>; the committed "
+        "results: --out benchmarks/results/table1)",
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"{SMOKE_TEST}: 2,000 episodes, windows of 400; no verdict",
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None, *, prog: str | None = None) -> int:
+    """Command line; returns 0 (done) or 2 (bad usage: nothing was run)."""
+    parser = build_parser(prog)
+    try:
+        args = parser.parse_args(None if argv is None else list(argv))
+    except SystemExit as stop:  # --help: 0; bad usage: 2 (argparse printed why)
+        return int(stop.code or 0)
+    try:
+        args.out = str(prepare_out(args.out) if args.out else fresh_out("table1"))
+    except OSError as err:
+        print(f"{parser.prog}: {err}", file=sys.stderr)
+        return 2
+    run(args, argv)
+    return 0
+
+
+def run(args: argparse.Namespace, argv: Sequence[str] | None = None) -> dict:
+    """Measures Table 1 into ``args.out`` (``args`` from :func:`build_parser`); returns the
+    summary, the per-window rows and the run info."""
     torch.set_num_threads(1)
     window = WINDOW
     cfg = Config(episodes=10_000, switch_at_episode=4000)
@@ -187,7 +221,7 @@ def main(argv: list[str] | None = None) -> dict:
         "seconds": seconds,
         "env_steps": res["steps"],
         "coin_iterations": res["coin_iterations"],
-        "verdict": verdict,
+        "verdict": SMOKE_TEST if args.quick else verdict,
         "machine": f"{platform.platform()}, {os.cpu_count()} CPU cores, no GPU, torch {torch.__version__}",
     }
     with open(os.path.join(args.out, "run_info.json"), "w") as f:
@@ -219,18 +253,23 @@ def main(argv: list[str] | None = None) -> dict:
         )
     # per strategy and seed: steps taken in the opened cells after the switch
     path_visits = counts[:, :, switch_window:][:, :, :, path].flatten(2).sum(-1)  # [K, S]
+    if args.quick:
+        lines += ["", f"Verdict: none, {SMOKE_TEST} (--quick: 2,000 episodes).", ""]
+    else:
+        lines += [
+            "",
+            f"Verdict: COIN keeps visiting every reachable pair: **{verdict['coin_keeps_visiting']}**; "
+            f"optimistic initialization's visits stop: **{verdict['optimistic_visits_stop']}**; "
+            f"COIN keeps no visit counts: **{verdict['coin_keeps_no_visit_counts']}**.",
+            "",
+            "COIN against its criterion (no reachable pair left unvisited in any window after "
+            f"the first, in >= {SEEDS_NEEDED} of {S} seeds): "
+            f"**{'met' if coin_row['keeps_visiting'] else 'not met'}** "
+            f"({coin_row['seeds_visiting_all_pairs_in_every_window_after_first']}/{S} seeds). "
+            f"Unvisited reachable pairs per seed, windows after the first: {coin_later}.",
+            "",
+        ]
     lines += [
-        "",
-        f"Verdict: COIN keeps visiting every reachable pair: **{verdict['coin_keeps_visiting']}**; "
-        f"optimistic initialization's visits stop: **{verdict['optimistic_visits_stop']}**; "
-        f"COIN keeps no visit counts: **{verdict['coin_keeps_no_visit_counts']}**.",
-        "",
-        "COIN against its criterion (no reachable pair left unvisited in any window after "
-        f"the first, in >= {SEEDS_NEEDED} of {S} seeds): "
-        f"**{'met' if coin_row['keeps_visiting'] else 'not met'}** "
-        f"({coin_row['seeds_visiting_all_pairs_in_every_window_after_first']}/{S} seeds). "
-        f"Unvisited reachable pairs per seed, windows after the first: {coin_later}.",
-        "",
         f"Steps taken in the cells the switch opens (cells {path}), after the switch, per "
         "seed: "
         + "; ".join(
@@ -255,7 +294,3 @@ def main(argv: list[str] | None = None) -> dict:
         f.write("\n".join(lines) + "\n")
     print("\n".join(lines))
     return {"summary": summary, "rows": rows, "info": info}
-
-
-if __name__ == "__main__":
-    main()
