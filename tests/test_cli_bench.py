@@ -82,6 +82,7 @@ def test_fresh_output_folders(tmp_path, monkeypatch):
     assert second != first and not second.exists()
 
 
+@pytest.mark.slow
 def test_the_package_never_imports_the_harness():
     code = (
         "import pkgutil, sys, importlib, torchrl_coin\n"

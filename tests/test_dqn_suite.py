@@ -10,6 +10,7 @@ import os
 from pathlib import Path
 
 import pytest
+
 from coinbench import claims as claims_mod
 from coinbench import protocol as suite
 from coinbench import runner, suite_cli
@@ -52,6 +53,7 @@ def _check_run_files(out, env, strategy, loss):
     assert meta["machine"]["torch_threads"] == 1
 
 
+@pytest.mark.slow
 def test_quick_mode_on_cartpole_writes_a_smoke_test_not_a_verdict(tmp_path, capsys):
     """``run --quick`` with both loss forms: every job writes CSV/eval/JSON; the summary names
     ``greedy`` per loss form and says "smoke test, not a verdict" instead of judging claims."""
@@ -79,6 +81,58 @@ def test_quick_mode_on_cartpole_writes_a_smoke_test_not_a_verdict(tmp_path, caps
     )
     assert not failed and len(finished) == len(strategies) * len(LOSSES)
     assert not list((out / "runs").glob("*.ckpt"))
+
+
+def _write_finished(out, env, strategy, loss, seed, value, *, quick):
+    """A finished run's three files, as :func:`coinbench.runner.run_one` writes them."""
+    from torchrl_coin.results import write_episode_csv, write_json
+
+    name = run_name(env, strategy, loss, seed)
+    runs = out / "runs"
+    steps = list(range(100, 1001, 100))
+    write_episode_csv(runs / f"{name}.csv", steps, [float(value)] * len(steps))
+    write_episode_csv(runs / f"{name}_eval.csv", [1000], [float(value)], value_column="eval_return")
+    settings = job_settings(env, strategy, seed, 1000, loss=loss, quick=quick)
+    write_json(
+        runs / f"{name}.json",
+        {
+            "name": name,
+            "env_id": env,
+            "strategy": strategy,
+            "loss": loss,
+            "seed": seed,
+            "settings": _comparable(settings),
+            "suite": {"quick": quick, "budget_scale": 1.0},
+            "coin_iterations": 0,
+            "final_offset": 0.0,
+            "steps_per_s": 100.0,
+            "wall_time_s": 1.0,
+        },
+    )
+
+
+@pytest.mark.parametrize("quick", [True, False])
+def test_summary_of_a_folder_judges_claims_only_for_full_runs(tmp_path, quick):
+    from coinbench.summary import write_summary
+
+    env = "MountainCar-v0"
+    for seed in range(3):
+        for strategy in ("egreedy", "boltzmann", "optimistic-norm", "greedy"):
+            _write_finished(tmp_path, env, strategy, "dqn", seed, -200 + seed, quick=quick)
+        _write_finished(tmp_path, env, "dual-coin", "dqn", seed, -120 + seed, quick=quick)
+    written = write_summary(tmp_path, plots=False)
+    rows = (tmp_path / "summary.csv").read_text().splitlines()
+    assert any(r.startswith(f"{env},greedy,dqn,3,") for r in rows)
+    text = (tmp_path / "summary.md").read_text()
+    if quick:
+        assert "claims.csv" not in written and not (tmp_path / "claims.csv").exists()
+        assert "Not judged: smoke test, not a verdict." in text
+    else:
+        claims = (tmp_path / "claims.csv").read_text()
+        assert (
+            "MountainCar-v0,more sample-efficient,dual-coin,dqn,dqn,same loss,reproduced" in claims
+        )
+        assert "smoke test" not in text
 
 
 @pytest.mark.slow
