@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import ast
-import csv
 import dataclasses
 import inspect
 import itertools
@@ -205,14 +204,15 @@ def run(args: Args, progress: bool = True) -> dict:
 
 
 def save(args: Args, result: dict) -> Path:
+    from torchrl_coin.results import smooth, write_episode_csv
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     name = f"{args.env_id}__{args.strategy}__{args.seed}"
-    csv_path = out / f"{name}.csv"
-    with csv_path.open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(["env_step", "episode_return", "offset"])
-        writer.writerows(result["rows"])
+    steps = [r[0] for r in result["rows"]]
+    rets = [r[1] for r in result["rows"]]
+    offsets = [r[2] for r in result["rows"]]
+    csv_path = write_episode_csv(out / f"{name}.csv", steps, rets, extra={"offset": offsets})
     try:
         import matplotlib
 
@@ -221,9 +221,6 @@ def save(args: Args, result: dict) -> Path:
     except ImportError:  # the plot is optional; the CSV is the result
         print("matplotlib is not installed: skipped the PNG (pip install matplotlib)")
         return csv_path
-    steps = [r[0] for r in result["rows"]]
-    rets = [r[1] for r in result["rows"]]
-    from torchrl_coin.results import smooth
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(steps, rets, alpha=0.3, label="episode return")
     ax.plot(steps, smooth(rets, 10), label="mean of last 10")
