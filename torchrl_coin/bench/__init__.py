@@ -1,1 +1,0 @@
-"""The paper's experiments as runnable benchmarks (also behind ``torchrl-coin bridge``)."""
