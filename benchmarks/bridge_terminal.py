@@ -46,45 +46,45 @@ PANELS = (
 ALPHA, GAMMA, EPS_B, EPISODES, SEEDS, SWITCH = 0.1, 0.99, 0.1, 10_000, 5, 5000
 
 
-def run(H: int, slip: float, ns: bool, every: int, mode: str, seed: int = 0) -> torch.Tensor:
-    """Returns ``[SEEDS, EPISODES]`` undiscounted episode returns."""
+def run(H: int, slip: float, ns: bool, every: int, seed: int = 0) -> dict[str, torch.Tensor]:
+    """Returns ``{mode: [SEEDS, EPISODES]}`` undiscounted episode returns; the three modes
+    run as copies of one batched env (copy ``m * SEEDS + j``: mode ``m``, seed ``j``)."""
     torch.manual_seed(seed)
+    C = len(MODES) * SEEDS
     env = BridgeEnv(
         H,
         slip_prob=slip,
-        batch_size=SEEDS,
+        batch_size=C,
         seed=seed * 1000 + H,
         switch_at_episode=SWITCH if ns else None,
     )
-    C, N, A = SEEDS, env.num_cells, env.num_actions
+    N, A = env.num_cells, env.num_actions
+    mode = torch.arange(len(MODES)).repeat_interleave(SEEDS)
+    plain, closed = mode == MODES.index("plain"), mode == MODES.index("closed-form")
+    absorbing = mode == MODES.index("absorbing")
     cap = 4 * H
     horizon_factor = (1 - GAMMA) / (1 - GAMMA**cap)
     q = torch.zeros(C, N, A)
     visited = torch.zeros(C, N, dtype=torch.bool)
     offset = torch.full((C,), EPS_B)
     v_abs = torch.zeros(C)
+    zeros = torch.zeros(C)
     returns = torch.zeros(C, EPISODES)
     ep = torch.zeros(C, dtype=torch.long)
     ep_ret = torch.zeros(C)
     steps = torch.zeros(C, dtype=torch.long)
     idx = torch.arange(C)
     state = env.reset_tensors()
+    torch.set_grad_enabled(False)
     while int(ep.min()) < EPISODES:
         visited[idx, state] = True
-        qs = q[idx, state]
-        action = qs.argmax(-1)
+        action = q[idx, state].argmax(-1)
         nxt, reward, term = env.step_tensors(action, validate=False)
-        if mode == "plain":
-            v_term = torch.zeros(C)
-        elif mode == "closed-form":
-            v_term = -offset / (1 - GAMMA)
-        else:
-            v_term = v_abs
+        v_term = torch.where(plain, zeros, torch.where(closed, -offset / (1 - GAMMA), v_abs))
         shifted = reward - offset + term.float() * GAMMA * v_term
-        boot = torch.where(term, torch.zeros(C), GAMMA * q[idx, nxt].max(-1).values)
+        boot = torch.where(term, zeros, GAMMA * q[idx, nxt].max(-1).values)
         q[idx, state, action] += ALPHA * (shifted + boot - q[idx, state, action])
-        if mode == "absorbing":
-            v_abs += ALPHA * (-offset + GAMMA * v_abs - v_abs)
+        v_abs = torch.where(absorbing, v_abs + ALPHA * (-offset + GAMMA * v_abs - v_abs), v_abs)
         ep_ret += reward
         steps += 1
         done = term | (steps >= cap)
@@ -100,7 +100,8 @@ def run(H: int, slip: float, ns: bool, every: int, mode: str, seed: int = 0) -> 
         ep_ret = ep_ret.masked_fill(done, 0.0)
         steps = steps.masked_fill(done, 0)
         state = env.reset_tensors(done)
-    return returns
+    torch.set_grad_enabled(True)
+    return {m: returns[i * SEEDS : (i + 1) * SEEDS] for i, m in enumerate(MODES)}
 
 
 def summarise(returns: torch.Tensor, optimum: float, ns: bool) -> dict:
@@ -108,9 +109,7 @@ def summarise(returns: torch.Tensor, optimum: float, ns: bool) -> dict:
     reached = last >= optimum - 0.5
     hit = returns >= optimum - 0.5
     start = SWITCH if ns else 0
-    first = [
-        (int(h[start:].nonzero()[0]) + start if bool(h[start:].any()) else None) for h in hit
-    ]
+    first = [(int(h[start:].nonzero()[0]) + start if bool(h[start:].any()) else None) for h in hit]
     out = {
         "final_mean": round(float(last.mean()), 2),
         "seeds_at_optimum": int(reached.sum()),
@@ -123,16 +122,15 @@ def summarise(returns: torch.Tensor, optimum: float, ns: bool) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="bridge_terminal", description=__doc__.splitlines()[0]
-    )
+    p = argparse.ArgumentParser(prog="bridge_terminal", description=__doc__.splitlines()[0])
     p.add_argument("--out", default=None, help="folder for results.json and summary.md")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
     rows = []
     for name, H, slip, ns, every, optimum in PANELS:
+        by_mode = run(H, slip, ns, every)
         for mode in MODES:
-            res = summarise(run(H, slip, ns, every, mode), optimum, ns)
+            res = summarise(by_mode[mode], optimum, ns)
             rows.append({"panel": name, "mode": mode, **res})
             print(name, mode, res, flush=True)
     commit = subprocess.run(
@@ -143,8 +141,12 @@ def main(argv: list[str] | None = None) -> int:
         "code_commit": commit,
         "seconds": round(time.perf_counter() - t0, 1),
         "settings": {
-            "alpha": ALPHA, "gamma": GAMMA, "eps_b": EPS_B, "episodes": EPISODES,
-            "seeds": SEEDS, "switch_at_episode": SWITCH,
+            "alpha": ALPHA,
+            "gamma": GAMMA,
+            "eps_b": EPS_B,
+            "episodes": EPISODES,
+            "seeds": SEEDS,
+            "switch_at_episode": SWITCH,
         },
     }
     if args.out:

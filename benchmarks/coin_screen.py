@@ -2,17 +2,19 @@
 
 Each candidate is a set of ``DQNConfig`` fields registered as a strategy of the suite
 (``benchmarks/dqn_suite.py``: same ``COMMON`` settings, budgets, evaluation schedule,
-statistics and run files), with the loss form written into the strategy (``@aa``: the
-all-action loss at weight 0.3; ``@dqn``: TorchRL's ``DQNLoss``), so that a candidate
-is compared with ``greedy`` and ``egreedy`` *with the same loss*. The candidates, the
+statistics and run files) and run with each loss form of the suite's loss axis
+(``all-action``: ``AllActionDQNLoss`` at weight 0.3; ``dqn``: TorchRL's ``DQNLoss``), so
+that a candidate is compared with ``greedy`` and ``egreedy`` *with the same loss*. The candidates, the
 queue order and the selection rule are fixed in ``benchmarks/results/coin_screen/README.md``
 before the runs.
 
 Usage (from the repository root, resumable: a finished run is never redone)::
 
-    python benchmarks/coin_screen.py run --out benchmarks/results/coin_screen
-    python benchmarks/coin_screen.py summary --out benchmarks/results/coin_screen
+    python benchmarks/coin_screen.py run --workers 2 --out benchmarks/results/coin_screen
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
+
+``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy);
+with them it is the suite's ``run`` with the candidates registered.
 """
 
 from __future__ import annotations
@@ -23,9 +25,6 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-AA: dict[str, Any] = {"loss": "all-action", "other_actions_weight": 0.3}
-DQN: dict[str, Any] = {"loss": "dqn"}
-
 #: the converged trigger and the task-scaled optimism shared by every COIN candidate
 _COIN: dict[str, Any] = {
     "strategy": "dual-coin",
@@ -35,35 +34,69 @@ _COIN: dict[str, Any] = {
     "initial_fraction": 1.0,
 }
 
-#: name -> DQNConfig fields; the order is the queue's order
+#: candidate name -> DQNConfig fields (the loss comes from the suite's loss axis)
 CANDIDATES: dict[str, dict[str, Any]] = {
-    "coin-absorbing@aa": {**_COIN, "terminal": "absorbing", **AA},
-    "greedy@aa": {"strategy": "greedy", **AA},
-    "egreedy@aa": {"strategy": "egreedy", **AA},
-    "coin-plain@aa": {**_COIN, "terminal": "plain", **AA},
-    "coin-closed@aa": {**_COIN, "terminal": "closed-form", **AA},
-    "coin-absorbing@dqn": {**_COIN, "terminal": "absorbing", **DQN},
-    "greedy@dqn": {"strategy": "greedy", **DQN},
-    "coin-absorbing-once@aa": {**_COIN, "trigger": "converged-once", "terminal": "absorbing", **AA},
-    "coin-absorbing-return@aa": {
-        **_COIN,
-        "terminal": "absorbing",
-        "scale_basis": "return",
-        **AA,
-    },
+    "coin-absorbing": {**_COIN, "terminal": "absorbing"},
+    "coin-plain": {**_COIN, "terminal": "plain"},
+    "coin-closed": {**_COIN, "terminal": "closed-form"},
+    "coin-absorbing-once": {**_COIN, "trigger": "converged-once", "terminal": "absorbing"},
+    "coin-absorbing-return": {**_COIN, "terminal": "absorbing", "scale_basis": "return"},
 }
+
+#: (strategy, loss form) in the queue's order
+QUEUE: tuple[tuple[str, str], ...] = (
+    ("coin-absorbing", "all-action"),
+    ("greedy", "all-action"),
+    ("egreedy", "all-action"),
+    ("coin-plain", "all-action"),
+    ("coin-closed", "all-action"),
+    ("coin-absorbing", "dqn"),
+    ("greedy", "dqn"),
+    ("coin-absorbing-once", "all-action"),
+    ("coin-absorbing-return", "all-action"),
+)
 
 #: the screening envs and seeds (selection seeds only)
 ENVS = ("CartPole-v1", "MiniGrid-Empty-Random-6x6-v0")
 SEEDS = (0, 1)
 
+#: how the first version of this script (commit e80aa90, before the suite had a loss
+#: axis) named a loss form inside the strategy: ``coin-absorbing@aa``
+_OLD_SUFFIX = {"aa": "all-action", "dqn": "dqn"}
+
 
 def _register() -> Any:
-    from torchrl_coin.bench import dqn_suite
+    from coinbench import protocol
 
-    dqn_suite.STRATEGIES.update(CANDIDATES)
-    dqn_suite.ALL_STRATEGIES.update(CANDIDATES)
-    return dqn_suite
+    protocol.STRATEGIES.update(CANDIDATES)
+    protocol.ALL_STRATEGIES.update(CANDIDATES)
+    return protocol
+
+
+def import_runs(src: str | Path, out: str | Path) -> list[str]:
+    """Copies finished runs of the first version (``<env>__<name>@<aa|dqn>__<seed>``) into
+    ``out/runs`` under the suite's names (``<env>__<name>__<loss>__<seed>``), strategy
+    renamed in the JSON; their settings are what :data:`CANDIDATES` with the suite's
+    loss axis give. Returns the new names."""
+    import json
+    import shutil
+
+    src, runs = Path(src), Path(out) / "runs"
+    runs.mkdir(parents=True, exist_ok=True)
+    done = []
+    for meta_path in sorted(src.glob("*.json")):
+        meta = json.loads(meta_path.read_text())
+        strategy, _, suffix = meta["strategy"].partition("@")
+        if suffix not in _OLD_SUFFIX:
+            continue
+        name = f"{meta['env_id']}__{strategy}__{_OLD_SUFFIX[suffix]}__{meta['seed']}"
+        stem = meta_path.with_suffix("")
+        for ext in (".csv", "_eval.csv"):
+            shutil.copyfile(f"{stem}{ext}", runs / f"{name}{ext}")
+        meta.update(name=name, strategy=strategy, screen_name=meta_path.stem)
+        (runs / f"{name}.json").write_text(json.dumps(meta, indent=1) + "\n")
+        done.append(name)
+    return done
 
 
 #: the suite's per-env normalisation (``random``, ``threshold``), fixed before any result
@@ -73,11 +106,8 @@ NORMALISATION: dict[str, tuple[float, float]] = {
 }
 #: the par margin of the selection rule, in normalised units
 MARGIN = 0.1
-#: the baselines each candidate must not fall behind, by loss suffix
-BASELINES: dict[str, tuple[str, str]] = {
-    "aa": ("greedy@aa", "egreedy@aa"),
-    "dqn": ("greedy@dqn", "egreedy"),
-}
+#: the baselines each candidate must not fall behind (with the candidate's loss form)
+BASELINES: tuple[str, ...] = ("greedy", "egreedy")
 
 
 def _auc(csv_path: Path, budget: int) -> float:
@@ -97,6 +127,13 @@ def _auc(csv_path: Path, budget: int) -> float:
     return area / budget
 
 
+def _loss_of(meta: dict[str, Any]) -> str:
+    loss = meta["settings"].get("loss", "auto")
+    if loss in (None, "auto"):  # runs from before the recipe recorded the resolved loss
+        return "all-action" if meta["settings"].get("strategy") == "dual-coin" else "dqn"
+    return str(loss)
+
+
 def select(out: str | Path) -> str:
     """Applies the selection rule of ``benchmarks/results/coin_screen/README.md``; returns
     the markdown table and verdict (also written to ``out/selection.md``)."""
@@ -107,57 +144,59 @@ def select(out: str | Path) -> str:
     scores: dict[tuple[str, str], list[float]] = {}
     for meta_path in sorted((out / "runs").glob("*.json")):
         meta = json.loads(meta_path.read_text())
-        env, strategy, seed = meta["env_id"], meta["strategy"], int(meta["seed"])
+        env, seed = meta["env_id"], int(meta["seed"])
         if env not in NORMALISATION or seed not in SEEDS:
             continue
+        key = (meta["strategy"], _loss_of(meta))
         auc = _auc(meta_path.with_suffix(".csv"), int(meta["settings"]["total_steps"]))
         lo, hi = NORMALISATION[env]
-        scores.setdefault((strategy, env), []).append((auc - lo) / (hi - lo))
-    strategies = sorted({s for s, _ in scores}, key=lambda s: (s.split("@")[-1], s))
-    lines = [
-        "| strategy | " + " | ".join(ENVS) + " | mean | runs |",
-        "|---|" + "---|" * (len(ENVS) + 2),
-    ]
+        scores.setdefault((key, env), []).append((auc - lo) / (hi - lo))
+    keys = sorted({k for k, _ in scores}, key=lambda k: (k[1], k[0]))
 
-    def mean(strategy: str, env: str) -> float:
-        v = scores.get((strategy, env), [])
+    def mean(key: tuple[str, str], env: str) -> float:
+        v = scores.get((key, env), [])
         return statistics.fmean(v) if len(v) == len(SEEDS) else float("nan")
 
+    def label(key: tuple[str, str]) -> str:
+        return f"`{key[0]}` / {key[1]}"
+
+    lines = [
+        "| strategy / loss | " + " | ".join(ENVS) + " | mean | runs |",
+        "|---|" + "---|" * (len(ENVS) + 2),
+    ]
     complete = {}
-    for s in strategies:
-        per_env = [mean(s, e) for e in ENVS]
-        n = sum(len(scores.get((s, e), [])) for e in ENVS)
-        ok = n == len(ENVS) * len(SEEDS)
-        complete[s] = ok
-        overall = statistics.fmean(per_env) if ok else float("nan")
+    for k in keys:
+        per_env = [mean(k, e) for e in ENVS]
+        n = sum(len(scores.get((k, e), [])) for e in ENVS)
+        complete[k] = n == len(ENVS) * len(SEEDS)
+        overall = statistics.fmean(per_env) if complete[k] else float("nan")
         cells = " | ".join(f"{v:.3f}" for v in per_env)
-        lines.append(f"| `{s}` | {cells} | {overall:.3f} | {n} |")
-    verdict = []
-    passing = []
-    for s in strategies:
-        if not s.startswith("coin-") or not complete[s]:
+        lines.append(f"| {label(k)} | {cells} | {overall:.3f} | {n} |")
+    verdict, passing = [], []
+    for k in keys:
+        if k[0] not in CANDIDATES or not complete[k]:
             continue
-        loss = s.split("@")[-1]
         failed = []
-        for base in BASELINES[loss]:
-            if not complete.get(base):
-                failed.append(f"`{base}` not finished")
+        for base in BASELINES:
+            b = (base, k[1])
+            if not complete.get(b):
+                failed.append(f"{label(b)} not finished")
                 continue
             for e in ENVS:
-                if mean(s, e) < mean(base, e) - MARGIN:
-                    failed.append(
-                        f"below `{base}` on {e} ({mean(s, e):.3f} vs {mean(base, e):.3f})"
-                    )
-        score = statistics.fmean(mean(s, e) for e in ENVS)
+                if mean(k, e) < mean(b, e) - MARGIN:
+                    failed.append(f"below {label(b)} on {e} ({mean(k, e):.3f} vs {mean(b, e):.3f})")
+        score = statistics.fmean(mean(k, e) for e in ENVS)
         if failed:
-            verdict.append(f"- `{s}` ({score:.3f}): does not pass: " + "; ".join(failed))
+            verdict.append(f"- {label(k)} ({score:.3f}): does not pass: " + "; ".join(failed))
         else:
-            verdict.append(f"- `{s}` ({score:.3f}): passes")
-            passing.append((score, s))
+            verdict.append(f"- {label(k)} ({score:.3f}): passes")
+            passing.append((score, k))
     if passing:
-        best = max(passing)[1]
+        best = max(passing)
+        ties = [label(k) for sc, k in passing if best[0] - sc <= 0.02]
         verdict.append(
-            f"\nChosen by the rule: `{best}` (ties within 0.02 go to the simpler one: check)."
+            f"\nHighest passing: {label(best[1])}; within 0.02 of it: {', '.join(ties)} "
+            "(rule 3 takes the one with fewer new parts among these)."
         )
     else:
         verdict.append("\nNo candidate passes: the screen chooses no new default.")
@@ -175,21 +214,40 @@ def select(out: str | Path) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    out = argv[argv.index("--out") + 1] if "--out" in argv else "benchmarks/results/coin_screen"
     if argv[:1] == ["select"]:
-        out = argv[argv.index("--out") + 1] if "--out" in argv else "benchmarks/results/coin_screen"
         print(select(out))
         return 0
-    suite = _register()
-    if argv and argv[0] == "run":
+    if argv[:1] == ["import"]:
+        names = import_runs(argv[1], out)
+        print(f"imported {len(names)} runs into {out}/runs")
+        return 0
+    _register()
+    from coinbench.suite_cli import main as suite_main
+
+    if argv[:1] == ["run"] and "--strategies" not in argv:
         rest = argv[1:]
-        if "--envs" not in rest:
-            rest += ["--envs", *ENVS]
-        if "--strategies" not in rest:
-            rest += ["--strategies", *CANDIDATES]
-        if "--seeds" not in rest:
-            rest += ["--seeds", *map(str, SEEDS)]
-        argv = ["run", *rest]
-    return suite.main(argv)
+        for strategy, loss in QUEUE:
+            code = suite_main(
+                [
+                    "run",
+                    "--envs",
+                    *ENVS,
+                    "--seeds",
+                    *map(str, SEEDS),
+                    "--strategies",
+                    strategy,
+                    "--losses",
+                    loss,
+                    "--no-summary",
+                    *rest,
+                ],
+                prog="python benchmarks/coin_screen.py",
+            )
+            if code:
+                return code
+        return 0
+    return suite_main(argv, prog="python benchmarks/coin_screen.py")
 
 
 if __name__ == "__main__":
