@@ -1,4 +1,4 @@
-"""Issue 3 evidence: which trigger and which offset should DualCOIN use by default?
+"""The coin_defaults experiment: which trigger and which offset should DualCOIN use by default?
 
 Runs DQN + dual-COIN on CartPole-v1 (50k steps) and MountainCar-v0 (120k steps),
 5 seeds each, for every trigger (one-shot as the reference code behaves,
@@ -117,8 +117,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
         loss="all-action",
         other_actions_weight=1.0,
     ),
-    # session 5 (2026-12-14), before any of their results: the chosen default's loss with
-    # a smaller weight on the untaken actions' term (issue 3: "other_actions_weight < 1").
+    # added 2026-12-14, before any of their results: the chosen default's loss with
+    # a smaller weight on the untaken actions' term ("other_actions_weight < 1", listed as
+    # not run in the README's first write-up).
     # The all-action loss is what makes MountainCar work (taken-action DQNLoss: -200 with
     # every trigger) and what seems to hurt CartPole (DQNLoss one-shot/terminal seed 0:
     # 500; all-action: 304.1 mean over 5 seeds). Screen both weights on CartPole (5
@@ -139,8 +140,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
         loss="all-action",
         other_actions_weight=0.3,
     ),
-    # session 6 (2026-12-15), before any of their results: what session 5 listed as not
-    # measured at the new default weight. The no-offset ablation at w = 0.3 (what the
+    # added 2026-12-15 (01:46 UTC, commit b61df94), before any of their results: what the
+    # 2026-12-14 write-up listed as not measured at the new default weight. The no-offset ablation at w = 0.3 (what the
     # offset adds to greedy acting + the w = 0.3 loss) and the TD-error and schedule
     # triggers with the default's loss and offset form (the triggers as above). They do
     # not change the rule for the default (README); a config that beats the default by
@@ -167,9 +168,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
         loss="all-action",
         other_actions_weight=0.3,
     ),
-    # session 8 (2026-12-15), before any of their results: the default's loss (w = 0.3)
+    # added 2026-12-15 (08:10 UTC), before any of their results: the default's loss (w = 0.3)
     # with the guarded continual dispersion trigger, and with the plain offset (the two
-    # cells of the grid session 7 listed as not run at the default weight). The rule for
+    # cells of the grid listed as not run at the default weight). The rule for
     # the default is unchanged.
     "dispersion-capped/terminal/all-action-w0.3": dict(
         trigger=("dispersion",),
@@ -186,9 +187,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
         loss="all-action",
         other_actions_weight=0.3,
     ),
-    # session 9 (2026-12-15), before any of their results: the plain offset with the
+    # added 2026-12-15 (11:19 UTC, commit 72e70cb), before any of their results: the plain offset with the
     # default's loss (w = 0.3) for the three other triggers, so that the all-action
-    # option has every trigger x offset cell of issue 3's grid (dispersion with the
+    # option has every trigger x offset cell of the grid (dispersion with the
     # guard only: unguarded it runs away, above). The rule for the default is unchanged.
     "dispersion-capped/plain/all-action-w0.3": dict(
         trigger=("dispersion",),
@@ -408,7 +409,7 @@ def cmd_summary(args: argparse.Namespace) -> int:
     rows = summary_rows(selection)
     write_rows_csv(out / "summary.csv", rows)
     lines = [
-        "# Dual-COIN triggers x offsets (issue 3)",
+        "# Dual-COIN triggers x offsets (the coin_defaults experiment)",
         "",
         "Final return: mean of the last 10 training episodes; mean over seeds with a 95% percentile-bootstrap CI.",
         "AUC: average over env steps of the latest episode return. `solved`: seeds with final return >= "

@@ -1,4 +1,4 @@
-"""Soak test of dual-COIN (issue 7): a long CartPole run, killed and resumed at will.
+"""Soak test of dual-COIN: a long CartPole run, killed and resumed at will.
 
 Runs ``train_dqn`` for ``--steps`` env steps (default 1,000,000) with a checkpoint
 every ``--checkpoint-every`` steps; started again after a kill, it resumes from the
@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     ckpt = out / "soak.ckpt"
     log = out / "log.csv"
     # continual dispersion, b_dual, TorchRL's DQNLoss: the settings the soak started with
-    # (the package's defaults until session 3), kept because they iterate COIN most often
+    # (the package's defaults until 2026-12-12), kept because they iterate COIN most often
     cfg = DQNConfig(
         env_id="CartPole-v1",
         total_steps=args.steps,

@@ -1,4 +1,4 @@
-"""Sampling profile of one suite job, and where its samples fall (session 8).
+"""Sampling profile of one suite job, and where its samples fall (2026-12-15).
 
 ``job`` runs the six-domain suite's CartPole-v1 job for one strategy (its own settings,
 evaluation off), to be recorded with py-spy (``pip install py-spy``); ``shares`` reads

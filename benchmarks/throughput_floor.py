@@ -1,6 +1,6 @@
 """What one DQN step costs at the bottom: the floor under the suite's loop.
 
-Issue 5 asks the suite's loop (TorchRL ``Collector``, replay buffer, ``DQNLoss``) to run
+The target for the suite's loop (TorchRL ``Collector``, replay buffer, ``DQNLoss``) is to run
 at 1.3x stable-baselines3's steps/s. This script measures the pieces that no change to
 *our* code removes, each interleaved with its alternative in one process (median of
 ``--repeats``):

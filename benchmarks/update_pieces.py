@@ -1,8 +1,8 @@
-"""Three pieces of the suite's update, each timed against an alternative (session 8).
+"""Three pieces of the suite's update, each timed against an alternative (2026-12-15).
 
 * ``target_pass``: ``FastAllActionDQNLoss.forward`` as it is (two target-network calls,
   on ``s'`` and on ``s``) against the same loss with one call on both batches stacked
-  (tried in session 8, not kept), on one batch with CartPole-v1 shapes (the
+  (tried on 2026-12-15, not kept), on one batch with CartPole-v1 shapes (the
   suite's 2x256 ReLU MLP, batch 32, weight 0.3);
 * ``zero_grad``: ``Optimizer.zero_grad(set_to_none=True)`` against setting each
   parameter's ``grad`` to ``None`` (what the fast loop does now);
