@@ -24,11 +24,14 @@ extensions = [
     "sphinx.ext.napoleon",
     "sphinx.ext.viewcode",
     "sphinx.ext.mathjax",
+    "sphinx.ext.intersphinx",
     "sphinx_gallery.gen_gallery",
 ]
 autosummary_generate = True
 autodoc_default_options = {"members": True, "show-inheritance": True}
 autodoc_typehints = "description"
+# types go into the entries the docstring has (Args, Keyword Arguments), never a second list
+autodoc_typehints_description_target = "documented"
 autodoc_member_order = "bysource"
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
@@ -39,11 +42,22 @@ exclude_patterns = [
     "tutorials/*.py",
     "tutorials/*.ipynb",
     "sg_execution_times.rst",
-    "_generated/benchmarks.rst",  # included by benchmarks.rst, not a page of its own
+    "_generated/bench_*.rst",  # included by docs/benchmarks/<name>.rst, not pages of their own
 ]
-html_theme = "alabaster"
+html_theme = "furo"
 html_static_path = []
 html_title = "torchrl-coin"
+
+# The build is offline: each project's inventory is a small local file listing the objects
+# these docs link to (docs/_inventories/make_inventories.py writes them); the links point
+# at the projects' online docs.
+_INV = Path(__file__).resolve().parent / "_inventories"
+intersphinx_mapping = {
+    "torch": ("https://docs.pytorch.org/docs/stable/", str(_INV / "torch.inv")),
+    "tensordict": ("https://docs.pytorch.org/tensordict/stable/", str(_INV / "tensordict.inv")),
+    "torchrl": ("https://docs.pytorch.org/rl/stable/", str(_INV / "torchrl.inv")),
+    "gymnasium": ("https://gymnasium.farama.org/", str(_INV / "gymnasium.inv")),
+}
 
 sphinx_gallery_conf = {
     "examples_dirs": str(Path(__file__).parent / "tutorials_src"),
@@ -54,6 +68,9 @@ sphinx_gallery_conf = {
     "within_subsection_order": "FileNameSortKey",
     "abort_on_example_error": True,
     "matplotlib_animations": False,
+    # TorchRL's deprecation and future warnings are not the tutorials' subject: hidden
+    # from the rendered pages (the tests still see them).
+    "reset_modules": ("matplotlib", "seaborn", "gallery_setup.quiet_warnings"),
 }
 
 suppress_warnings = ["config.cache"]

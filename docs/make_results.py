@@ -1,7 +1,9 @@
 """Regenerates the benchmark pages of the docs from the committed result CSVs.
 
 Run by ``conf.py`` at every build (and runnable alone: ``python docs/make_results.py``).
-Reads only files under ``benchmarks/results/``; writes ``docs/_generated/``.
+Reads only files under ``benchmarks/results/``; writes ``docs/_generated/bench_<name>.rst``,
+one file per benchmark, which the page ``docs/benchmarks/<name>.rst`` includes (image paths
+are relative to those pages).
 """
 
 from __future__ import annotations
@@ -35,9 +37,8 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
 def coin_defaults() -> str:
     folder = RESULTS / "coin_defaults"
     runs = sorted((folder / "runs").glob("*.json")) if (folder / "runs").exists() else []
-    title = "Dual-COIN triggers and offsets (CartPole-v1, MountainCar-v0)\n" + "-" * 62 + "\n\n"
     if not runs:
-        return title + "No finished runs are committed yet.\n"
+        return "No finished runs are committed yet.\n"
     bench = _load_benchmark("coin_defaults")
     loaded = bench.load_runs(folder)
     selection = [r for r in loaded if r["seed"] in bench.SELECTION_SEEDS]
@@ -62,8 +63,7 @@ def coin_defaults() -> str:
 
     OUT.mkdir(exist_ok=True)
     bench.plot(OUT, selection)  # one PNG per env, from the run CSVs of seeds 0-4
-    text = title
-    text += (
+    text = (
         f"{len(loaded)} finished runs (``benchmarks/coin_defaults.py``; command and machine in "
         "``benchmarks/results/coin_defaults/README.md``). Final return: mean of the last 10 "
         "training episodes, mean over seeds [95% bootstrap CI]; AUC: mean return per env step; "
@@ -76,12 +76,12 @@ def coin_defaults() -> str:
         text += table(heldout)
     for env in bench.BUDGETS:
         if (OUT / f"{env}.png").exists():
-            text += f"\n.. image:: _generated/{env}.png\n   :width: 90%\n"
+            text += f"\n.. image:: ../_generated/{env}.png\n   :width: 90%\n"
     return text
 
 
-def csv_table(path: Path, title: str, note: str) -> str:
-    text = f"{title}\n{'-' * len(title)}\n\n"
+def csv_table(path: Path, note: str) -> str:
+    text = ""
     if not path.exists():
         return text + "No results are committed yet.\n"
     with path.open(newline="") as fh:
@@ -91,11 +91,10 @@ def csv_table(path: Path, title: str, note: str) -> str:
 
 
 def value_family() -> str:
-    """Issue 8's table: each value-based variant without and with dual-COIN."""
+    """Each value-based variant without and with dual-COIN (``value_family.csv``)."""
     folder = RESULTS / "value_family"
     path = folder / "value_family.csv"
-    title = "COIN across the value-based family (Double DQN + 3-step, prioritized replay)"
-    text = f"{title}\n{'-' * len(title)}\n\n"
+    text = ""
     if not path.exists():
         return text + "No results are committed yet.\n"
     with path.open(newline="") as fh:
@@ -134,17 +133,16 @@ def value_family() -> str:
     )
     text += _table(header, body)
     text += "".join(
-        f"\n.. image:: ../benchmarks/results/value_family/{png.name}\n   :width: 100%\n"
+        f"\n.. image:: ../../benchmarks/results/value_family/{png.name}\n   :width: 100%\n"
         for png in sorted(folder.glob("*_value_family.png"))
     )
     return text
 
 
 def dqn_suite() -> str:
-    """Issue 5's tables: per env and strategy, the paper's claims, the aggregate."""
+    """The six-domain suite's tables: per env and strategy, the paper's claims, the aggregate."""
     folder = RESULTS / "dqn_suite"
-    title = "Six-domain DQN benchmark (Figure 3)"
-    text = f"{title}\n{'-' * len(title)}\n\n"
+    text = ""
     summary = folder / "summary.csv"
     if not summary.exists():
         return text + "No results are committed yet.\n"
@@ -223,39 +221,39 @@ def dqn_suite() -> str:
             ],
         )
     text += "".join(
-        f"\n.. image:: ../benchmarks/results/dqn_suite/{png.name}\n   :width: 100%\n"
+        f"\n.. image:: ../../benchmarks/results/dqn_suite/{png.name}\n   :width: 100%\n"
         for png in sorted(folder.glob("*.png"))
     )
     return text
 
 
+def bridge() -> str:
+    text = csv_table(
+        RESULTS / "bridge" / "claims.csv",
+        "``torchrl-coin bridge`` (``benchmarks/bridge.py``); command, machine and setup in "
+        "``benchmarks/results/bridge/README.md``. Criteria were fixed before the first run.",
+    )
+    return text + "".join(
+        f"\n.. image:: ../../benchmarks/results/bridge/{panel}.png\n   :width: 48%\n"
+        for panel in ("h15_det", "h15_stoch", "h31_det", "h31_stoch", "ns7_det", "ns7_stoch")
+        if (RESULTS / "bridge" / f"{panel}.png").exists()
+    )
+
+
 def main() -> None:
     OUT.mkdir(exist_ok=True)
-    parts = [
-        "Benchmark results\n=================\n\n"
-        "Every number on this page is regenerated at build time from the CSVs committed under "
-        "``benchmarks/results/``. Machine: 2 CPU cores, no GPU.\n\n",
-        coin_defaults(),
-        csv_table(
-            RESULTS / "bridge" / "claims.csv",
-            "Bridge problem (Figure 2): the claims of Section 4.3",
-            "``torchrl-coin bridge`` (``benchmarks/bridge.py``); command, machine and setup in "
-            "``benchmarks/results/bridge/README.md``. Criteria were fixed before the first run.",
-        ),
-        "".join(
-            f"\n.. image:: ../benchmarks/results/bridge/{panel}.png\n   :width: 48%\n"
-            for panel in ("h15_det", "h15_stoch", "h31_det", "h31_stoch", "ns7_det", "ns7_stoch")
-            if (RESULTS / "bridge" / f"{panel}.png").exists()
-        ),
-        dqn_suite(),
-        value_family(),
-        csv_table(
+    pages = {
+        "coin_defaults": coin_defaults(),
+        "bridge": bridge(),
+        "dqn_suite": dqn_suite(),
+        "value_family": value_family(),
+        "table1": csv_table(
             RESULTS / "table1" / "table1.csv",
-            "Table 1 as measurements (visit counts on the bridge)",
             "``torchrl-coin table1``; see ``benchmarks/results/table1/README.md``.",
         ),
-    ]
-    (OUT / "benchmarks.rst").write_text("\n".join(parts))
+    }
+    for name, text in pages.items():
+        (OUT / f"bench_{name}.rst").write_text(text)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Dual-COIN with Ray-based distributed collection (TorchRL's ``RayCollector``).
 
-    pip install "torchrl-coin[ray]"
+    pip install -e ".[ray]"   # from the repository root
     python examples/dqn_coin_ray.py --total-steps 20000 --workers 2
 
 Collector actors step copies of the env (on this machine or a Ray cluster); the

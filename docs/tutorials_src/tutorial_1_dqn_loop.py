@@ -1,18 +1,20 @@
 """
-Add COIN to your DQN pipeline
-=============================
+Add COIN to your DQN loop
+=========================
 
-A TorchRL DQN loop written by hand, on CartPole-v1, with dual-COIN exploration.
-COIN needs two objects: a :class:`~torchrl_coin.RewardOffset` in the replay
-buffer and a :class:`~torchrl_coin.DualCOIN` controller that watches the
-collected batches and raises the offset at COIN iterations.
+A TorchRL DQN loop written by hand, on CartPole-v1, with dual-COIN exploration
+and its default settings. COIN needs two objects: a
+:class:`~torchrl_coin.RewardOffset` in the replay buffer and a
+:class:`~torchrl_coin.DualCOIN` controller that watches the collected batches and
+raises the offset at COIN iterations.
 """
 
 # %%
 # The usual TorchRL parts
 # -----------------------
-# An env with ``StepCounter`` and ``RewardSum`` (COIN reads the finished
-# episodes' returns that ``RewardSum`` writes), a greedy ``QValueActor``, a
+# An env with :class:`~torchrl.envs.StepCounter` and
+# :class:`~torchrl.envs.RewardSum` (COIN reads the finished episodes' returns
+# that ``RewardSum`` writes), a greedy :class:`~torchrl.modules.QValueActor`, a
 # collector. No epsilon: COIN explores by making values optimistic.
 import matplotlib.pyplot as plt
 import torch
@@ -22,59 +24,59 @@ from torchrl.envs import Compose, GymEnv, RewardSum, StepCounter, TransformedEnv
 from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
 
-from torchrl_coin import DispersionTrigger, DualCOIN, RewardOffset
+from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger
 
-torch.manual_seed(0)
-env = TransformedEnv(GymEnv("CartPole-v1"), Compose(StepCounter(), RewardSum()))
-env.set_seed(0)
-qnet = QValueActor(
-    MLP(out_features=2, num_cells=[64, 64]), in_keys=["observation"], spec=env.action_spec
-)
-qnet(env.reset())
-gamma = 0.99
+GAMMA = 0.99
+
+
+def make_env(seed: int):
+    env = TransformedEnv(GymEnv("CartPole-v1"), Compose(StepCounter(), RewardSum()))
+    env.set_seed(seed)
+    return env
+
 
 # %%
-# The COIN parts
-# --------------
+# The COIN parts, and the loop
+# ----------------------------
 # The offset lives in the replay buffer: raw rewards are stored, ``r - B`` is
 # what the loss samples. ``terminal_correction=True`` makes a terminal
 # transition pay the value of an absorbing state, so that falling does not
-# become attractive when ``B`` grows. For this short demo the dispersion
-# threshold is loose (0.3) so that COIN iterations happen within a few thousand
-# steps; the default is 0.05.
-offset = RewardOffset(terminal_correction=True, gamma=gamma)
-buffer = ReplayBuffer(storage=LazyTensorStorage(50_000), batch_size=32, transform=offset)
-coin = DualCOIN(
-    offset,
-    qnet,
-    buffer,
-    gamma=gamma,
-    horizon=500,
-    trigger=DispersionTrigger(threshold=0.3, window=10, min_episodes_between=10),
-)
-print(coin)
+# become attractive when ``B`` grows. ``DualCOIN`` with no trigger argument
+# uses its default: one COIN iteration, once the returns of the last 10 episodes
+# are stable (``std / |mean| < 0.05``), with the reference code's bonus rule
+# (:doc:`/defaults` says why).
+def train(frames: int = 5_000, seed: int = 0, **coin_kwargs):
+    torch.manual_seed(seed)
+    env = make_env(seed)
+    qnet = QValueActor(
+        MLP(out_features=2, num_cells=[64, 64]), in_keys=["observation"], spec=env.action_spec
+    )
+    qnet(env.reset())
+    offset = RewardOffset(terminal_correction=True, gamma=GAMMA)
+    buffer = ReplayBuffer(storage=LazyTensorStorage(50_000), batch_size=32, transform=offset)
+    coin = DualCOIN(offset, qnet, buffer, gamma=GAMMA, horizon=500, **coin_kwargs)
 
-# %%
-# The loop
-# --------
-loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
-loss.make_value_estimator(gamma=gamma)
-target_update = SoftUpdate(loss, tau=0.005)
-optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
-collector = Collector(
-    env, qnet, frames_per_batch=10, total_frames=3000, auto_register_policy_transforms=False
-)
-
-returns, offsets, steps = [], [], 0
-for batch in collector:
-    coin.observe(batch)
-    buffer.extend(batch)
-    steps += batch.numel()
-    done = batch["next", "done"].squeeze(-1)
-    for r in batch["next", "episode_reward"][done].tolist():
-        returns.append(r)
-        offsets.append(coin.offset)
-    if steps >= 500:
+    loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
+    loss.make_value_estimator(gamma=GAMMA)
+    target_update = SoftUpdate(loss, tau=0.005)
+    optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
+    collector = Collector(
+        env,
+        qnet,
+        frames_per_batch=10,
+        total_frames=frames,
+        init_random_frames=500,
+        auto_register_policy_transforms=False,
+    )
+    returns, offsets = [], []
+    for batch in collector:
+        coin.observe(batch)
+        buffer.extend(batch)
+        for r in batch["next", "episode_reward"][batch["next", "done"]].tolist():
+            returns.append(r)
+            offsets.append(coin.offset)
+        if len(buffer) < 500:
+            continue
         for _ in range(batch.numel()):
             sample = buffer.sample()
             value = loss(sample)["loss"]
@@ -82,21 +84,50 @@ for batch in collector:
             value.backward()
             optim.step()
             target_update.step()
-    coin.step()
-collector.shutdown()
-print(f"{len(returns)} episodes, COIN iterations: {coin.iterations}, offset: {coin.offset:.3f}")
-print(coin.metrics())
+            coin.observe_loss(sample)
+        coin.step()
+    collector.shutdown()
+    return coin, returns, offsets
+
+
+coin, returns, offsets = train()
+print(coin)
+print(f"{len(returns)} episodes, last 10 returns {sum(returns[-10:]) / 10:.1f}")
+
+
+def show(returns, offsets, title):
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(returns, label="episode return")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("return")
+    ax2 = ax.twinx()
+    ax2.step(range(len(offsets)), offsets, color="C1", where="post", label="offset B")
+    ax2.set_ylabel("offset B")
+    for i in range(1, len(offsets)):  # a COIN iteration: the offset rose
+        if offsets[i] > offsets[i - 1]:
+            ax.axvline(i, color="C1", alpha=0.3, linestyle=":")
+    ax.set_title(title)
+    fig.legend(loc="upper left")
+    fig.tight_layout()
+
+
+show(returns, offsets, "defaults")
 
 # %%
-# What happened
-# -------------
-# Each step up of the offset is a COIN iteration.
-fig, ax = plt.subplots(figsize=(6, 3.5))
-ax.plot(returns, label="episode return")
-ax2 = ax.twinx()
-ax2.step(range(len(offsets)), offsets, color="C1", label="offset B")
-ax.set_xlabel("episode")
-ax.set_ylabel("return")
-ax2.set_ylabel("offset B")
-fig.legend(loc="upper left")
-fig.tight_layout()
+# With the defaults, a short run like this one usually ends before COIN acts:
+# the agent is still learning, its returns are not stable, and the offset stays
+# at its starting value ``eps_b = 0.1``. That is by design: ten similar returns
+# of an untrained agent are not converged values, and a COIN iteration then
+# would only add noise (the benchmarks measured it).
+#
+# A fixed schedule, as a second step
+# ----------------------------------
+# To *see* COIN iterations in a few thousand frames, a
+# :class:`~torchrl_coin.coin.ScheduleTrigger` performs one every 10 episodes,
+# whatever the returns do. The paper uses a schedule in its Figure 2 for the
+# same reason: it makes the dips after each iteration visible. It is a
+# demonstration, not a recommendation: on a long run a schedule keeps raising
+# the offset after the agent has solved the task.
+coin, returns, offsets = train(frames=4_000, trigger=ScheduleTrigger(10))
+print(coin)
+show(returns, offsets, "ScheduleTrigger(10)")
