@@ -65,4 +65,3 @@ def test_quickstart_runs_and_learns_with_coin(capsys):
     assert sample["next", "reward"].max().item() <= 1.0 - coin.offset + 1e-6
     out = capsys.readouterr().out
     assert "episodes, last 10 returns" in out and "COIN iterations" in out
-
