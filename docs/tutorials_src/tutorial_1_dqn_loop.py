@@ -45,7 +45,7 @@ def make_env(seed: int):
 # uses its default: one COIN iteration, once the returns of the last 10 episodes
 # are stable (``std / |mean| < 0.05``), with the reference code's bonus rule
 # (:doc:`/defaults` says why).
-def train(frames: int = 5_000, seed: int = 0, **coin_kwargs):
+def train(frames: int = 4_000, seed: int = 0, **coin_kwargs):
     torch.manual_seed(seed)
     env = make_env(seed)
     qnet = QValueActor(
@@ -128,6 +128,6 @@ show(returns, offsets, "defaults")
 # same reason: it makes the dips after each iteration visible. It is a
 # demonstration, not a recommendation: on a long run a schedule keeps raising
 # the offset after the agent has solved the task.
-coin, returns, offsets = train(frames=4_000, trigger=ScheduleTrigger(10))
+coin, returns, offsets = train(frames=3_000, trigger=ScheduleTrigger(10))
 print(coin)
 show(returns, offsets, "ScheduleTrigger(10)")

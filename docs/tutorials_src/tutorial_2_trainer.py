@@ -98,8 +98,8 @@ print({k: round(v, 3) for k, v in coin.metrics().items() if v == v})  # finite v
 # trigger's state (so a one-shot trigger that fired does not fire again) and
 # the episode count come back with the networks and the buffer.
 fresh_trainer, fresh_coin = make_trainer()
-print(f"before loading: {fresh_coin.episodes} episodes, offset {fresh_coin.offset}")
+print(f"before loading: {fresh_coin.episodes} episodes, offset {fresh_coin.offset:.3f}")
 fresh_trainer.load_from_file(checkpoint_file)
-print(f"after loading:  {fresh_coin.episodes} episodes, offset {fresh_coin.offset}")
+print(f"after loading:  {fresh_coin.episodes} episodes, offset {fresh_coin.offset:.3f}")
 print({k: round(v, 3) for k, v in fresh_coin.metrics().items() if v == v})
 assert fresh_coin.offset == coin.offset and fresh_coin.episodes == coin.episodes
