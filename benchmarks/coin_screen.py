@@ -45,9 +45,9 @@ CANDIDATES: dict[str, dict[str, Any]] = {
 
 #: (strategy, loss form) in the queue's order
 QUEUE: tuple[tuple[str, str], ...] = (
-    ("coin-absorbing", "all-action"),
     ("greedy", "all-action"),
     ("egreedy", "all-action"),
+    ("coin-absorbing", "all-action"),
     ("coin-plain", "all-action"),
     ("coin-closed", "all-action"),
     ("coin-absorbing", "dqn"),

@@ -183,12 +183,25 @@ def test_dual_coin_scaled_start_offset_waits_for_learning():
     coin = DualCOIN.from_loss(
         loss, rb, bonus_rule="scaled", initial_fraction=2.0, scale_basis="return"
     )
-    assert coin.offset == 0.0
+    assert coin.offset == pytest.approx(0.1)  # eps_b until the scale is known
+    zeros = _batch([0.0] * 4, [False, False, False, True], [0.0] * 4)
+    coin.observe(zeros)
+    rb.extend(zeros)
+    coin.observe_loss()
+    assert coin.step() is None and coin.offset == pytest.approx(0.1)  # no reward seen yet
+    fresh = DualCOIN.from_loss(
+        loss,
+        rb,
+        reward_offset=RewardOffset(terminal="absorbing", gamma=GAMMA),
+        bonus_rule="scaled",
+        initial_fraction=2.0,
+    )
     batch = _batch([0.0, 1.0, 0.0, 0.0], [False, False, False, True], [0.0, 0.0, 0.0, 1.0])
+    fresh.observe(batch)
+    fresh.step()
+    assert fresh.offset == pytest.approx(0.1)  # a reward, but no learner update yet
     coin.observe(batch)
     rb.extend(batch)
-    assert coin.step() is None and coin.offset == 0.0  # no update yet
-    coin.observe_loss()
     coin.step()
     # B0 / (1 - gamma) = 2 value scales; value scale min(1, 1 / (1 - 0.9)) = 1
     assert coin.offset == pytest.approx(2.0 * (1 - GAMMA) * 1.0, rel=1e-5)

@@ -177,12 +177,14 @@ class DualCOIN(TrainerHookBase):
             value scales. Defaults to ``0.5``.
         initial_offset (float, optional): the offset set at construction. ``None``
             (default) keeps an offset already set on the ``RewardOffset``, else means
-            ``eps_b`` (the reference code starts its cumulative bonus there), or ``0``
-            until the scaled start when ``initial_fraction`` is given. An explicit value
-            that would overwrite a non-zero offset raises.
+            ``eps_b`` (the reference code starts its cumulative bonus there). An
+            explicit value that would overwrite a non-zero offset raises.
         initial_fraction (float, optional): a start offset on the task's scale: once
-            learning has begun (the first :meth:`observe_loss`), ``B0 / (1 - gamma)``
-            is set to this many value scales. ``1.0`` with ``scale_basis="reward"`` is
+            learning has begun (the first :meth:`observe_loss`) and a non-zero reward
+            has been seen, ``B0 / (1 - gamma)`` is set to this many value scales,
+            replacing the initial offset (which holds until then: on a sparse task
+            nothing gives the scale before the first reward, and a greedy agent with
+            no offset there repeats itself). ``1.0`` with ``scale_basis="reward"`` is
             ``B0 = max |r|``: every shifted reward of a task with non-negative rewards
             is at most 0, so a network that starts near 0 is optimistic. Defaults to
             ``None`` (no scaled start).
@@ -345,9 +347,7 @@ class DualCOIN(TrainerHookBase):
         current = float(reward_offset.offset)
         if initial_offset is None:
             # an offset the user set on the RewardOffset is kept; else the reference's eps_b
-            initial_offset = (
-                current if current != 0.0 else (0.0 if initial_fraction is not None else eps_b)
-            )
+            initial_offset = current if current != 0.0 else eps_b
         elif current != 0.0 and not math.isclose(float(initial_offset), current):
             raise ValueError(
                 f"DualCOIN: initial_offset={initial_offset} would overwrite the RewardOffset's "
