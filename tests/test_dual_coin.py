@@ -1,4 +1,3 @@
-
 """DualCOIN: observe/step, b_dual on a known network, bad statistics, resume, bad input."""
 
 import copy
@@ -12,6 +11,7 @@ from torchrl.data import Bounded, Categorical, LazyTensorStorage, OneHot, Replay
 from torchrl.modules import QValueActor
 
 from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger, TDErrorTrigger
+from torchrl_coin.coin import OffsetGuard
 
 
 def episode_batch(returns, done=None, shape=None):
@@ -188,7 +188,7 @@ def test_max_offset_guard_cuts_the_last_bonus_and_stops():
         horizon=10,
         bonus_rule=0.4,
         trigger=ScheduleTrigger(1),
-        max_offset=1.0,
+        guard=OffsetGuard(max_offset=1.0),
     )
     bonuses = []
     for _ in range(5):
@@ -370,7 +370,7 @@ def test_max_offset_ratio_guard_follows_the_reward_scale():
         horizon=10,
         bonus_rule=0.4,
         trigger=ScheduleTrigger(1),
-        max_offset_ratio=1.0,
+        guard=OffsetGuard(max_offset_ratio=1.0),
     )
     assert coin.offset_limit == 0.0  # no reward seen yet: nothing may be added
     batch = episode_batch([1.0])
@@ -392,7 +392,7 @@ def test_max_offset_ratio_guard_follows_the_reward_scale():
         horizon=10,
         bonus_rule=0.4,
         trigger=ScheduleTrigger(1),
-        max_offset_ratio=1.0,
+        guard=OffsetGuard(max_offset_ratio=1.0),
     )
     restored.load_state_dict(coin.state_dict())
     assert restored.offset_limit == 2.0

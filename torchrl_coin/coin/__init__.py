@@ -12,7 +12,9 @@ from torchrl_coin.coin.bonus import (
 )
 from torchrl_coin.coin.convergence import ConvergedTrigger
 from torchrl_coin.coin.dual import DualCOIN
+from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget, QTableTarget, Target
+from torchrl_coin.coin.keys import COINKeys
 from torchrl_coin.coin.scale import RewardScale
 from torchrl_coin.coin.triggers import (
     TRIGGER_NAMES,
@@ -32,12 +34,14 @@ __all__ = [
     "AnyOf",
     "BonusRule",
     "COINIteration",
+    "COINKeys",
     "CappedBonus",
     "ConstantBonus",
     "ConvergedTrigger",
     "DispersionTrigger",
     "DualBonus",
     "DualCOIN",
+    "OffsetGuard",
     "OffsetTarget",
     "OneShotTrigger",
     "QTableTarget",

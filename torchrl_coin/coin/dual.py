@@ -8,108 +8,25 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
-from torchrl.data import Categorical, Composite, OneHot
 
 from torchrl_coin._compat import TrainerHookBase
+from torchrl_coin.coin._checks import (
+    _check_discrete,
+    _check_not_distributional,
+    _find_offset,
+    _trigger_options,
+    loss_discount,
+)
 from torchrl_coin.coin.bonus import BonusRule, check_gamma, make_bonus_rule
+from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
+from torchrl_coin.coin.keys import KEY_HINTS, COINKeys
+from torchrl_coin.coin.probes import ValueProbe
 from torchrl_coin.coin.scale import RewardScale
 from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, make_trigger
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
 __all__ = ["DualCOIN"]
-
-
-def _check_not_distributional(value_network: Any) -> None:
-    """C51-style networks are rejected: their support cannot follow a growing offset."""
-    from torchrl.modules import DistributionalQValueActor, DistributionalQValueModule
-
-    modules = value_network.modules() if isinstance(value_network, torch.nn.Module) else []
-    if any(isinstance(m, (DistributionalQValueActor, DistributionalQValueModule)) for m in modules):
-        raise ValueError(
-            "DualCOIN: distributional value networks (C51, DistributionalDQNLoss) are not "
-            "supported: the offset lowers every return by B / (1 - gamma), which moves the "
-            "return distribution off the fixed support [v_min, v_max] and the projection "
-            "clips it there, so the values cannot become optimistic. Use DQNLoss with a "
-            "QValueActor (Double DQN, n-step returns and prioritized replay all work)."
-        )
-
-
-def _check_discrete(value_network: Any) -> None:
-    """Raises a ``ValueError`` if the network declares a non-discrete action spec."""
-    spec = getattr(value_network, "spec", None)
-    if isinstance(spec, Composite):
-        spec = spec.get("action", None)
-    if spec is None:
-        return
-    if (
-        not isinstance(spec, (OneHot, Categorical))
-        and not getattr(spec, "domain", "") == "discrete"
-    ):
-        raise ValueError(
-            "DualCOIN: the value network's action spec must be discrete (OneHot or "
-            f"Categorical) as in DQN, got {type(spec).__name__}. COIN needs a Q-value per action."
-        )
-
-
-def loss_discount(loss_module: Any) -> float | None:
-    """The discount factor of a TorchRL loss's value estimator (``None`` if it has none)."""
-    if loss_module is None:
-        return None
-    estimator = getattr(loss_module, "_value_estimator", None)
-    if estimator is None:
-        estimator = getattr(loss_module, "value_estimator", None)
-    gamma = getattr(estimator, "gamma", None)
-    if gamma is None:
-        return None
-    value = float(gamma.item() if isinstance(gamma, torch.Tensor) else gamma)
-    return float(f"{value:.7g}")  # a float32 buffer's 0.9900000095 is the 0.99 it was given
-
-
-def _find_offset(replay_buffer: Any) -> RewardOffset:
-    transform = getattr(replay_buffer, "transform", None)
-    stack = [transform] if transform is not None else []
-    while stack:
-        t = stack.pop(0)
-        if isinstance(t, RewardOffset):
-            return t
-        stack.extend(getattr(t, "transforms", []) or [])
-    raise ValueError(
-        "DualCOIN.from_loss: no RewardOffset among the replay buffer's transforms; build the "
-        "buffer with ReplayBuffer(..., transform=RewardOffset(...)) or pass reward_offset=..."
-    )
-
-
-def _trigger_options(
-    trigger: Any,
-    options: dict[str, Any] | None,
-    dispersion_threshold: float | None,
-    window: int | None,
-    min_episodes_between: int | None,
-) -> dict[str, Any]:
-    """The named trigger's options; the three dispersion shortcuts map onto them."""
-    out = dict(options or {})
-    for name, value in (
-        ("threshold", dispersion_threshold),
-        ("window", window),
-        ("min_episodes_between", min_episodes_between),
-    ):
-        if value is not None:
-            out[name] = value
-    if isinstance(trigger, Trigger) and out:
-        raise ValueError(
-            f"DualCOIN: trigger options {out} were given beside a {type(trigger).__name__} "
-            "object; its options are its own: set them when you build the trigger."
-        )
-    if trigger in ("converged", "converged-once") and (
-        dispersion_threshold is not None or window is not None or min_episodes_between is not None
-    ):
-        raise ValueError(
-            "DualCOIN: dispersion_threshold, window and min_episodes_between are options of "
-            f"the dispersion triggers, not of trigger={trigger!r}; pass trigger_options=... instead."
-        )
-    return out
 
 
 class DualCOIN(TrainerHookBase):
@@ -203,20 +120,13 @@ class DualCOIN(TrainerHookBase):
         num_states (int, optional): size of the ``S_eta`` sample. Defaults to ``1024``.
         num_probe (int, optional): size of the converged trigger's fixed probe set.
             Defaults to ``256``.
-        max_offset (float, optional): a guard: the offset never exceeds it (a bonus
-            that would cross it is cut; at the limit iterations stop). Defaults to no limit.
-        max_offset_ratio (float, optional): a guard relative to the reward scale: the
-            offset never exceeds ``max_offset_ratio * max |r|``, with ``max |r|`` the
-            largest absolute raw reward observed so far. With ratio 1, shifted rewards
-            never fall below ``-2 max |r|``: the offset stays within the reward range
-            instead of drowning it (the runaway seen when a stuck agent keeps firing
-            the dispersion trigger). Defaults to no limit.
-        seed (int, optional): seed of the controller's own generator for state
-            sampling (kept in ``state_dict``). Defaults to ``0``.
-        episode_reward_key, done_key, reward_key, terminated_key, td_error_key,
-        action_value_key (NestedKey, optional): TorchRL's defaults
+        guard (OffsetGuard, optional): limits on the offset (absolute, or relative to
+            ``max |r|``). Defaults to none.
+        keys (COINKeys, optional): where the signals are read; TorchRL's defaults
             (``("next", "episode_reward")``, ``("next", "done")``, ``("next", "reward")``,
             ``("next", "terminated")``, ``"td_error"``, ``"action_value"``).
+        seed (int, optional): seed of the controller's own generator for state
+            sampling (kept in ``state_dict``). Defaults to ``0``.
 
     Defaults (chosen from ``benchmarks/coin_defaults.py``, see its README): one COIN
     iteration once the returns are stable (``trigger="one-shot"``, the reference code's
@@ -227,7 +137,7 @@ class DualCOIN(TrainerHookBase):
     seeds at 475 or more; held-out seeds 5-9: -103.5 and 0 of 5, mean 373.7).
     Continual iterations (``trigger="dispersion"``) keep raising the offset whenever returns are stable, also
     when the agent is stuck or has solved the task; if you use them, add a guard
-    (``max_offset_ratio=1.0``).
+    (``guard=OffsetGuard(max_offset_ratio=1.0)``).
 
     Examples:
         >>> import torch
@@ -270,15 +180,9 @@ class DualCOIN(TrainerHookBase):
         loss_module: Any = None,
         num_states: int = 1024,
         num_probe: int = 256,
-        max_offset: float | None = None,
-        max_offset_ratio: float | None = None,
+        guard: OffsetGuard | None = None,
+        keys: COINKeys | None = None,
         seed: int = 0,
-        episode_reward_key: NestedKey = ("next", "episode_reward"),
-        done_key: NestedKey = ("next", "done"),
-        reward_key: NestedKey = ("next", "reward"),
-        terminated_key: NestedKey = ("next", "terminated"),
-        td_error_key: NestedKey = "td_error",
-        action_value_key: NestedKey = "action_value",
     ) -> None:
         if not isinstance(reward_offset, RewardOffset):
             raise ValueError(
@@ -308,10 +212,10 @@ class DualCOIN(TrainerHookBase):
         for name, value in (("num_states", num_states), ("num_probe", num_probe)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"DualCOIN: {name} must be an integer >= 1, got {value!r}.")
-        if max_offset is not None:
-            max_offset = _check_nonnegative("DualCOIN", "max_offset", max_offset)
-        if max_offset_ratio is not None:
-            max_offset_ratio = _check_nonnegative("DualCOIN", "max_offset_ratio", max_offset_ratio)
+        if guard is not None and not isinstance(guard, OffsetGuard):
+            raise ValueError(f"DualCOIN: guard must be an OffsetGuard or None, got {guard!r}.")
+        if keys is not None and not isinstance(keys, COINKeys):
+            raise ValueError(f"DualCOIN: keys must be a COINKeys or None, got {keys!r}.")
         if initial_fraction is not None:
             initial_fraction = _check_nonnegative("DualCOIN", "initial_fraction", initial_fraction)
         _check_discrete(value_network)
@@ -366,20 +270,9 @@ class DualCOIN(TrainerHookBase):
         self.num_states = num_states
         self.num_probe = num_probe
         self.initial_fraction = initial_fraction
-        self.max_offset = max_offset
-        self.max_offset_ratio = max_offset_ratio
-        self.keys = {
-            "episode_reward": episode_reward_key,
-            "done": done_key,
-            "reward": reward_key,
-            "terminated": terminated_key,
-            "td_error": td_error_key,
-            "action_value": action_value_key,
-        }
-        self._next_subkeys = {
-            name: key[1] if isinstance(key, tuple) and len(key) == 2 and key[0] == "next" else None
-            for name, key in self.keys.items()
-        }
+        self.guard = guard if guard is not None else OffsetGuard()
+        self.keys = keys if keys is not None else COINKeys()
+        self._next_subkeys = self.keys.next_subkeys()
         self.coin = COINIteration(trig, rule, OffsetTarget(reward_offset))
         self.generator = torch.Generator().manual_seed(int(seed))
         self.frames = 0
@@ -388,11 +281,8 @@ class DualCOIN(TrainerHookBase):
         self.initialised = initial_fraction is None  # the scaled start offset is set
         self.history: list[tuple[int, float, float]] = []  # (frames, bonus, offset after)
         self._pending_sample: TensorDictBase | None = None
-        self._recent: list[TensorDictBase] = []  # the last collected transitions
-        self._recent_frames = 0
-        self._probe: TensorDictBase | None = None
+        self.probe = ValueProbe(num_probe)  # the converged trigger's measurements
         self._next_check = 0
-        self._recent_td: list[float] = []  # fallback without a loss module
         with torch.no_grad():
             reward_offset.offset.fill_(initial_offset)
 
@@ -474,31 +364,24 @@ class DualCOIN(TrainerHookBase):
     def _get(
         self, batch: TensorDictBase, name: str, nxt: TensorDictBase | None = None
     ) -> torch.Tensor:
-        key = self.keys[name]
+        key = getattr(self.keys, name)
         # keys under "next" are read from the "next" sub-tensordict (one nested lookup, not four)
         sub = self._next_subkeys[name]
         value = (
             nxt.get(sub, None) if (sub is not None and nxt is not None) else batch.get(key, None)
         )
         if value is None:
-            hint = {
-                "episode_reward": "append torchrl.envs.RewardSum() to the env's transforms "
-                "(it writes 'episode_reward'), or pass episode_reward_key=...",
-                "done": "pass done_key=...",
-                "reward": "pass reward_key=...",
-                "terminated": "pass terminated_key=...",
-            }[name]
             raise KeyError(
                 f"DualCOIN.observe: key {key!r} ({name}) not found in the collected batch "
                 f"(looked in the tensordict given to observe(), keys: "
-                f"{sorted(map(str, batch.keys(True, True)))}); {hint}."
+                f"{sorted(map(str, batch.keys(True, True)))}); {KEY_HINTS[name]}."
             )
         return value
 
     def observe(self, batch: TensorDictBase) -> None:
         """Reads a collected batch: env steps, rewards and the returns of episodes that ended.
 
-        Returns are read at ``episode_reward_key`` where ``done_key`` is true, in
+        Returns are read at ``keys.episode_reward`` where ``keys.done`` is true, in
         storage order (so several episodes ending in one batch of a vectorised env
         all count). Raises a ``ValueError`` on a NaN or infinite reward, naming the
         frame, before any state changes.
@@ -543,16 +426,8 @@ class DualCOIN(TrainerHookBase):
             self._keep_recent(batch)
 
     def _keep_recent(self, batch: TensorDictBase) -> None:
-        """Keeps the last ``recent`` collected transitions (what the greedy policy did lately)."""
         keep = int(getattr(self._convergence_trigger(), "recent", 1000))
-        flat = batch.reshape(-1)
-        keys = getattr(self.loss_module, "in_keys", None)
-        if keys:
-            flat = flat.select(*keys, strict=False)
-        self._recent.append(flat.clone())
-        self._recent_frames += flat.numel()
-        while self._recent and self._recent_frames - self._recent[0].numel() >= keep:
-            self._recent_frames -= self._recent.pop(0).numel()
+        self.probe.keep_recent(batch, keep, getattr(self.loss_module, "in_keys", None))
 
     def _convergence_trigger(self) -> Any:
         stack = [self.trigger]
@@ -581,57 +456,38 @@ class DualCOIN(TrainerHookBase):
         )
         if not needs_td or sample is None:
             return
-        td = sample.get(self.keys["td_error"], None)
+        td = sample.get(self.keys.td_error, None)
         if td is None:
             raise KeyError(
-                f"DualCOIN.observe_loss: key {self.keys['td_error']!r} not found in the sampled "
-                "batch; call observe_loss after the loss (DQNLoss writes it), or pass td_error_key=..."
+                f"DualCOIN.observe_loss: key {self.keys.td_error!r} not found in the sampled "
+                "batch; call observe_loss after the loss (DQNLoss writes it), or pass keys=COINKeys(td_error=...)"
             )
         abs_td = td.detach().clamp_min(0).sqrt()
         if self.trigger.uses_td_errors:
             self.trigger.observe_td_errors(abs_td)
         if self.trigger.uses_convergence and self.loss_module is None:
-            self._recent_td.append(float(abs_td.mean()))
-            del self._recent_td[:-100]
+            self.probe.observe_td(abs_td)
 
     # ---------------------------------------------------- convergence signals
-    def _probe_states(self) -> TensorDictBase | None:
-        if self._probe is None:
-            states = self.sample_states(self.num_probe)
-            if states is None:
-                return None
-            in_keys = getattr(self.value_network, "in_keys", None)
-            self._probe = states.select(*in_keys, strict=False) if in_keys else states
-            self._probe = self._probe.clone()
-        return self._probe
-
     def probe_value(self) -> float | None:
         """Mean of ``max_a Q(s, a)`` over a fixed probe set of visited states (drawn once)."""
-        probe = self._probe_states()
-        if probe is None or self.value_network is None:
+        if self.value_network is None:
             return None
-        q = self._forward_q(probe.clone())
-        return float(q.max(-1).values.mean()) if q is not None else None
+        if self.probe.states is None:
+            states = self.sample_states(self.probe.size)
+            if states is None:
+                return None
+            self.probe.set_states(states, getattr(self.value_network, "in_keys", None))
+        return self.probe.mean_value(self._forward_q)
 
     def recent_td_error(self) -> float | None:
         """Mean ``|TD error|`` of the last collected transitions, with the current offset.
 
         With a ``loss_module``, the loss is run (without gradients) on those transitions,
-        their rewards shifted by the replay buffer's ``RewardOffset``; without one, the
-        mean of the last 100 TD errors reported to :meth:`observe_loss` stands in.
+        their rewards shifted by the ``RewardOffset``; without one, the mean of the last
+        100 TD errors reported to :meth:`observe_loss` stands in.
         """
-        if self.loss_module is None:
-            return sum(self._recent_td) / len(self._recent_td) if self._recent_td else None
-        if not self._recent:
-            return None
-        batch = torch.cat(self._recent, 0) if len(self._recent) > 1 else self._recent[0].clone()
-        batch = self.reward_offset(batch)
-        with torch.no_grad():
-            self.loss_module(batch)
-        td = batch.get(self.keys["td_error"], None)
-        if td is None:
-            return None
-        return float(td.detach().clamp_min(0).sqrt().mean())
+        return self.probe.recent_td_error(self.loss_module, self.reward_offset, self.keys.td_error)
 
     def _measure_convergence(self) -> None:
         trig = self._convergence_trigger()
@@ -677,11 +533,11 @@ class DualCOIN(TrainerHookBase):
         states = states.to(device)
         with torch.no_grad():
             out = self.value_network(states)
-        q = out.get(self.keys["action_value"], None)
+        q = out.get(self.keys.action_value, None)
         if q is None:
             raise KeyError(
-                f"DualCOIN: the value network wrote no {self.keys['action_value']!r}; pass "
-                "action_value_key=... (QValueActor writes 'action_value')."
+                f"DualCOIN: the value network wrote no {self.keys.action_value!r}; pass "
+                "keys=COINKeys(action_value=...) (QValueActor writes 'action_value')."
             )
         return q.reshape(-1, q.shape[-1])
 
@@ -695,13 +551,8 @@ class DualCOIN(TrainerHookBase):
     # ------------------------------------------------------------- iteration
     @property
     def offset_limit(self) -> float | None:
-        """The largest offset the guards allow now (``None``: no limit)."""
-        limits = []
-        if self.max_offset is not None:
-            limits.append(self.max_offset)
-        if self.max_offset_ratio is not None:
-            limits.append(self.max_offset_ratio * self.reward_scale)
-        return min(limits) if limits else None
+        """The largest offset the guard allows now (``None``: no limit)."""
+        return self.guard.limit(self.reward_scale)
 
     @property
     def reward_scale(self) -> float:
@@ -728,7 +579,7 @@ class DualCOIN(TrainerHookBase):
     def step(self) -> float | None:
         """Performs a COIN iteration if the trigger fires; returns the bonus added or ``None``.
 
-        With a guard (``max_offset``, ``max_offset_ratio``), the bonus is cut so that
+        With a :class:`~torchrl_coin.coin.OffsetGuard`, the bonus is cut so that
         the offset stays within :attr:`offset_limit`; at the limit no iteration happens.
         """
         if not self.initialised:
@@ -790,7 +641,7 @@ class DualCOIN(TrainerHookBase):
             "updates": self.updates,
             "initialised": self.initialised,
             "absorbing_value": self.reward_offset.absorbing_value.detach().cpu().clone(),
-            "probe": None if self._probe is None else self._probe.to_dict(),
+            "probe": self.probe.state_dict(),
             "next_check": self._next_check,
             "history": [list(h) for h in self.history],
             "generator": self.generator.get_state(),
@@ -814,11 +665,7 @@ class DualCOIN(TrainerHookBase):
         self.updates = int(state_dict.get("updates", 0))
         self.initialised = bool(state_dict.get("initialised", True))
         self._next_check = int(state_dict.get("next_check", 0))
-        probe = state_dict.get("probe")
-        if probe is not None:
-            from tensordict import TensorDict
-
-            self._probe = TensorDict.from_dict(probe)
+        self.probe.load_state_dict(state_dict.get("probe"))
         absorbing = state_dict.get("absorbing_value")
         if absorbing is not None:
             with torch.no_grad():
@@ -854,7 +701,7 @@ class DualCOIN(TrainerHookBase):
     def _consume_pending(self) -> None:
         # the loss writes "td_error" into the sub-batch after process_optim_batch
         if self._pending_sample is not None:
-            if self._pending_sample.get(self.keys["td_error"], None) is not None:
+            if self._pending_sample.get(self.keys.td_error, None) is not None:
                 self.observe_loss(self._pending_sample)
             self._pending_sample = None
 

@@ -41,6 +41,7 @@ from torchrl.objectives.utils import TargetNetUpdater
 
 from torchrl_coin.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_coin.coin.dual import DualCOIN
+from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.scale import SCALE_BASES
 from torchrl_coin.coin.triggers import TRIGGER_NAMES, Trigger
 from torchrl_coin.exploration.boltzmann import BoltzmannModule
@@ -652,8 +653,9 @@ def _train(
             trigger=config.trigger,
             trigger_options=_trigger_options(config),
             loss_module=loss,
-            max_offset=config.max_offset,
-            max_offset_ratio=config.max_offset_ratio,
+            guard=OffsetGuard(
+                max_offset=config.max_offset, max_offset_ratio=config.max_offset_ratio
+            ),
             seed=config.seed,
         )
     evaluator = _GreedyEvaluator(config, qnet) if config.eval_every > 0 else None

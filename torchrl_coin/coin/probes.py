@@ -1,0 +1,100 @@
+"""What the converged trigger measures: a fixed probe set's values and recent TD errors."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+
+__all__ = ["ValueProbe"]
+
+
+class ValueProbe:
+    """A fixed probe set of visited states and a window of the latest transitions.
+
+    The probe set is drawn once (the first time it is asked for) and kept, so that its
+    mean value tracks how the values move: learning moving them, a COIN iteration
+    lowering them by ``b / (1 - gamma)`` and the learner absorbing it. The window holds
+    the latest collected transitions: what the greedy policy did lately, whose TD errors
+    say whether the values have settled along its trajectories (Definition 5).
+
+    Args:
+        size (int): states in the probe set.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> probe = ValueProbe(2)
+        >>> probe.set_states(TensorDict({"observation": torch.ones(3, 1)}, [3]), ["observation"])
+        >>> probe.mean_value(lambda td: torch.tensor([[1.0, 3.0], [0.0, 2.0]]))
+        2.5
+    """
+
+    def __init__(self, size: int) -> None:
+        self.size = int(size)
+        self.states: TensorDictBase | None = None
+        self._recent: list[TensorDictBase] = []
+        self._recent_frames = 0
+        self._td: list[float] = []  # fallback without a loss module
+
+    def set_states(self, states: TensorDictBase, in_keys: Sequence[NestedKey] | None) -> None:
+        """Keeps (a copy of) the first ``size`` of ``states``, only the network's inputs."""
+        states = states[: self.size]
+        self.states = (states.select(*in_keys, strict=False) if in_keys else states).clone()
+
+    def mean_value(
+        self, forward_q: Callable[[TensorDictBase], torch.Tensor | None]
+    ) -> float | None:
+        """Mean of ``max_a Q(s, a)`` over the probe set (``None`` before it is drawn)."""
+        if self.states is None:
+            return None
+        q = forward_q(self.states.clone())
+        return None if q is None else float(q.max(-1).values.mean())
+
+    def keep_recent(
+        self, batch: TensorDictBase, keep: int, keys: Sequence[NestedKey] | None
+    ) -> None:
+        """Appends a collected batch; keeps the latest ``keep`` transitions."""
+        flat = batch.reshape(-1)
+        if keys:
+            flat = flat.select(*keys, strict=False)
+        self._recent.append(flat.clone())
+        self._recent_frames += flat.numel()
+        while self._recent and self._recent_frames - self._recent[0].numel() >= keep:
+            self._recent_frames -= self._recent.pop(0).numel()
+
+    def observe_td(self, abs_td: torch.Tensor) -> None:
+        """Keeps the mean of the last 100 TD-error tensors (used without a loss module)."""
+        self._td.append(float(abs_td.mean()))
+        del self._td[:-100]
+
+    def recent_td_error(
+        self, loss_module: Any, reward_offset: Any, td_error_key: NestedKey
+    ) -> float | None:
+        """Mean ``|TD error|`` of the window's transitions under the current offset.
+
+        With a ``loss_module`` the loss runs on them without gradients (their rewards
+        shifted by ``reward_offset`` first); without one, the kept TD-error means stand in.
+        """
+        if loss_module is None:
+            return sum(self._td) / len(self._td) if self._td else None
+        if not self._recent:
+            return None
+        batch = torch.cat(self._recent, 0) if len(self._recent) > 1 else self._recent[0].clone()
+        batch = reward_offset(batch)
+        with torch.no_grad():
+            loss_module(batch)
+        td = batch.get(td_error_key, None)
+        if td is None:
+            return None
+        return float(td.detach().clamp_min(0).sqrt().mean())
+
+    def state_dict(self) -> dict[str, Any] | None:
+        """The probe set (the window refills from the next batches after a resume)."""
+        return None if self.states is None else self.states.to_dict()
+
+    def load_state_dict(self, state: dict[str, Any] | None) -> None:
+        self.states = None if state is None else TensorDict.from_dict(state)
