@@ -10,6 +10,7 @@ from torchrl_coin.coin.bonus import (
     VanillaBonus,
     make_bonus_rule,
 )
+from torchrl_coin.coin.combinators import AllOf, AnyOf, OneShotTrigger
 from torchrl_coin.coin.convergence import ConvergedTrigger
 from torchrl_coin.coin.dual import DualCOIN
 from torchrl_coin.coin.guards import OffsetGuard
@@ -18,10 +19,7 @@ from torchrl_coin.coin.keys import COINKeys
 from torchrl_coin.coin.scale import RewardScale
 from torchrl_coin.coin.triggers import (
     TRIGGER_NAMES,
-    AllOf,
-    AnyOf,
     DispersionTrigger,
-    OneShotTrigger,
     ScheduleTrigger,
     TDErrorTrigger,
     Trigger,
