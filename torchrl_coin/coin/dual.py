@@ -9,7 +9,6 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
-from torchrl_coin._compat import TrainerHookBase
 from torchrl_coin.coin._checks import (
     _check_discrete,
     _check_not_distributional,
@@ -23,13 +22,14 @@ from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
 from torchrl_coin.coin.keys import KEY_HINTS, COINKeys
 from torchrl_coin.coin.probes import ValueProbe
 from torchrl_coin.coin.scale import RewardScale
+from torchrl_coin.coin.trainer_hook import TrainerHook
 from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, make_trigger
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
 __all__ = ["DualCOIN"]
 
 
-class DualCOIN(TrainerHookBase):
+class DualCOIN(TrainerHook):
     r"""Dual-COIN controller: decides COIN iterations and raises a reward offset.
 
     Dual-COIN (paper, Section 5) makes values optimistic again by lowering the
@@ -677,42 +677,6 @@ class DualCOIN(TrainerHookBase):
         if offset is not None:
             with torch.no_grad():
                 self.reward_offset.offset.copy_(offset)
-
-    # ------------------------------------------------------------ Trainer
-    def register(self, trainer: Any, name: str = "dual_coin") -> None:
-        """Registers on a TorchRL ``Trainer``: ``batch_process`` (observe), ``process_optim_batch``
-        (TD errors), ``post_steps`` (step), ``pre_steps_log`` (metrics), and the module (checkpoint)."""
-        trainer.register_op("batch_process", self._trainer_observe)
-        if self.trigger.uses_td_errors:
-            trainer.register_op("process_optim_batch", self._trainer_optim_batch)
-        trainer.register_op("post_steps", self._trainer_post_steps)
-        trainer.register_op("pre_steps_log", self._trainer_log)
-        trainer.register_module(name, self)
-
-    def _trainer_observe(self, batch: TensorDictBase) -> TensorDictBase:
-        self.observe(batch)
-        return batch
-
-    def _trainer_optim_batch(self, sub_batch: TensorDictBase) -> TensorDictBase:
-        self._consume_pending()
-        self._pending_sample = sub_batch
-        return sub_batch
-
-    def _consume_pending(self) -> None:
-        # the loss writes "td_error" into the sub-batch after process_optim_batch
-        if self._pending_sample is not None:
-            if self._pending_sample.get(self.keys.td_error, None) is not None:
-                self.observe_loss(self._pending_sample)
-            self._pending_sample = None
-
-    def _trainer_post_steps(self) -> None:
-        self._consume_pending()
-        self.step()
-
-    def _trainer_log(self, batch: TensorDictBase) -> dict[str, Any]:
-        out: dict[str, Any] = {k: v for k, v in self.metrics().items() if math.isfinite(v)}
-        out["log_pbar"] = False
-        return out
 
     def __repr__(self) -> str:
         return (
