@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -182,7 +184,10 @@ def test_train_dqn_with_the_all_action_loss(fast):
         total_steps=400, learning_starts=100, hidden=(16,), loss="all-action", fast=fast
     )
     res = train_dqn(cfg)
-    assert res.episode_returns and all(r == r for r in res.episode_returns)
+    # 400 CartPole steps are at least 10 episodes of at most 40 steps for a random-ish agent
+    assert len(res.episode_returns) >= 5
+    assert all(math.isfinite(r) and 1 <= r <= 400 for r in res.episode_returns)
+    assert res.episode_steps == sorted(res.episode_steps) and res.episode_steps[-1] <= 400
 
 
 @pytest.mark.parametrize(
