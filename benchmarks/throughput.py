@@ -56,7 +56,7 @@ def write_result(out: dict, path: str | None) -> None:
 def run_loop(
     env_id: str, strategy: str, steps: int, seed: int, fpb: int, fast: bool, loss: str = "dqn"
 ) -> dict:
-    from torchrl_coin.training.dqn import DQNConfig, train_dqn
+    from torchrl_coin.training import DQNConfig, train_dqn
 
     cfg = DQNConfig(
         env_id=env_id,
@@ -166,21 +166,17 @@ def bench_pieces(args) -> dict:
     from torchrl.objectives import DQNLoss
 
     from torchrl_coin import RewardOffset
+    from torchrl_coin.training import PolyakUpdate, make_env, make_q_network
+    from torchrl_coin.training._fast import FAST_COLLECTOR_KWARGS as _FAST_COLLECTOR_KWARGS
     from torchrl_coin.training._fast import (
         FastDQNLoss,
         LeafwiseTensorStorage,
         lean_greedy_policy,
         skip_private_key_filter,
     )
-    from torchrl_coin.training.dqn import (
-        _FAST_COLLECTOR_KWARGS,
-        PolyakUpdate,
-        _env_kwargs,
-        _import_pandas_once,
-        _stored_keys,
-        make_env,
-        make_q_network,
-    )
+    from torchrl_coin.training._fast import import_pandas_once as _import_pandas_once
+    from torchrl_coin.training.buffer import stored_keys as _stored_keys
+    from torchrl_coin.training.envs import _env_kwargs
 
     torch.set_num_threads(1)
     torch.manual_seed(0)

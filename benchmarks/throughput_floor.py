@@ -127,7 +127,7 @@ def env_pieces(env_id: str) -> dict:
     """Callables for one env step: TorchRL's env, a minimal EnvBase, bare gymnasium."""
     import gymnasium as gym
 
-    from torchrl_coin.training.dqn import make_env
+    from torchrl_coin.training import make_env
 
     def stepper(env):
         state = {"td": env.reset(), "i": 0}

@@ -60,7 +60,7 @@ def run_ours(
 
         with mock.patch.object(dqn, "make_env", make_minimal):
             return run_ours(env_id, steps, seed, strategy, fpb, suite)
-    from torchrl_coin.training.dqn import DQNConfig, train_dqn
+    from torchrl_coin.training import DQNConfig, train_dqn
 
     if suite:  # the six-domain suite's own settings for this env and strategy, no evaluation
         from torchrl_coin.bench.dqn_suite import job_settings, make_config

@@ -62,7 +62,7 @@ def test_replay_buffer_storage_is_untouched():
 def test_env_path_normalises_and_fixes_the_scale():
     from torchrl.envs import TransformedEnv
 
-    from torchrl_coin.training.dqn import make_env
+    from torchrl_coin.training import make_env
 
     norm = OptimisticRewardNormalization(0.99)
     env = TransformedEnv(make_env("CartPole-v1", 0), norm)

@@ -13,14 +13,9 @@ from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss, ValueEstimators
 
 from torchrl_coin import RewardOffset, ScheduleTrigger
+from torchrl_coin.training import DQNConfig, PolyakUpdate, train_dqn
 from torchrl_coin.training._fast import FastDQNLoss
-from torchrl_coin.training.dqn import (
-    DQNConfig,
-    PolyakUpdate,
-    _minibatches,
-    _stored_keys,
-    train_dqn,
-)
+from torchrl_coin.training.buffer import minibatches, stored_keys
 
 warnings.filterwarnings("ignore", message="No target network updater")
 
@@ -164,7 +159,7 @@ def test_stored_keys_and_split_minibatches_feed_the_loss():
     spec = OneHot(2)
     _, fast = _pair(spec)
     offset = RewardOffset(0.5, terminal_correction=True, gamma=0.97)
-    keys = _stored_keys(fast, offset)
+    keys = stored_keys(fast, offset)
     assert set(keys) == {
         "observation",
         "action",
@@ -176,7 +171,7 @@ def test_stored_keys_and_split_minibatches_feed_the_loss():
     rb = ReplayBuffer(storage=LazyTensorStorage(100), transform=offset)
     data = _batch(spec, n=50)
     rb.extend(data.select(*keys))
-    parts = list(_minibatches(rb, 3, 8, fast=True))
+    parts = list(minibatches(rb, 3, 8, fast=True))
     assert [p.batch_size for p in parts] == [torch.Size([8])] * 3
     for p in parts:
         raw = p["next", "reward"]
@@ -188,7 +183,7 @@ def test_stored_keys_and_split_minibatches_feed_the_loss():
         shift = 0.5 + p["next", "terminated"].float() * 0.5 * 0.97 / 0.03
         back = (raw + shift).reshape(-1)
         assert all(torch.isclose(stored, v, atol=1e-4).any() for v in back)
-    assert list(_minibatches(rb, 0, 8, fast=True)) == []
+    assert list(minibatches(rb, 0, 8, fast=True)) == []
 
 
 @pytest.mark.parametrize("strategy", ["dual-coin", "egreedy"])
@@ -339,7 +334,7 @@ def test_n_step_run_keeps_only_the_read_keys_with_the_same_result(monkeypatch):
         return res
 
     lean = run()
-    monkeypatch.setattr(dqn, "_stored_keys", lambda *a, **k: None)
+    monkeypatch.setattr(dqn, "stored_keys", lambda *a, **k: None)
     full = run()
     assert lean.episode_returns == full.episode_returns
     assert lean.coin_history == full.coin_history

@@ -18,17 +18,17 @@ def test_new_baselines_train(strategy):
 
 
 def test_boltzmann_temperature_anneals_and_actions_vary():
-    import torchrl_coin.training.dqn as dqn
+    import torchrl_coin.training.strategies as strategies
 
     seen = {}
-    orig = dqn.BoltzmannModule
+    orig = strategies.BoltzmannModule
 
     class Spy(orig):
         def __init__(self, *a, **k):
             super().__init__(*a, **k)
             seen["module"] = self
 
-    dqn.BoltzmannModule = Spy
+    strategies.BoltzmannModule = Spy
     try:
         cfg = DQNConfig(
             strategy="boltzmann",
@@ -39,7 +39,7 @@ def test_boltzmann_temperature_anneals_and_actions_vary():
         )
         train_dqn(cfg)
     finally:
-        dqn.BoltzmannModule = orig
+        strategies.BoltzmannModule = orig
     assert float(seen["module"].temperature) == pytest.approx(0.1)
 
 
@@ -118,7 +118,7 @@ def test_defaults_are_the_ones_chosen_from_the_coin_defaults_sweep():
     from torchrl_coin import DualCOIN, OneShotTrigger, RewardOffset
     from torchrl_coin.coin import ReferenceBonus
     from torchrl_coin.training import DQNConfig
-    from torchrl_coin.training.dqn import config_dict, resolved_loss
+    from torchrl_coin.training.config import config_dict, resolved_loss
 
     coin = DualCOIN(RewardOffset(), None, None, gamma=0.99, horizon=500, bonus_rule=0.5)
     assert isinstance(coin.trigger, OneShotTrigger)

@@ -1,0 +1,140 @@
+"""The TorchRL internals ``torchrl_coin._compat`` reads: each still exists and means the same.
+
+A failure here names the internal that a TorchRL (or torch) release renamed, removed or
+changed: update the one function in ``torchrl_coin/_compat.py`` that uses it.
+"""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+from torchrl.data import Categorical, LazyTensorStorage, OneHot, ReplayBuffer
+from torchrl.envs import MultiStepTransform
+from torchrl.modules import MLP, QValueActor
+from torchrl.objectives import DQNLoss, SoftUpdate
+
+from torchrl_coin import _compat
+from torchrl_coin.training import make_env
+
+
+def _frames(n: int, start: int = 0) -> TensorDict:
+    x = torch.arange(start, start + n, dtype=torch.float32).unsqueeze(-1)
+    return TensorDict(
+        {
+            "x": x,
+            "next": {
+                "x": x + 1,
+                "reward": torch.ones(n, 1),
+                "done": torch.zeros(n, 1, dtype=torch.bool),
+                "terminated": torch.zeros(n, 1, dtype=torch.bool),
+                "truncated": torch.zeros(n, 1, dtype=torch.bool),
+            },
+        },
+        batch_size=[n],
+    )
+
+
+def test_writer_cursor_reads_and_sets_the_round_robin_position():
+    rb = ReplayBuffer(storage=LazyTensorStorage(4))
+    rb.extend(_frames(3))
+    assert _compat.writer_cursor(rb) == 3, (
+        "TorchRL's RoundRobinWriter.state_dict() no longer has its cursor at '_cursor'"
+    )
+    rb.extend(_frames(2, start=3))  # wraps around: positions 3, 0
+    assert _compat.writer_cursor(rb) == 1
+    _compat.set_writer_cursor(rb, 2)
+    rb.extend(_frames(1, start=100))
+    assert float(rb.storage[2]["x"]) == 100.0, (
+        "RoundRobinWriter.load_state_dict({'_cursor': i}) no longer sets the next write position"
+    )
+
+
+def test_multistep_window_is_the_pending_steps_of_the_transform():
+    t = MultiStepTransform(n_steps=3, gamma=0.9)
+    assert _compat.multistep_window(t) is None, (
+        "MultiStepTransform no longer starts with _buffer = None"
+    )
+    rb = ReplayBuffer(storage=LazyTensorStorage(10), transform=t)
+    rb.extend(_frames(5))
+    window = _compat.multistep_window(t)
+    assert isinstance(window, TensorDict) and window.shape == (3,), (
+        "MultiStepTransform._buffer no longer holds the last n_steps frames between extends"
+    )
+    assert window["x"].reshape(-1).tolist() == [2.0, 3.0, 4.0]
+    _compat.set_multistep_window(t, None)
+    assert _compat.multistep_window(t) is None
+
+
+def test_private_key_filter_switch_exists_on_the_collector():
+    env = make_env("CartPole-v1", 0)
+    collector = Collector(env, None, frames_per_batch=2, total_frames=2)
+    try:
+        assert getattr(collector, "_exclude_private_keys", None) is True, (
+            "TorchRL's Collector no longer has the _exclude_private_keys switch (the fast "
+            "path's skip_private_key_filter then does nothing: a speed loss, not an error)"
+        )
+        assert _compat.disable_private_key_filter(collector)
+        assert collector._exclude_private_keys is False
+        batch = next(iter(collector))
+        assert batch.numel() == 2
+    finally:
+        collector.shutdown()
+
+
+def test_parameter_to_buffer_replaces_a_module_parameter():
+    lin = torch.nn.Linear(2, 3)
+    weight = torch.zeros(3, 2)
+    assert "weight" in lin._parameters, (
+        "torch.nn.Module no longer keeps its parameters in _parameters"
+    )
+    assert _compat.parameter_to_buffer(lin, "weight", weight)
+    assert lin.weight is weight and "weight" not in dict(lin.named_parameters())
+    assert "weight" not in lin.state_dict()  # non-persistent
+    assert not _compat.parameter_to_buffer(lin, "nope", weight)
+
+
+@pytest.mark.parametrize("spec", [OneHot(3), Categorical(3)], ids=["one-hot", "categorical"])
+def test_default_action_value_picks_the_chosen_actions_value(spec):
+    actor = QValueActor(
+        MLP(in_features=2, out_features=3, num_cells=[4]), in_keys=["observation"], spec=spec
+    )
+    qmod = actor.module[1]
+    fn = _compat.default_action_value(qmod)
+    assert callable(fn), "QValueModule no longer has _default_action_value"
+    values = torch.tensor([[1.0, 5.0, 2.0]])
+    action = qmod.action_func_mapping[qmod.action_space](values)
+    chosen = qmod.action_value_func_mapping.get(qmod.action_space, fn)(values, action)
+    assert chosen.reshape(-1).tolist() == [5.0]
+
+
+@pytest.mark.parametrize(
+    "owner, names, user",
+    [
+        (
+            LazyTensorStorage,
+            ("_set_last_cursor", "_get_new_len", "_bump_mutation_revision"),
+            "LeafwiseTensorStorage.set",
+        ),
+        (DQNLoss, ("_reduce_loss",), "FastDQNLoss.forward"),
+        (SoftUpdate, ("_sources", "_targets"), "PolyakUpdate.step"),
+    ],
+    ids=["storage", "loss", "target-update"],
+)
+def test_internals_the_fast_subclasses_inherit_still_exist(owner, names, user):
+    missing = [n for n in names if not hasattr(owner, n)]
+    assert not missing, f"TorchRL's {owner.__name__} lost {missing}, which {user} uses"
+
+
+def test_storage_and_loss_instance_internals_still_exist():
+    storage = LazyTensorStorage(4)
+    storage.set(torch.arange(2), _frames(2))
+    assert isinstance(storage._storage, TensorDict) and storage._storage_keys is None, (
+        "LazyTensorStorage no longer keeps its data at _storage / its key filter at _storage_keys"
+    )
+    spec = OneHot(2)
+    actor = QValueActor(MLP(in_features=1, out_features=2, num_cells=[4]), in_keys=["x"], spec=spec)
+    loss = DQNLoss(actor, action_space=spec, delay_value=True)
+    loss.make_value_estimator(gamma=0.9)
+    assert hasattr(loss._value_estimator, "gamma"), (
+        "DQNLoss no longer keeps its value estimator at _value_estimator (FastDQNLoss reads it)"
+    )

@@ -1,0 +1,257 @@
+"""The settings of one DQN run: :class:`DQNConfig`, its checks, and its JSON form."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from torchrl_coin.coin.scale import SCALE_BASES
+from torchrl_coin.coin.triggers import TRIGGER_NAMES, Trigger
+from torchrl_coin.training.strategies import STRATEGIES, get_strategy, strategy_names
+from torchrl_coin.transforms.reward_offset import TERMINAL_MODES
+
+__all__ = ["LOSSES", "STRATEGIES", "DQNConfig", "config_dict", "resolved_loss"]
+
+#: the losses a run can train with (``"auto"``: the strategy's default)
+LOSSES = ("auto", "dqn", "all-action")
+
+
+@dataclass
+class DQNConfig:
+    """Settings of one DQN run. Defaults follow the authors' reference code where it has one."""
+
+    env_id: str = "CartPole-v1"
+    """Gymnasium environment id."""
+    strategy: str = "dual-coin"
+    """How the agent explores: one of ``STRATEGIES`` (see :mod:`~torchrl_coin.training.strategies`)."""
+    total_steps: int = 50_000
+    """Environment steps to train for."""
+    seed: int = 0
+    """Seed of torch, the env and the controller."""
+    gamma: float = 0.99
+    """Discount factor."""
+    lr: float = 1e-3
+    """Adam learning rate."""
+    batch_size: int = 32
+    """Minibatch size."""
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer sizes of the Q-network MLP."""
+    buffer_size: int = 100_000
+    """Replay buffer capacity."""
+    learning_starts: int = 1_000
+    """Environment steps before the first gradient step."""
+    frames_per_batch: int = 1
+    """Frames collected between two rounds of updates. ``1`` (default) acts with the
+    freshest network, as the reference does; ``k > 1`` runs ``k * updates_per_frame``
+    updates after every ``k`` frames (same update ratio, cheaper per frame, but the
+    acting policy is up to ``k - 1`` updates stale)."""
+    updates_per_frame: float = 1.0
+    """Gradient steps per environment step."""
+    tau: float = 0.005
+    """Polyak rate of the target network (0.995 decay, as the reference)."""
+    eps_init: float = 1.0
+    """Epsilon-greedy start (egreedy and reward-shift)."""
+    eps_end: float = 0.05
+    """Epsilon-greedy end."""
+    eps_fraction: float = 0.2
+    """Fraction of ``total_steps`` over which epsilon anneals."""
+    temperature_init: float = 1.0
+    """Boltzmann start temperature (in Q-value units; untuned)."""
+    temperature_end: float = 0.05
+    """Boltzmann end temperature, reached after ``eps_fraction * total_steps`` (untuned)."""
+    shift: float = 0.5
+    """Reward-shift baseline's constant offset (Sun et al. 2022, as the reference)."""
+    # --- dual-COIN ---
+    terminal_correction: bool = True
+    """Terminal-consistent offset (see the docs); ``False`` is the paper's plain ``r - B``.
+    Read only when ``terminal`` is ``None``."""
+    terminal: str | None = None
+    """Terminal mode of the offset: ``"plain"``, ``"closed-form"`` or ``"absorbing"``
+    (:class:`~torchrl_coin.RewardOffset`); ``None``: from ``terminal_correction``. Also
+    used by the reward-shift baseline."""
+    initial_fraction: float | None = None
+    """DualCOIN: a start offset on the task's scale, ``B0 / (1 - gamma)`` this many value
+    scales, set once learning begins (``None``: ``eps_b``)."""
+    scale_basis: str = "reward"
+    """DualCOIN: what the scaled start and bonus are measured from: ``"reward"``
+    (``max |r| / (1 - gamma)``) or ``"return"`` (also bounded by ``max |G|``)."""
+    bonus_fraction: float = 0.5
+    """DualCOIN's ``bonus_rule="scaled"``: each iteration lowers the values by this many
+    value scales."""
+    trigger_options: dict[str, Any] = field(default_factory=dict)
+    """Options of the named trigger (e.g. ``{"threshold": 0.1}`` for ``"converged"``)."""
+    bonus_rule: str | float = "reference"
+    """``"paper"``, ``"reference"`` (default, chosen in ``benchmarks/coin_defaults.py``) or a
+    constant."""
+    trigger: str | Trigger = "one-shot"
+    """``"one-shot"`` (default, chosen in ``benchmarks/coin_defaults.py``), ``"dispersion"``
+    or a Trigger object."""
+    eps_b: float = 0.1
+    dispersion_threshold: float = 0.05
+    window: int = 10
+    min_episodes_between: int = 10
+    max_offset: float | None = None
+    max_offset_ratio: float | None = None
+    """DualCOIN guard: offset at most this multiple of ``max |r|`` (None: no guard)."""
+    loss: str = "auto"
+    """``"dqn"``: TorchRL's ``DQNLoss`` (taken action only); ``"all-action"``:
+    :class:`~torchrl_coin.objectives.AllActionDQNLoss` (the untaken actions regressed to
+    the target network too, as the authors' code does); ``"auto"`` (default):
+    ``"all-action"`` for dual-COIN (chosen in ``benchmarks/coin_defaults.py``),
+    ``"dqn"`` for every other strategy."""
+    other_actions_weight: float = 0.3
+    """Weight of the untaken actions' term of the all-action loss (``0`` gives
+    ``DQNLoss``'s gradient, ``1`` the authors' loss); not read by ``loss="dqn"``. Default
+    ``0.3``, chosen in ``benchmarks/coin_defaults.py`` (runs before 2026-12-14 used ``1``)."""
+    double_dqn: bool = False
+    """``DQNLoss(double_dqn=True)``: the online network picks the bootstrap action."""
+    n_steps: int = 1
+    """n-step returns through TorchRL's ``MultiStepTransform`` (``1``: one-step)."""
+    prioritized: bool = False
+    """Prioritized replay (proportional, alpha 0.6, beta 0.4, priorities from the loss's ``td_error``)
+    with :class:`~torchrl_coin.replay.TorchPrioritizedSampler`."""
+    eval_every: int = 0
+    """Greedy evaluation every this many env steps (``0``: none)."""
+    eval_episodes: int = 5
+    """Episodes per greedy evaluation (separate env, seeded per evaluation)."""
+    num_threads: int = 1
+    """torch threads (1 is fastest for small MLPs and lets two runs share 2 cores)."""
+    fast: bool = True
+    """Fast paths with the same algorithm (see ``benchmarks/results/throughput``): the
+    :class:`~torchrl_coin.training._fast.FastDQNLoss` shortcut of ``DQNLoss``, fused
+    Adam, float subnormals flushed to zero during the run
+    (:mod:`~torchrl_coin.training.denormals`), integer action encoding, a lean greedy
+    acting module, only the keys the loss reads kept in the replay buffer, stored through
+    :class:`~torchrl_coin.training._fast.LeafwiseTensorStorage`, the updates of one
+    collected batch drawn in one ``rb.sample`` call, collector bookkeeping off.
+    ``False`` runs the plain TorchRL pipeline (same targets, unfused Adam)."""
+    extra: dict[str, Any] = field(default_factory=dict)
+    """Free-form tags written to the result (not read by the loop)."""
+
+    def validate(self) -> None:
+        if self.loss not in LOSSES:
+            raise ValueError(f"DQNConfig: unknown loss {self.loss!r}; choose one of {LOSSES}.")
+        if self.strategy not in strategy_names():
+            raise ValueError(
+                f"DQNConfig: unknown strategy {self.strategy!r}; choose one of "
+                f"{strategy_names()} (or register one with register_strategy)."
+            )
+        for name in (
+            "total_steps",
+            "batch_size",
+            "buffer_size",
+            "frames_per_batch",
+            "n_steps",
+            "eval_episodes",
+        ):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"DQNConfig: {name} must be an integer >= 1, got {v!r}.")
+        if not (0.0 <= self.gamma < 1.0):
+            raise ValueError(f"DQNConfig: gamma must be in [0, 1), got {self.gamma!r}.")
+        if not (0.0 < self.tau <= 1.0):
+            raise ValueError(f"DQNConfig: tau must be in (0, 1], got {self.tau!r}.")
+        _check_number("other_actions_weight", self.other_actions_weight, low=0.0)
+        if not isinstance(self.eval_every, int) or self.eval_every < 0:
+            raise ValueError(
+                f"DQNConfig: eval_every must be an integer >= 0, got {self.eval_every!r}."
+            )
+        for name in ("temperature_init", "temperature_end"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"DQNConfig: {name} must be a finite number > 0, got {v!r}.")
+        if self.updates_per_frame < 0:
+            raise ValueError(
+                f"DQNConfig: updates_per_frame must be >= 0, got {self.updates_per_frame!r}."
+            )
+        _check_number("lr", self.lr, low=0.0, strict=True)
+        for name in ("eps_init", "eps_end"):
+            _check_number(name, getattr(self, name), low=0.0, high=1.0)
+        _check_number("eps_fraction", self.eps_fraction, low=0.0, high=1.0, strict=True)
+        _check_number("shift", self.shift)
+        _check_number("eps_b", self.eps_b, low=0.0)
+        _check_number("dispersion_threshold", self.dispersion_threshold, low=0.0)
+        for name in ("max_offset", "max_offset_ratio"):
+            if getattr(self, name) is not None:
+                _check_number(name, getattr(self, name), low=0.0)
+        for name, low in (("window", 2), ("min_episodes_between", 0), ("learning_starts", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"DQNConfig: {name} must be an integer >= {low}, got {v!r}.")
+        if not isinstance(self.bonus_rule, (int, float)) or isinstance(self.bonus_rule, bool):
+            if self.bonus_rule not in ("paper", "reference", "vanilla", "scaled"):
+                raise ValueError(
+                    f"DQNConfig: unknown bonus_rule {self.bonus_rule!r}; use 'paper', "
+                    "'reference', 'vanilla', 'scaled' or a number >= 0 (a constant bonus)."
+                )
+        else:
+            _check_number("bonus_rule", self.bonus_rule, low=0.0)
+        if not isinstance(self.trigger, Trigger) and self.trigger not in TRIGGER_NAMES:
+            raise ValueError(
+                f"DQNConfig: unknown trigger {self.trigger!r}; use one of {TRIGGER_NAMES} "
+                "or a Trigger object (torchrl_coin.coin.triggers)."
+            )
+        if self.terminal is not None and self.terminal not in TERMINAL_MODES:
+            raise ValueError(
+                f"DQNConfig: unknown terminal {self.terminal!r}; use one of {TERMINAL_MODES} "
+                "or None (from terminal_correction)."
+            )
+        if self.initial_fraction is not None:
+            _check_number("initial_fraction", self.initial_fraction, low=0.0)
+        _check_number("bonus_fraction", self.bonus_fraction, low=0.0)
+        if self.scale_basis not in SCALE_BASES:
+            raise ValueError(
+                f"DQNConfig: unknown scale_basis {self.scale_basis!r}; use one of {SCALE_BASES}."
+            )
+        if not isinstance(self.trigger_options, dict):
+            raise ValueError(
+                f"DQNConfig: trigger_options must be a dict, got {self.trigger_options!r}."
+            )
+
+
+def _check_number(
+    name: str,
+    value: Any,
+    *,
+    low: float = -math.inf,
+    high: float = math.inf,
+    strict: bool = False,
+) -> None:
+    """A finite real number in ``[low, high]`` (``(low, high]`` with ``strict``), else a clear error."""
+    ok = (
+        isinstance(value, (int, float))
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and (value > low if strict else value >= low)
+        and value <= high
+    )
+    if not ok:
+        where = f"in ({low}, {high}]" if strict else f"in [{low}, {high}]"
+        raise ValueError(f"DQNConfig: {name} must be a finite number {where}, got {value!r}.")
+
+
+def resolved_loss(config: DQNConfig) -> str:
+    """The loss a config trains with: ``"dqn"`` or ``"all-action"`` (``"auto"`` resolved)."""
+    if config.loss == "auto":
+        return get_strategy(config.strategy).default_loss
+    return config.loss
+
+
+# DQNConfig fields added after checkpoints were first written, with the behaviour that
+# runs without the field had (what a checkpoint lacking the field was trained with)
+ADDED_SETTINGS: dict[str, Any] = {"loss": "dqn", "other_actions_weight": 1.0}
+
+
+def config_dict(config: DQNConfig) -> dict[str, Any]:
+    """A JSON-friendly dict of a config (triggers are written by class name; the loss as
+    resolved: ``"auto"`` is written as the loss it stands for)."""
+    out = dataclasses.asdict(config)
+    out["loss"] = resolved_loss(config)
+    if isinstance(config.trigger, Trigger):
+        out["trigger"] = type(config.trigger).__name__
+    out["hidden"] = list(config.hidden)
+    return {
+        k: (v if not (isinstance(v, float) and math.isnan(v)) else None) for k, v in out.items()
+    }
