@@ -28,10 +28,11 @@ class PolyakUpdate(SoftUpdate):
         >>> actor = QValueActor(MLP(in_features=3, out_features=2, num_cells=[4]),
         ...                     in_keys=["observation"], spec=OneHot(2))
         >>> loss = DQNLoss(actor, action_space="one-hot", delay_value=True)
-        >>> with torch.no_grad():
+        >>> update = PolyakUpdate(loss, tau=0.5)  # the targets start as copies
+        >>> with torch.no_grad():  # a learning step moves the online parameters by 1
         ...     for p in loss.value_network_params.values(True, True):
         ...         _ = p.add_(1.0)
-        >>> PolyakUpdate(loss, tau=0.5).step()
+        >>> update.step()  # the targets move half way
         >>> src = loss.value_network_params["module", "0", "module", "0", "bias"]
         >>> dst = loss.target_value_network_params["module", "0", "module", "0", "bias"]
         >>> torch.allclose(src - dst, torch.full_like(src, 0.5))
