@@ -1,4 +1,5 @@
-"""TorchPrioritizedSampler: pure-torch prioritized replay, alone and with DQNLoss + dual-COIN."""
+"""The pure-torch prioritized sampler (the fallback of ``prioritized_sampler``), alone and with
+DQNLoss + dual-COIN; the choice between it and TorchRL's sampler."""
 
 import math
 
@@ -11,9 +12,9 @@ from torchrl.envs import RewardSum, TransformedEnv
 from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
 
-from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger
+from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger, replay
 from torchrl_coin.envs import BridgeEnv
-from torchrl_coin.replay import TorchPrioritizedSampler
+from torchrl_coin.replay._torch_prioritized import TorchPrioritizedSampler
 
 GAMMA = 0.9
 
@@ -413,3 +414,40 @@ def test_dqn_loop_with_dual_coin_updates_priorities_from_td_errors():
             rb.update_priority(index, batch["td_error"].reshape(-1))
     expected = signed_td_errors(loss, qnet, offset(rb.storage[torch.arange(len(rb))].clone()))
     torch.testing.assert_close(sampler.priorities[: len(rb)], expected**2)
+
+
+def test_prioritized_sampler_falls_back_with_one_warning(monkeypatch):
+    monkeypatch.setattr(replay, "_AVAILABLE", (False, "RuntimeError: no trees"))
+    monkeypatch.setattr(replay, "_WARNED", False)
+    with pytest.warns(RuntimeWarning, match="C\\+\\+ extension.*no trees"):
+        first = replay.prioritized_sampler(8, alpha=0.6, beta=0.4)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the second call warns no more
+        second = replay.prioritized_sampler(8, alpha=0.6, beta=0.4, eps=1e-6)
+    assert type(first) is TorchPrioritizedSampler and second.eps == 1e-6
+    assert isinstance(first, PrioritizedSampler)  # update_tensordict_priority accepts it
+
+
+def test_prioritized_sampler_is_torchrls_where_it_loads(monkeypatch):
+    made = []
+
+    class FakeTorchRL(PrioritizedSampler):
+        def __init__(self, *args, **kwargs):  # no C++ trees needed for the check
+            made.append((args, kwargs))
+
+    monkeypatch.setattr(replay, "_AVAILABLE", (True, ""))
+    monkeypatch.setattr(replay, "PrioritizedSampler", FakeTorchRL)
+    sampler = replay.prioritized_sampler(8, alpha=0.6, beta=0.4)
+    assert type(sampler) is FakeTorchRL and made == [((8, 0.6, 0.4), {})]
+
+
+def test_availability_probe_matches_torchrl():
+    ok, why = replay.torchrl_sampler_available()
+    try:
+        PrioritizedSampler(2, alpha=0.5, beta=0.5)
+        built = True
+    except RuntimeError:
+        built = False
+    assert ok is built and (why == "") is built

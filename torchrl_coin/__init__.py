@@ -10,7 +10,8 @@ The public surface:
 * :mod:`torchrl_coin.envs`: the bridge-crossing MDP (:class:`~torchrl_coin.envs.BridgeEnv`).
 * :mod:`torchrl_coin.exploration`: Boltzmann, UCB1, count bonus, optimistic initialisation.
 * :class:`OptimisticRewardNormalization`: the "Optimistic (norm.)" baseline's reward transform.
-* :class:`TorchPrioritizedSampler`: prioritized replay in pure torch (no C++ extension).
+* :func:`torchrl_coin.replay.prioritized_sampler`: TorchRL's prioritized sampler, with a
+  pure-torch fallback where its C++ extension does not load.
 """
 
 from torchrl_coin import envs
@@ -25,7 +26,6 @@ from torchrl_coin.coin import (
     TDErrorTrigger,
 )
 from torchrl_coin.exploration import BoltzmannModule, CountBonus, UCBModule, optimistic_q_table
-from torchrl_coin.replay import TorchPrioritizedSampler
 from torchrl_coin.tabular import QTable, TabularCOIN, q_learning_update
 from torchrl_coin.transforms import OptimisticRewardNormalization, RewardOffset
 
@@ -46,7 +46,6 @@ __all__ = [
     "ScheduleTrigger",
     "TDErrorTrigger",
     "TabularCOIN",
-    "TorchPrioritizedSampler",
     "UCBModule",
     "__version__",
     "envs",

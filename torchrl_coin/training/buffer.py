@@ -57,9 +57,9 @@ def make_replay_buffer(config: DQNConfig, transforms: list) -> ReplayBuffer:
 
 
 def _prioritized_sampler(config: DQNConfig):
-    from torchrl_coin.replay import TorchPrioritizedSampler
+    from torchrl_coin.replay import prioritized_sampler
 
-    return TorchPrioritizedSampler(config.buffer_size, alpha=0.6, beta=0.4)
+    return prioritized_sampler(config.buffer_size, alpha=0.6, beta=0.4)
 
 
 #: what TorchRL's ``MultiStepTransform`` adds to each stored n-step transition

@@ -1,4 +1,8 @@
-"""A pure-torch prioritized replay sampler (no TorchRL C++ extension needed)."""
+"""A pure-torch prioritized replay sampler: the fallback where TorchRL's C++ trees do not load.
+
+Private: :func:`torchrl_coin.replay.prioritized_sampler` returns TorchRL's
+``PrioritizedSampler`` wherever its extension loads, and this one elsewhere.
+"""
 
 from __future__ import annotations
 
@@ -109,7 +113,7 @@ class TorchPrioritizedSampler(Sampler):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-        >>> from torchrl_coin.replay import TorchPrioritizedSampler
+        >>> from torchrl_coin.replay._torch_prioritized import TorchPrioritizedSampler
         >>> sampler = TorchPrioritizedSampler(max_capacity=4, alpha=1.0, beta=1.0, eps=0.0)
         >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(4), sampler=sampler,
         ...                             batch_size=2, priority_key="td_error")
