@@ -52,12 +52,13 @@ def test_sigkilled_run_resumes_to_the_uninterrupted_result(tmp_path):
     whole, killed = tmp_path / "whole", tmp_path / "killed"
     ref = cli(whole)
     victim = cli(killed)
-    ckpt = killed / f"{NAME}.ckpt"
     # kill at an arbitrary moment after the second checkpoint was written (mid-run)
     deadline = time.monotonic() + 600
     seen = None
     while time.monotonic() < deadline and victim.poll() is None:
-        if ckpt.is_file():
+        found = list(killed.glob(f"{NAME}__*/checkpoint.ckpt"))
+        if found:
+            ckpt = found[0]
             frames = load_checkpoint(ckpt)["frames"]
             if seen is not None and frames > seen:
                 break
@@ -69,19 +70,22 @@ def test_sigkilled_run_resumes_to_the_uninterrupted_result(tmp_path):
     state = load_checkpoint(ckpt)  # a complete checkpoint, never a half-written one
     killed_at = state["frames"]
     assert 0 < killed_at < 2400
-    assert not (killed / f"{NAME}.json").exists()
+    run_dir = ckpt.parent
+    assert not (run_dir / "summary.json").exists()
     finish(ref)
     text = finish(cli(killed, "--resume"))
-    assert NAME in text
-    a = json.loads((whole / f"{NAME}.json").read_text())
-    b = json.loads((killed / f"{NAME}.json").read_text())
+    assert f"writing to {run_dir}" in text  # the newest matching run folder, continued
+    assert [d.name for d in killed.iterdir()] == [run_dir.name]
+    (whole_dir,) = whole.iterdir()
+    a = json.loads((whole_dir / "summary.json").read_text())
+    b = json.loads((run_dir / "summary.json").read_text())
     assert b["resumed_at"] == killed_at and a["resumed_at"] is None
     assert a["coin_iterations"] >= 2, "the run should iterate COIN a few times"
     # the same COIN iterations (step, bonus, offset) and the same episodes as the uninterrupted run
     assert b["coin_history"] == a["coin_history"]
     assert b["coin_iterations"] == a["coin_iterations"]
     assert b["final_offset"] == a["final_offset"]
-    assert (killed / f"{NAME}.csv").read_text() == (whole / f"{NAME}.csv").read_text()
+    assert (run_dir / "returns.csv").read_text() == (whole_dir / "returns.csv").read_text()
 
 
 def test_checkpoint_holds_the_coin_state(tmp_path):

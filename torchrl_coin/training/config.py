@@ -24,7 +24,7 @@ class DQNConfig:
 
     env_id: str = "CartPole-v1"
     """Gymnasium environment id."""
-    strategy: str = "dual-coin"
+    strategy: str = field(default="dual-coin", metadata={"choices": strategy_names})
     """How the agent explores: one of ``STRATEGIES`` (see :mod:`~torchrl_coin.training.strategies`)."""
     total_steps: int = 50_000
     """Environment steps to train for."""
@@ -67,14 +67,14 @@ class DQNConfig:
     terminal_correction: bool = True
     """Terminal-consistent offset (see the docs); ``False`` is the paper's plain ``r - B``.
     Read only when ``terminal`` is ``None``."""
-    terminal: str | None = None
+    terminal: str | None = field(default=None, metadata={"choices": TERMINAL_MODES})
     """Terminal mode of the offset: ``"plain"``, ``"closed-form"`` or ``"absorbing"``
     (:class:`~torchrl_coin.RewardOffset`); ``None``: from ``terminal_correction``. Also
     used by the reward-shift baseline."""
     initial_fraction: float | None = None
     """DualCOIN: a start offset on the task's scale, ``B0 / (1 - gamma)`` this many value
     scales, set once learning begins (``None``: ``eps_b``)."""
-    scale_basis: str = "reward"
+    scale_basis: str = field(default="reward", metadata={"choices": SCALE_BASES})
     """DualCOIN: what the scaled start and bonus are measured from: ``"reward"``
     (``max |r| / (1 - gamma)``) or ``"return"`` (also bounded by ``max |G|``)."""
     bonus_fraction: float = 0.5
@@ -85,17 +85,23 @@ class DQNConfig:
     bonus_rule: str | float = "reference"
     """``"paper"``, ``"reference"`` (default, chosen in ``benchmarks/coin_defaults.py``) or a
     constant."""
-    trigger: str | Trigger = "one-shot"
+    trigger: str | Trigger = field(default="one-shot", metadata={"choices": TRIGGER_NAMES})
     """``"one-shot"`` (default, chosen in ``benchmarks/coin_defaults.py``), ``"dispersion"``
     or a Trigger object."""
     eps_b: float = 0.1
+    """DualCOIN: ``eps_b`` of the bonus rules, added to every bonus (and the start offset
+    unless ``initial_fraction`` is set)."""
     dispersion_threshold: float = 0.05
+    """Dispersion triggers: fire when ``std / |mean|`` of the window's returns is below this."""
     window: int = 10
+    """Dispersion triggers: episode returns in the window (at least 2)."""
     min_episodes_between: int = 10
+    """Dispersion triggers: episodes between two COIN iterations."""
     max_offset: float | None = None
+    """DualCOIN guard: the offset never exceeds this (None: no guard)."""
     max_offset_ratio: float | None = None
     """DualCOIN guard: offset at most this multiple of ``max |r|`` (None: no guard)."""
-    loss: str = "auto"
+    loss: str = field(default="auto", metadata={"choices": LOSSES})
     """``"dqn"``: TorchRL's ``DQNLoss`` (taken action only); ``"all-action"``:
     :class:`~torchrl_coin.objectives.AllActionDQNLoss` (the untaken actions regressed to
     the target network too, as the authors' code does); ``"auto"`` (default):
@@ -111,7 +117,8 @@ class DQNConfig:
     """n-step returns through TorchRL's ``MultiStepTransform`` (``1``: one-step)."""
     prioritized: bool = False
     """Prioritized replay (proportional, alpha 0.6, beta 0.4, priorities from the loss's ``td_error``)
-    with :class:`~torchrl_coin.replay.TorchPrioritizedSampler`."""
+    with TorchRL's ``PrioritizedSampler`` (a pure-torch fallback where its C++ extension
+    does not load: :func:`~torchrl_coin.replay.prioritized_sampler`)."""
     eval_every: int = 0
     """Greedy evaluation every this many env steps (``0``: none)."""
     eval_episodes: int = 5
@@ -176,7 +183,19 @@ class DQNConfig:
         for name in ("max_offset", "max_offset_ratio"):
             if getattr(self, name) is not None:
                 _check_number(name, getattr(self, name), low=0.0)
-        for name, low in (("window", 2), ("min_episodes_between", 0), ("learning_starts", 0)):
+        if not self.hidden or any(
+            isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden
+        ):
+            raise ValueError(
+                f"DQNConfig: hidden must be one or more layer sizes >= 1, got {self.hidden!r}."
+            )
+        for name, low in (
+            ("window", 2),
+            ("min_episodes_between", 0),
+            ("learning_starts", 0),
+            ("seed", 0),
+            ("num_threads", 1),
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"DQNConfig: {name} must be an integer >= {low}, got {v!r}.")

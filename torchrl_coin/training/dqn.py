@@ -48,6 +48,7 @@ from torchrl_coin.training.envs import _env_kwargs, env_horizon, make_env, make_
 from torchrl_coin.training.evaluation import GreedyEvaluator
 from torchrl_coin.training.gym_envs import recorder_of, restore_reset_rng
 from torchrl_coin.training.result import RunResult
+from torchrl_coin.training.run_log import RunLog
 from torchrl_coin.training.state import RunParts, load_resume_state
 from torchrl_coin.training.strategies import get_strategy
 from torchrl_coin.training.target_update import PolyakUpdate
@@ -64,6 +65,8 @@ def train_dqn(
     checkpoint_path: str | os.PathLike | None = None,
     checkpoint_every: int = 10_000,
     resume: bool = False,
+    logger: Any = None,
+    log_every: int = 100,
 ) -> RunResult:
     """Trains one DQN agent; returns the episode returns and COIN's history.
 
@@ -92,6 +95,11 @@ def train_dqn(
             n-step returns its last ``n - 1`` pending transitions are not stored) and a
             new episode starts from the env's generator as it was; a ``UserWarning``
             says so and ``RunResult.resumed_exact`` is ``False``.
+        logger: a TorchRL logger (``torchrl.record.loggers.get_logger(...)``) that
+            receives the episode returns, the losses averaged over ``log_every``
+            updates and the controller's finite ``metrics()``
+            (:mod:`~torchrl_coin.training.run_log`); ``None``: nothing is logged.
+        log_every: gradient updates per logged loss point.
 
     Examples:
         >>> from torchrl_coin.training import DQNConfig, train_dqn
@@ -113,6 +121,8 @@ def train_dqn(
             checkpoint_path=checkpoint_path,
             checkpoint_every=checkpoint_every,
             resume=resume,
+            logger=logger,
+            log_every=log_every,
         )
 
 
@@ -200,6 +210,8 @@ def _train(
     checkpoint_path: str | os.PathLike | None,
     checkpoint_every: int,
     resume: bool,
+    logger: Any,
+    log_every: int,
 ) -> RunResult:
     """The body of :func:`train_dqn` (its arguments, the config validated)."""
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
@@ -216,6 +228,7 @@ def _train(
     p = _build(config)
     env, rb, loss, coin, norm = p.env, p.rb, p.loss, p.coin, p.norm
     parts = p.parts()
+    run_log = RunLog(logger, log_every=log_every, controller=coin) if logger is not None else None
 
     episode_steps: list[int] = []
     episode_returns: list[float] = []
@@ -327,6 +340,8 @@ def _train(
                 episode_returns.append(float(rets[i]))
                 if on_episode is not None:
                     on_episode(frames + i + 1, float(rets[i]))
+                if run_log is not None:
+                    run_log.episode(frames + i + 1, float(rets[i]))
         keys = p.stored_keys
         rb.extend(batch if keys is None else batch.select(*keys, strict=False))
         frames += n
@@ -350,6 +365,8 @@ def _train(
                     rb.update_tensordict_priority(sample)
                 if coin is not None:
                     coin.observe_loss(sample)
+                if run_log is not None:
+                    run_log.update(loss_td, frames)
         if coin is not None:
             coin.step()
         if explore is not None:
@@ -374,6 +391,8 @@ def _train(
                     post["B"] = f"{coin.offset:.2f}"
                 bar.set_postfix(post, refresh=False)
     wall = time.perf_counter() - start
+    if run_log is not None and collector is not None:
+        run_log.flush(frames)
     if collector is not None:
         collector.shutdown()
         if checkpoint_path is not None:
