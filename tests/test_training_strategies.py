@@ -130,3 +130,29 @@ def test_defaults_are_the_ones_chosen_from_the_coin_defaults_sweep():
     assert resolved_loss(cfg) == "all-action" and config_dict(cfg)["loss"] == "all-action"
     assert resolved_loss(DQNConfig(strategy="egreedy")) == "dqn"
     assert resolved_loss(DQNConfig(strategy="egreedy", loss="all-action")) == "all-action"
+
+
+def test_a_registered_strategy_is_trained_by_name(monkeypatch):
+    from torchrl_coin import RewardOffset
+    from torchrl_coin.training import STRATEGIES, StrategyParts, register_strategy
+    from torchrl_coin.training import strategies as registry
+
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))  # undone after
+    built = []
+
+    @register_strategy("constant-offset", default_loss="all-action")
+    def constant_offset(config, env):
+        built.append(config.seed)
+        return StrategyParts(offset=RewardOffset(0.25, gamma=config.gamma))
+
+    cfg = DQNConfig(strategy="constant-offset", total_steps=200, learning_starts=100, hidden=(8,))
+    res = train_dqn(cfg)
+    assert built == [0] and res.final_offset == 0.25 and res.iterations == 0
+    from torchrl_coin.training import config_dict
+
+    assert config_dict(cfg)["loss"] == "all-action"  # the strategy's default loss
+    assert "constant-offset" not in STRATEGIES  # the built-in names only
+    with pytest.raises(ValueError, match="registered already"):
+        register_strategy("egreedy")(constant_offset)
+    with pytest.raises(ValueError, match="unknown strategy 'nope'"):
+        DQNConfig(strategy="nope").validate()
