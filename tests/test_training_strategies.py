@@ -18,17 +18,17 @@ def test_new_baselines_train(strategy):
 
 
 def test_boltzmann_temperature_anneals_and_actions_vary():
-    import torchrl_coin.training.dqn as dqn
+    import torchrl_coin.training.strategies as strategies
 
     seen = {}
-    orig = dqn.BoltzmannModule
+    orig = strategies.BoltzmannModule
 
     class Spy(orig):
         def __init__(self, *a, **k):
             super().__init__(*a, **k)
             seen["module"] = self
 
-    dqn.BoltzmannModule = Spy
+    strategies.BoltzmannModule = Spy
     try:
         cfg = DQNConfig(
             strategy="boltzmann",
@@ -39,7 +39,7 @@ def test_boltzmann_temperature_anneals_and_actions_vary():
         )
         train_dqn(cfg)
     finally:
-        dqn.BoltzmannModule = orig
+        strategies.BoltzmannModule = orig
     assert float(seen["module"].temperature) == pytest.approx(0.1)
 
 
@@ -118,7 +118,7 @@ def test_defaults_are_the_ones_chosen_from_the_coin_defaults_sweep():
     from torchrl_coin import DualCOIN, OneShotTrigger, RewardOffset
     from torchrl_coin.coin import ReferenceBonus
     from torchrl_coin.training import DQNConfig
-    from torchrl_coin.training.dqn import config_dict, resolved_loss
+    from torchrl_coin.training.config import config_dict, resolved_loss
 
     coin = DualCOIN(RewardOffset(), None, None, gamma=0.99, horizon=500, bonus_rule=0.5)
     assert isinstance(coin.trigger, OneShotTrigger)
@@ -130,3 +130,29 @@ def test_defaults_are_the_ones_chosen_from_the_coin_defaults_sweep():
     assert resolved_loss(cfg) == "all-action" and config_dict(cfg)["loss"] == "all-action"
     assert resolved_loss(DQNConfig(strategy="egreedy")) == "dqn"
     assert resolved_loss(DQNConfig(strategy="egreedy", loss="all-action")) == "all-action"
+
+
+def test_a_registered_strategy_is_trained_by_name(monkeypatch):
+    from torchrl_coin import RewardOffset
+    from torchrl_coin.training import STRATEGIES, StrategyParts, register_strategy
+    from torchrl_coin.training import strategies as registry
+
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))  # undone after
+    built = []
+
+    @register_strategy("constant-offset", default_loss="all-action")
+    def constant_offset(config, env):
+        built.append(config.seed)
+        return StrategyParts(offset=RewardOffset(0.25, gamma=config.gamma))
+
+    cfg = DQNConfig(strategy="constant-offset", total_steps=200, learning_starts=100, hidden=(8,))
+    res = train_dqn(cfg)
+    assert built == [0] and res.final_offset == 0.25 and res.iterations == 0
+    from torchrl_coin.training import config_dict
+
+    assert config_dict(cfg)["loss"] == "all-action"  # the strategy's default loss
+    assert "constant-offset" not in STRATEGIES  # the built-in names only
+    with pytest.raises(ValueError, match="registered already"):
+        register_strategy("egreedy")(constant_offset)
+    with pytest.raises(ValueError, match="unknown strategy 'nope'"):
+        DQNConfig(strategy="nope").validate()
