@@ -9,5 +9,15 @@ from torchrl_coin.envs.bridge import (
     UP,
     BridgeEnv,
 )
+from torchrl_coin.envs.switching import StepSwitchBridgeEnv
 
-__all__ = ["ACTION_NAMES", "DOWN", "LEFT", "NUM_ACTIONS", "RIGHT", "UP", "BridgeEnv"]
+__all__ = [
+    "ACTION_NAMES",
+    "DOWN",
+    "LEFT",
+    "NUM_ACTIONS",
+    "RIGHT",
+    "UP",
+    "BridgeEnv",
+    "StepSwitchBridgeEnv",
+]
