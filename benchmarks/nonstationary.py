@@ -126,7 +126,10 @@ def _build_trigger(spec: Any) -> Any:
 
 
 # ---------------------------------------------------------------- one run
-def run_one(name: str, spec: dict[str, Any], seed: int, settings: dict[str, Any]) -> dict:
+def run_one(
+    name: str, spec: dict[str, Any], seed: int, settings: dict[str, Any], code: dict | None = None
+) -> dict:
+    """One training run; ``code`` is the commit record (taken once per sweep, at its start)."""
     import torch
     from tensordict.nn import TensorDictSequential
     from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -267,7 +270,7 @@ def run_one(name: str, spec: dict[str, Any], seed: int, settings: dict[str, Any]
         coin_iterations=[list(h) for h in coin.history] if coin is not None else [],
         final_offset=float(offset.offset) if offset is not None else 0.0,
         wall_s=wall,
-        **git_commit(),
+        **(code if code is not None else git_commit()),
         torch=torch.__version__,
         torchrl=__import__("torchrl").__version__,
         python=platform.python_version(),
@@ -296,7 +299,9 @@ def cmd_run(args: argparse.Namespace, strategies: dict[str, dict[str, Any]]) -> 
                 f"nonstationary: unknown strategy {n!r}; known: {sorted(strategies)} "
                 "(add one with --define NAME=JSON)"
             )
-    print(f"results in {out}", flush=True)
+    # the code is imported once per process: the commit at the start is the one that runs
+    code = git_commit()
+    print(f"results in {out}; code {code}", flush=True)
     for seed in args.seeds:  # seed-major: a partial sweep still compares strategies
         for n in names:
             path = run_path(out, n, seed)
@@ -304,7 +309,7 @@ def cmd_run(args: argparse.Namespace, strategies: dict[str, dict[str, Any]]) -> 
                 print(f"skip {path.name} (exists)", flush=True)
                 continue
             t = time.time()
-            res = run_one(n, strategies[n], seed, settings)
+            res = run_one(n, strategies[n], seed, settings, code)
             tmp = path.with_suffix(".json.tmp")
             tmp.write_text(json.dumps(res))
             os.replace(tmp, path)
