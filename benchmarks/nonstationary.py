@@ -51,7 +51,9 @@ SETTINGS: dict[str, Any] = dict(
     hidden=(64, 64),
     lr=1e-3,
     batch_size=64,
-    buffer_size=30_000,  # holds the whole run
+    # FIFO replay of the last 10,000 transitions: a buffer that held the whole run would
+    # keep teaching the old layout (down from column 4 is a fall) to the end of the run
+    buffer_size=10_000,
     learning_starts=1_000,
     updates_per_step=1,
     tau=0.005,  # SoftUpdate
@@ -88,8 +90,19 @@ STRATEGIES: dict[str, dict[str, Any]] = {
     "egreedy": dict(kind="egreedy"),
     "reward-shift": dict(kind="egreedy", shift=0.5),
     "greedy": dict(kind="greedy"),
+    # a diagnostic, not one of the compared strategies: continual iterations on a fixed
+    # schedule (as in Figure 2), so that iterations surely happen after the switch
+    "schedule-coin": dict(
+        kind="coin",
+        offset=dict(terminal_correction=True),
+        coin=dict(
+            trigger={"class": "ScheduleTrigger", "args": {"every": 3000, "unit": "steps"}},
+            bonus_rule="reference",
+            max_offset_ratio=1.0,
+        ),
+    ),
 }
-DEFAULT_STRATEGIES = list(STRATEGIES)
+DEFAULT_STRATEGIES = ["continual-coin", "one-shot-coin", "egreedy", "reward-shift", "greedy"]
 
 
 def git_commit() -> dict[str, Any]:
