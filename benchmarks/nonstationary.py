@@ -351,6 +351,7 @@ def run_metrics(r: dict) -> dict[str, Any]:
     post = [e[1] for e in r["evals"] if e[2] == "changed"]
     end = sum(e[1] for e in r["evals"][-2:]) / 2
     iters = r["coin_iterations"]
+    found = [e[0] for e in r["episodes"] if e[0] > sw and e[1] >= NEW_OPTIMUM - 1]
     return dict(
         seed=r["seed"],
         pre_last=pre[-1] if pre else math.nan,
@@ -363,6 +364,9 @@ def run_metrics(r: dict) -> dict[str, Any]:
         auc_post=sum(post) / len(post) if post else math.nan,
         iterations=len(iters),
         iterations_post=sum(1 for it in iters if it[0] > sw),
+        last_iteration=iters[-1][0] if iters else None,
+        train_40=len(found),  # training episodes that reached the new goal
+        first_40=found[0] if found else None,
         final_offset=r["final_offset"],
         commit=(r.get("commit") or "")[:10] + ("+dirty" if r.get("dirty") else ""),
     )
@@ -377,8 +381,9 @@ def cmd_summary(args: argparse.Namespace) -> None:
     lines = [
         "| strategy | seeds | reached 30 before switch | reached 40 after (ever) | "
         "new optimum at end (last 2 evals >= 39) | AUC all | AUC pre | AUC post | "
-        "COIN iterations (post-switch) | final offset |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "COIN iterations (post-switch) | step of the last iteration | final offset | "
+        "training episodes at +40 (first at step) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     order = [n for n in STRATEGIES if n in runs] + sorted(n for n in runs if n not in STRATEGIES)
     for name in order:
@@ -402,6 +407,9 @@ def cmd_summary(args: argparse.Namespace) -> None:
             iterations=" ".join(str(m["iterations"]) for m in ms),
             iterations_post=" ".join(str(m["iterations_post"]) for m in ms),
             final_offset=" ".join(f"{m['final_offset']:.2f}" for m in ms),
+            last_iteration=" ".join(str(m["last_iteration"] or "-") for m in ms),
+            train_40=" ".join(str(m["train_40"]) for m in ms),
+            first_40=" ".join(str(m["first_40"] or "-") for m in ms),
             commits=" ".join(sorted({m["commit"] for m in ms})),
         )
         rows.append(row)
@@ -409,7 +417,8 @@ def cmd_summary(args: argparse.Namespace) -> None:
             f"| {name} | {n} | {row['reached_30_pre']}/{n} | {row['ever_40_post']}/{n} | "
             f"{row['solved_end']}/{n} (end: {row['end_returns']}) | {row['auc']:.1f} | "
             f"{row['auc_pre']:.1f} | {row['auc_post']:.1f} | {row['iterations']} "
-            f"({row['iterations_post']}) | {row['final_offset']} |"
+            f"({row['iterations_post']}) | {row['last_iteration']} | {row['final_offset']} | "
+            f"{row['train_40']} ({row['first_40']}) |"
         )
     with open(out / "summary.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -425,7 +434,8 @@ def cmd_summary(args: argparse.Namespace) -> None:
         "evaluation at 30, with any post-switch evaluation at 40, with the mean of the last "
         "2 evaluations >= 39 (the criterion); AUC = mean evaluation return over all / "
         "pre-switch / post-switch evaluations (mean over seeds); COIN iterations per seed "
-        "(of which after the switch); final offset per seed.",
+        "(of which after the switch), the env step of the last one, the final offset, and "
+        "the training episodes that reached the +40 goal (and the step of the first), per seed.",
         "",
     ]
     (out / "summary.md").write_text("\n".join(head + lines) + "\n")
@@ -443,7 +453,7 @@ def plot(runs: dict[str, list[dict]], order: list[str], path: Path) -> None:
     except ImportError:
         print("matplotlib not installed: no plot", file=sys.stderr)
         return
-    fig, ax = plt.subplots(figsize=(9, 5))
+    fig, ax = plt.subplots(figsize=(11, 5))
     for name in order:
         rs = runs[name]
         steps = np.array([e[0] for e in rs[0]["evals"]])
@@ -468,7 +478,7 @@ def plot(runs: dict[str, list[dict]], order: list[str], path: Path) -> None:
     ax.set_xlabel("env steps")
     ax.set_ylabel("greedy evaluation return (mean +- std over seeds)")
     ax.set_title("Non-stationary bridge H=7 (DQN); ticks below 0: COIN iterations")
-    ax.legend(fontsize=8, loc="lower left")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
