@@ -92,6 +92,30 @@ STRATEGIES: dict[str, dict[str, Any]] = {
     "greedy": dict(kind="greedy"),
     # a diagnostic, not one of the compared strategies: continual iterations on a fixed
     # schedule (as in Figure 2), so that iterations surely happen after the switch
+    # added 2026-12-15 (22:20 UTC), before any of their runs: the package's new parts,
+    # the same settings as the coin_screen candidate "coin-absorbing" (a converged
+    # trigger, optimism on the reward's scale, a learned absorbing terminal value),
+    # continual and at most once
+    "converged-coin": dict(
+        kind="coin",
+        offset=dict(terminal="absorbing"),
+        coin=dict(
+            trigger="converged",
+            bonus_rule="scaled",
+            bonus_fraction=0.5,
+            initial_fraction=1.0,
+        ),
+    ),
+    "converged-once-coin": dict(
+        kind="coin",
+        offset=dict(terminal="absorbing"),
+        coin=dict(
+            trigger="converged-once",
+            bonus_rule="scaled",
+            bonus_fraction=0.5,
+            initial_fraction=1.0,
+        ),
+    ),
     "schedule-coin": dict(
         kind="coin",
         offset=dict(terminal_correction=True),
@@ -151,6 +175,7 @@ def run_one(
     from torchrl.objectives import DQNLoss, SoftUpdate
 
     from torchrl_coin import DualCOIN, RewardOffset
+    from torchrl_coin.coin import OffsetGuard
     from torchrl_coin.envs import BridgeEnv, StepSwitchBridgeEnv
 
     s = settings
@@ -186,8 +211,10 @@ def run_one(
     offset = None
     if kind == "coin":
         okw = dict(spec.get("offset", {}))
-        if okw.get("terminal_correction"):
+        if okw.get("terminal_correction") or okw.get("terminal", "plain") != "plain":
             okw.setdefault("gamma", s["gamma"])
+        if okw.get("terminal") == "absorbing":
+            okw.setdefault("absorbing_tau", s["tau"])  # the target network's lag
         offset = RewardOffset(0.0, **okw)
     elif spec.get("shift"):
         offset = RewardOffset(float(spec["shift"]))
@@ -205,7 +232,12 @@ def run_one(
         ckw = dict(spec.get("coin", {}))
         if "trigger" in ckw:
             ckw["trigger"] = _build_trigger(ckw["trigger"])
-        coin = DualCOIN(offset, qnet, rb, gamma=s["gamma"], horizon=s["max_steps"], **ckw)
+        guard = {k: ckw.pop(k) for k in ("max_offset", "max_offset_ratio") if k in ckw}
+        if guard:
+            ckw["guard"] = OffsetGuard(**guard)
+        coin = DualCOIN(
+            offset, qnet, rb, gamma=s["gamma"], horizon=s["max_steps"], loss_module=loss, **ckw
+        )
 
     eval_env = TransformedEnv(
         BridgeEnv(s["H"], seed=seed + 10_000, **env_kw), StepCounter(s["max_steps"])
