@@ -221,6 +221,7 @@ def test_checkpoint_of_an_older_version_resumes_with_the_old_behaviour(
         train_dqn(DQNConfig(**common, **other), checkpoint_path=path, resume=True)
 
 
+@pytest.mark.slow
 def test_other_actions_weight_reaches_the_loss():
     """``other_actions_weight=0`` trains exactly as ``DQNLoss``; another weight changes the run."""
     common = dict(total_steps=1200, learning_starts=100, hidden=(16,), frames_per_batch=4)

@@ -33,6 +33,7 @@ class EpisodeSums:
                     self.finished.append(self.running.pop(key))
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore")
 @pytest.mark.parametrize("multi", [False, True])
 def test_coin_sees_every_episode_of_the_collector(multi):

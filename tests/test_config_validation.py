@@ -40,7 +40,10 @@ def test_bad_value_is_refused_by_name(field, value):
     "fields",
     [
         {},
-        {"bonus_rule": 0.0, "eps_b": 0.0},  # the no-offset ablation (benchmarks/results/coin_defaults)
+        {
+            "bonus_rule": 0.0,
+            "eps_b": 0.0,
+        },  # the no-offset ablation (benchmarks/results/coin_defaults)
         {"bonus_rule": "paper", "trigger": "dispersion", "max_offset_ratio": 1.0},
         {"trigger": ScheduleTrigger(1000, unit="steps"), "min_episodes_between": 0},
         {"other_actions_weight": 0.0, "loss": "all-action"},

@@ -9,6 +9,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore")
 def test_example_cartpole_run_raises_the_offset(tmp_path):
     import dqn_coin

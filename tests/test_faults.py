@@ -33,7 +33,9 @@ def test_episode_that_never_ends_counts_frames_and_never_fires():
         coin.observe(batch(done=False))
         assert coin.step() is None
     assert coin.frames == 200 and coin.episodes == 0 and coin.iterations == 0
-    assert math.isnan(coin.metrics()["coin/dispersion"])
+    # no return yet: no dispersion to report (metrics holds finite values only)
+    m = coin.metrics()
+    assert "coin/dispersion" not in m and all(math.isfinite(v) for v in m.values())
 
 
 def test_vector_rewards_are_rejected_with_a_clear_message():

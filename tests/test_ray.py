@@ -5,6 +5,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # a local Ray instance: tens of seconds
+
 ray = pytest.importorskip("ray", reason="ray is not installed: pip install 'torchrl-coin[ray]'")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 

@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -35,6 +34,23 @@ ARGS = [
 NAME = "CartPole-v1__dual-coin__1"
 
 
+#: runs the command line, SIGKILLing the process as soon as a second checkpoint is written
+KILL_AFTER_SECOND_CHECKPOINT = """
+import os, signal, sys
+import torchrl_coin.training.dqn as loop
+from torchrl_coin.cli import main
+saved = []
+def save_then_die(path, state):
+    loop_save(path, state)
+    saved.append(state["frames"])
+    if len(saved) == 2:
+        os.kill(os.getpid(), signal.SIGKILL)
+loop_save = loop.save_checkpoint
+loop.save_checkpoint = save_then_die
+sys.exit(main(sys.argv[1:]))
+"""
+
+
 def cli(out: Path, *extra: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "torchrl_coin.cli", *ARGS, "--out", str(out), *extra]
     env = {**os.environ, "PYTHONHASHSEED": "0"}
@@ -48,25 +64,21 @@ def finish(proc: subprocess.Popen, timeout: float = 600) -> str:
     return text
 
 
+@pytest.mark.slow
 def test_sigkilled_run_resumes_to_the_uninterrupted_result(tmp_path):
     whole, killed = tmp_path / "whole", tmp_path / "killed"
     ref = cli(whole)
-    victim = cli(killed)
-    # kill at an arbitrary moment after the second checkpoint was written (mid-run)
-    deadline = time.monotonic() + 600
-    seen = None
-    while time.monotonic() < deadline and victim.poll() is None:
-        found = list(killed.glob(f"{NAME}__*/checkpoint.ckpt"))
-        if found:
-            ckpt = found[0]
-            frames = load_checkpoint(ckpt)["frames"]
-            if seen is not None and frames > seen:
-                break
-            seen = frames if seen is None else seen
-        time.sleep(0.2)
-    assert victim.poll() is None, "the run finished before it could be killed; lengthen it"
-    victim.send_signal(signal.SIGKILL)
-    victim.wait()
+    # the victim kills itself with SIGKILL right after its second checkpoint is on disk:
+    # mid-run, at a point that does not depend on how busy the machine is
+    victim = subprocess.Popen(
+        [sys.executable, "-c", KILL_AFTER_SECOND_CHECKPOINT, *ARGS, "--out", str(killed)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        env={**os.environ, "PYTHONHASHSEED": "0"},
+    )
+    out, _ = victim.communicate(timeout=600)
+    assert victim.returncode == -signal.SIGKILL, out.decode(errors="replace")[-3000:]
+    (ckpt,) = killed.glob(f"{NAME}__*/checkpoint.ckpt")
     state = load_checkpoint(ckpt)  # a complete checkpoint, never a half-written one
     killed_at = state["frames"]
     assert 0 < killed_at < 2400
@@ -123,6 +135,7 @@ def test_resume_refuses_other_settings_and_bad_files(tmp_path):
         train_dqn(cfg, checkpoint_path=bad, resume=True)
 
 
+@pytest.mark.slow
 def test_cli_resume_without_checkpoint_is_a_usage_error(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "torchrl_coin.cli", "train", "--steps", "10", "--resume",
@@ -142,6 +155,7 @@ def test_cli_resume_without_checkpoint_is_a_usage_error(tmp_path):
         dict(strategy="optimistic-norm"),
     ],
 )
+@pytest.mark.slow
 def test_resume_from_a_mid_run_checkpoint_is_exact(tmp_path, monkeypatch, fields):
     import shutil
 
@@ -167,6 +181,7 @@ def test_resume_from_a_mid_run_checkpoint_is_exact(tmp_path, monkeypatch, fields
     assert resumed.episode_steps == full.episode_steps
 
 
+@pytest.mark.slow
 def test_n_step_checkpoint_that_stored_every_key_resumes_exactly(tmp_path, monkeypatch):
     """Before n-step runs kept only the keys read, their checkpoints held every key of
     each frame (and of the transform's pending window); such a checkpoint resumes into
@@ -202,6 +217,7 @@ def test_n_step_checkpoint_that_stored_every_key_resumes_exactly(tmp_path, monke
     assert resumed.episode_returns == full.episode_returns
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n_steps", [1, 3])
 def test_mid_episode_checkpoint_when_no_episode_ends_on_a_batch_boundary(
     tmp_path, monkeypatch, n_steps

@@ -309,6 +309,7 @@ def test_train_dqn_flushes_denormals_on_the_fast_path_only(fast):
         assert seen == [True]
 
 
+@pytest.mark.slow
 def test_n_step_run_keeps_only_the_read_keys_with_the_same_result(monkeypatch):
     """With MultiStepTransform the buffer stores the keys the loss, the offset and the
     transform read (not the collector's others): the same run, bit for bit."""
