@@ -125,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bridge_terminal", description=__doc__.splitlines()[0])
     p.add_argument("--out", default=None, help="folder for results.json and summary.md")
     args = p.parse_args(argv)
+    commit = subprocess.run(
+        ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False
+    ).stdout.strip()  # the code that runs: read before the runs
     t0 = time.perf_counter()
     rows = []
     for name, H, slip, ns, every, optimum in PANELS:
@@ -133,9 +136,6 @@ def main(argv: list[str] | None = None) -> int:
             res = summarise(by_mode[mode], optimum, ns)
             rows.append({"panel": name, "mode": mode, **res})
             print(name, mode, res, flush=True)
-    commit = subprocess.run(
-        ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False
-    ).stdout.strip()
     info = {
         "command": "python benchmarks/bridge_terminal.py " + " ".join(sys.argv[1:]),
         "code_commit": commit,
