@@ -138,3 +138,20 @@ def test_storage_and_loss_instance_internals_still_exist():
     assert hasattr(loss._value_estimator, "gamma"), (
         "DQNLoss no longer keeps its value estimator at _value_estimator (FastDQNLoss reads it)"
     )
+
+
+def test_built_value_estimator_is_none_until_made_and_holds_gamma():
+    qnet = QValueActor(
+        MLP(in_features=3, out_features=2, num_cells=[4]), in_keys=["x"], spec=OneHot(2)
+    )
+    loss = DQNLoss(qnet, action_space="one-hot")
+    assert _compat.built_value_estimator(loss) is None, (
+        "DQNLoss._value_estimator is no longer None before make_value_estimator(): update "
+        "torchrl_coin._compat.built_value_estimator"
+    )
+    loss.make_value_estimator(gamma=0.9)
+    estimator = _compat.built_value_estimator(loss)
+    assert estimator is not None and float(estimator.gamma) == pytest.approx(0.9), (
+        "DQNLoss._value_estimator no longer holds the estimator made by "
+        "make_value_estimator(gamma=...): update torchrl_coin._compat.built_value_estimator"
+    )

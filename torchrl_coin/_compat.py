@@ -16,6 +16,7 @@ from torchrl.trainers import TrainerHookBase
 
 __all__ = [
     "TrainerHookBase",
+    "built_value_estimator",
     "default_action_value",
     "disable_private_key_filter",
     "multistep_window",
@@ -24,6 +25,13 @@ __all__ = [
     "set_writer_cursor",
     "writer_cursor",
 ]
+
+
+def built_value_estimator(loss_module) -> Any:
+    """The value estimator a TorchRL loss has built (``make_value_estimator``, or its first
+    forward pass), or ``None``; unlike the public ``value_estimator`` property, reading it
+    never builds a default one."""
+    return getattr(loss_module, "_value_estimator", None)
 
 
 def writer_cursor(replay_buffer) -> int:

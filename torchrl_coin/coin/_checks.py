@@ -8,6 +8,7 @@ from typing import Any
 import torch
 from torchrl.data import Categorical, Composite, OneHot
 
+from torchrl_coin._compat import built_value_estimator
 from torchrl_coin.coin.triggers import Trigger
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
@@ -50,10 +51,7 @@ def loss_discount(loss_module: Any) -> float | None:
     """The discount factor of a TorchRL loss's value estimator (``None`` if it has none)."""
     if loss_module is None:
         return None
-    estimator = getattr(loss_module, "_value_estimator", None)
-    if estimator is None:
-        estimator = getattr(loss_module, "value_estimator", None)
-    gamma = getattr(estimator, "gamma", None)
+    gamma = getattr(built_value_estimator(loss_module), "gamma", None)
     if gamma is None:
         return None
     value = float(gamma.item() if isinstance(gamma, torch.Tensor) else gamma)
