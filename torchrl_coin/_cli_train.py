@@ -187,8 +187,8 @@ def _config(args: argparse.Namespace):
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from torchrl_coin._io import write_episode_csv, write_json
     from torchrl_coin.checkpoint import CheckpointError
+    from torchrl_coin.results import write_episode_csv, write_json
     from torchrl_coin.training import config_dict, make_env, train_dqn
 
     try:
@@ -311,7 +311,7 @@ def _plot_error(message: str) -> int:
 
 def _read_run(path: Path) -> tuple[str, Any]:
     """``(label, RunCurve)`` of a run folder, a returns CSV or a summary JSON."""
-    from torchrl_coin._io import read_episode_csv
+    from torchrl_coin.results import read_episode_csv
     from torchrl_coin.training.plots import RunCurve
 
     if path.is_dir():

@@ -23,7 +23,7 @@ from typing import Any
 
 import torch
 
-from torchrl_coin._io import atomic_write
+from torchrl_coin.results import atomic_write
 
 __all__ = ["CheckpointError", "load_checkpoint", "save_checkpoint"]
 

@@ -1,4 +1,6 @@
-"""Writing and plotting run results: episode-return CSVs and learning curves."""
+"""Run results, written atomically (through a temporary file, fsynced and renamed over the
+target, so a reader or a killed run never sees half a file): checkpoints, episode-return
+CSVs and JSON summaries; and the one smoothing of learning curves."""
 
 from __future__ import annotations
 
@@ -16,7 +18,6 @@ import numpy as np
 __all__ = [
     "atomic_write",
     "atomic_write_text",
-    "plot_curves",
     "read_episode_csv",
     "smooth",
     "write_episode_csv",
@@ -123,37 +124,3 @@ def smooth(values: Any, window: int = 10) -> np.ndarray:
     out = c.copy()
     out[..., window:] = c[..., window:] - c[..., :-window]
     return out / np.minimum(np.arange(1, x.shape[-1] + 1), window)
-
-
-def plot_curves(
-    path: str | os.PathLike,
-    curves: Mapping[str, tuple[Sequence[int], Sequence[float]]],
-    *,
-    title: str = "",
-    window: int = 10,
-) -> Path:
-    """Plots one smoothed return curve per label against env steps into a PNG."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as err:  # pragma: no cover - depends on the install
-        raise ImportError("plotting needs matplotlib: pip install 'torchrl-coin[plot]'") from err
-    fig, ax = plt.subplots(figsize=(6.4, 3.8))
-    for label, (steps, returns) in curves.items():
-        if len(steps):
-            ax.plot(steps, smooth(returns, window), label=label)
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel(f"episode return (mean of last {window})")
-    if title:
-        ax.set_title(title)
-    if curves:
-        ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

@@ -13,25 +13,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["RunCurve", "plot_runs", "smooth"]
+from torchrl_coin.results import smooth
 
-
-def smooth(values: Sequence[float], window: int = 10) -> list[float]:
-    """Trailing mean over the last ``window`` values (shorter at the start).
-
-    Examples:
-        >>> smooth([1.0, 3.0, 5.0, 7.0], window=2)
-        [1.0, 2.0, 4.0, 6.0]
-    """
-    if window < 1:
-        raise ValueError(f"smooth: window must be >= 1, got {window!r}.")
-    out, acc = [], 0.0
-    for i, v in enumerate(values):
-        acc += v
-        if i >= window:
-            acc -= values[i - window]
-        out.append(acc / min(i + 1, window))
-    return out
+__all__ = ["RunCurve", "plot_runs"]
 
 
 @dataclass
