@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-import torchrl_coin.training.dqn as dqn
+import torchrl_coin.training.strategies as strategies
 from torchrl_coin.training import STRATEGIES, DQNConfig, train_dqn
 
 TINY = dict(total_steps=300, learning_starts=100, hidden=(16,), seed=0)
@@ -31,7 +31,7 @@ def test_greedy_builds_no_offset_no_normalisation_no_exploration(monkeypatch):
         "EGreedyModule",
         "BoltzmannModule",
     ):
-        monkeypatch.setattr(dqn, name, forbid(name))
+        monkeypatch.setattr(strategies, name, forbid(name))
     res = train_dqn(DQNConfig(strategy="greedy", **TINY))
     assert built == []
     assert res.iterations == 0 and res.final_offset == 0.0
