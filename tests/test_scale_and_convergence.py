@@ -280,3 +280,36 @@ def test_dual_coin_state_round_trip_with_the_new_state():
     assert float(off2.absorbing_value) == float(off.absorbing_value)
     assert other.scale.state_dict() == coin.scale.state_dict()
     assert all(math.isfinite(v) for v in other.metrics().values())
+
+
+def test_nonterminal_start_makes_every_nonterminal_shifted_reward_at_most_zero():
+    """Dense rewards (CartPole-like): B0 is the largest non-terminal reward; a sparse goal
+    paid only on termination (MiniGrid-like) leaves the initial offset: its optimism is the
+    terminal value's business."""
+    _qnet, loss, _off, rb = _parts()
+    dense = DualCOIN.from_loss(
+        loss, rb, bonus_rule="scaled", initial_fraction=1.0, start_basis="nonterminal"
+    )
+    batch = _batch([1.0, 1.0, 1.0, 1.0], [False, False, False, True], [4.0] * 4)
+    dense.observe(batch)
+    rb.extend(batch)
+    dense.observe_loss()
+    dense.step()
+    assert dense.offset == pytest.approx(1.0)
+    sparse = DualCOIN.from_loss(
+        loss,
+        rb,
+        reward_offset=RewardOffset(terminal="absorbing", gamma=GAMMA),
+        bonus_rule="scaled",
+        initial_fraction=1.0,
+        start_basis="nonterminal",
+    )
+    goal = _batch([0.0, 0.0, 0.0, 0.9], [False, False, False, True], [0.0, 0.0, 0.0, 0.9])
+    sparse.observe(goal)
+    sparse.observe_loss()
+    sparse.step()
+    assert sparse.offset == pytest.approx(0.1) and sparse.initialised  # eps_b stays
+    assert sparse.scale.max_nonterminal_reward == 0.0
+    assert sparse.scale.max_abs_reward == pytest.approx(0.9)
+    with pytest.raises(ValueError, match="start_basis"):
+        DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), start_basis="terminal")

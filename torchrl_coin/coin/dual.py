@@ -108,6 +108,10 @@ class DualCOIN(TrainerHook):
         scale_basis (str, optional): ``"reward"`` (``V_max = max |r| / (1 - gamma)``) or
             ``"return"`` (``min(max |G|, V_max)``) for the scaled start and bonus
             (:class:`~torchrl_coin.coin.RewardScale`). Defaults to ``"reward"``.
+        start_basis (str, optional): ``"nonterminal"`` sizes the scaled start by the
+            largest *non-terminal* reward instead (``B0 = initial_fraction * max r`` over
+            non-terminal steps; see ``_initialise``). Defaults to ``None``
+            (``scale_basis``).
         trigger (str or Trigger, optional): ``"one-shot"``, ``"dispersion"``,
             ``"converged"``, ``"converged-once"`` or a trigger object. Defaults to
             ``"one-shot"`` (see "Defaults").
@@ -175,6 +179,7 @@ class DualCOIN(TrainerHook):
         initial_offset: float | None = None,
         initial_fraction: float | None = None,
         scale_basis: str = "reward",
+        start_basis: str | None = None,
         trigger: str | Trigger = "one-shot",
         trigger_options: dict[str, Any] | None = None,
         loss_module: Any = None,
@@ -238,6 +243,12 @@ class DualCOIN(TrainerHook):
         )
         self.scale_basis = scale_basis
         self.scale.value_scale(self.gamma, scale_basis)  # checks the basis
+        if start_basis not in (None, "nonterminal"):
+            raise ValueError(
+                f"DualCOIN: start_basis must be None (the scale_basis) or 'nonterminal', "
+                f"got {start_basis!r}."
+            )
+        self.start_basis = start_basis
         if rule.needs_q_values and (value_network is None or replay_buffer is None):
             raise ValueError(
                 "DualCOIN: this bonus rule reads Q-values of visited states, so it needs the "
@@ -390,8 +401,9 @@ class DualCOIN(TrainerHook):
         reward = self._get(batch, "reward", nxt)
         done = self._get(batch, "done", nxt)
         ep_reward = self._get(batch, "episode_reward", nxt)
-        if self.reward_offset.terminal_correction:
-            self._get(batch, "terminated", nxt)
+        terminated = None
+        if self.reward_offset.terminal_correction or self.start_basis == "nonterminal":
+            terminated = self._get(batch, "terminated", nxt)
         if ep_reward.shape[-1:] != (1,) or reward.shape[-1:] != (1,):
             raise ValueError(
                 "DualCOIN.observe: rewards must be scalar per step (shape [..., 1]); got "
@@ -421,7 +433,7 @@ class DualCOIN(TrainerHook):
                 returns = returns[finite]
             self.episodes += int(returns.numel())
             self.trigger.observe_episodes(returns)
-        self.scale.observe(rewards=reward, returns=returns)
+        self.scale.observe(rewards=reward, returns=returns, terminated=terminated)
         if self.trigger.uses_convergence:
             self._keep_recent(batch)
 
@@ -560,14 +572,29 @@ class DualCOIN(TrainerHook):
         return self.scale.reward_scale
 
     def _initialise(self) -> float | None:
-        """Sets the scaled start offset once learning has begun: ``B0 / (1 - gamma)`` is
-        ``initial_fraction`` value scales. Returns the offset set, or ``None`` (not yet)."""
+        """Sets the scaled start offset once learning has begun. Returns the offset set, or
+        ``None`` (not yet, or nothing to scale it by: the initial offset stays).
+
+        On the value bases ``B0 / (1 - gamma)`` is ``initial_fraction`` value scales (it
+        waits for a non-zero reward). With ``start_basis="nonterminal"``, ``B0`` is
+        ``initial_fraction`` times the largest reward of a non-terminal step: with 1, the
+        smallest offset that makes every non-terminal shifted reward at most 0 (the
+        terminal ones get their optimism from the terminal value); where no non-terminal
+        step paid more than 0 (sparse goals, step penalties) the initial offset stays.
+        """
         if self.updates == 0:
             return None
-        v = self.scale.value_scale(self.gamma, self.scale_basis)
-        if v <= 0:
-            return None
-        b0 = self.initial_fraction * (1.0 - self.gamma) * v
+        if self.start_basis == "nonterminal":
+            self.initialised = True
+            r = self.scale.max_nonterminal_reward
+            if r <= 0:
+                return None
+            b0 = self.initial_fraction * r
+        else:
+            v = self.scale.value_scale(self.gamma, self.scale_basis)
+            if v <= 0:
+                return None
+            b0 = self.initial_fraction * (1.0 - self.gamma) * v
         limit = self.offset_limit
         if limit is not None:
             b0 = min(b0, limit)

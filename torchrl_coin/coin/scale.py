@@ -49,11 +49,16 @@ class RewardScale:
     def __init__(self) -> None:
         self.max_abs_reward = 0.0
         self.max_abs_return = 0.0
+        self.max_nonterminal_reward = 0.0  # the largest reward of a non-terminal step, if > 0
 
     def observe(
-        self, rewards: torch.Tensor | None = None, returns: torch.Tensor | None = None
+        self,
+        rewards: torch.Tensor | None = None,
+        returns: torch.Tensor | None = None,
+        terminated: torch.Tensor | None = None,
     ) -> None:
-        """Takes raw rewards and finished-episode returns (non-finite values are ignored)."""
+        """Takes raw rewards, finished-episode returns and (optionally) the rewards'
+        terminal flags; non-finite values are ignored."""
         for name, values in (("max_abs_reward", rewards), ("max_abs_return", returns)):
             if values is None or values.numel() == 0:
                 continue
@@ -61,6 +66,11 @@ class RewardScale:
             v = v[torch.isfinite(v)]
             if v.numel():
                 setattr(self, name, max(getattr(self, name), float(v.max())))
+        if rewards is not None and terminated is not None and rewards.numel():
+            r = rewards.detach().reshape(-1)
+            keep = ~terminated.reshape(-1).bool() & torch.isfinite(r)
+            if bool(keep.any()):
+                self.max_nonterminal_reward = max(self.max_nonterminal_reward, float(r[keep].max()))
 
     @property
     def reward_scale(self) -> float:
@@ -86,10 +96,14 @@ class RewardScale:
         return min(self.max_abs_return, bound)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"max_abs_reward": self.max_abs_reward, "max_abs_return": self.max_abs_return}
+        return {
+            "max_abs_reward": self.max_abs_reward,
+            "max_abs_return": self.max_abs_return,
+            "max_nonterminal_reward": self.max_nonterminal_reward,
+        }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        for name in ("max_abs_reward", "max_abs_return"):
+        for name in ("max_abs_reward", "max_abs_return", "max_nonterminal_reward"):
             v = float(state_dict.get(name, 0.0))
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"RewardScale.load_state_dict: {name} must be >= 0, got {v!r}.")

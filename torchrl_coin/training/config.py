@@ -77,6 +77,9 @@ class DQNConfig:
     scale_basis: str = field(default="reward", metadata={"choices": SCALE_BASES})
     """DualCOIN: what the scaled start and bonus are measured from: ``"reward"``
     (``max |r| / (1 - gamma)``) or ``"return"`` (also bounded by ``max |G|``)."""
+    start_basis: str | None = field(default=None, metadata={"choices": (None, "nonterminal")})
+    """DualCOIN: ``"nonterminal"`` sizes the scaled start by the largest non-terminal reward
+    (``B0 = initial_fraction * max r``); ``None``: by ``scale_basis``."""
     bonus_fraction: float = 0.5
     """DualCOIN's ``bonus_rule="scaled"``: each iteration lowers the values by this many
     value scales."""
@@ -220,6 +223,10 @@ class DQNConfig:
         if self.initial_fraction is not None:
             _check_number("initial_fraction", self.initial_fraction, low=0.0)
         _check_number("bonus_fraction", self.bonus_fraction, low=0.0)
+        if self.start_basis not in (None, "nonterminal"):
+            raise ValueError(
+                f"DQNConfig: unknown start_basis {self.start_basis!r}; use None or 'nonterminal'."
+            )
         if self.scale_basis not in SCALE_BASES:
             raise ValueError(
                 f"DQNConfig: unknown scale_basis {self.scale_basis!r}; use one of {SCALE_BASES}."

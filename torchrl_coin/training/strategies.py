@@ -178,6 +178,7 @@ def dual_coin(config: DQNConfig, env: EnvBase) -> StrategyParts:
             bonus_fraction=config.bonus_fraction,
             initial_fraction=config.initial_fraction,
             scale_basis=config.scale_basis,
+            start_basis=config.start_basis,
             trigger=config.trigger,
             trigger_options=trigger_options(config),
             loss_module=loss,
