@@ -41,6 +41,21 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "coin-closed": {**_COIN, "terminal": "closed-form"},
     "coin-absorbing-once": {**_COIN, "trigger": "converged-once", "terminal": "absorbing"},
     "coin-absorbing-return": {**_COIN, "terminal": "absorbing", "scale_basis": "return"},
+    # the third screen (registered 2026-12-15, 22:50 UTC, before its runs): the start sized
+    # by the largest non-terminal reward, the bonus on the return basis
+    "coin-nt": {
+        **_COIN,
+        "terminal": "absorbing",
+        "start_basis": "nonterminal",
+        "scale_basis": "return",
+    },
+    "coin-nt-once": {
+        **_COIN,
+        "trigger": "converged-once",
+        "terminal": "absorbing",
+        "start_basis": "nonterminal",
+        "scale_basis": "return",
+    },
 }
 
 #: (strategy, loss form) in the queue's order
@@ -54,6 +69,12 @@ QUEUE: tuple[tuple[str, str], ...] = (
     ("greedy", "dqn"),
     ("coin-absorbing-once", "all-action"),
     ("coin-absorbing-return", "all-action"),
+)
+
+#: the third screen's queue (its baselines are the second screen's)
+QUEUE_THIRD: tuple[tuple[str, str], ...] = (
+    ("coin-nt", "all-action"),
+    ("coin-nt-once", "all-action"),
 )
 
 #: the screening envs and seeds (selection seeds only)
@@ -227,7 +248,11 @@ def main(argv: list[str] | None = None) -> int:
 
     if argv[:1] == ["run"] and "--strategies" not in argv:
         rest = argv[1:]
-        for strategy, loss in QUEUE:
+        queue = QUEUE
+        if "--third" in rest:
+            rest.remove("--third")
+            queue = QUEUE_THIRD
+        for strategy, loss in queue:
             code = suite_main(
                 [
                     "run",
