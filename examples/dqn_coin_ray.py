@@ -2,7 +2,6 @@
 
     pip install -e ".[ray]"        # from a clone of the repository
     python examples/dqn_coin_ray.py --total-steps 20000 --workers 2
-    python examples/dqn_coin_ray.py --verbose   # also the workers' and Ray's own output
 
 Collector actors step copies of the env (on this machine or a Ray cluster); the
 learner keeps the replay buffer, the ``RewardOffset`` and the ``DualCOIN``
@@ -15,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import logging
 
 import torch
 from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -85,19 +83,8 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--total-steps", type=int, default=20_000, help="env steps (default 20000)")
     parser.add_argument("--workers", type=int, default=2, help="Ray collector actors (default 2)")
-    parser.add_argument(
-        "--verbose", action="store_true", help="show the workers' output and Ray's start-up log"
-    )
     args = parser.parse_args(argv)
-    ray_init_config = None
-    if not args.verbose:  # no worker reprs and logs forwarded to this terminal
-        logging.getLogger("torchrl").setLevel(logging.WARNING)
-        ray_init_config = {
-            "log_to_driver": False,
-            "include_dashboard": False,
-            "logging_level": logging.WARNING,
-        }
-    coin = run(args.total_steps, args.workers, ray_init_config=ray_init_config)
+    coin = run(args.total_steps, args.workers)
     print(f"episodes {coin.episodes}, COIN iterations {coin.iterations}, offset {coin.offset:.3f}")
 
 
