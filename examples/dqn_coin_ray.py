@@ -2,6 +2,7 @@
 
     pip install -e ".[ray]"        # from a clone of the repository
     python examples/dqn_coin_ray.py --total-steps 20000 --workers 2
+    python examples/dqn_coin_ray.py --verbose   # also the workers' own output
 
 Collector actors step copies of the env (on this machine or a Ray cluster); the
 learner keeps the replay buffer, the ``RewardOffset`` and the ``DualCOIN``
@@ -83,8 +84,21 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--total-steps", type=int, default=20_000, help="env steps (default 20000)")
     parser.add_argument("--workers", type=int, default=2, help="Ray collector actors (default 2)")
+    parser.add_argument(
+        "--verbose", action="store_true", help="show the workers' output on this terminal"
+    )
     args = parser.parse_args(argv)
-    coin = run(args.total_steps, args.workers)
+    ray_init_config = None
+    if (
+        not args.verbose
+    ):  # the workers' output (Ray prefixes it with their reprs) stays in Ray's logs
+        ray_init_config = {
+            "address": None,
+            "num_cpus": None,
+            "num_gpus": None,
+            "log_to_driver": False,
+        }
+    coin = run(args.total_steps, args.workers, ray_init_config=ray_init_config)
     print(f"episodes {coin.episodes}, COIN iterations {coin.iterations}, offset {coin.offset:.3f}")
 
 
