@@ -16,7 +16,7 @@ from torchrl_coin.coin._checks import (
     _trigger_options,
     loss_discount,
 )
-from torchrl_coin.coin.bonus import BonusRule, check_gamma, make_bonus_rule
+from torchrl_coin.coin.bonus import BonusRule, ScaledBonus, check_gamma, make_bonus_rule
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
 from torchrl_coin.coin.keys import KEY_HINTS, COINKeys
@@ -282,6 +282,14 @@ class DualCOIN(TrainerHook):
         self.num_probe = num_probe
         self.initial_fraction = initial_fraction
         self.guard = guard if guard is not None else OffsetGuard()
+        # the reward and return scale is read from every collected batch only where a part
+        # uses it (the per-step loop of the other configurations does not pay for it)
+        self._tracks_scale = (
+            self.guard.max_offset_ratio is not None
+            or initial_fraction is not None
+            or trig.uses_convergence
+            or isinstance(getattr(rule, "rule", rule), ScaledBonus)
+        )
         self.keys = keys if keys is not None else COINKeys()
         self._next_subkeys = self.keys.next_subkeys()
         self.coin = COINIteration(trig, rule, OffsetTarget(reward_offset))
@@ -433,7 +441,8 @@ class DualCOIN(TrainerHook):
                 returns = returns[finite]
             self.episodes += int(returns.numel())
             self.trigger.observe_episodes(returns)
-        self.scale.observe(rewards=reward, returns=returns, terminated=terminated)
+        if self._tracks_scale:
+            self.scale.observe(rewards=reward, returns=returns, terminated=terminated)
         if self.trigger.uses_convergence:
             self._keep_recent(batch)
 
@@ -641,8 +650,9 @@ class DualCOIN(TrainerHook):
             "coin/iterations": float(self.iterations),
             "coin/episodes": float(self.episodes),
             "coin/updates": float(self.updates),
-            "coin/value_scale": self.scale.value_scale(self.gamma, self.scale_basis),
         }
+        if self._tracks_scale:
+            out["coin/value_scale"] = self.scale.value_scale(self.gamma, self.scale_basis)
         if self.iterations:
             out["coin/last_bonus"] = float(self.coin.last_bonus)
         if self.reward_offset.terminal == "absorbing":
