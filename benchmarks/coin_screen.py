@@ -13,8 +13,9 @@ Usage (from the repository root, resumable: a finished run is never redone)::
     python benchmarks/coin_screen.py run --workers 2 --out benchmarks/results/coin_screen
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
 
-``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy);
-with them it is the suite's ``run`` with the candidates registered.
+``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy), or
+with ``--third`` / ``--fourth`` that screen's queue; with ``--strategies`` it is the
+suite's ``run`` with the candidates registered.
 """
 
 from __future__ import annotations
@@ -56,6 +57,21 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "start_basis": "nonterminal",
         "scale_basis": "return",
     },
+    # the fourth screen (registered 2026-12-17, before its runs): the start sized by the
+    # return bound that tells per-step rewards from terminal ones (``start_basis="bound"``),
+    # the bonus on the return basis
+    "coin-bound": {
+        **_COIN,
+        "terminal": "closed-form",
+        "start_basis": "bound",
+        "scale_basis": "return",
+    },
+    "coin-bound-absorbing": {
+        **_COIN,
+        "terminal": "absorbing",
+        "start_basis": "bound",
+        "scale_basis": "return",
+    },
 }
 
 #: (strategy, loss form) in the queue's order
@@ -76,6 +92,21 @@ QUEUE_THIRD: tuple[tuple[str, str], ...] = (
     ("coin-nt", "all-action"),
     ("coin-nt-once", "all-action"),
 )
+
+#: the fourth screen's queue (``greedy`` with ``DQNLoss`` is the baseline the second
+#: screen did not reach; ``egreedy`` with ``DQNLoss`` is the suite's)
+QUEUE_FOURTH: tuple[tuple[str, str], ...] = (
+    ("coin-bound", "all-action"),
+    ("coin-bound-absorbing", "all-action"),
+    ("coin-bound", "dqn"),
+    ("greedy", "dqn"),
+)
+
+#: ``run``'s flag for each later screen's queue
+SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
+    "--third": QUEUE_THIRD,
+    "--fourth": QUEUE_FOURTH,
+}
 
 #: the screening envs and seeds (selection seeds only)
 ENVS = ("CartPole-v1", "MiniGrid-Empty-Random-6x6-v0")
@@ -249,9 +280,10 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["run"] and "--strategies" not in argv:
         rest = argv[1:]
         queue = QUEUE
-        if "--third" in rest:
-            rest.remove("--third")
-            queue = QUEUE_THIRD
+        for flag, later in SCREEN_FLAGS.items():
+            if flag in rest:
+                rest.remove(flag)
+                queue = later
         for strategy, loss in queue:
             code = suite_main(
                 [

@@ -13,6 +13,7 @@ from torchrl.objectives import DQNLoss
 
 from torchrl_coin import ConvergedTrigger, DualCOIN, RewardOffset
 from torchrl_coin.coin import RewardScale, ScaledBonus, ScheduleTrigger, make_trigger
+from torchrl_coin.training import DQNConfig
 
 GAMMA = 0.9
 
@@ -313,3 +314,68 @@ def test_nonterminal_start_makes_every_nonterminal_shifted_reward_at_most_zero()
     assert sparse.scale.max_abs_reward == pytest.approx(0.9)
     with pytest.raises(ValueError, match="start_basis"):
         DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), start_basis="terminal")
+
+
+def test_optimism_bound_tells_per_step_rewards_from_terminal_ones():
+    """``max(0, r_nt) / (1 - gamma) + max(0, r_T)`` bounds every discounted return: a
+    reward paid on every step counts 1 / (1 - gamma) times, a terminal one once."""
+    scale = RewardScale()
+    scale.observe(
+        rewards=torch.tensor([0.0, -1.0, 0.5, 0.8]),
+        terminated=torch.tensor([False, False, False, True]),
+    )
+    assert scale.max_nonterminal_reward == pytest.approx(0.5)
+    assert scale.max_terminal_reward == pytest.approx(0.8)
+    assert scale.optimism_bound(0.9) == pytest.approx(0.5 / 0.1 + 0.8)
+    # step penalties only: no return above 0, so the bound is 0
+    penalties = RewardScale()
+    penalties.observe(rewards=-torch.ones(3), terminated=torch.tensor([False, False, True]))
+    assert penalties.optimism_bound(0.99) == 0.0
+    # the bound really bounds: the best return of a chain paying r_nt then r_T
+    gamma = 0.9
+    best = sum(0.5 * gamma**t for t in range(200)) + 0.8 * gamma**200
+    assert best <= scale.optimism_bound(gamma) + 1e-9
+    restored = RewardScale()
+    restored.load_state_dict(scale.state_dict())
+    assert restored.max_terminal_reward == pytest.approx(0.8)
+
+
+def test_bound_start_puts_every_true_value_at_or_below_zero():
+    """``start_basis="bound"``: B0 = (1 - gamma) * bound. Dense (+1 per step, CartPole-
+    like): 1 + (1 - gamma) * 1; sparse goal of 0.9 paid on termination: (1 - gamma) *
+    0.9, where the reward basis would give 0.9; step penalties only: 0. Before any
+    non-zero reward the initial offset (eps_b) stays."""
+    _qnet, loss, _off, rb = _parts()
+
+    def started(rewards, terminated, returns):
+        coin = DualCOIN.from_loss(
+            loss,
+            rb,
+            reward_offset=RewardOffset(terminal="closed-form", gamma=GAMMA),
+            bonus_rule="scaled",
+            initial_fraction=1.0,
+            start_basis="bound",
+        )
+        batch = _batch(rewards, terminated, returns)
+        coin.observe(batch)
+        rb.extend(batch)
+        coin.observe_loss()
+        coin.step()
+        return coin
+
+    dense = started([1.0] * 4, [False, False, False, True], [4.0] * 4)
+    assert dense.offset == pytest.approx(1.0 + (1 - GAMMA) * 1.0)
+    # the closed-form shifted value of "+1 forever" is then at or below 0
+    assert (1.0 - dense.offset) / (1 - GAMMA) <= 0.0
+    sparse = started([0.0, 0.0, 0.0, 0.9], [False, False, False, True], [0.0, 0.0, 0.0, 0.9])
+    assert sparse.offset == pytest.approx((1 - GAMMA) * 0.9) and sparse.initialised
+    # the goal's terminal shifted value r - B / (1 - gamma) is then exactly 0
+    assert 0.9 - sparse.offset / (1 - GAMMA) == pytest.approx(0.0, abs=1e-6)
+    penalties = started([-1.0] * 4, [False, False, False, True], [-4.0] * 4)
+    assert penalties.offset == 0.0 and penalties.initialised
+    nothing = started([0.0] * 4, [False, False, False, False], [0.0] * 4)
+    assert nothing.offset == pytest.approx(0.1) and not nothing.initialised
+    with pytest.raises(ValueError, match="start_basis"):
+        DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), start_basis="bounds")
+    with pytest.raises(ValueError, match="start_basis"):
+        DQNConfig(start_basis="bounds").validate()

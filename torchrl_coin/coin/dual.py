@@ -21,7 +21,7 @@ from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
 from torchrl_coin.coin.keys import KEY_HINTS, COINKeys
 from torchrl_coin.coin.probes import ValueProbe
-from torchrl_coin.coin.scale import RewardScale
+from torchrl_coin.coin.scale import START_BASES, RewardScale
 from torchrl_coin.coin.trainer_hook import TrainerHook
 from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, make_trigger
 from torchrl_coin.transforms.reward_offset import RewardOffset
@@ -110,7 +110,11 @@ class DualCOIN(TrainerHook):
             (:class:`~torchrl_coin.coin.RewardScale`). Defaults to ``"reward"``.
         start_basis (str, optional): ``"nonterminal"`` sizes the scaled start by the
             largest *non-terminal* reward instead (``B0 = initial_fraction * max r`` over
-            non-terminal steps; see ``_initialise``). Defaults to ``None``
+            non-terminal steps); ``"bound"`` by the return bound that tells per-step
+            rewards from terminal ones, ``B0 = initial_fraction * (max(0, r_nt) + (1 -
+            gamma) * max(0, r_T))`` (:meth:`RewardScale.optimism_bound`; with 1, the
+            smallest offset that makes a network starting at 0 optimistic everywhere
+            under the terminal-consistent offset). Defaults to ``None``
             (``scale_basis``).
         trigger (str or Trigger, optional): ``"one-shot"``, ``"dispersion"``,
             ``"converged"``, ``"converged-once"`` or a trigger object. Defaults to
@@ -243,10 +247,10 @@ class DualCOIN(TrainerHook):
         )
         self.scale_basis = scale_basis
         self.scale.value_scale(self.gamma, scale_basis)  # checks the basis
-        if start_basis not in (None, "nonterminal"):
+        if start_basis not in START_BASES:
             raise ValueError(
-                f"DualCOIN: start_basis must be None (the scale_basis) or 'nonterminal', "
-                f"got {start_basis!r}."
+                f"DualCOIN: start_basis must be None (the scale_basis), 'nonterminal' or "
+                f"'bound', got {start_basis!r}."
             )
         self.start_basis = start_basis
         if rule.needs_q_values and (value_network is None or replay_buffer is None):
@@ -410,7 +414,7 @@ class DualCOIN(TrainerHook):
         done = self._get(batch, "done", nxt)
         ep_reward = self._get(batch, "episode_reward", nxt)
         terminated = None
-        if self.reward_offset.terminal_correction or self.start_basis == "nonterminal":
+        if self.reward_offset.terminal_correction or self.start_basis is not None:
             terminated = self._get(batch, "terminated", nxt)
         if ep_reward.shape[-1:] != (1,) or reward.shape[-1:] != (1,):
             raise ValueError(
@@ -590,6 +594,10 @@ class DualCOIN(TrainerHook):
         smallest offset that makes every non-terminal shifted reward at most 0 (the
         terminal ones get their optimism from the terminal value); where no non-terminal
         step paid more than 0 (sparse goals, step penalties) the initial offset stays.
+        With ``start_basis="bound"``, ``B0`` is ``initial_fraction * (1 - gamma)`` times
+        :meth:`RewardScale.optimism_bound`, set once a non-zero reward has been seen;
+        ``0`` where no reward is positive (step penalties: a network starting at 0 is
+        optimistic already).
         """
         if self.updates == 0:
             return None
@@ -599,6 +607,10 @@ class DualCOIN(TrainerHook):
             if r <= 0:
                 return None
             b0 = self.initial_fraction * r
+        elif self.start_basis == "bound":
+            if self.scale.max_abs_reward == 0.0:
+                return None
+            b0 = self.initial_fraction * (1.0 - self.gamma) * self.scale.optimism_bound(self.gamma)
         else:
             v = self.scale.value_scale(self.gamma, self.scale_basis)
             if v <= 0:

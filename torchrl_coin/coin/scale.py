@@ -11,6 +11,13 @@ Its :meth:`RewardScale.value_scale` is the reward bound on a discounted value,
 ``basis="return"`` the tighter ``min(max |G|, V_max)``: on sparse tasks the returns bound
 it (MiniGrid: about 1, where the reward bound says 100), on long dense ones the discount
 does (CartPole: returns up to 500, but no discounted value above 100 at gamma 0.99).
+
+:meth:`RewardScale.optimism_bound` is a tighter reward bound that tells non-terminal
+rewards (paid on every step) from terminal ones (paid once): no discounted return exceeds
+``max(0, r_nt) / (1 - gamma) + max(0, r_T)``. An offset of ``(1 - gamma)`` times that bound
+is the smallest under which a network that starts at 0 is optimistic everywhere, with the
+terminal-consistent offset (CartPole: 1.01; MiniGrid's goal of 0.97: 0.0097, where
+``max |r|`` says 0.97).
 """
 
 from __future__ import annotations
@@ -20,10 +27,14 @@ from typing import Any
 
 import torch
 
-__all__ = ["SCALE_BASES", "RewardScale"]
+__all__ = ["SCALE_BASES", "START_BASES", "RewardScale"]
 
 #: what a value scale is measured from (see :meth:`RewardScale.value_scale`)
 SCALE_BASES = ("reward", "return")
+
+#: what DualCOIN's scaled start offset is sized by: ``None`` (the scale basis), the largest
+#: non-terminal reward, or :meth:`RewardScale.optimism_bound`
+START_BASES = (None, "nonterminal", "bound")
 
 
 class RewardScale:
@@ -50,6 +61,7 @@ class RewardScale:
         self.max_abs_reward = 0.0
         self.max_abs_return = 0.0
         self.max_nonterminal_reward = 0.0  # the largest reward of a non-terminal step, if > 0
+        self.max_terminal_reward = 0.0  # the largest reward of a terminal step, if > 0
 
     def observe(
         self,
@@ -68,9 +80,14 @@ class RewardScale:
                 setattr(self, name, max(getattr(self, name), float(v.max())))
         if rewards is not None and terminated is not None and rewards.numel():
             r = rewards.detach().reshape(-1)
-            keep = ~terminated.reshape(-1).bool() & torch.isfinite(r)
-            if bool(keep.any()):
-                self.max_nonterminal_reward = max(self.max_nonterminal_reward, float(r[keep].max()))
+            term = terminated.reshape(-1).bool()
+            finite = torch.isfinite(r)
+            for name, keep in (
+                ("max_nonterminal_reward", ~term & finite),
+                ("max_terminal_reward", term & finite),
+            ):
+                if bool(keep.any()):
+                    setattr(self, name, max(getattr(self, name), float(r[keep].max())))
 
     @property
     def reward_scale(self) -> float:
@@ -95,15 +112,45 @@ class RewardScale:
             return bound
         return min(self.max_abs_return, bound)
 
+    def optimism_bound(self, gamma: float) -> float:
+        """The bound ``max(0, r_nt) / (1 - gamma) + max(0, r_T)`` on a discounted return,
+        from the largest non-terminal reward ``r_nt`` (paid on every step at most) and the
+        largest terminal reward ``r_T`` (paid once), both observed so far (needs
+        ``terminated`` in :meth:`observe`).
+
+        With the terminal-consistent offset every value falls by ``B / (1 - gamma)``, so
+        ``B = (1 - gamma) * optimism_bound`` is the smallest offset that puts every true
+        value at or below 0, the start of a network: optimism on the task's own scale.
+
+        Examples:
+            >>> import torch
+            >>> scale = RewardScale()  # a sparse goal worth 0.9, paid on termination
+            >>> scale.observe(rewards=torch.tensor([0.0, 0.0, 0.9]),
+            ...               terminated=torch.tensor([False, False, True]))
+            >>> round(scale.optimism_bound(0.99), 6)  # max |r| / (1 - gamma) would say 90
+            0.9
+            >>> scale.observe(rewards=torch.tensor([1.0, 1.0]),  # dense: +1 per step
+            ...               terminated=torch.tensor([False, True]))
+            >>> round(scale.optimism_bound(0.99), 6)  # 1 / 0.01 + 1
+            101.0
+        """
+        return self.max_nonterminal_reward / (1.0 - gamma) + self.max_terminal_reward
+
     def state_dict(self) -> dict[str, Any]:
         return {
             "max_abs_reward": self.max_abs_reward,
             "max_abs_return": self.max_abs_return,
             "max_nonterminal_reward": self.max_nonterminal_reward,
+            "max_terminal_reward": self.max_terminal_reward,
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        for name in ("max_abs_reward", "max_abs_return", "max_nonterminal_reward"):
+        for name in (
+            "max_abs_reward",
+            "max_abs_return",
+            "max_nonterminal_reward",
+            "max_terminal_reward",
+        ):
             v = float(state_dict.get(name, 0.0))
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"RewardScale.load_state_dict: {name} must be >= 0, got {v!r}.")

@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from torchrl_coin.coin.scale import SCALE_BASES
+from torchrl_coin.coin.scale import SCALE_BASES, START_BASES
 from torchrl_coin.coin.triggers import TRIGGER_NAMES, Trigger
 from torchrl_coin.training.strategies import STRATEGIES, get_strategy, strategy_names
 from torchrl_coin.transforms.reward_offset import TERMINAL_MODES
@@ -77,9 +77,11 @@ class DQNConfig:
     scale_basis: str = field(default="reward", metadata={"choices": SCALE_BASES})
     """DualCOIN: what the scaled start and bonus are measured from: ``"reward"``
     (``max |r| / (1 - gamma)``) or ``"return"`` (also bounded by ``max |G|``)."""
-    start_basis: str | None = field(default=None, metadata={"choices": (None, "nonterminal")})
+    start_basis: str | None = field(default=None, metadata={"choices": START_BASES})
     """DualCOIN: ``"nonterminal"`` sizes the scaled start by the largest non-terminal reward
-    (``B0 = initial_fraction * max r``); ``None``: by ``scale_basis``."""
+    (``B0 = initial_fraction * max r``), ``"bound"`` by the return bound
+    ``max(0, r_nt) / (1 - gamma) + max(0, r_T)`` (``B0 = initial_fraction * (1 - gamma) *
+    bound``); ``None``: by ``scale_basis``."""
     bonus_fraction: float = 0.5
     """DualCOIN's ``bonus_rule="scaled"``: each iteration lowers the values by this many
     value scales."""
@@ -223,9 +225,9 @@ class DQNConfig:
         if self.initial_fraction is not None:
             _check_number("initial_fraction", self.initial_fraction, low=0.0)
         _check_number("bonus_fraction", self.bonus_fraction, low=0.0)
-        if self.start_basis not in (None, "nonterminal"):
+        if self.start_basis not in START_BASES:
             raise ValueError(
-                f"DQNConfig: unknown start_basis {self.start_basis!r}; use None or 'nonterminal'."
+                f"DQNConfig: unknown start_basis {self.start_basis!r}; use one of {START_BASES}."
             )
         if self.scale_basis not in SCALE_BASES:
             raise ValueError(
