@@ -35,9 +35,10 @@ autodoc_typehints_description_target = "documented"
 autodoc_member_order = "bysource"
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
-templates_path = []
+templates_path = ["_templates"]
 exclude_patterns = [
     "_build",
+    "_templates",
     "tutorials_src",
     "tutorials/*.py",
     "tutorials/*.ipynb",

@@ -3,12 +3,14 @@ cannot work, find what the user did not pass)."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
 from torchrl.data import Categorical, Composite, OneHot
 
 from torchrl_coin._compat import built_value_estimator
+from torchrl_coin.coin.bonus import check_gamma
 from torchrl_coin.coin.triggers import Trigger
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
@@ -101,3 +103,52 @@ def _trigger_options(
             f"the dispersion triggers, not of trigger={trigger!r}; pass trigger_options=... instead."
         )
     return out
+
+
+def _check_gammas(gamma: float, reward_offset: RewardOffset, loss_module: Any) -> float:
+    """The controller's discount, checked against the offset's and the loss's: Lemma 2
+    holds only when the three agree."""
+    gamma = check_gamma("DualCOIN", gamma)
+    if reward_offset.gamma is not None and not math.isclose(
+        reward_offset.gamma, gamma, rel_tol=1e-6
+    ):
+        raise ValueError(
+            f"DualCOIN: gamma={gamma} differs from the RewardOffset's gamma="
+            f"{reward_offset.gamma}; use the loss's discount factor for both."
+        )
+    loss_gamma = loss_discount(loss_module)
+    if loss_gamma is not None and not math.isclose(loss_gamma, gamma, rel_tol=1e-6):
+        raise ValueError(
+            f"DualCOIN: gamma={gamma} differs from the loss's value estimator gamma="
+            f"{loss_gamma}; Lemma 2 needs the loss's discount: build it with "
+            "DualCOIN.from_loss(loss, ...) or pass gamma=<the loss's gamma>."
+        )
+    return gamma
+
+
+def _check_counts(**counts: Any) -> None:
+    """``horizon`` (or ``None``), ``num_states`` and ``num_probe`` are integers >= 1."""
+    for name, value in counts.items():
+        if value is None and name == "horizon":
+            continue
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"DualCOIN: {name} must be an integer >= 1, got {value!r}.")
+
+
+def _resolve_initial_offset(
+    reward_offset: RewardOffset, initial_offset: float | None, eps_b: float
+) -> float:
+    """The offset to start from: an offset the user set on the ``RewardOffset`` is kept,
+    else ``initial_offset``, else the reference's ``eps_b``; never a silent overwrite."""
+    current = float(reward_offset.offset)
+    if initial_offset is None:
+        initial_offset = current if current != 0.0 else eps_b
+    elif current != 0.0 and not math.isclose(float(initial_offset), current):
+        raise ValueError(
+            f"DualCOIN: initial_offset={initial_offset} would overwrite the RewardOffset's "
+            f"offset {current}; pass one of them (initial_offset=None keeps the offset)."
+        )
+    initial_offset = float(initial_offset)
+    if not math.isfinite(initial_offset):
+        raise ValueError(f"DualCOIN: initial_offset must be finite, got {initial_offset!r}.")
+    return initial_offset

@@ -3,23 +3,28 @@
 from __future__ import annotations
 
 import math
-import warnings
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 
 from torchrl_coin.coin._checks import (
+    _check_counts,
     _check_discrete,
+    _check_gammas,
     _check_not_distributional,
     _find_offset,
+    _resolve_initial_offset,
     _trigger_options,
     loss_discount,
 )
-from torchrl_coin.coin.bonus import BonusRule, ScaledBonus, check_gamma, make_bonus_rule
+from torchrl_coin.coin._dual_signals import BatchSignals
+from torchrl_coin.coin._dual_state import DualState
+from torchrl_coin.coin._dual_values import ValueReadout
+from torchrl_coin.coin.bonus import BonusRule, ScaledBonus, make_bonus_rule
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
-from torchrl_coin.coin.keys import KEY_HINTS, COINKeys
+from torchrl_coin.coin.keys import COINKeys
 from torchrl_coin.coin.probes import ValueProbe
 from torchrl_coin.coin.scale import START_BASES, RewardScale
 from torchrl_coin.coin.trainer_hook import TrainerHook
@@ -29,7 +34,7 @@ from torchrl_coin.transforms.reward_offset import RewardOffset
 __all__ = ["DualCOIN"]
 
 
-class DualCOIN(TrainerHook):
+class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
     r"""Dual-COIN controller: decides COIN iterations and raises a reward offset.
 
     Dual-COIN (paper, Section 5) makes values optimistic again by lowering the
@@ -198,29 +203,9 @@ class DualCOIN(TrainerHook):
                 "DualCOIN: reward_offset must be a torchrl_coin.RewardOffset (the transform of "
                 f"your replay buffer), got {type(reward_offset).__name__}."
             )
-        self.gamma = check_gamma("DualCOIN", gamma)
-        if reward_offset.gamma is not None and not math.isclose(
-            reward_offset.gamma, self.gamma, rel_tol=1e-6
-        ):
-            raise ValueError(
-                f"DualCOIN: gamma={gamma} differs from the RewardOffset's gamma="
-                f"{reward_offset.gamma}; use the loss's discount factor for both."
-            )
-        loss_gamma = loss_discount(loss_module)
-        if loss_gamma is not None and not math.isclose(loss_gamma, self.gamma, rel_tol=1e-6):
-            raise ValueError(
-                f"DualCOIN: gamma={gamma} differs from the loss's value estimator gamma="
-                f"{loss_gamma}; Lemma 2 needs the loss's discount: build it with "
-                "DualCOIN.from_loss(loss, ...) or pass gamma=<the loss's gamma>."
-            )
+        self.gamma = _check_gammas(gamma, reward_offset, loss_module)
         eps_b = _check_nonnegative("DualCOIN", "eps_b", eps_b)
-        if horizon is not None and (
-            isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1
-        ):
-            raise ValueError(f"DualCOIN: horizon must be an integer >= 1, got {horizon!r}.")
-        for name, value in (("num_states", num_states), ("num_probe", num_probe)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"DualCOIN: {name} must be an integer >= 1, got {value!r}.")
+        _check_counts(horizon=horizon, num_states=num_states, num_probe=num_probe)
         if guard is not None and not isinstance(guard, OffsetGuard):
             raise ValueError(f"DualCOIN: guard must be an OffsetGuard or None, got {guard!r}.")
         if keys is not None and not isinstance(keys, COINKeys):
@@ -263,18 +248,7 @@ class DualCOIN(TrainerHook):
                 "DualCOIN: the converged trigger measures the values of probe states from the "
                 "replay buffer, so it needs the value_network and the replay_buffer."
             )
-        current = float(reward_offset.offset)
-        if initial_offset is None:
-            # an offset the user set on the RewardOffset is kept; else the reference's eps_b
-            initial_offset = current if current != 0.0 else eps_b
-        elif current != 0.0 and not math.isclose(float(initial_offset), current):
-            raise ValueError(
-                f"DualCOIN: initial_offset={initial_offset} would overwrite the RewardOffset's "
-                f"offset {current}; pass one of them (initial_offset=None keeps the offset)."
-            )
-        initial_offset = float(initial_offset)
-        if not math.isfinite(initial_offset):
-            raise ValueError(f"DualCOIN: initial_offset must be finite, got {initial_offset!r}.")
+        initial_offset = _resolve_initial_offset(reward_offset, initial_offset, eps_b)
 
         self.reward_offset = reward_offset
         self.value_network = value_network
@@ -383,196 +357,6 @@ class DualCOIN(TrainerHook):
         """The current cumulative offset ``B``."""
         return float(self.reward_offset.offset)
 
-    # ---------------------------------------------------------------- signals
-    def _get(
-        self, batch: TensorDictBase, name: str, nxt: TensorDictBase | None = None
-    ) -> torch.Tensor:
-        key = getattr(self.keys, name)
-        # keys under "next" are read from the "next" sub-tensordict (one nested lookup, not four)
-        sub = self._next_subkeys[name]
-        value = (
-            nxt.get(sub, None) if (sub is not None and nxt is not None) else batch.get(key, None)
-        )
-        if value is None:
-            raise KeyError(
-                f"DualCOIN.observe: key {key!r} ({name}) not found in the collected batch "
-                f"(looked in the tensordict given to observe(), keys: "
-                f"{sorted(map(str, batch.keys(True, True)))}); {KEY_HINTS[name]}."
-            )
-        return value
-
-    def observe(self, batch: TensorDictBase) -> None:
-        """Reads a collected batch: env steps, rewards and the returns of episodes that ended.
-
-        Returns are read at ``keys.episode_reward`` where ``keys.done`` is true, in
-        storage order (so several episodes ending in one batch of a vectorised env
-        all count). Raises a ``ValueError`` on a NaN or infinite reward, naming the
-        frame, before any state changes.
-        """
-        nxt = batch.get("next", None)
-        reward = self._get(batch, "reward", nxt)
-        done = self._get(batch, "done", nxt)
-        ep_reward = self._get(batch, "episode_reward", nxt)
-        terminated = None
-        if self.reward_offset.terminal_correction or self.start_basis is not None:
-            terminated = self._get(batch, "terminated", nxt)
-        if ep_reward.shape[-1:] != (1,) or reward.shape[-1:] != (1,):
-            raise ValueError(
-                "DualCOIN.observe: rewards must be scalar per step (shape [..., 1]); got "
-                f"reward {tuple(reward.shape)} and episode return {tuple(ep_reward.shape)}. "
-                "Vector or multi-agent rewards have no single return to watch: reduce them "
-                "to one reward per step (e.g. a sum transform) before COIN."
-            )
-        # a sum is finite when every reward is (cheap); only then is the exact check skipped
-        if not math.isfinite(float(reward.sum())) and not bool(torch.isfinite(reward).all()):
-            flat = (~torch.isfinite(reward)).reshape(-1).nonzero()[0].item()
-            raise ValueError(
-                f"DualCOIN.observe: non-finite reward {reward.reshape(-1)[flat].item()} at "
-                f"frame {self.frames + flat} (position {flat} of this batch); fix the env "
-                "or filter the batch before observe() and the replay buffer."
-            )
-        if done.shape != ep_reward.shape:
-            done = done.expand_as(ep_reward) if done.numel() < ep_reward.numel() else done
-        num_frames = int(batch.numel())
-        self.frames += num_frames
-        self.trigger.observe_steps(num_frames)
-        returns = None
-        if done.any():
-            returns = ep_reward[done.reshape(ep_reward.shape)]
-            finite = torch.isfinite(returns)
-            if not finite.all():
-                warnings.warn("DualCOIN.observe: skipped non-finite episode returns.", stacklevel=2)
-                returns = returns[finite]
-            self.episodes += int(returns.numel())
-            self.trigger.observe_episodes(returns)
-        if self._tracks_scale:
-            self.scale.observe(rewards=reward, returns=returns, terminated=terminated)
-        if self.trigger.uses_convergence:
-            self._keep_recent(batch)
-
-    def _keep_recent(self, batch: TensorDictBase) -> None:
-        keep = int(getattr(self._convergence_trigger(), "recent", 1000))
-        self.probe.keep_recent(batch, keep, getattr(self.loss_module, "in_keys", None))
-
-    def _convergence_trigger(self) -> Any:
-        stack = [self.trigger]
-        while stack:
-            t = stack.pop(0)
-            if type(t).__name__ == "ConvergedTrigger":
-                return t
-            stack.extend(getattr(t, "triggers", []) or [])
-            inner = getattr(t, "trigger", None)
-            if inner is not None:
-                stack.append(inner)
-        return None
-
-    def observe_loss(self, sample: TensorDictBase | None = None) -> None:
-        """Counts one learner update; call it after each update, with the sampled batch.
-
-        It advances the absorbing terminal value of a ``RewardOffset(terminal="absorbing")``
-        by one update, and hands the TD errors that the loss wrote into ``sample``
-        (``DQNLoss`` writes the squared TD error at ``"td_error"``) to a trigger that
-        reads them.
-        """
-        self.updates += 1
-        self.reward_offset.update_absorbing(1)
-        needs_td = self.trigger.uses_td_errors or (
-            self.trigger.uses_convergence and self.loss_module is None
-        )
-        if not needs_td or sample is None:
-            return
-        td = sample.get(self.keys.td_error, None)
-        if td is None:
-            raise KeyError(
-                f"DualCOIN.observe_loss: key {self.keys.td_error!r} not found in the sampled "
-                "batch; call observe_loss after the loss (DQNLoss writes it), or pass keys=COINKeys(td_error=...)"
-            )
-        abs_td = td.detach().clamp_min(0).sqrt()
-        if self.trigger.uses_td_errors:
-            self.trigger.observe_td_errors(abs_td)
-        if self.trigger.uses_convergence and self.loss_module is None:
-            self.probe.observe_td(abs_td)
-
-    # ---------------------------------------------------- convergence signals
-    def probe_value(self) -> float | None:
-        """Mean of ``max_a Q(s, a)`` over a fixed probe set of visited states (drawn once)."""
-        if self.value_network is None:
-            return None
-        if self.probe.states is None:
-            states = self.sample_states(self.probe.size)
-            if states is None:
-                return None
-            self.probe.set_states(states, getattr(self.value_network, "in_keys", None))
-        return self.probe.mean_value(self._forward_q)
-
-    def recent_td_error(self) -> float | None:
-        """Mean ``|TD error|`` of the last collected transitions, with the current offset.
-
-        With a ``loss_module``, the loss is run (without gradients) on those transitions,
-        their rewards shifted by the ``RewardOffset``; without one, the mean of the last
-        100 TD errors reported to :meth:`observe_loss` stands in.
-        """
-        return self.probe.recent_td_error(self.loss_module, self.reward_offset, self.keys.td_error)
-
-    def _measure_convergence(self) -> None:
-        trig = self._convergence_trigger()
-        every = int(getattr(trig, "check_every", 1000))
-        if self.frames < self._next_check or self.updates == 0:
-            return
-        self._next_check = self.frames + every
-        self.trigger.observe_convergence(
-            updates=self.updates,
-            probe_value=self.probe_value(),
-            td_error=self.recent_td_error(),
-            reward_scale=self.scale.reward_scale,
-            value_scale=self.scale.value_scale(self.gamma, self.scale_basis),
-        )
-
-    # ------------------------------------------------------------ Q-values
-    def sample_states(self, num_states: int | None = None) -> TensorDictBase | None:
-        """Stored transitions for ``S_eta``: all of them when the buffer holds at most
-        ``num_states``, else a uniform sample drawn with the controller's generator;
-        ``None`` when the buffer is empty."""
-        rb = self.replay_buffer
-        n = len(rb) if rb is not None else 0
-        if n == 0:
-            return None
-        k = num_states or self.num_states
-        if n <= k:  # the whole buffer is the sample
-            return rb.storage[torch.arange(n)]
-        idx = torch.randint(n, (k,), generator=self.generator)
-        return rb.storage[idx]
-
-    def q_values(self) -> torch.Tensor | None:
-        """Q-values ``[N, num_actions]`` of a sample of visited states (``None`` if the buffer is empty)."""
-        states = self.sample_states()
-        if states is None or self.value_network is None:
-            return None
-        in_keys = getattr(self.value_network, "in_keys", None)
-        if in_keys:
-            states = states.select(*in_keys, strict=False)
-        return self._forward_q(states)
-
-    def _forward_q(self, states: TensorDictBase) -> torch.Tensor:
-        device = next(iter(self.value_network.parameters()), torch.empty(0)).device
-        states = states.to(device)
-        with torch.no_grad():
-            out = self.value_network(states)
-        q = out.get(self.keys.action_value, None)
-        if q is None:
-            raise KeyError(
-                f"DualCOIN: the value network wrote no {self.keys.action_value!r}; pass "
-                "keys=COINKeys(action_value=...) (QValueActor writes 'action_value')."
-            )
-        return q.reshape(-1, q.shape[-1])
-
-    @staticmethod
-    def value_scale(q_values: torch.Tensor | None) -> float | None:
-        """Mean of ``|max_a Q(s, a)|`` over the sampled states: what TD errors are compared with."""
-        if q_values is None or q_values.numel() == 0:
-            return None
-        return float(q_values.max(-1).values.abs().mean())
-
     # ------------------------------------------------------------- iteration
     @property
     def offset_limit(self) -> float | None:
@@ -585,43 +369,22 @@ class DualCOIN(TrainerHook):
         return self.scale.reward_scale
 
     def _initialise(self) -> float | None:
-        """Sets the scaled start offset once learning has begun. Returns the offset set, or
-        ``None`` (not yet, or nothing to scale it by: the initial offset stays).
-
-        On the value bases ``B0 / (1 - gamma)`` is ``initial_fraction`` value scales (it
-        waits for a non-zero reward). With ``start_basis="nonterminal"``, ``B0`` is
-        ``initial_fraction`` times the largest reward of a non-terminal step: with 1, the
-        smallest offset that makes every non-terminal shifted reward at most 0 (the
-        terminal ones get their optimism from the terminal value); where no non-terminal
-        step paid more than 0 (sparse goals, step penalties) the initial offset stays.
-        With ``start_basis="bound"``, ``B0`` is ``initial_fraction * (1 - gamma)`` times
-        :meth:`RewardScale.optimism_bound`, set once a non-zero reward has been seen;
-        ``0`` where no reward is positive (step penalties: a network starting at 0 is
-        optimistic already).
-        """
+        """Sets the scaled start offset once learning has begun (see
+        :meth:`RewardScale.start_offset`). Returns the offset set, or ``None`` (not yet,
+        or nothing to scale it by: the initial offset stays)."""
         if self.updates == 0:
             return None
-        if self.start_basis == "nonterminal":
-            self.initialised = True
-            r = self.scale.max_nonterminal_reward
-            if r <= 0:
-                return None
-            b0 = self.initial_fraction * r
-        elif self.start_basis == "bound":
-            if self.scale.max_abs_reward == 0.0:
-                return None
-            b0 = self.initial_fraction * (1.0 - self.gamma) * self.scale.optimism_bound(self.gamma)
-        else:
-            v = self.scale.value_scale(self.gamma, self.scale_basis)
-            if v <= 0:
-                return None
-            b0 = self.initial_fraction * (1.0 - self.gamma) * v
+        ready, b0 = self.scale.start_offset(
+            self.gamma, self.initial_fraction, self.start_basis, self.scale_basis
+        )
+        self.initialised = ready
+        if b0 is None:
+            return None
         limit = self.offset_limit
         if limit is not None:
             b0 = min(b0, limit)
         with torch.no_grad():
             self.reward_offset.offset.fill_(b0)
-        self.initialised = True
         return b0
 
     def step(self) -> float | None:
@@ -650,82 +413,6 @@ class DualCOIN(TrainerHook):
         self.trigger.observe_bonus(bonus / (1.0 - self.gamma))
         self.history.append((self.frames, bonus, self.offset))
         return bonus
-
-    # ------------------------------------------------------------- reporting
-    def metrics(self) -> dict[str, float]:
-        """State for loggers: ``{"coin/offset", "coin/last_bonus", "coin/iterations", ...}``.
-
-        Every value is a float, so ``logger.log_scalar(name, value, step)`` takes it.
-        """
-        out = {
-            "coin/offset": self.offset,
-            "coin/iterations": float(self.iterations),
-            "coin/episodes": float(self.episodes),
-            "coin/updates": float(self.updates),
-        }
-        if self._tracks_scale:
-            out["coin/value_scale"] = self.scale.value_scale(self.gamma, self.scale_basis)
-        if self.iterations:
-            out["coin/last_bonus"] = float(self.coin.last_bonus)
-        if self.reward_offset.terminal == "absorbing":
-            out["coin/absorbing_value"] = float(self.reward_offset.absorbing_value)
-        for k, v in self.trigger.metrics().items():
-            out[f"coin/{k}"] = float(v)
-        return {k: v for k, v in out.items() if math.isfinite(v)}
-
-    def log(self, logger: Any, step: int | None = None) -> None:
-        """Writes :meth:`metrics` to a TorchRL logger (``logger.log_scalar``)."""
-        for name, value in self.metrics().items():
-            if math.isfinite(value):
-                logger.log_scalar(name, value, step=step if step is not None else self.frames)
-
-    # ------------------------------------------------------------ state
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "offset": self.reward_offset.offset.detach().cpu().clone(),
-            "coin": self.coin.state_dict(),
-            "frames": self.frames,
-            "episodes": self.episodes,
-            "scale": self.scale.state_dict(),
-            "updates": self.updates,
-            "initialised": self.initialised,
-            "absorbing_value": self.reward_offset.absorbing_value.detach().cpu().clone(),
-            "probe": self.probe.state_dict(),
-            "next_check": self._next_check,
-            "history": [list(h) for h in self.history],
-            "generator": self.generator.get_state(),
-        }
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        offset = state_dict.get("offset")
-        if offset is not None:
-            offset = torch.as_tensor(offset, dtype=torch.float32)
-            if offset.ndim != 0 or not torch.isfinite(offset):
-                raise ValueError(
-                    f"DualCOIN.load_state_dict: 'offset' must be a finite scalar, got {offset!r}."
-                )
-        self.coin.load_state_dict(state_dict.get("coin", {}))
-        self.frames = int(state_dict.get("frames", 0))
-        self.episodes = int(state_dict.get("episodes", 0))
-        scale = state_dict.get("scale")
-        if scale is None:  # checkpoints from before the RewardScale tracker
-            scale = {"max_abs_reward": state_dict.get("reward_scale", 0.0)}
-        self.scale.load_state_dict(scale)
-        self.updates = int(state_dict.get("updates", 0))
-        self.initialised = bool(state_dict.get("initialised", True))
-        self._next_check = int(state_dict.get("next_check", 0))
-        self.probe.load_state_dict(state_dict.get("probe"))
-        absorbing = state_dict.get("absorbing_value")
-        if absorbing is not None:
-            with torch.no_grad():
-                self.reward_offset.absorbing_value.copy_(torch.as_tensor(absorbing))
-        self.history = [tuple(h) for h in state_dict.get("history", [])]
-        gen = state_dict.get("generator")
-        if gen is not None:
-            self.generator.set_state(gen)
-        if offset is not None:
-            with torch.no_grad():
-                self.reward_offset.offset.copy_(offset)
 
     def __repr__(self) -> str:
         return (

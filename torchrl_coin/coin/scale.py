@@ -136,6 +136,56 @@ class RewardScale:
         """
         return self.max_nonterminal_reward / (1.0 - gamma) + self.max_terminal_reward
 
+    def start_offset(
+        self,
+        gamma: float,
+        fraction: float,
+        start_basis: str | None = None,
+        basis: str = "reward",
+    ) -> tuple[bool, float | None]:
+        """A start offset ``B0`` on the task's scale: ``(ready, B0)``; ``ready`` is false
+        while nothing gives the scale yet, ``B0`` is ``None`` where the offset is to stay.
+
+        - ``start_basis=None``: ``B0 / (1 - gamma)`` is ``fraction`` value scales
+          (:meth:`value_scale` on ``basis``); waits for a non-zero reward.
+        - ``"nonterminal"``: ``B0 = fraction * r_nt``, the largest non-terminal reward;
+          with 1, the smallest offset that makes every non-terminal shifted reward at most
+          0 (terminal ones get their optimism from the terminal value). Ready at once;
+          where no non-terminal step paid more than 0 (sparse goals, step penalties) the
+          offset stays.
+        - ``"bound"``: ``B0 = fraction * (1 - gamma) * optimism_bound``; waits for a
+          non-zero reward; ``0`` where no reward is positive (step penalties: a network
+          starting at 0 is optimistic already).
+
+        Examples:
+            >>> import torch
+            >>> scale = RewardScale()
+            >>> scale.start_offset(0.99, 1.0, "bound")  # nothing seen yet
+            (False, None)
+            >>> scale.observe(rewards=torch.tensor([0.0, 0.5]),
+            ...               terminated=torch.tensor([False, True]))
+            >>> ready, b0 = scale.start_offset(0.99, 1.0, "bound")
+            >>> ready, round(b0, 6)  # (1 - gamma) * 0.5
+            (True, 0.005)
+            >>> ready, b0 = scale.start_offset(0.99, 1.0)  # reward basis: max |r|
+            >>> ready, round(b0, 6)
+            (True, 0.5)
+            >>> scale.start_offset(0.99, 1.0, "nonterminal")  # no non-terminal reward
+            (True, None)
+        """
+        if start_basis not in START_BASES:
+            raise ValueError(
+                f"RewardScale: start_basis must be one of {START_BASES}, got {start_basis!r}."
+            )
+        if start_basis == "nonterminal":
+            r = self.max_nonterminal_reward
+            return True, (fraction * r if r > 0 else None)
+        if self.max_abs_reward == 0.0:
+            return False, None
+        if start_basis == "bound":
+            return True, fraction * (1.0 - gamma) * self.optimism_bound(gamma)
+        return True, fraction * (1.0 - gamma) * self.value_scale(gamma, basis)
+
     def state_dict(self) -> dict[str, Any]:
         return {
             "max_abs_reward": self.max_abs_reward,

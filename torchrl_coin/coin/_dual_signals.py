@@ -1,0 +1,120 @@
+"""What :class:`~torchrl_coin.DualCOIN` reads from collected batches and learner updates."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_coin.coin.keys import KEY_HINTS
+
+__all__ = ["BatchSignals"]
+
+
+class BatchSignals:
+    """The controller's inputs: env steps, rewards, episode returns (:meth:`observe`) and
+    learner updates with their TD errors (:meth:`observe_loss`).
+
+    A mixin of :class:`~torchrl_coin.DualCOIN`, which holds the state it writes (``keys``,
+    ``frames``, ``episodes``, ``updates``, ``scale``, ``probe``, ``trigger``,
+    ``reward_offset``).
+    """
+
+    def _get(
+        self, batch: TensorDictBase, name: str, nxt: TensorDictBase | None = None
+    ) -> torch.Tensor:
+        key = getattr(self.keys, name)
+        # keys under "next" are read from the "next" sub-tensordict (one nested lookup, not four)
+        sub = self._next_subkeys[name]
+        value = (
+            nxt.get(sub, None) if (sub is not None and nxt is not None) else batch.get(key, None)
+        )
+        if value is None:
+            raise KeyError(
+                f"DualCOIN.observe: key {key!r} ({name}) not found in the collected batch "
+                f"(looked in the tensordict given to observe(), keys: "
+                f"{sorted(map(str, batch.keys(True, True)))}); {KEY_HINTS[name]}."
+            )
+        return value
+
+    def observe(self, batch: TensorDictBase) -> None:
+        """Reads a collected batch: env steps, rewards and the returns of episodes that ended.
+
+        Returns are read at ``keys.episode_reward`` where ``keys.done`` is true, in
+        storage order (so several episodes ending in one batch of a vectorised env
+        all count). Raises a ``ValueError`` on a NaN or infinite reward, naming the
+        frame, before any state changes.
+        """
+        nxt = batch.get("next", None)
+        reward = self._get(batch, "reward", nxt)
+        done = self._get(batch, "done", nxt)
+        ep_reward = self._get(batch, "episode_reward", nxt)
+        terminated = None
+        if self.reward_offset.terminal_correction or self.start_basis is not None:
+            terminated = self._get(batch, "terminated", nxt)
+        if ep_reward.shape[-1:] != (1,) or reward.shape[-1:] != (1,):
+            raise ValueError(
+                "DualCOIN.observe: rewards must be scalar per step (shape [..., 1]); got "
+                f"reward {tuple(reward.shape)} and episode return {tuple(ep_reward.shape)}. "
+                "Vector or multi-agent rewards have no single return to watch: reduce them "
+                "to one reward per step (e.g. a sum transform) before COIN."
+            )
+        # a sum is finite when every reward is (cheap); only then is the exact check skipped
+        if not math.isfinite(float(reward.sum())) and not bool(torch.isfinite(reward).all()):
+            flat = (~torch.isfinite(reward)).reshape(-1).nonzero()[0].item()
+            raise ValueError(
+                f"DualCOIN.observe: non-finite reward {reward.reshape(-1)[flat].item()} at "
+                f"frame {self.frames + flat} (position {flat} of this batch); fix the env "
+                "or filter the batch before observe() and the replay buffer."
+            )
+        if done.shape != ep_reward.shape:
+            done = done.expand_as(ep_reward) if done.numel() < ep_reward.numel() else done
+        num_frames = int(batch.numel())
+        self.frames += num_frames
+        self.trigger.observe_steps(num_frames)
+        returns = None
+        if done.any():
+            returns = ep_reward[done.reshape(ep_reward.shape)]
+            finite = torch.isfinite(returns)
+            if not finite.all():
+                warnings.warn("DualCOIN.observe: skipped non-finite episode returns.", stacklevel=2)
+                returns = returns[finite]
+            self.episodes += int(returns.numel())
+            self.trigger.observe_episodes(returns)
+        if self._tracks_scale:
+            self.scale.observe(rewards=reward, returns=returns, terminated=terminated)
+        if self.trigger.uses_convergence:
+            self._keep_recent(batch)
+
+    def _keep_recent(self, batch: TensorDictBase) -> None:
+        keep = int(getattr(self._convergence_trigger(), "recent", 1000))
+        self.probe.keep_recent(batch, keep, getattr(self.loss_module, "in_keys", None))
+
+    def observe_loss(self, sample: TensorDictBase | None = None) -> None:
+        """Counts one learner update; call it after each update, with the sampled batch.
+
+        It advances the absorbing terminal value of a ``RewardOffset(terminal="absorbing")``
+        by one update, and hands the TD errors that the loss wrote into ``sample``
+        (``DQNLoss`` writes the squared TD error at ``"td_error"``) to a trigger that
+        reads them.
+        """
+        self.updates += 1
+        self.reward_offset.update_absorbing(1)
+        needs_td = self.trigger.uses_td_errors or (
+            self.trigger.uses_convergence and self.loss_module is None
+        )
+        if not needs_td or sample is None:
+            return
+        td = sample.get(self.keys.td_error, None)
+        if td is None:
+            raise KeyError(
+                f"DualCOIN.observe_loss: key {self.keys.td_error!r} not found in the sampled "
+                "batch; call observe_loss after the loss (DQNLoss writes it), or pass keys=COINKeys(td_error=...)"
+            )
+        abs_td = td.detach().clamp_min(0).sqrt()
+        if self.trigger.uses_td_errors:
+            self.trigger.observe_td_errors(abs_td)
+        if self.trigger.uses_convergence and self.loss_module is None:
+            self.probe.observe_td(abs_td)

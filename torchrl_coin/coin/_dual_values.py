@@ -1,0 +1,110 @@
+"""How :class:`~torchrl_coin.DualCOIN` reads the value network: Q-values of visited
+states (``S_eta``) and the converged trigger's probe measurements."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+
+__all__ = ["ValueReadout"]
+
+
+class ValueReadout:
+    """Q-values of stored states for the bonus rules, and the probe value and recent TD
+    error for the converged trigger.
+
+    A mixin of :class:`~torchrl_coin.DualCOIN`, which holds ``value_network``,
+    ``replay_buffer``, ``generator``, ``num_states``, ``probe`` and ``loss_module``.
+    """
+
+    def probe_value(self) -> float | None:
+        """Mean of ``max_a Q(s, a)`` over a fixed probe set of visited states (drawn once)."""
+        if self.value_network is None:
+            return None
+        if self.probe.states is None:
+            states = self.sample_states(self.probe.size)
+            if states is None:
+                return None
+            self.probe.set_states(states, getattr(self.value_network, "in_keys", None))
+        return self.probe.mean_value(self._forward_q)
+
+    def recent_td_error(self) -> float | None:
+        """Mean ``|TD error|`` of the last collected transitions, with the current offset.
+
+        With a ``loss_module``, the loss is run (without gradients) on those transitions,
+        their rewards shifted by the ``RewardOffset``; without one, the mean of the last
+        100 TD errors reported to :meth:`observe_loss` stands in.
+        """
+        return self.probe.recent_td_error(self.loss_module, self.reward_offset, self.keys.td_error)
+
+    def _measure_convergence(self) -> None:
+        trig = self._convergence_trigger()
+        every = int(getattr(trig, "check_every", 1000))
+        if self.frames < self._next_check or self.updates == 0:
+            return
+        self._next_check = self.frames + every
+        self.trigger.observe_convergence(
+            updates=self.updates,
+            probe_value=self.probe_value(),
+            td_error=self.recent_td_error(),
+            reward_scale=self.scale.reward_scale,
+            value_scale=self.scale.value_scale(self.gamma, self.scale_basis),
+        )
+
+    def sample_states(self, num_states: int | None = None) -> TensorDictBase | None:
+        """Stored transitions for ``S_eta``: all of them when the buffer holds at most
+        ``num_states``, else a uniform sample drawn with the controller's generator;
+        ``None`` when the buffer is empty."""
+        rb = self.replay_buffer
+        n = len(rb) if rb is not None else 0
+        if n == 0:
+            return None
+        k = num_states or self.num_states
+        if n <= k:  # the whole buffer is the sample
+            return rb.storage[torch.arange(n)]
+        idx = torch.randint(n, (k,), generator=self.generator)
+        return rb.storage[idx]
+
+    def q_values(self) -> torch.Tensor | None:
+        """Q-values ``[N, num_actions]`` of a sample of visited states (``None`` if the buffer is empty)."""
+        states = self.sample_states()
+        if states is None or self.value_network is None:
+            return None
+        in_keys = getattr(self.value_network, "in_keys", None)
+        if in_keys:
+            states = states.select(*in_keys, strict=False)
+        return self._forward_q(states)
+
+    def _forward_q(self, states: TensorDictBase) -> torch.Tensor:
+        device = next(iter(self.value_network.parameters()), torch.empty(0)).device
+        states = states.to(device)
+        with torch.no_grad():
+            out = self.value_network(states)
+        q = out.get(self.keys.action_value, None)
+        if q is None:
+            raise KeyError(
+                f"DualCOIN: the value network wrote no {self.keys.action_value!r}; pass "
+                "keys=COINKeys(action_value=...) (QValueActor writes 'action_value')."
+            )
+        return q.reshape(-1, q.shape[-1])
+
+    @staticmethod
+    def value_scale(q_values: torch.Tensor | None) -> float | None:
+        """Mean of ``|max_a Q(s, a)|`` over the sampled states: what TD errors are compared with."""
+        if q_values is None or q_values.numel() == 0:
+            return None
+        return float(q_values.max(-1).values.abs().mean())
+
+    def _convergence_trigger(self) -> Any:
+        stack = [self.trigger]
+        while stack:
+            t = stack.pop(0)
+            if type(t).__name__ == "ConvergedTrigger":
+                return t
+            stack.extend(getattr(t, "triggers", []) or [])
+            inner = getattr(t, "trigger", None)
+            if inner is not None:
+                stack.append(inner)
+        return None
