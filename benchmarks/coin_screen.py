@@ -14,7 +14,7 @@ Usage (from the repository root, resumable: a finished run is never redone)::
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
 
 ``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy), or
-with ``--third`` / ``--fourth`` that screen's queue; with ``--strategies`` it is the
+with ``--third``, ``--fourth`` or ``--fifth`` that screen's queue; with ``--strategies`` it is the
 suite's ``run`` with the candidates registered.
 """
 
@@ -72,6 +72,9 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "start_basis": "bound",
         "scale_basis": "return",
     },
+    # the fifth screen (registered 2026-12-17, before its runs): coin-absorbing with the
+    # absorbing value advanced once per sampled terminal transition
+    "coin-absorbing-visits": {**_COIN, "terminal": "absorbing", "absorbing_clock": "terminals"},
 }
 
 #: (strategy, loss form) in the queue's order
@@ -102,10 +105,18 @@ QUEUE_FOURTH: tuple[tuple[str, str], ...] = (
     ("greedy", "dqn"),
 )
 
+#: the fifth screen's queue (the fourth screen's ``coin-bound`` with ``DQNLoss`` waits)
+QUEUE_FIFTH: tuple[tuple[str, str], ...] = (
+    ("coin-absorbing-visits", "all-action"),
+    ("greedy", "dqn"),
+    ("coin-absorbing-visits", "dqn"),
+)
+
 #: ``run``'s flag for each later screen's queue
 SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--third": QUEUE_THIRD,
     "--fourth": QUEUE_FOURTH,
+    "--fifth": QUEUE_FIFTH,
 }
 
 #: the screening envs and seeds (selection seeds only)

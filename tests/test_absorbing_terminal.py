@@ -3,7 +3,7 @@
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
 
 from torchrl_coin import RewardOffset
 
@@ -138,3 +138,46 @@ def test_absorbing_refuses_the_env_path():
     off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA)
     with pytest.raises(ValueError, match="replay buffer"):
         off._call(TensorDict({"reward": torch.ones(1), "terminated": torch.ones(1, dtype=bool)}))
+
+
+def test_terminal_clock_advances_the_absorbing_value_once_per_sampled_terminal():
+    """``absorbing_clock="terminals"``: a batch with k terminal transitions is k updates of
+    the absorbing value, a batch without any leaves it where it is (a rarely reached goal
+    keeps a network's start value); the default clock counts learner updates."""
+    from torchrl.modules import MLP, QValueActor
+    from torchrl.objectives import DQNLoss
+
+    from torchrl_coin import DualCOIN
+
+    def controller(clock):
+        qnet = QValueActor(
+            MLP(in_features=3, out_features=2, num_cells=[8]),
+            in_keys=["observation"],
+            spec=OneHot(2),
+        )
+        loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
+        loss.make_value_estimator(gamma=GAMMA)
+        off = RewardOffset(
+            1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1, absorbing_clock=clock
+        )
+        rb = ReplayBuffer(storage=LazyTensorStorage(100), transform=off)
+        return DualCOIN.from_loss(loss, rb, bonus_rule=0.5), off
+
+    batch = _transitions([1.0, 1.0, 1.0, 1.0], [False, True, False, True])
+    quiet = _transitions([1.0, 1.0], [False, False])
+    coin, off = controller("terminals")
+    coin.observe_loss(quiet)
+    assert float(off.absorbing_value) == 0.0  # no terminal transition sampled
+    coin.observe_loss(batch)
+    ref = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1)
+    ref.update_absorbing(2)
+    assert float(off.absorbing_value) == pytest.approx(float(ref.absorbing_value), rel=1e-6)
+    with pytest.raises(ValueError, match="observe_loss\\(sample\\)"):
+        coin.observe_loss()
+    per_update, off_u = controller("updates")
+    per_update.observe_loss(quiet)
+    assert float(off_u.absorbing_value) < 0.0  # one update, whatever the batch holds
+    with pytest.raises(ValueError, match="absorbing_clock"):
+        RewardOffset(1.0, terminal="closed-form", gamma=GAMMA, absorbing_clock="terminals")
+    with pytest.raises(ValueError, match="absorbing_clock"):
+        RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_clock="episodes")

@@ -96,12 +96,13 @@ class BatchSignals:
         """Counts one learner update; call it after each update, with the sampled batch.
 
         It advances the absorbing terminal value of a ``RewardOffset(terminal="absorbing")``
-        by one update, and hands the TD errors that the loss wrote into ``sample``
+        by one update (with ``absorbing_clock="terminals"``, by one per terminal
+        transition in ``sample``), and hands the TD errors that the loss wrote into ``sample``
         (``DQNLoss`` writes the squared TD error at ``"td_error"``) to a trigger that
         reads them.
         """
         self.updates += 1
-        self.reward_offset.update_absorbing(1)
+        self._advance_absorbing(sample)
         needs_td = self.trigger.uses_td_errors or (
             self.trigger.uses_convergence and self.loss_module is None
         )
@@ -118,3 +119,18 @@ class BatchSignals:
             self.trigger.observe_td_errors(abs_td)
         if self.trigger.uses_convergence and self.loss_module is None:
             self.probe.observe_td(abs_td)
+
+    def _advance_absorbing(self, sample: TensorDictBase | None) -> None:
+        offset = self.reward_offset
+        if offset.terminal != "absorbing":
+            return
+        if offset.absorbing_clock == "updates":
+            offset.update_absorbing(1)
+            return
+        if sample is None:
+            raise ValueError(
+                "DualCOIN.observe_loss: RewardOffset(absorbing_clock='terminals') counts the "
+                "terminal transitions of each sampled batch: pass it, observe_loss(sample)."
+            )
+        terminated = self._get(sample, "terminated", sample.get("next", None))
+        offset.update_absorbing(int(terminated.sum()))

@@ -10,7 +10,7 @@ from typing import Any
 from torchrl_coin.coin.scale import SCALE_BASES, START_BASES
 from torchrl_coin.coin.triggers import TRIGGER_NAMES, Trigger
 from torchrl_coin.training.strategies import STRATEGIES, get_strategy, strategy_names
-from torchrl_coin.transforms.reward_offset import TERMINAL_MODES
+from torchrl_coin.transforms.reward_offset import ABSORBING_CLOCKS, TERMINAL_MODES
 
 __all__ = ["LOSSES", "STRATEGIES", "DQNConfig", "config_dict", "resolved_loss"]
 
@@ -71,6 +71,9 @@ class DQNConfig:
     """Terminal mode of the offset: ``"plain"``, ``"closed-form"`` or ``"absorbing"``
     (:class:`~torchrl_coin.RewardOffset`); ``None``: from ``terminal_correction``. Also
     used by the reward-shift baseline."""
+    absorbing_clock: str = field(default="updates", metadata={"choices": ABSORBING_CLOCKS})
+    """``terminal="absorbing"``: what advances the learned terminal value, every learner
+    update or every sampled terminal transition (:class:`~torchrl_coin.RewardOffset`)."""
     initial_fraction: float | None = None
     """DualCOIN: a start offset on the task's scale, ``B0 / (1 - gamma)`` this many value
     scales, set once learning begins (``None``: ``eps_b``)."""
@@ -221,6 +224,16 @@ class DQNConfig:
             raise ValueError(
                 f"DQNConfig: unknown terminal {self.terminal!r}; use one of {TERMINAL_MODES} "
                 "or None (from terminal_correction)."
+            )
+        if self.absorbing_clock not in ABSORBING_CLOCKS:
+            raise ValueError(
+                f"DQNConfig: unknown absorbing_clock {self.absorbing_clock!r}; use one of "
+                f"{ABSORBING_CLOCKS}."
+            )
+        if self.absorbing_clock != "updates" and self.terminal != "absorbing":
+            raise ValueError(
+                f"DQNConfig: absorbing_clock={self.absorbing_clock!r} paces the learned "
+                "absorbing value; it needs terminal='absorbing'."
             )
         if self.initial_fraction is not None:
             _check_number("initial_fraction", self.initial_fraction, low=0.0)

@@ -163,7 +163,11 @@ def dual_coin(config: DQNConfig, env: EnvBase) -> StrategyParts:
     """Greedy acting; :class:`~torchrl_coin.DualCOIN` lowers the rewards' offset."""
     # gamma always: n-step rewards need it whatever the terminal mode
     offset = RewardOffset(
-        0.0, terminal=terminal_mode(config), gamma=config.gamma, absorbing_tau=config.tau
+        0.0,
+        terminal=terminal_mode(config),
+        gamma=config.gamma,
+        absorbing_tau=config.tau,
+        absorbing_clock=config.absorbing_clock,
     )
 
     def controller(qnet, replay_buffer, loss, horizon) -> DualCOIN:

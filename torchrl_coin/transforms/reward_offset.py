@@ -20,6 +20,10 @@ __all__ = ["TERMINAL_MODES", "RewardOffset"]
 #: ``"absorbing"`` (a learned absorbing value that lags behind the offset)
 TERMINAL_MODES = ("plain", "closed-form", "absorbing")
 
+#: what advances the learned absorbing value: every learner update, or every terminal
+#: transition the learner samples (see :meth:`RewardOffset.update_absorbing`)
+ABSORBING_CLOCKS = ("updates", "terminals")
+
 
 class RewardOffset(Transform):
     r"""Subtracts an offset ``B`` from the reward.
@@ -41,7 +45,13 @@ class RewardOffset(Transform):
       self-loop target ``-B + gamma * V_T`` with the target network's lag
       (:meth:`update_absorbing`, one call per learner update; :class:`~torchrl_coin.DualCOIN`
       makes it in ``observe_loss``). It converges to the closed form but lags behind a
-      raised offset as the other values do. Replay buffer only.
+      raised offset as the other values do. Replay buffer only. With
+      ``absorbing_clock="terminals"`` it takes one such update per *terminal transition
+      the learner samples* instead, as an ordinary state's value is fitted only when
+      the state is sampled: where termination is frequent (a failure, as in CartPole)
+      it converges as fast as the learner trains; where it is rare (a sparse goal not
+      yet found often) the terminal value stays near a network's start, so reaching
+      the goal looks as good as an unvisited state until it has been experienced.
 
     Truncation (a time limit) is not termination and gets no terminal value.
 
@@ -73,6 +83,9 @@ class RewardOffset(Transform):
         absorbing_tau (float, optional): soft-update rate of the absorbing value's
             target, in ``(0, 1]``: use the target network's (TorchRL's ``SoftUpdate``
             default, ``eps=0.995``, is ``tau = 0.005``). Defaults to ``0.005``.
+        absorbing_clock (str, optional): what advances the learned absorbing value:
+            ``"updates"`` (one step per learner update) or ``"terminals"`` (one per
+            terminal transition sampled; see above). Defaults to ``"updates"``.
         in_keys (sequence of NestedKey, optional): reward keys, as seen inside an env step.
             Defaults to ``["reward"]``. In a replay buffer the same keys are read under
             ``"next"``; keys that already start with ``"next"`` are used as given.
@@ -117,6 +130,7 @@ class RewardOffset(Transform):
         terminal: str | None = None,
         gamma: float | None = None,
         absorbing_tau: float = 0.005,
+        absorbing_clock: str = "updates",
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
         terminated_key: NestedKey = "terminated",
@@ -149,6 +163,16 @@ class RewardOffset(Transform):
                 f"RewardOffset: absorbing_tau must be in (0, 1] (the target network's "
                 f"soft-update rate), got {absorbing_tau!r}."
             )
+        if absorbing_clock not in ABSORBING_CLOCKS:
+            raise ValueError(
+                f"RewardOffset: absorbing_clock must be one of {ABSORBING_CLOCKS}, got "
+                f"{absorbing_clock!r}."
+            )
+        if absorbing_clock != "updates" and terminal != "absorbing":
+            raise ValueError(
+                f"RewardOffset: absorbing_clock={absorbing_clock!r} paces the learned absorbing "
+                f"value, which terminal={terminal!r} does not have; use terminal='absorbing'."
+            )
         if in_keys is None:
             in_keys = ["reward"]
         if out_keys is None:
@@ -157,6 +181,7 @@ class RewardOffset(Transform):
         self.terminal = terminal
         self.gamma = None if gamma is None else float(gamma)
         self.absorbing_tau = tau
+        self.absorbing_clock = absorbing_clock
         self.terminated_key = terminated_key
         self.steps_key = steps_key
         self.register_buffer("offset", torch.tensor(offset_value, dtype=torch.float32))
