@@ -20,7 +20,7 @@ MOVES = {UP: (-1, 0), DOWN: (1, 0), LEFT: (0, -1), RIGHT: (0, 1)}
 
 def _place(env: BridgeEnv, cells: list[int]) -> None:
     """Puts the copies of ``env`` on the given cells (test helper)."""
-    env._st.cell = torch.tensor(cells, dtype=torch.long)
+    env._dynamics.state.cell = torch.tensor(cells, dtype=torch.long)
 
 
 def _expected(grid: list[str], r: int, c: int, a: int) -> tuple[int, int, float, bool]:
@@ -226,7 +226,7 @@ def test_episode_counting_and_switch_at_episode():
     assert env.episodes.tolist() == [3, 0]
     assert env.layout_changed.tolist() == [True, False]
     # copy 1 has walked into the +10 goal (start column 2, two lefts)
-    assert int(env._st.cell[1]) == 7
+    assert int(env._dynamics.state.cell[1]) == 7
 
 
 def test_switch_layout_on_demand_and_nonstationary_from_start():

@@ -52,8 +52,8 @@ def reachable_cells(env: BridgeEnv, changed: bool) -> list[int]:
     """Non-terminal cells reachable from the start in one layout (breadth-first search)."""
     n, A = env.num_cells, env.num_actions
     off = (n if changed else 0) * A
-    nxt = env._next_flat
-    term = env._terminal_flat
+    nxt = env._dynamics.next_flat
+    term = env._dynamics.terminal_flat
     seen, todo = {env.start_state}, [env.start_state]
     while todo:
         s = todo.pop()

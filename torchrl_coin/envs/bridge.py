@@ -25,17 +25,13 @@ __all__ = [
     "start_column",
 ]
 
+from torchrl_coin.envs._bridge_dynamics import BridgeDynamics
 from torchrl_coin.envs.bridge_layout import (  # the layout, in one place
-    _BLOCK,
-    _FLOOR,
     _KIND_CHAR,
-    _KIND_REWARD,
     ACTION_NAMES,
-    BRIDGE_ROW,
     DOWN,
     FALL_REWARD,
     LEFT,
-    MOVES,
     NEW_GOAL_REWARD,
     NUM_ACTIONS,
     NUM_ROWS,
@@ -43,26 +39,9 @@ from torchrl_coin.envs.bridge_layout import (  # the layout, in one place
     RIGHT,
     SUBOPTIMAL_GOAL_REWARD,
     UP,
-    _mix64,
     layout_kinds,
     start_column,
 )
-
-
-class _CopyState:
-    """The copies' mutable state (positions, layouts, episode counts, random block)."""
-
-    __slots__ = (
-        "all_started",
-        "block",
-        "block_pos",
-        "cell",
-        "cell_off",
-        "changed",
-        "episodes",
-        "pair_off",
-        "started",
-    )
 
 
 class BridgeEnv(EnvBase):
@@ -230,12 +209,9 @@ class BridgeEnv(EnvBase):
         if any(int(d) < 1 for d in bs):
             raise ValueError(f"BridgeEnv: batch_size must have dims >= 1, got {batch_size!r}.")
         super().__init__(device=device, batch_size=bs)
-        # mutable per-step state lives in a plain object: nn.Module.__setattr__ is slow
-        self._st = _CopyState()
         self.H = H
         if slip.ndim == 0:
             self.slip_prob: float | torch.Tensor = float(slip)
-            self._slip_col = slip.reshape(1, 1)
         else:
             if slip.shape != bs:
                 raise ValueError(
@@ -243,66 +219,28 @@ class BridgeEnv(EnvBase):
                     f"got {tuple(slip.shape)}."
                 )
             self.slip_prob = slip.clone()
-            self._slip_col = slip.reshape(-1, 1)
-        self._slips = bool((slip > 0).any())
         self.step_reward = step_r
         self.nonstationary = bool(nonstationary)
         self.switch_at_episode = switch_at_episode
-        self.num_cells = NUM_ROWS * H
+        # tables and per-step state live in a plain object: nn.Module.__setattr__ is slow
+        self._dynamics = BridgeDynamics(
+            H,
+            slip=slip,
+            step_reward=step_r,
+            nonstationary=self.nonstationary,
+            batch_size=bs,
+            device=self.device,
+        )
+        self.num_cells = self._dynamics.num_cells
         self.num_actions = NUM_ACTIONS
-        self.start_state = BRIDGE_ROW * H + start_column(H)
-        self.num_copies = int(bs.numel())
-        self._build_tables()
+        self.start_state = self._dynamics.start_state
+        self.num_copies = self._dynamics.num_copies
         self._make_specs()
-        dev = self.device
-        c = self.num_copies
-        self._st.cell = torch.full((c,), self.start_state, dtype=torch.long, device=dev)
-        self._st.changed = torch.full((c,), self.nonstationary, dtype=torch.bool, device=dev)
-        self._st.episodes = torch.zeros(c, dtype=torch.long, device=dev)
-        self._st.started = torch.zeros(c, dtype=torch.bool, device=dev)
-        self._start = torch.full((c,), self.start_state, dtype=torch.long, device=dev)
-        self._st.all_started = False
-        self._flat_batch = len(bs) == 1
-        self._update_layout_offsets()
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
         self.set_seed(seed)
 
-    # ----------------------------------------------------------------- tables
-    def _build_tables(self) -> None:
-        H, n = self.H, self.num_cells
-        nxt = torch.zeros(2, n, NUM_ACTIONS, dtype=torch.long)
-        rew = torch.zeros(2, n, NUM_ACTIONS)
-        term = torch.zeros(2, n, dtype=torch.bool)
-        kinds = torch.zeros(2, n, dtype=torch.long)
-        for layout in (0, 1):
-            grid = layout_kinds(H, changed=bool(layout))
-            for r in range(NUM_ROWS):
-                for c in range(H):
-                    s = r * H + c
-                    kinds[layout, s] = grid[r][c]
-                    term[layout, s] = grid[r][c] != _FLOOR
-            for r in range(NUM_ROWS):
-                for c in range(H):
-                    s = r * H + c
-                    for a, (dr, dc) in enumerate(MOVES):
-                        if term[layout, s]:  # absorbing
-                            nxt[layout, s, a] = s
-                            continue
-                        r2, c2 = r + dr, c + dc
-                        if not (0 <= r2 < NUM_ROWS and 0 <= c2 < H):
-                            r2, c2 = r, c  # wall: stay in place
-                        s2 = r2 * H + c2
-                        nxt[layout, s, a] = s2
-                        kind = grid[r2][c2]
-                        rew[layout, s, a] = _KIND_REWARD.get(kind, self.step_reward)
-        dev = self.device
-        # flat tables: index (layout * num_cells + cell) * 4 + action
-        self._next_flat = nxt.reshape(-1).to(dev)
-        self._reward_flat = rew.reshape(-1).to(dev)
-        self._terminal_flat = term.reshape(-1).to(dev)
-        self._kinds = kinds
-
+    # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
         bs = self.batch_size
         self.observation_spec = Composite(
@@ -322,33 +260,10 @@ class BridgeEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
-        base = int(seed) & ((1 << 64) - 1)
         self._seed = int(seed)
-        self._generators = [
-            torch.Generator(device="cpu").manual_seed(_mix64(base ^ _mix64(i)))
-            for i in range(self.num_copies)
-        ]
-        self._st.block = torch.empty(self.num_copies, 0, dtype=torch.long)
-        self._st.block_pos = 0
+        self._dynamics.seed(seed)
 
     # -------------------------------------------------------------- dynamics
-    def _slip_offsets(self) -> torch.Tensor:
-        """This step's action offsets per copy: 0 (no slip) or 1..3 (a slip to another action)."""
-        if self._st.block_pos >= self._st.block.shape[1]:
-            u = torch.stack([torch.rand(_BLOCK, 2, generator=g) for g in self._generators])
-            slip = u[..., 0] < self._slip_col
-            offset = 1 + (u[..., 1] * 3).long().clamp_max(2)
-            self._st.block = torch.where(slip, offset, torch.zeros_like(offset)).to(self.device)
-            self._st.block_pos = 0
-        off = self._st.block[:, self._st.block_pos]
-        self._st.block_pos += 1
-        return off
-
-    def _update_layout_offsets(self) -> None:
-        changed = self._st.changed.long()
-        self._st.cell_off = changed * self.num_cells
-        self._st.pair_off = self._st.cell_off * NUM_ACTIONS
-
     def step_tensors(
         self, action: torch.Tensor, *, validate: bool = True
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -367,42 +282,7 @@ class BridgeEnv(EnvBase):
         Returns:
             ``(state, reward, terminated)``, each of shape ``[*batch_size]``.
         """
-        if validate:
-            a = torch.as_tensor(action, device=self.device)
-            if a.dtype.is_floating_point or a.dtype == torch.bool:
-                raise ValueError(
-                    f"BridgeEnv: actions must be integers 0..3 (up, down, left, right), got dtype "
-                    f"{a.dtype}; use a Categorical action (e.g. QValueModule(action_space="
-                    "'categorical'))."
-                )
-            if a.shape != self.batch_size:
-                if a.shape == (*self.batch_size, 1):
-                    a = a.squeeze(-1)
-                else:
-                    raise ValueError(
-                        f"BridgeEnv: action shape {tuple(a.shape)} does not match batch_size "
-                        f"{tuple(self.batch_size)}; pass one integer action per copy."
-                    )
-            a = a.reshape(-1).long()
-            bad = (a < 0) | (a >= NUM_ACTIONS)
-            if bool(bad.any()):
-                raise ValueError(
-                    f"BridgeEnv: actions must be in 0..3 (up, down, left, right), got "
-                    f"{a[bad][0].item()} for copy {int(bad.nonzero()[0])}."
-                )
-        else:
-            a = action.reshape(-1)
-        if self._slips:
-            a = (a + self._slip_offsets()) & (NUM_ACTIONS - 1)
-        idx = self._st.pair_off + self._st.cell * NUM_ACTIONS + a
-        nxt = self._next_flat[idx]
-        reward = self._reward_flat[idx]
-        terminated = self._terminal_flat[self._st.cell_off + nxt]
-        self._st.cell = nxt
-        if self._flat_batch:
-            return nxt, reward, terminated
-        bs = self.batch_size
-        return nxt.reshape(bs), reward.reshape(bs), terminated.reshape(bs)
+        return self._dynamics.step(action, validate=validate)
 
     def reset_tensors(self, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Resets the copies where ``mask`` is true (all if ``None``); the core of :meth:`reset`.
@@ -411,28 +291,7 @@ class BridgeEnv(EnvBase):
         applies ``switch_at_episode``. Returns the states ``[*batch_size]`` (the
         start state for reset copies, the current state for the others).
         """
-        if mask is None:
-            m = torch.ones(self.num_copies, dtype=torch.bool, device=self.device)
-        else:
-            m = mask.reshape(-1)
-            if m.dtype != torch.bool:
-                m = m.bool()
-            if m.numel() != self.num_copies:
-                raise ValueError(
-                    f"BridgeEnv: reset mask has {m.numel()} entries, expected one per copy "
-                    f"({self.num_copies})."
-                )
-        if self._st.all_started:
-            self._st.episodes += m
-        else:
-            self._st.episodes += m & self._st.started
-            self._st.started |= m
-            self._st.all_started = bool(self._st.started.all())
-        if self.switch_at_episode is not None:
-            self._st.changed |= m & (self._st.episodes >= self.switch_at_episode)
-            self._update_layout_offsets()
-        self._st.cell = torch.where(m, self._start, self._st.cell)
-        return self._st.cell if self._flat_batch else self._st.cell.reshape(self.batch_size)
+        return self._dynamics.reset(mask, switch_at_episode=self.switch_at_episode)
 
     def switch_layout(self) -> None:
         """Switches every copy to the changed layout (Figure 1b) now.
@@ -440,18 +299,17 @@ class BridgeEnv(EnvBase):
         The bridge row is the same in both layouts, so a copy in mid-episode
         continues from where it is.
         """
-        self._st.changed.fill_(True)
-        self._update_layout_offsets()
+        self._dynamics.switch_layout()
 
     @property
     def layout_changed(self) -> torch.Tensor:
         """Bool ``[*batch_size]``: whether each copy is in the changed layout."""
-        return self._st.changed.reshape(self.batch_size).clone()
+        return self._dynamics.state.changed.reshape(self.batch_size).clone()
 
     @property
     def episodes(self) -> torch.Tensor:
         """Completed episodes per copy (counted at each reset after the first), ``[*batch_size]``."""
-        return self._st.episodes.reshape(self.batch_size).clone()
+        return self._dynamics.state.episodes.reshape(self.batch_size).clone()
 
     @property
     def seed(self) -> int:
@@ -500,8 +358,8 @@ class BridgeEnv(EnvBase):
             raise ValueError(
                 f"BridgeEnv.render: copy must be in 0..{self.num_copies - 1}, got {copy!r}."
             )
-        layout = int(self._st.changed[copy])
-        agent = int(self._st.cell[copy])
+        layout = int(self._dynamics.state.changed[copy])
+        agent = int(self._dynamics.state.cell[copy])
         rows = []
         for r in range(NUM_ROWS):
             chars = []
@@ -512,7 +370,7 @@ class BridgeEnv(EnvBase):
                 elif s == self.start_state:
                     chars.append("S")
                 else:
-                    chars.append(_KIND_CHAR[int(self._kinds[layout, s])])
+                    chars.append(_KIND_CHAR[int(self._dynamics.kinds[layout, s])])
             rows.append("".join(chars))
         return "\n".join(rows)
 

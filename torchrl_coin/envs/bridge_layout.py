@@ -49,7 +49,7 @@ _KIND_REWARD = {
 }
 _KIND_CHAR = {_HOLE: "H", _FLOOR: "F", _GOAL_L: "g", _GOAL_R: "G", _GOAL_NEW: "B"}
 
-# how many steps of per-copy uniforms are drawn at once (see ``_slip_offsets``)
+# how many steps of per-copy uniforms are drawn at once (see ``BridgeDynamics.slip_offsets``)
 _BLOCK = 1024
 
 
