@@ -63,7 +63,7 @@ def test_sampling_covers_the_filled_part_only_across_blocks():
     sampler = TorchPrioritizedSampler(
         23, alpha=1.0, beta=1.0, eps=0.0, generator=torch.Generator().manual_seed(1)
     )
-    assert sampler._block == 4
+    assert sampler._sums.block == 4
     rb = ReplayBuffer(storage=LazyTensorStorage(23), sampler=sampler)
     rb.extend(torch.arange(10.0))
     priorities = torch.tensor([3.0, 0.0, 1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 2.0, 0.25])

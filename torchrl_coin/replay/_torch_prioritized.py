@@ -7,38 +7,25 @@ Private: :func:`torchrl_coin.replay.prioritized_sampler` returns TorchRL's
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Any
 
 import torch
 from torchrl.data.replay_buffers.samplers import PrioritizedSampler, Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
+from torchrl_coin.replay._block_sums import BlockSums
+from torchrl_coin.replay._prioritized_state import PrioritizedState
+from torchrl_coin.replay._priority_checks import (
+    check_nonnegative_number,
+    check_sampler_args,
+    checked_update,
+    flat_index,
+)
+
 __all__ = ["TorchPrioritizedSampler"]
 
-_REDUCTIONS = ("max", "min", "median", "mean")
-_STATE_FILE = "torch_prioritized_sampler.pt"
 
-
-def _block_size(capacity: int) -> int:
-    """A power of two near ``sqrt(capacity / 32)`` (at least 4).
-
-    A sample of ``B`` items costs ``O(N / block + B * block)`` and an update of ``k``
-    items ``O(k * block)``; with ``B = k = 32`` the sum is smallest near that block size.
-    """
-    return 2 ** max(2, round(math.log2(math.sqrt(capacity / 32))))
-
-
-def _check_nonnegative_number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"TorchPrioritizedSampler: {name} must be a number, got {value!r}.")
-    value = float(value)
-    if not math.isfinite(value) or value < 0:
-        raise ValueError(f"TorchPrioritizedSampler: {name} must be finite and >= 0, got {value!r}.")
-    return value
-
-
-class TorchPrioritizedSampler(Sampler):
+class TorchPrioritizedSampler(PrioritizedState, Sampler):
     r"""Proportional prioritized replay (Schaul et al., 2015) in plain torch.
 
     A drop-in for TorchRL's :class:`~torchrl.data.PrioritizedSampler` where
@@ -134,8 +121,6 @@ class TorchPrioritizedSampler(Sampler):
         tensor([0.5000, 0.5000])
     """
 
-    _STATE_SCHEMA_VERSION: int = 1
-
     def __init__(
         self,
         max_capacity: int,
@@ -149,26 +134,11 @@ class TorchPrioritizedSampler(Sampler):
         *,
         generator: torch.Generator | None = None,
     ) -> None:
-        if isinstance(max_capacity, bool) or not isinstance(max_capacity, int) or max_capacity < 1:
-            raise ValueError(
-                f"TorchPrioritizedSampler: max_capacity must be an integer >= 1, got {max_capacity!r}."
-            )
-        if dtype not in (torch.float32, torch.float64):
-            raise ValueError(
-                f"TorchPrioritizedSampler: dtype must be torch.float32 or torch.float64, got {dtype}."
-            )
-        if reduction not in _REDUCTIONS:
-            raise ValueError(
-                f"TorchPrioritizedSampler: reduction must be one of {_REDUCTIONS}, got {reduction!r}."
-            )
-        if generator is not None and not isinstance(generator, torch.Generator):
-            raise ValueError(
-                f"TorchPrioritizedSampler: generator must be a torch.Generator, got {generator!r}."
-            )
+        check_sampler_args(max_capacity, dtype, reduction, generator)
         self._max_capacity = max_capacity
-        self._alpha = _check_nonnegative_number("alpha", alpha)
-        self._beta = _check_nonnegative_number("beta", beta)
-        self._eps = _check_nonnegative_number("eps", eps)
+        self._alpha = check_nonnegative_number("alpha", alpha)
+        self._beta = check_nonnegative_number("beta", beta)
+        self._eps = check_nonnegative_number("eps", eps)
         self.dtype = dtype
         self.reduction = reduction
         self._max_priority_within_buffer = bool(max_priority_within_buffer)
@@ -177,13 +147,7 @@ class TorchPrioritizedSampler(Sampler):
         self._raw = torch.zeros(max_capacity, dtype=dtype, device=self._device)
         # two levels: (p + eps) ** alpha per item, in blocks of about sqrt(capacity / 32)
         # items, with each block's sum and min kept up to date on every write
-        self._block = _block_size(max_capacity)
-        num_blocks = -(-max_capacity // self._block)
-        padded = num_blocks * self._block
-        self._values = torch.zeros(padded, dtype=dtype, device=self._device)
-        self._min_values = torch.full((padded,), math.inf, dtype=dtype, device=self._device)
-        self._block_sum = torch.zeros(num_blocks, dtype=torch.float64, device=self._device)
-        self._block_min = torch.full((num_blocks,), math.inf, dtype=dtype, device=self._device)
+        self._sums = BlockSums(max_capacity, dtype, self._device)
         self._written = torch.zeros(max_capacity, dtype=torch.bool, device=self._device)
         # largest raw priority (ever, or stored: see max_priority_within_buffer);
         # None: none yet (or, within the buffer, to be recomputed)
@@ -212,7 +176,7 @@ class TorchPrioritizedSampler(Sampler):
 
     @alpha.setter
     def alpha(self, value: float) -> None:
-        value = _check_nonnegative_number("alpha", value)
+        value = check_nonnegative_number("alpha", value)
         if value != self._alpha:
             self._alpha = value
             self._recompute_values()
@@ -224,7 +188,7 @@ class TorchPrioritizedSampler(Sampler):
 
     @beta.setter
     def beta(self, value: float) -> None:
-        self._beta = _check_nonnegative_number("beta", value)
+        self._beta = check_nonnegative_number("beta", value)
 
     @property
     def eps(self) -> float:
@@ -270,57 +234,7 @@ class TorchPrioritizedSampler(Sampler):
 
     def _recompute_values(self) -> None:
         values = torch.where(self._written, self._transform(self._raw), torch.zeros_like(self._raw))
-        cap = self._max_capacity
-        self._values[:cap] = values
-        self._min_values[:cap] = values.masked_fill(values == 0, math.inf)
-        self._refresh_blocks(None)
-
-    def _refresh_blocks(self, flat: torch.Tensor | None) -> None:
-        """Recomputes the sums and mins of the blocks holding ``flat`` (all blocks: ``None``)."""
-        values = self._values.view(-1, self._block)
-        mins = self._min_values.view(-1, self._block)
-        if flat is None:
-            self._block_sum.copy_(values.sum(1, dtype=torch.float64))
-            self._block_min.copy_(mins.amin(1))
-            return
-        blocks = torch.unique(flat // self._block)
-        self._block_sum[blocks] = values[blocks].sum(1, dtype=torch.float64)
-        self._block_min[blocks] = mins[blocks].amin(1)
-
-    def _flat_index(self, index: Any, storage: Storage | None) -> torch.Tensor:
-        """Index as a 1-d long tensor of flat positions (``-1`` entries kept)."""
-        if isinstance(index, tuple):
-            index = torch.stack([torch.as_tensor(i) for i in index], -1)
-        index = torch.as_tensor(index, device=self._device)
-        if index.dtype.is_floating_point or index.dtype.is_complex or index.dtype == torch.bool:
-            raise ValueError(
-                f"TorchPrioritizedSampler: index must hold integers, got dtype {index.dtype}."
-            )
-        index = index.long()
-        if index.ndim > 1:
-            shape = getattr(storage, "shape", None)
-            if shape is None:
-                raise ValueError(
-                    "TorchPrioritizedSampler: a multi-dimensional index needs the storage "
-                    "(pass storage=...; ReplayBuffer.update_priority does)."
-                )
-            if index.shape[-1] != len(shape):
-                raise ValueError(
-                    f"TorchPrioritizedSampler: index of shape {tuple(index.shape)} does not "
-                    f"address a storage of shape {tuple(shape)}."
-                )
-            invalid = (index < 0).any(-1)
-            dims = torch.as_tensor(tuple(shape), dtype=torch.long, device=index.device)
-            outside = ~invalid & (index >= dims).any(-1)
-            if bool(outside.any()):
-                raise IndexError(
-                    f"TorchPrioritizedSampler: index {index[outside][0].tolist()} is out of "
-                    f"range for a storage of shape {tuple(shape)}. Nothing was updated."
-                )
-            strides = [math.prod(shape[d + 1 :]) for d in range(len(shape))]
-            stride = torch.as_tensor(strides, dtype=torch.long, device=index.device)
-            index = torch.where(invalid, -1, (index * stride).sum(-1))
-        return index.reshape(-1)
+        self._sums.set_all(values)
 
     # -------------------------------------------------------------- sampling
     def sample(self, storage: Storage, batch_size: int) -> tuple[Any, dict[str, torch.Tensor]]:
@@ -332,19 +246,8 @@ class TorchPrioritizedSampler(Sampler):
                 f"TorchPrioritizedSampler: the storage holds {n} items but max_capacity is "
                 f"{self._max_capacity}; build the sampler with the storage's capacity."
             )
-        block = self._block
-        full, rest = divmod(n, block)
-        # mass per block over the filled part [0, n): whole blocks, then the partial one
-        sums = self._block_sum[:full]
-        p_min = self._block_min[:full].amin() if full else None
-        if rest:
-            tail = self._values[full * block : n]
-            sums = torch.cat([sums, tail.sum(0, dtype=torch.float64).reshape(1)])
-            tail_min = self._min_values[full * block : n].amin()
-            p_min = tail_min if p_min is None else torch.minimum(p_min, tail_min)
-        cdf = torch.cumsum(sums, 0)
-        total = cdf[-1]
-        if not bool(total > 0):
+        sums, cdf, p_min = self._sums.masses(n)
+        if not bool(cdf[-1] > 0):
             raise RuntimeError(
                 "TorchPrioritizedSampler: no stored item has a positive priority; write "
                 "through a TorchRL writer (it calls mark_update) or call update_priority."
@@ -352,21 +255,8 @@ class TorchPrioritizedSampler(Sampler):
         u = torch.rand(
             batch_size, dtype=torch.float64, device=self._device, generator=self._rng_for_sampling()
         )
-        zero = torch.zeros((), dtype=torch.float64, device=self._device)
-        # u < total strictly, so a right-sided search lands on a block of positive mass ...
-        u = torch.minimum(u * total, torch.nextafter(total, zero))
-        b = torch.searchsorted(cdf, u, right=True).clamp_max_(cdf.numel() - 1)
-        # ... then on an item of positive mass inside it (items past n count as 0)
-        rows = self._values.view(-1, block)[b].to(torch.float64)
-        if rest and bool((b == full).any()):
-            cols = torch.arange(block, device=self._device)
-            rows = rows.masked_fill(b.unsqueeze(1) * block + cols >= n, 0.0)
-        rows = rows.cumsum(1)
-        r = (u - (cdf[b] - sums[b])).clamp_min_(0.0)
-        r = torch.minimum(r, torch.nextafter(rows[:, -1], zero))
-        j = torch.searchsorted(rows, r.unsqueeze(1), right=True).squeeze(1)
-        index = b * block + j.clamp_max_(block - 1)
-        weight = (self._values[index] / p_min).pow(-self._beta)
+        index = self._sums.search(u, n, sums, cdf)
+        weight = (self._sums.values[index] / p_min).pow(-self._beta)
         if storage.ndim > 1:
             index = torch.unravel_index(index, tuple(storage.shape))
         return index, {"priority_weight": weight}
@@ -399,59 +289,16 @@ class TorchPrioritizedSampler(Sampler):
             IndexError: an index outside ``[0, max_capacity)``.
             On any error the sampler's state is unchanged.
         """
-        self._set_priorities(self._flat_index(index, storage), priority)
+        self._set_priorities(flat_index(index, storage, self._device), priority)
 
     def _set_priorities(self, flat: torch.Tensor, priority: float | torch.Tensor) -> None:
         """Checks everything first, then writes: a failed call changes nothing."""
-        if isinstance(priority, (int, float)) and not isinstance(priority, bool):
-            prio = torch.tensor(float(priority), dtype=torch.float64, device=self._device)
-        else:
-            prio = torch.as_tensor(priority).detach()
-            if prio.dtype == torch.bool or prio.is_complex():
-                raise ValueError(
-                    "TorchPrioritizedSampler: priorities must be real numbers, got dtype "
-                    f"{prio.dtype}."
-                )
-            prio = prio.to(device=self._device, dtype=torch.float64)
-        n = flat.numel()
-        if prio.numel() == 1:
-            prio = prio.reshape(()).expand(flat.shape)
-        elif prio.numel() == n:
-            prio = prio.reshape(flat.shape)
-        else:
-            raise ValueError(
-                "TorchPrioritizedSampler.update_priority: expected one priority or one per "
-                f"index ({n} indices), got a priority of shape {tuple(prio.shape)}."
-            )
-        if n == 0:
+        checked = checked_update(
+            flat, priority, max_capacity=self._max_capacity, device=self._device
+        )
+        if checked is None:
             return
-        lo, hi = torch.aminmax(prio)  # NaN propagates into both
-        if not (float(lo) >= 0 and float(hi) < math.inf):
-            bad = ~(prio >= 0) | (prio == math.inf)
-            first = int(bad.nonzero()[0, 0])
-            raise ValueError(
-                "TorchPrioritizedSampler.update_priority: priorities must be finite and "
-                f">= 0; got {float(prio[first])} at position {first} (index "
-                f"{int(flat[first])}). Nothing was updated."
-            )
-        lo, hi = torch.aminmax(flat)
-        if int(lo) < 0:  # skipped entries (TorchRL's MaxValueWriter writes -1)
-            keep = flat >= 0
-            flat, prio = flat[keep], prio[keep]
-            if flat.numel() == 0:
-                return
-        if int(hi) >= self._max_capacity:
-            raise IndexError(
-                f"TorchPrioritizedSampler.update_priority: index {int(hi)} is out of range "
-                f"for max_capacity={self._max_capacity}. Nothing was updated."
-            )
-        if flat.numel() > 1:  # duplicates: the last occurrence wins, deterministically
-            unique, inverse = torch.unique(flat, return_inverse=True)
-            if unique.numel() < flat.numel():
-                last = torch.full_like(unique, -1).scatter_reduce_(
-                    0, inverse, torch.arange(flat.numel(), device=flat.device), "amax"
-                )
-                flat, prio = unique, prio[last]
+        flat, prio = checked
         # every check passed: now change the state
         new_max, arg = prio.max(0)
         new_max, new_index = float(new_max), int(flat[arg])
@@ -465,14 +312,12 @@ class TorchPrioritizedSampler(Sampler):
         raw = prio.to(self.dtype)
         values = self._transform(raw)
         self._raw[flat] = raw
-        self._values[flat] = values
-        self._min_values[flat] = values.masked_fill(values == 0, math.inf)
+        self._sums.set(flat, values)
         self._written[flat] = True
-        self._refresh_blocks(flat)
 
     def mark_update(self, index: int | torch.Tensor, *, storage: Storage | None = None) -> None:
         """Gives the written items the current max priority (TorchRL's writers call it)."""
-        flat = self._flat_index(index, storage)
+        flat = flat_index(index, storage, self._device)
         exclude = flat[(flat >= 0) & (flat < self._max_capacity)]
         self._set_priorities(flat, self._default_priority(exclude=exclude))
 
@@ -498,79 +343,6 @@ class TorchPrioritizedSampler(Sampler):
         super().extend(index)
         if not isinstance(index, tuple):
             self._fill_unwritten(index)
-
-    # ------------------------------------------------------------------ state
-    def _empty(self) -> None:
-        self._raw.zero_()
-        self._values.zero_()
-        self._min_values.fill_(math.inf)
-        self._block_sum.zero_()
-        self._block_min.fill_(math.inf)
-        self._written.zero_()
-        self._max_priority, self._max_index = None, None
-
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "_schema_version": self._STATE_SCHEMA_VERSION,
-            "_max_capacity": self._max_capacity,
-            "_alpha": self._alpha,
-            "_beta": self._beta,
-            "_eps": self._eps,
-            "_max_priority": self._max_priority,
-            "_max_index": self._max_index,
-            "_priorities": self._raw.detach().cpu().clone(),
-            "_written": self._written.detach().cpu().clone(),
-        }
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        missing = {"_max_capacity", "_alpha", "_beta", "_eps", "_priorities", "_written"} - set(
-            state_dict
-        )
-        if missing:
-            raise ValueError(
-                f"TorchPrioritizedSampler.load_state_dict: missing entries {sorted(missing)}."
-            )
-        if int(state_dict["_max_capacity"]) != self._max_capacity:
-            raise ValueError(
-                "TorchPrioritizedSampler.load_state_dict: the state is for max_capacity="
-                f"{state_dict['_max_capacity']}, this sampler has {self._max_capacity}."
-            )
-        raw = torch.as_tensor(state_dict["_priorities"])
-        written = torch.as_tensor(state_dict["_written"])
-        if raw.shape != (self._max_capacity,) or written.shape != (self._max_capacity,):
-            raise ValueError(
-                "TorchPrioritizedSampler.load_state_dict: priorities of shape "
-                f"{tuple(raw.shape)} and mask {tuple(written.shape)} do not match "
-                f"max_capacity={self._max_capacity}."
-            )
-        written = written.to(device=self._device, dtype=torch.bool)
-        raw = raw.to(device=self._device, dtype=self.dtype)
-        if not bool(torch.isfinite(raw[written]).all()) or bool((raw[written] < 0).any()):
-            raise ValueError(
-                "TorchPrioritizedSampler.load_state_dict: stored priorities must be finite and >= 0."
-            )
-        alpha = _check_nonnegative_number("alpha", state_dict["_alpha"])
-        beta = _check_nonnegative_number("beta", state_dict["_beta"])
-        eps = _check_nonnegative_number("eps", state_dict["_eps"])
-        max_priority = state_dict.get("_max_priority")
-        max_index = state_dict.get("_max_index")
-        self._alpha, self._beta, self._eps = alpha, beta, eps
-        self._raw.copy_(raw)
-        self._written.copy_(written)
-        self._max_priority = None if max_priority is None else float(max_priority)
-        self._max_index = None if max_index is None else int(max_index)
-        self._recompute_values()
-
-    def dumps(self, path: str | Path) -> None:
-        """Writes :meth:`state_dict` to ``path/torch_prioritized_sampler.pt`` (a folder)."""
-        path = Path(path).absolute()
-        path.mkdir(parents=True, exist_ok=True)
-        torch.save(self.state_dict(), path / _STATE_FILE)
-
-    def loads(self, path: str | Path) -> None:
-        """Reads what :meth:`dumps` wrote (``torch.load(weights_only=True)``)."""
-        path = Path(path).absolute()
-        self.load_state_dict(torch.load(path / _STATE_FILE, weights_only=True))
 
 
 # TensorDictReplayBuffer.update_tensordict_priority (and TorchRL's replay-buffer trainer
