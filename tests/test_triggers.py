@@ -162,7 +162,9 @@ def test_dispersion_property(returns, threshold):
     for i, r in enumerate(returns):
         t.observe_episodes(torch.tensor([r]))
         if t.ready():
-            window = torch.tensor(returns[max(0, i - 4) : i + 1], dtype=torch.float64)
+            # the returns as the trigger holds them (float32, as episode returns arrive),
+            # its dispersion computed in float64
+            window = torch.tensor(returns[max(0, i - 4) : i + 1], dtype=torch.float32).double()
             assert i >= 4 and i - last >= 5
             d = window.std(unbiased=False) / (window.mean().abs() + 1e-5)
             assert float(d) < threshold
