@@ -14,7 +14,7 @@ Usage (from the repository root, resumable: a finished run is never redone)::
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
 
 ``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy), or
-with ``--third``, ``--fourth`` or ``--fifth`` that screen's queue; with ``--strategies`` it is the
+with ``--third`` ... ``--sixth`` that screen's queue; with ``--strategies`` it is the
 suite's ``run`` with the candidates registered.
 """
 
@@ -75,6 +75,16 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # the fifth screen (registered 2026-12-17, before its runs): coin-absorbing with the
     # absorbing value advanced once per sampled terminal transition
     "coin-absorbing-visits": {**_COIN, "terminal": "absorbing", "absorbing_clock": "terminals"},
+    # the sixth screen (registered 2026-12-17, 11:10 UTC, before its runs): the terminal
+    # clock with the bound start floored at eps_b, and the batch clock
+    "coin-visits-floor": {
+        **_COIN,
+        "terminal": "absorbing",
+        "absorbing_clock": "terminals",
+        "start_basis": "bound",
+        "start_floor": 0.1,
+    },
+    "coin-absorbing-batches": {**_COIN, "terminal": "absorbing", "absorbing_clock": "batches"},
 }
 
 #: (strategy, loss form) in the queue's order
@@ -112,11 +122,18 @@ QUEUE_FIFTH: tuple[tuple[str, str], ...] = (
     ("coin-absorbing-visits", "dqn"),
 )
 
+#: the sixth screen's queue
+QUEUE_SIXTH: tuple[tuple[str, str], ...] = (
+    ("coin-visits-floor", "all-action"),
+    ("coin-absorbing-batches", "all-action"),
+)
+
 #: ``run``'s flag for each later screen's queue
 SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--third": QUEUE_THIRD,
     "--fourth": QUEUE_FOURTH,
     "--fifth": QUEUE_FIFTH,
+    "--sixth": QUEUE_SIXTH,
 }
 
 #: the screening envs and seeds (selection seeds only)

@@ -181,3 +181,11 @@ def test_terminal_clock_advances_the_absorbing_value_once_per_sampled_terminal()
         RewardOffset(1.0, terminal="closed-form", gamma=GAMMA, absorbing_clock="terminals")
     with pytest.raises(ValueError, match="absorbing_clock"):
         RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_clock="episodes")
+    # "batches": one update per sampled batch that holds a terminal transition, however many
+    batches, off_b = controller("batches")
+    batches.observe_loss(quiet)
+    assert float(off_b.absorbing_value) == 0.0
+    batches.observe_loss(batch)  # two terminal transitions: one update
+    one = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1)
+    one.update_absorbing(1)
+    assert float(off_b.absorbing_value) == pytest.approx(float(one.absorbing_value), rel=1e-6)

@@ -379,3 +379,34 @@ def test_bound_start_puts_every_true_value_at_or_below_zero():
         DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), start_basis="bounds")
     with pytest.raises(ValueError, match="start_basis"):
         DQNConfig(start_basis="bounds").validate()
+
+
+def test_start_floor_keeps_the_scaled_start_at_or_above_it():
+    """A tight bound on a sparse goal gives B0 = (1 - gamma) * 0.9; ``start_floor`` keeps
+    it at the floor; a dense task's larger bound is untouched."""
+    _qnet, loss, _off, rb = _parts()
+
+    def started(rewards, terminated, returns, floor):
+        coin = DualCOIN.from_loss(
+            loss,
+            rb,
+            reward_offset=RewardOffset(terminal="closed-form", gamma=GAMMA),
+            bonus_rule="scaled",
+            initial_fraction=1.0,
+            start_basis="bound",
+            start_floor=floor,
+        )
+        batch = _batch(rewards, terminated, returns)
+        coin.observe(batch)
+        rb.extend(batch)
+        coin.observe_loss()
+        coin.step()
+        return coin
+
+    goal = ([0.0, 0.0, 0.0, 0.9], [False, False, False, True], [0.0, 0.0, 0.0, 0.9])
+    assert started(*goal, 0.5).offset == pytest.approx(0.5)
+    assert started(*goal, None).offset == pytest.approx((1 - GAMMA) * 0.9)
+    dense = ([1.0] * 4, [False, False, False, True], [4.0] * 4)
+    assert started(*dense, 0.5).offset == pytest.approx(1.0 + (1 - GAMMA))
+    with pytest.raises(ValueError, match="start_floor"):
+        DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), start_floor=-1.0)

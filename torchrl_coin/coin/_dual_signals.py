@@ -97,7 +97,7 @@ class BatchSignals:
 
         It advances the absorbing terminal value of a ``RewardOffset(terminal="absorbing")``
         by one update (with ``absorbing_clock="terminals"``, by one per terminal
-        transition in ``sample``), and hands the TD errors that the loss wrote into ``sample``
+        transition in ``sample``; with ``"batches"``, by one if ``sample`` holds any), and hands the TD errors that the loss wrote into ``sample``
         (``DQNLoss`` writes the squared TD error at ``"td_error"``) to a trigger that
         reads them.
         """
@@ -129,8 +129,10 @@ class BatchSignals:
             return
         if sample is None:
             raise ValueError(
-                "DualCOIN.observe_loss: RewardOffset(absorbing_clock='terminals') counts the "
-                "terminal transitions of each sampled batch: pass it, observe_loss(sample)."
+                f"DualCOIN.observe_loss: RewardOffset(absorbing_clock={offset.absorbing_clock!r}) "
+                "counts the terminal transitions of each sampled batch: pass it, "
+                "observe_loss(sample)."
             )
         terminated = self._get(sample, "terminated", sample.get("next", None))
-        offset.update_absorbing(int(terminated.sum()))
+        count = int(terminated.sum())
+        offset.update_absorbing(count if offset.absorbing_clock == "terminals" else min(count, 1))

@@ -121,6 +121,10 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             smallest offset that makes a network starting at 0 optimistic everywhere
             under the terminal-consistent offset). Defaults to ``None``
             (``scale_basis``).
+        start_floor (float, optional): the scaled start offset is at least this
+            (e.g. ``eps_b``: a per-step cost large enough for a greedy agent that
+            repeats an action to lower that action's value below its alternatives
+            within a few backups, where a tight bound gives 0.01). Defaults to ``None``.
         trigger (str or Trigger, optional): ``"one-shot"``, ``"dispersion"``,
             ``"converged"``, ``"converged-once"`` or a trigger object. Defaults to
             ``"one-shot"`` (see "Defaults").
@@ -189,6 +193,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         initial_fraction: float | None = None,
         scale_basis: str = "reward",
         start_basis: str | None = None,
+        start_floor: float | None = None,
         trigger: str | Trigger = "one-shot",
         trigger_options: dict[str, Any] | None = None,
         loss_module: Any = None,
@@ -212,6 +217,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             raise ValueError(f"DualCOIN: keys must be a COINKeys or None, got {keys!r}.")
         if initial_fraction is not None:
             initial_fraction = _check_nonnegative("DualCOIN", "initial_fraction", initial_fraction)
+        if start_floor is not None:
+            start_floor = _check_nonnegative("DualCOIN", "start_floor", start_floor)
         _check_discrete(value_network)
         _check_not_distributional(value_network)
         trig = make_trigger(
@@ -259,6 +266,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         self.num_states = num_states
         self.num_probe = num_probe
         self.initial_fraction = initial_fraction
+        self.start_floor = start_floor
         self.guard = guard if guard is not None else OffsetGuard()
         # the reward and return scale is read from every collected batch only where a part
         # uses it (the per-step loop of the other configurations does not pay for it)
@@ -380,6 +388,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         self.initialised = ready
         if b0 is None:
             return None
+        if self.start_floor is not None:
+            b0 = max(b0, self.start_floor)
         limit = self.offset_limit
         if limit is not None:
             b0 = min(b0, limit)

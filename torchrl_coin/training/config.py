@@ -85,6 +85,8 @@ class DQNConfig:
     (``B0 = initial_fraction * max r``), ``"bound"`` by the return bound
     ``max(0, r_nt) / (1 - gamma) + max(0, r_T)`` (``B0 = initial_fraction * (1 - gamma) *
     bound``); ``None``: by ``scale_basis``."""
+    start_floor: float | None = None
+    """DualCOIN: the scaled start offset is at least this (``None``: no floor)."""
     bonus_fraction: float = 0.5
     """DualCOIN's ``bonus_rule="scaled"``: each iteration lowers the values by this many
     value scales."""
@@ -238,6 +240,8 @@ class DQNConfig:
         if self.initial_fraction is not None:
             _check_number("initial_fraction", self.initial_fraction, low=0.0)
         _check_number("bonus_fraction", self.bonus_fraction, low=0.0)
+        if self.start_floor is not None:
+            _check_number("start_floor", self.start_floor, low=0.0)
         if self.start_basis not in START_BASES:
             raise ValueError(
                 f"DQNConfig: unknown start_basis {self.start_basis!r}; use one of {START_BASES}."

@@ -183,6 +183,7 @@ def dual_coin(config: DQNConfig, env: EnvBase) -> StrategyParts:
             initial_fraction=config.initial_fraction,
             scale_basis=config.scale_basis,
             start_basis=config.start_basis,
+            start_floor=config.start_floor,
             trigger=config.trigger,
             trigger_options=trigger_options(config),
             loss_module=loss,

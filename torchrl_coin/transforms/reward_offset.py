@@ -22,7 +22,7 @@ TERMINAL_MODES = ("plain", "closed-form", "absorbing")
 
 #: what advances the learned absorbing value: every learner update, or every terminal
 #: transition the learner samples (see :meth:`RewardOffset.update_absorbing`)
-ABSORBING_CLOCKS = ("updates", "terminals")
+ABSORBING_CLOCKS = ("updates", "terminals", "batches")
 
 
 class RewardOffset(Transform):
@@ -52,6 +52,10 @@ class RewardOffset(Transform):
       it converges as fast as the learner trains; where it is rare (a sparse goal not
       yet found often) the terminal value stays near a network's start, so reaching
       the goal looks as good as an unvisited state until it has been experienced.
+      ``absorbing_clock="batches"`` takes one update per sampled batch that holds at
+      least one terminal transition: never faster than the per-update clock (an
+      ordinary state's value cannot outrun the target network however often it is
+      sampled), slower where termination is rare.
 
     Truncation (a time limit) is not termination and gets no terminal value.
 
@@ -84,8 +88,9 @@ class RewardOffset(Transform):
             target, in ``(0, 1]``: use the target network's (TorchRL's ``SoftUpdate``
             default, ``eps=0.995``, is ``tau = 0.005``). Defaults to ``0.005``.
         absorbing_clock (str, optional): what advances the learned absorbing value:
-            ``"updates"`` (one step per learner update) or ``"terminals"`` (one per
-            terminal transition sampled; see above). Defaults to ``"updates"``.
+            ``"updates"`` (one step per learner update), ``"terminals"`` (one per
+            terminal transition sampled) or ``"batches"`` (one per sampled batch with a
+            terminal transition; see above). Defaults to ``"updates"``.
         in_keys (sequence of NestedKey, optional): reward keys, as seen inside an env step.
             Defaults to ``["reward"]``. In a replay buffer the same keys are read under
             ``"next"``; keys that already start with ``"next"`` are used as given.
