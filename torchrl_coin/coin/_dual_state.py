@@ -46,6 +46,9 @@ class DualState:
                 logger.log_scalar(name, value, step=step if step is not None else self.frames)
 
     def state_dict(self) -> dict[str, Any]:
+        """The controller's state: offset, trigger and bonus state, counters, observed
+        scale, absorbing value, probe set, history and generator (a checkpoint restores
+        the run exactly)."""
         return {
             "offset": self.reward_offset.offset.detach().cpu().clone(),
             "coin": self.coin.state_dict(),
@@ -62,6 +65,8 @@ class DualState:
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Restores :meth:`state_dict`; a non-finite or non-scalar offset raises before any
+        state changes."""
         offset = state_dict.get("offset")
         if offset is not None:
             offset = torch.as_tensor(offset, dtype=torch.float32)
