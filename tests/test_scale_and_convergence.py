@@ -316,6 +316,27 @@ def test_nonterminal_start_makes_every_nonterminal_shifted_reward_at_most_zero()
         DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), start_basis="terminal")
 
 
+def _started(rewards, terminated, returns, **kwargs):
+    """A controller with the bound start on a closed-form offset, after one batch, one
+    learner update and one step (where the scaled start is set)."""
+    _qnet, loss, _off, rb = _parts()
+    coin = DualCOIN.from_loss(
+        loss,
+        rb,
+        reward_offset=RewardOffset(terminal="closed-form", gamma=GAMMA),
+        bonus_rule="scaled",
+        initial_fraction=1.0,
+        start_basis="bound",
+        **kwargs,
+    )
+    batch = _batch(rewards, terminated, returns)
+    coin.observe(batch)
+    rb.extend(batch)
+    coin.observe_loss()
+    coin.step()
+    return coin
+
+
 def test_optimism_bound_tells_per_step_rewards_from_terminal_ones():
     """``max(0, r_nt) / (1 - gamma) + max(0, r_T)`` bounds every discounted return: a
     reward paid on every step counts 1 / (1 - gamma) times, a terminal one once."""
@@ -346,34 +367,17 @@ def test_bound_start_puts_every_true_value_at_or_below_zero():
     0.9, where the reward basis would give 0.9; step penalties only: 0. Before any
     non-zero reward the initial offset (eps_b) stays."""
     _qnet, loss, _off, rb = _parts()
-
-    def started(rewards, terminated, returns):
-        coin = DualCOIN.from_loss(
-            loss,
-            rb,
-            reward_offset=RewardOffset(terminal="closed-form", gamma=GAMMA),
-            bonus_rule="scaled",
-            initial_fraction=1.0,
-            start_basis="bound",
-        )
-        batch = _batch(rewards, terminated, returns)
-        coin.observe(batch)
-        rb.extend(batch)
-        coin.observe_loss()
-        coin.step()
-        return coin
-
-    dense = started([1.0] * 4, [False, False, False, True], [4.0] * 4)
+    dense = _started([1.0] * 4, [False, False, False, True], [4.0] * 4)
     assert dense.offset == pytest.approx(1.0 + (1 - GAMMA) * 1.0)
     # the closed-form shifted value of "+1 forever" is then at or below 0
     assert (1.0 - dense.offset) / (1 - GAMMA) <= 0.0
-    sparse = started([0.0, 0.0, 0.0, 0.9], [False, False, False, True], [0.0, 0.0, 0.0, 0.9])
+    sparse = _started([0.0, 0.0, 0.0, 0.9], [False, False, False, True], [0.0, 0.0, 0.0, 0.9])
     assert sparse.offset == pytest.approx((1 - GAMMA) * 0.9) and sparse.initialised
     # the goal's terminal shifted value r - B / (1 - gamma) is then exactly 0
     assert 0.9 - sparse.offset / (1 - GAMMA) == pytest.approx(0.0, abs=1e-6)
-    penalties = started([-1.0] * 4, [False, False, False, True], [-4.0] * 4)
+    penalties = _started([-1.0] * 4, [False, False, False, True], [-4.0] * 4)
     assert penalties.offset == 0.0 and penalties.initialised
-    nothing = started([0.0] * 4, [False, False, False, False], [0.0] * 4)
+    nothing = _started([0.0] * 4, [False, False, False, False], [0.0] * 4)
     assert nothing.offset == pytest.approx(0.1) and not nothing.initialised
     with pytest.raises(ValueError, match="start_basis"):
         DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), start_basis="bounds")
@@ -385,28 +389,10 @@ def test_start_floor_keeps_the_scaled_start_at_or_above_it():
     """A tight bound on a sparse goal gives B0 = (1 - gamma) * 0.9; ``start_floor`` keeps
     it at the floor; a dense task's larger bound is untouched."""
     _qnet, loss, _off, rb = _parts()
-
-    def started(rewards, terminated, returns, floor):
-        coin = DualCOIN.from_loss(
-            loss,
-            rb,
-            reward_offset=RewardOffset(terminal="closed-form", gamma=GAMMA),
-            bonus_rule="scaled",
-            initial_fraction=1.0,
-            start_basis="bound",
-            start_floor=floor,
-        )
-        batch = _batch(rewards, terminated, returns)
-        coin.observe(batch)
-        rb.extend(batch)
-        coin.observe_loss()
-        coin.step()
-        return coin
-
     goal = ([0.0, 0.0, 0.0, 0.9], [False, False, False, True], [0.0, 0.0, 0.0, 0.9])
-    assert started(*goal, 0.5).offset == pytest.approx(0.5)
-    assert started(*goal, None).offset == pytest.approx((1 - GAMMA) * 0.9)
+    assert _started(*goal, start_floor=0.5).offset == pytest.approx(0.5)
+    assert _started(*goal).offset == pytest.approx((1 - GAMMA) * 0.9)
     dense = ([1.0] * 4, [False, False, False, True], [4.0] * 4)
-    assert started(*dense, 0.5).offset == pytest.approx(1.0 + (1 - GAMMA))
+    assert _started(*dense, start_floor=0.5).offset == pytest.approx(1.0 + (1 - GAMMA))
     with pytest.raises(ValueError, match="start_floor"):
         DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), start_floor=-1.0)
