@@ -97,9 +97,9 @@ class BatchSignals:
 
         It advances the absorbing terminal value of a ``RewardOffset(terminal="absorbing")``
         by one update (with ``absorbing_clock="terminals"``, by one per terminal
-        transition in ``sample``; with ``"batches"``, by one if ``sample`` holds any), and hands the TD errors that the loss wrote into ``sample``
-        (``DQNLoss`` writes the squared TD error at ``"td_error"``) to a trigger that
-        reads them.
+        transition in ``sample``; with ``"batches"``, by one if ``sample`` holds any),
+        and hands the TD errors that the loss wrote into ``sample`` (``DQNLoss`` writes
+        the squared TD error at ``"td_error"``) to a trigger that reads them.
         """
         self.updates += 1
         self._advance_absorbing(sample)
