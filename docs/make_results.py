@@ -244,6 +244,23 @@ def bridge() -> str:
     )
 
 
+def coin_screen() -> str:
+    """The screen's table and verdicts, as ``select`` wrote them into ``selection.md``."""
+    path = RESULTS / "coin_screen" / "selection.md"
+    rows, verdicts = [], []
+    for line in path.read_text().splitlines():
+        if line.startswith("|") and not line.startswith("|---"):
+            rows.append([c.strip().replace("`", "``") for c in line.strip("|").split("|")])
+        elif line.startswith("- "):
+            verdicts.append(line.replace("`", "``"))
+    header, body = rows[0], rows[1:]
+    note = (
+        "Mean normalised AUC over the selection seeds 0-1 (``benchmarks/coin_screen.py select``, "
+        "from ``benchmarks/results/coin_screen/selection.md``):\n\n"
+    )
+    return note + _table(header, body) + "\n" + "\n".join(verdicts) + "\n"
+
+
 def main() -> None:
     OUT.mkdir(exist_ok=True)
     pages = {
@@ -251,6 +268,7 @@ def main() -> None:
         "bridge": bridge(),
         "dqn_suite": dqn_suite(),
         "value_family": value_family(),
+        "coin_screen": coin_screen(),
         "table1": csv_table(
             RESULTS / "table1" / "table1.csv",
             "``torchrl-coin table1``; see ``benchmarks/results/table1/README.md``.",
