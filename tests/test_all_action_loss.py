@@ -179,6 +179,7 @@ def test_bad_arguments_are_refused():
 
 
 @pytest.mark.parametrize("fast", [True, False])
+@pytest.mark.slow
 def test_train_dqn_with_the_all_action_loss(fast):
     cfg = DQNConfig(
         total_steps=400, learning_starts=100, hidden=(16,), loss="all-action", fast=fast

@@ -23,6 +23,7 @@ def _tiny(bench, **over):
     return s
 
 
+@pytest.mark.slow
 def test_coin_run_records_switch_evals_and_iterations(bench):
     spec = dict(
         kind="coin",
@@ -41,6 +42,7 @@ def test_coin_run_records_switch_evals_and_iterations(bench):
     assert r["episodes"] and all(0 < e[0] <= 400 for e in r["episodes"])
 
 
+@pytest.mark.slow
 def test_sweep_is_resumable_and_summarised(bench, tmp_path, monkeypatch):
     monkeypatch.setattr(bench, "SETTINGS", _tiny(bench))
     out = tmp_path / "res"

@@ -37,6 +37,7 @@ def two_runs(tmp_path_factory):
     return out, buf.getvalue()
 
 
+@pytest.mark.slow
 def test_two_runs_get_two_folders_with_every_file(two_runs):
     out, stdout = two_runs
     dirs = sorted(out.iterdir())
@@ -78,6 +79,7 @@ def test_csv_logger_writes_returns_losses_and_coin_state_side_by_side(two_runs):
     assert all(s >= 100 for s, _ in read["train/loss"])  # losses once learning began
 
 
+@pytest.mark.slow
 def test_logging_leaves_the_run_unchanged(tmp_path):
     from torchrl.record.loggers import CSVLogger
 
@@ -124,6 +126,7 @@ def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, flags, w
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_resume_continues_the_newest_matching_run(tmp_path, capsys):
     assert main(["train", *SHORT, "--out", str(tmp_path)]) == 0
     (first,) = tmp_path.iterdir()

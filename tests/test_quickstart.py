@@ -11,6 +11,8 @@ import re
 import textwrap
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 MARK = "# quickstart"
 BUDGET_LINE = re.compile(r"^TOTAL_FRAMES = [0-9_]+$", re.MULTILINE)
@@ -48,6 +50,7 @@ def test_readme_and_docs_quickstart_are_the_same_code():
     assert len(BUDGET_LINE.findall(readme)) == 1, "the block must set TOTAL_FRAMES once"
 
 
+@pytest.mark.slow
 def test_quickstart_runs_and_learns_with_coin(capsys):
     code = BUDGET_LINE.sub("TOTAL_FRAMES = 1_000", readme_block())
     namespace: dict = {"__name__": "__quickstart__"}

@@ -15,6 +15,7 @@ from torchrl_coin.training import DQNConfig, train_dqn
     ],
     ids=["dual-coin-plain", "reward-shift"],
 )
+@pytest.mark.slow
 def test_plain_offset_on_n_step_rewards_follows_the_n_step_formula(fields):
     gamma, n = 0.9, 3
     cfg = DQNConfig(

@@ -100,6 +100,7 @@ def test_sigkilled_run_resumes_to_the_uninterrupted_result(tmp_path):
     assert (run_dir / "returns.csv").read_text() == (whole_dir / "returns.csv").read_text()
 
 
+@pytest.mark.slow
 def test_checkpoint_holds_the_coin_state(tmp_path):
     cfg = DQNConfig(total_steps=600, learning_starts=100, hidden=(8,), seed=0)
     path = tmp_path / "run.ckpt"
@@ -264,6 +265,7 @@ def test_mid_episode_checkpoint_when_no_episode_ends_on_a_batch_boundary(
     assert resumed.episode_steps[-1] <= 700
 
 
+@pytest.mark.slow
 def test_episode_end_checkpoints_stay_exact(tmp_path):
     cfg = DQNConfig(total_steps=500, learning_starts=100, hidden=(16,), seed=4)
     res = train_dqn(cfg, checkpoint_path=tmp_path / "run.ckpt", checkpoint_every=100)

@@ -187,6 +187,7 @@ def test_stored_keys_and_split_minibatches_feed_the_loss():
 
 
 @pytest.mark.parametrize("strategy", ["dual-coin", "egreedy"])
+@pytest.mark.slow
 def test_train_dqn_fast_and_plain_run(strategy):
     for fast in (True, False):
         res = train_dqn(

@@ -86,6 +86,7 @@ def test_minigrid_trains():
         dict(prioritized=True, n_steps=3, double_dqn=True),
     ],
 )
+@pytest.mark.slow
 def test_value_family_options_train_with_coin(extra):
     res = train_dqn(DQNConfig(strategy="dual-coin", **extra, **TINY))
     assert res.episode_returns
