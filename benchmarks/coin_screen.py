@@ -14,7 +14,7 @@ Usage (from the repository root, resumable: a finished run is never redone)::
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
 
 ``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy), or
-with ``--third`` ... ``--sixth`` that screen's queue; with ``--strategies`` it is the
+with ``--third`` ... ``--seventh`` that screen's queue; with ``--strategies`` it is the
 suite's ``run`` with the candidates registered.
 """
 
@@ -85,6 +85,24 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "start_floor": 0.1,
     },
     "coin-absorbing-batches": {**_COIN, "terminal": "absorbing", "absorbing_clock": "batches"},
+    # the seventh screen (registered 2026-12-17, 13:10 UTC, before its runs): with
+    # DQNLoss, the bound start floored at eps_b, the closed form and the terminal clock,
+    # the bonus on the return basis
+    "coin-bound-floor": {
+        **_COIN,
+        "terminal": "closed-form",
+        "start_basis": "bound",
+        "start_floor": 0.1,
+        "scale_basis": "return",
+    },
+    "coin-visits-floor-return": {
+        **_COIN,
+        "terminal": "absorbing",
+        "absorbing_clock": "terminals",
+        "start_basis": "bound",
+        "start_floor": 0.1,
+        "scale_basis": "return",
+    },
 }
 
 #: (strategy, loss form) in the queue's order
@@ -128,12 +146,21 @@ QUEUE_SIXTH: tuple[tuple[str, str], ...] = (
     ("coin-absorbing-batches", "all-action"),
 )
 
+#: the seventh screen's queue (every candidate with ``DQNLoss``; its baselines are the
+#: fifth screen's ``greedy`` and the suite's ``egreedy`` with that loss)
+QUEUE_SEVENTH: tuple[tuple[str, str], ...] = (
+    ("coin-bound-floor", "dqn"),
+    ("coin-visits-floor-return", "dqn"),
+    ("coin-visits-floor", "dqn"),
+)
+
 #: ``run``'s flag for each later screen's queue
 SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--third": QUEUE_THIRD,
     "--fourth": QUEUE_FOURTH,
     "--fifth": QUEUE_FIFTH,
     "--sixth": QUEUE_SIXTH,
+    "--seventh": QUEUE_SEVENTH,
 }
 
 #: the screening envs and seeds (selection seeds only)
