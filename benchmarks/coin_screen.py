@@ -14,7 +14,7 @@ Usage (from the repository root, resumable: a finished run is never redone)::
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
 
 ``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy), or
-with ``--third`` ... ``--seventh`` that screen's queue; with ``--strategies`` it is the
+with ``--third`` ... ``--eighth`` that screen's queue; with ``--strategies`` it is the
 suite's ``run`` with the candidates registered.
 """
 
@@ -103,6 +103,9 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "start_floor": 0.1,
         "scale_basis": "return",
     },
+    # the eighth screen (registered 2026-12-17, 13:45 UTC, before its runs): the second
+    # screen's candidates with the terminal value capped at the per-step reward
+    "coin-capped": {**_COIN, "terminal": "capped"},
 }
 
 #: (strategy, loss form) in the queue's order
@@ -154,6 +157,12 @@ QUEUE_SEVENTH: tuple[tuple[str, str], ...] = (
     ("coin-visits-floor", "dqn"),
 )
 
+#: the eighth screen's queue (baselines: ``greedy`` and ``egreedy`` with each loss)
+QUEUE_EIGHTH: tuple[tuple[str, str], ...] = (
+    ("coin-capped", "dqn"),
+    ("coin-capped", "all-action"),
+)
+
 #: ``run``'s flag for each later screen's queue
 SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--third": QUEUE_THIRD,
@@ -161,6 +170,7 @@ SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--fifth": QUEUE_FIFTH,
     "--sixth": QUEUE_SIXTH,
     "--seventh": QUEUE_SEVENTH,
+    "--eighth": QUEUE_EIGHTH,
 }
 
 #: the screening envs and seeds (selection seeds only)

@@ -35,6 +35,8 @@ class DualState:
             out["coin/last_bonus"] = float(self.coin.last_bonus)
         if self.reward_offset.terminal == "absorbing":
             out["coin/absorbing_value"] = float(self.reward_offset.absorbing_value)
+        if self.reward_offset.terminal == "capped":
+            out["coin/step_reward_cap"] = float(self.reward_offset.step_reward_cap)
         for k, v in self.trigger.metrics().items():
             out[f"coin/{k}"] = float(v)
         return {k: v for k, v in out.items() if math.isfinite(v)}
@@ -47,7 +49,7 @@ class DualState:
 
     def state_dict(self) -> dict[str, Any]:
         """The controller's state: offset, trigger and bonus state, counters, observed
-        scale, absorbing value, probe set, history and generator (a checkpoint restores
+        scale, absorbing value, per-step reward cap, probe set, history and generator (a checkpoint restores
         the run exactly)."""
         return {
             "offset": self.reward_offset.offset.detach().cpu().clone(),
@@ -58,6 +60,7 @@ class DualState:
             "updates": self.updates,
             "initialised": self.initialised,
             "absorbing_value": self.reward_offset.absorbing_value.detach().cpu().clone(),
+            "step_reward_cap": self.reward_offset.step_reward_cap.detach().cpu().clone(),
             "probe": self.probe.state_dict(),
             "next_check": self._next_check,
             "history": [list(h) for h in self.history],
@@ -89,6 +92,10 @@ class DualState:
         if absorbing is not None:
             with torch.no_grad():
                 self.reward_offset.absorbing_value.copy_(torch.as_tensor(absorbing))
+        cap = state_dict.get("step_reward_cap")
+        if cap is not None:
+            with torch.no_grad():
+                self.reward_offset.step_reward_cap.copy_(torch.as_tensor(cap))
         self.history = [tuple(h) for h in state_dict.get("history", [])]
         gen = state_dict.get("generator")
         if gen is not None:

@@ -16,9 +16,10 @@ from torchrl_coin.transforms._keys import _as_tuple, transform_reward_spec
 __all__ = ["TERMINAL_MODES", "RewardOffset"]
 
 #: how a terminal transition is valued: ``"plain"`` (the paper's ``r - B``, terminal value
-#: 0), ``"closed-form"`` (the converged absorbing value ``-B / (1 - gamma)`` at once) and
-#: ``"absorbing"`` (a learned absorbing value that lags behind the offset)
-TERMINAL_MODES = ("plain", "closed-form", "absorbing")
+#: 0), ``"closed-form"`` (the converged absorbing value ``-B / (1 - gamma)`` at once),
+#: ``"absorbing"`` (a learned absorbing value that lags behind the offset) and ``"capped"``
+#: (the closed form with the absorbing state charged at most the task's per-step reward)
+TERMINAL_MODES = ("plain", "closed-form", "absorbing", "capped")
 
 #: what advances the learned absorbing value: every learner update, or every terminal
 #: transition the learner samples (see :meth:`RewardOffset.update_absorbing`)
@@ -56,6 +57,21 @@ class RewardOffset(Transform):
       least one terminal transition: never faster than the per-update clock (an
       ordinary state's value cannot outrun the target network however often it is
       sampled), slower where termination is rare.
+    * ``"capped"``: ``V_T = -min(B, c) / (1 - gamma)`` with ``c`` the largest
+      non-terminal reward seen so far (at least 0; :attr:`step_reward_cap`, tracked from
+      every batch or step the transform shifts): the absorbing state is charged the
+      offset only up to what a step of the task itself pays. Against the raw task, staying
+      alive then costs ``max(0, B - c)`` per step and nothing more. Where the offset is
+      within the per-step reward (``B <= c``: a dense reward, CartPole) it is the closed
+      form, exact by Lemma 2, so ending (failing) stays as bad as it was; where no step
+      pays a positive reward (``c = 0``: sparse goals, per-step costs) it is the plain
+      offset, whose only bias, that ending sooner pays, agrees with what a task that pays
+      only on reaching its goal or charges every step already rewards, and it has neither
+      the closed form's transient (a goal worth ``-B / (1 - gamma)`` while the other values
+      are still near the network's start). Its limit: a task that pays nothing per step
+      and also ends in failures (a lava grid) sees failing sooner made attractive by
+      ``B`` per step saved, as with ``"plain"``; use ``"closed-form"`` or ``"absorbing"``
+      there.
 
     Truncation (a time limit) is not termination and gets no terminal value.
 
@@ -79,8 +95,8 @@ class RewardOffset(Transform):
     Keyword Args:
         terminal_correction (bool, optional): the same as ``terminal="closed-form"``.
             Defaults to ``False``.
-        terminal (str, optional): ``"plain"``, ``"closed-form"`` or ``"absorbing"`` (see
-            above). Defaults to ``"plain"`` (or ``"closed-form"`` with
+        terminal (str, optional): ``"plain"``, ``"closed-form"``, ``"absorbing"`` or
+            ``"capped"`` (see above). Defaults to ``"plain"`` (or ``"closed-form"`` with
             ``terminal_correction=True``).
         gamma (float, optional): discount factor of the loss, in ``[0, 1)``. Required
             by every terminal mode but ``"plain"`` and by n-step rewards.
@@ -193,6 +209,8 @@ class RewardOffset(Transform):
         # the learned value of the absorbing state (terminal="absorbing"); starts where an
         # untrained network's values start
         self.register_buffer("absorbing_value", torch.tensor(0.0, dtype=torch.float32))
+        # the largest non-terminal reward seen (terminal="capped"), at least 0
+        self.register_buffer("step_reward_cap", torch.tensor(0.0, dtype=torch.float32))
 
     # ------------------------------------------------------------------ math
     @property
@@ -210,9 +228,12 @@ class RewardOffset(Transform):
 
     def terminal_value(self) -> torch.Tensor:
         """The value a terminal transition bootstraps from (0-d tensor): ``0`` (plain),
-        ``-B / (1 - gamma)`` (closed form) or the learned :attr:`absorbing_value`."""
+        ``-B / (1 - gamma)`` (closed form), the learned :attr:`absorbing_value` or
+        ``-min(B, c) / (1 - gamma)`` (capped, ``c`` the :attr:`step_reward_cap`)."""
         if self.terminal == "absorbing":
             return self.absorbing_value
+        if self.terminal == "capped":
+            return -torch.minimum(self.offset, self.step_reward_cap) / (1.0 - self.gamma)
         if self.terminal == "closed-form":
             return -self.offset / (1.0 - self.gamma)
         return torch.zeros_like(self.offset)
@@ -283,9 +304,26 @@ class RewardOffset(Transform):
         if self.terminal == "closed-form":  # r - B - terminated * gamma^k B / (1 - gamma)
             extra = offset * self.terminal_factor if gk is None else offset * gk / (1 - self.gamma)
             return reward - torch.where(terminated, base + extra, base)
-        v_abs = self.absorbing_value.to(device=reward.device, dtype=reward.dtype)
+        if self.terminal == "capped":
+            self._observe_step_rewards(reward, terminated, gk)
+        v_abs = self.terminal_value().to(device=reward.device, dtype=reward.dtype)
         bootstrap = (self.gamma if gk is None else gk) * v_abs
         return reward - base + torch.where(terminated, bootstrap, torch.zeros_like(reward))
+
+    @torch.no_grad()
+    def _observe_step_rewards(
+        self, reward: torch.Tensor, terminated: torch.Tensor, gk: torch.Tensor | None
+    ) -> None:
+        """Raises :attr:`step_reward_cap` to the largest finite non-terminal reward of a
+        batch (an n-step reward counts as its mean discounted per-step reward,
+        ``r (1 - gamma) / (1 - gamma^k)``, a lower bound of its largest step)."""
+        per_step = reward.detach()
+        if gk is not None:
+            per_step = per_step * (1.0 - self.gamma) / (1.0 - gk).clamp_min(1e-12)
+        keep = ~terminated & torch.isfinite(per_step)
+        if bool(keep.any()):
+            top = per_step[keep].max().to(self.step_reward_cap.dtype)
+            self.step_reward_cap.copy_(torch.maximum(self.step_reward_cap, top))
 
     # ---------------------------------------------------------- env path
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
