@@ -85,7 +85,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "start_floor": 0.1,
     },
     "coin-absorbing-batches": {**_COIN, "terminal": "absorbing", "absorbing_clock": "batches"},
-    # the seventh screen (registered 2026-12-17, 13:10 UTC, before its runs): with
+    # the seventh screen (registered 2026-12-17, 12:59 UTC, before its runs): with
     # DQNLoss, the bound start floored at eps_b, the closed form and the terminal clock,
     # the bonus on the return basis
     "coin-bound-floor": {
@@ -103,7 +103,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "start_floor": 0.1,
         "scale_basis": "return",
     },
-    # the eighth screen (registered 2026-12-17, 13:45 UTC, before its runs): the second
+    # the eighth screen (registered 2026-12-17, 13:18 UTC, before its runs): the second
     # screen's candidates with the terminal value capped at the per-step reward
     "coin-capped": {**_COIN, "terminal": "capped"},
 }
