@@ -35,7 +35,7 @@ SEED_SETS: dict[str, tuple[int, ...]] = {
     "selection seeds 0-4": (0, 1, 2, 3, 4),
     "held-out seeds 5-9": (5, 6, 7, 8, 9),
 }
-#: the envs where the candidate must be ahead of epsilon-greedy (the issue's second target)
+#: the envs where the candidate must be ahead of epsilon-greedy (a target set for the default)
 AHEAD_ENVS = ("MountainCar-v0", "MiniGrid-Empty-Random-6x6-v0", "MiniGrid-MultiRoom-N2-S4-v0")
 #: the baselines the candidate must not fall below on any env (same loss)
 FLOOR_BASELINES = ("egreedy", "greedy")
