@@ -251,7 +251,7 @@ def coin_screen() -> str:
     for line in path.read_text().splitlines():
         if line.startswith("|") and not line.startswith("|---"):
             rows.append([c.strip().replace("`", "``") for c in line.strip("|").split("|")])
-        elif line.startswith("- "):
+        elif line.startswith(("- ", "Highest passing", "No candidate")):
             verdicts.append(line.replace("`", "``"))
     header, body = rows[0], rows[1:]
     note = (
