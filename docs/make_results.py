@@ -258,7 +258,11 @@ def coin_screen() -> str:
         "Mean normalised AUC over the selection seeds 0-1 (``benchmarks/coin_screen.py select``, "
         "from ``benchmarks/results/coin_screen/selection.md``):\n\n"
     )
-    return note + _table(header, body) + "\n" + "\n".join(verdicts) + "\n"
+    items = [v for v in verdicts if v.startswith("- ")]
+    closing = [v for v in verdicts if not v.startswith("- ")]
+    return (
+        note + _table(header, body) + "\n" + "\n".join(items) + "\n\n" + "\n\n".join(closing) + "\n"
+    )
 
 
 def main() -> None:
