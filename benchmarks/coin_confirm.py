@@ -71,15 +71,24 @@ def _aucs(runs: Sequence[Mapping[str, Any]], env: str, strategy: str, loss: str,
     }
 
 
-def verdict(candidate: str, loss: str, out: Path = DEFAULT_OUT) -> str:
-    """The rule's tables and verdicts as markdown (also written to ``out/verdict.md``)."""
+def verdict(
+    candidate: str,
+    loss: str,
+    out: Path = DEFAULT_OUT,
+    runs: Sequence[Mapping[str, Any]] | None = None,
+) -> str:
+    """The rule's tables and verdicts as markdown (also written to ``out/verdict.md``).
+
+    ``runs``: finished runs with their ``"auc"`` (default: those of the suite's folder and
+    of ``out``, :func:`_load`)."""
     import coin_screen
 
     from coinbench.protocol import ENVS, PAR_MARGIN, normalise
     from coinbench.stats import bootstrap_ci, bootstrap_diff_ci, stratified_iqm_ci
 
     coin_screen._register()
-    runs = _load([SUITE_RUNS, out])
+    if runs is None:
+        runs = _load([SUITE_RUNS, out])
     lines = [
         f"# `{candidate}` / {loss} on the six-domain suite",
         "",

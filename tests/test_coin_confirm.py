@@ -1,0 +1,71 @@
+"""The six-domain confirmation's verdict (benchmarks/coin_confirm.py) on crafted runs."""
+
+from __future__ import annotations
+
+import coin_confirm
+
+from coinbench.protocol import ENVS
+
+SEEDS = range(5)
+
+
+def _runs(strategy, auc_of, seeds=SEEDS, loss="dqn"):
+    """One crafted run per env and seed, its AUC ``auc_of(env, seed)``."""
+    return [
+        {"env_id": env, "strategy": strategy, "loss": loss, "seed": s, "auc": auc_of(env, s)}
+        for env in ENVS
+        for s in seeds
+    ]
+
+
+def _scale(env, x):
+    """A point ``x`` of the env's normalised range, in return units."""
+    lo, hi = ENVS[env]["random"], ENVS[env]["threshold"]
+    return lo + x * (hi - lo)
+
+
+def _baselines(egreedy_at=0.5):
+    runs = []
+    for name, x in (
+        ("egreedy", egreedy_at),
+        ("boltzmann", 0.3),
+        ("optimistic-norm", 0.2),
+        ("reward-shift", 0.7),
+        ("greedy", 0.0),
+    ):
+        runs += _runs(name, lambda e, s, x=x: _scale(e, x + 0.01 * s))
+    return runs
+
+
+def test_a_candidate_ahead_everywhere_meets_every_target(tmp_path):
+    runs = _baselines() + _runs("coin-capped", lambda e, s: _scale(e, 0.9 + 0.01 * s))
+    text = coin_confirm.verdict("coin-capped", "dqn", tmp_path, runs=runs)
+    assert (tmp_path / "verdict.md").read_text() == text
+    selection = text.split("## held-out seeds 5-9")[0]
+    assert "6 of 6 envs (below: none; no runs: none)" in selection
+    assert "ahead of `egreedy` on MountainCar-v0" in selection and ": 3 of 3" in selection
+    assert "`reward-shift` 0.720): yes (0.920)" in selection
+    assert "(incomplete" not in selection
+    assert "No run of the candidate yet." in text.split("## held-out seeds 5-9")[1]
+
+
+def test_a_candidate_below_epsilon_greedy_on_one_env_is_named(tmp_path):
+    worse = "LunarLander-v3"
+    runs = _baselines() + _runs(
+        "coin-capped", lambda e, s: _scale(e, (0.1 if e == worse else 0.9) + 0.01 * s)
+    )
+    text = coin_confirm.verdict("coin-capped", "dqn", tmp_path, runs=runs)
+    assert f"5 of 6 envs (below: {worse}; no runs: none)" in text
+    row = next(line for line in text.splitlines() if line.startswith(f"| {worse} |"))
+    assert row.endswith("| no | - |")
+
+
+def test_missing_envs_and_seeds_are_not_a_verdict(tmp_path):
+    runs = _baselines() + [
+        r
+        for r in _runs("coin-capped", lambda e, s: _scale(e, 0.9), seeds=range(2))
+        if r["env_id"] == "CartPole-v1"
+    ]
+    text = coin_confirm.verdict("coin-capped", "dqn", tmp_path, runs=runs)
+    assert "Envs in the IQM: 1 of 6 (incomplete: not a verdict)." in text
+    assert "no runs: Acrobot-v1" in text
