@@ -144,3 +144,15 @@ def test_dual_coin_checkpoints_the_cap():
     other, other_off = controller()
     other.load_state_dict(coin.state_dict())
     assert float(other_off.step_reward_cap) == pytest.approx(0.75)
+
+
+def test_a_state_dict_from_before_the_learned_values_loads():
+    """Checkpoints written before ``absorbing_value`` and ``step_reward_cap`` existed hold
+    only the offset: they load, strictly, with both at a fresh transform's 0."""
+    off = RewardOffset(1.0, terminal="capped", gamma=GAMMA)
+    off(_transitions([0.5], [False]))
+    off.load_state_dict({"offset": torch.tensor(2.0)})
+    assert float(off.offset) == 2.0
+    assert float(off.step_reward_cap) == 0.0 and float(off.absorbing_value) == 0.0
+    with pytest.raises(RuntimeError, match="Unexpected"):
+        off.load_state_dict({"offset": torch.tensor(2.0), "surprise": torch.tensor(1.0)})

@@ -49,8 +49,8 @@ class DualState:
 
     def state_dict(self) -> dict[str, Any]:
         """The controller's state: offset, trigger and bonus state, counters, observed
-        scale, absorbing value, per-step reward cap, probe set, history and generator (a checkpoint restores
-        the run exactly)."""
+        scale, absorbing value, per-step reward cap, probe set, history and generator (a
+        checkpoint restores the run exactly)."""
         return {
             "offset": self.reward_offset.offset.detach().cpu().clone(),
             "coin": self.coin.state_dict(),

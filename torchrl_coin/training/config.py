@@ -68,9 +68,9 @@ class DQNConfig:
     """Terminal-consistent offset (see the docs); ``False`` is the paper's plain ``r - B``.
     Read only when ``terminal`` is ``None``."""
     terminal: str | None = field(default=None, metadata={"choices": TERMINAL_MODES})
-    """Terminal mode of the offset: ``"plain"``, ``"closed-form"``, ``"absorbing"`` or ``"capped"``
-    (:class:`~torchrl_coin.RewardOffset`); ``None``: from ``terminal_correction``. Also
-    used by the reward-shift baseline."""
+    """Terminal mode of the offset: ``"plain"``, ``"closed-form"``, ``"absorbing"`` or
+    ``"capped"`` (:class:`~torchrl_coin.RewardOffset`); ``None``: from
+    ``terminal_correction``. Also used by the reward-shift baseline."""
     absorbing_clock: str = field(default="updates", metadata={"choices": ABSORBING_CLOCKS})
     """``terminal="absorbing"``: what advances the learned terminal value, every learner
     update or every sampled terminal transition (:class:`~torchrl_coin.RewardOffset`)."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -68,10 +69,11 @@ class RewardOffset(Transform):
       offset, whose only bias, that ending sooner pays, agrees with what a task that pays
       only on reaching its goal or charges every step already rewards, and it has neither
       the closed form's transient (a goal worth ``-B / (1 - gamma)`` while the other values
-      are still near the network's start). Its limit: a task that pays nothing per step
-      and also ends in failures (a lava grid) sees failing sooner made attractive by
-      ``B`` per step saved, as with ``"plain"``; use ``"closed-form"`` or ``"absorbing"``
-      there.
+      are still near the network's start). Its limit: on a task that pays nothing per
+      step but ends in failures, or in goals of different worth at different distances
+      (a lava grid; the paper's bridge, where it is the plain offset and ends at the
+      nearer, smaller goal), every step saved is worth ``B``, as with ``"plain"``; use
+      ``"closed-form"`` or ``"absorbing"`` there.
 
     Truncation (a time limit) is not termination and gets no terminal value.
 
@@ -273,7 +275,8 @@ class RewardOffset(Transform):
         number ``k`` of real steps summed in an n-step reward, TorchRL's
         ``"steps_to_next_obs"``) switches to the n-step shift
         ``B (1 - gamma^k) / (1 - gamma)``, which equals the 1-step shifted rewards
-        summed with discount over the ``k`` steps.
+        summed with discount over the ``k`` steps. With ``terminal="capped"`` it also
+        raises :attr:`step_reward_cap` to the batch's largest non-terminal reward.
         """
         offset = self.offset
         if offset.device != reward.device or offset.dtype != reward.dtype:
@@ -324,6 +327,24 @@ class RewardOffset(Transform):
         if bool(keep.any()):
             top = per_step[keep].max().to(self.step_reward_cap.dtype)
             self.step_reward_cap.copy_(torch.maximum(self.step_reward_cap, top))
+
+    def _load_from_state_dict(
+        self,
+        state_dict: dict[str, Any],
+        prefix: str,
+        local_metadata: dict[str, Any],
+        strict: bool,
+        missing_keys: list[str],
+        unexpected_keys: list[str],
+        error_msgs: list[str],
+    ) -> None:
+        # a state dict written before the learned values existed: they start where a
+        # fresh transform starts (0), as the run that wrote it had them
+        for name in ("absorbing_value", "step_reward_cap"):
+            state_dict.setdefault(prefix + name, torch.zeros_like(getattr(self, name)))
+        super()._load_from_state_dict(
+            state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs
+        )
 
     # ---------------------------------------------------------- env path
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
