@@ -14,7 +14,7 @@ Usage (from the repository root, resumable: a finished run is never redone)::
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
 
 ``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy), or
-with ``--third`` ... ``--eighth`` that screen's queue; with ``--strategies`` it is the
+with ``--third`` ... ``--ninth`` that screen's queue; with ``--strategies`` it is the
 suite's ``run`` with the candidates registered.
 """
 
@@ -106,6 +106,15 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # the eighth screen (registered 2026-12-17, 13:18 UTC, before its runs): the second
     # screen's candidates with the terminal value capped at the per-step reward
     "coin-capped": {**_COIN, "terminal": "capped"},
+    # the ninth screen (registered 2026-12-17, 14:15 UTC, before its runs): the capped
+    # terminal value with the third screen's start (the largest per-step reward, eps_b
+    # where none) and return-basis bonus, so that B stays within c where a step pays
+    "coin-capped-nt": {
+        **_COIN,
+        "terminal": "capped",
+        "start_basis": "nonterminal",
+        "scale_basis": "return",
+    },
 }
 
 #: (strategy, loss form) in the queue's order
@@ -163,6 +172,14 @@ QUEUE_EIGHTH: tuple[tuple[str, str], ...] = (
     ("coin-capped", "all-action"),
 )
 
+#: the ninth screen's queue and envs (LunarLander-v3 added: the eighth screen's candidate
+#: failed it in the six-domain confirmation)
+QUEUE_NINTH: tuple[tuple[str, str], ...] = (
+    ("coin-capped-nt", "dqn"),
+    ("greedy", "dqn"),
+)
+ENVS_NINTH = ("CartPole-v1", "MiniGrid-Empty-Random-6x6-v0", "LunarLander-v3")
+
 #: ``run``'s flag for each later screen's queue
 SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--third": QUEUE_THIRD,
@@ -171,6 +188,7 @@ SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--sixth": QUEUE_SIXTH,
     "--seventh": QUEUE_SEVENTH,
     "--eighth": QUEUE_EIGHTH,
+    "--ninth": QUEUE_NINTH,
 }
 
 #: the screening envs and seeds (selection seeds only)
@@ -220,6 +238,7 @@ def import_runs(src: str | Path, out: str | Path) -> list[str]:
 NORMALISATION: dict[str, tuple[float, float]] = {
     "CartPole-v1": (25.0, 475.0),
     "MiniGrid-Empty-Random-6x6-v0": (0.22, 0.9),
+    "LunarLander-v3": (-191.0, 200.0),
 }
 #: the par margin of the selection rule, in normalised units
 MARGIN = 0.1
@@ -251,9 +270,9 @@ def _loss_of(meta: dict[str, Any]) -> str:
     return str(loss)
 
 
-def select(out: str | Path) -> str:
-    """Applies the selection rule of ``benchmarks/results/coin_screen/README.md``; returns
-    the markdown table and verdict (also written to ``out/selection.md``)."""
+def select(out: str | Path, envs: tuple[str, ...] = ENVS, name: str = "selection.md") -> str:
+    """Applies the selection rule of ``benchmarks/results/coin_screen/README.md`` on
+    ``envs``; returns the markdown table and verdict (also written to ``out/name``)."""
     import json
     import statistics
 
@@ -262,7 +281,7 @@ def select(out: str | Path) -> str:
     for meta_path in sorted((out / "runs").glob("*.json")):
         meta = json.loads(meta_path.read_text())
         env, seed = meta["env_id"], int(meta["seed"])
-        if env not in NORMALISATION or seed not in SEEDS:
+        if env not in envs or seed not in SEEDS:
             continue
         key = (meta["strategy"], _loss_of(meta))
         auc = _auc(meta_path.with_suffix(".csv"), int(meta["settings"]["total_steps"]))
@@ -278,14 +297,14 @@ def select(out: str | Path) -> str:
         return f"`{key[0]}` / {key[1]}"
 
     lines = [
-        "| strategy / loss | " + " | ".join(ENVS) + " | mean | runs |",
-        "|---|" + "---|" * (len(ENVS) + 2),
+        "| strategy / loss | " + " | ".join(envs) + " | mean | runs |",
+        "|---|" + "---|" * (len(envs) + 2),
     ]
     complete = {}
     for k in keys:
-        per_env = [mean(k, e) for e in ENVS]
-        n = sum(len(scores.get((k, e), [])) for e in ENVS)
-        complete[k] = n == len(ENVS) * len(SEEDS)
+        per_env = [mean(k, e) for e in envs]
+        n = sum(len(scores.get((k, e), [])) for e in envs)
+        complete[k] = n == len(envs) * len(SEEDS)
         overall = statistics.fmean(per_env) if complete[k] else float("nan")
         cells = " | ".join(f"{v:.3f}" for v in per_env)
         lines.append(f"| {label(k)} | {cells} | {overall:.3f} | {n} |")
@@ -299,10 +318,10 @@ def select(out: str | Path) -> str:
             if not complete.get(b):
                 failed.append(f"{label(b)} not finished")
                 continue
-            for e in ENVS:
+            for e in envs:
                 if mean(k, e) < mean(b, e) - MARGIN:
                     failed.append(f"below {label(b)} on {e} ({mean(k, e):.3f} vs {mean(b, e):.3f})")
-        score = statistics.fmean(mean(k, e) for e in ENVS)
+        score = statistics.fmean(mean(k, e) for e in envs)
         if failed:
             verdict.append(f"- {label(k)} ({score:.3f}): does not pass: " + "; ".join(failed))
         else:
@@ -325,7 +344,7 @@ def select(out: str | Path) -> str:
         + "\n".join(verdict)
         + "\n"
     )
-    (out / "selection.md").write_text(text)
+    (out / name).write_text(text)
     return text
 
 
@@ -333,7 +352,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     out = argv[argv.index("--out") + 1] if "--out" in argv else "benchmarks/results/coin_screen"
     if argv[:1] == ["select"]:
-        print(select(out))
+        if "--ninth" in argv:
+            print(select(out, ENVS_NINTH, "selection_ninth.md"))
+        else:
+            print(select(out))
         return 0
     if argv[:1] == ["import"]:
         names = import_runs(argv[1], out)
@@ -344,17 +366,18 @@ def main(argv: list[str] | None = None) -> int:
 
     if argv[:1] == ["run"] and "--strategies" not in argv:
         rest = argv[1:]
-        queue = QUEUE
+        queue, envs = QUEUE, ENVS
         for flag, later in SCREEN_FLAGS.items():
             if flag in rest:
                 rest.remove(flag)
                 queue = later
+                envs = ENVS_NINTH if flag == "--ninth" else ENVS
         for strategy, loss in queue:
             code = suite_main(
                 [
                     "run",
                     "--envs",
-                    *ENVS,
+                    *envs,
                     "--seeds",
                     *map(str, SEEDS),
                     "--strategies",
