@@ -22,7 +22,6 @@ and the held-out seeds apart.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -110,66 +109,79 @@ def verdict(
             "| not below both | ahead of egreedy |",
             "|---|---|---|---|---|---|---|",
         ]
-        not_below, ahead = {}, {}
+        status: dict[str, str] = {}  # env -> "yes", "no" or "baseline missing"
+        ahead: dict[str, bool] = {}
         for env in ENVS:
             c = cand[env]
             if not c:
                 lines.append(f"| {env} | 0 | - | - | - | - | - |")
                 continue
             est, lo, hi = bootstrap_ci(list(c.values()))
-            cells, ok = [], True
+            cells, below, missing = [], False, []
             for base in FLOOR_BASELINES:
                 b = _aucs(runs, env, base, loss, seeds)
                 if not b:
                     cells.append("no runs")
-                    ok = False
+                    missing.append(base)
                     continue
                 d, dlo, dhi = bootstrap_diff_ci(list(c.values()), list(b.values()))
                 cells.append(f"{d:+.3f} [{dlo:+.3f}, {dhi:+.3f}] (n={len(b)})")
-                ok = ok and not dhi < 0
+                below = below or dhi < 0
                 if base == "egreedy" and env in AHEAD_ENVS:
                     ahead[env] = dlo > 0
-            not_below[env] = ok
+            status[env] = (
+                "no" if below else f"no runs of {', '.join(missing)}" if missing else "yes"
+            )
             lines.append(
                 f"| {env} | {len(c)} | {est:.3f} [{lo:.3f}, {hi:.3f}] | {cells[0]} | {cells[1]} "
-                f"| {'yes' if ok else 'no'} | "
+                f"| {status[env]} | "
                 + ("yes" if ahead.get(env) else "no" if env in ahead else "-")
                 + " |"
             )
-        lines += ["", "Normalised IQM AUC over the envs every ranked strategy has runs in:", ""]
+        # the IQM over the envs the candidate has runs in; a strategy without runs in all
+        # of them is listed, not ranked
+        envs = [e for e in ENVS if cand[e]]
+        lines += ["", f"Normalised IQM AUC over the candidate's envs ({len(envs)}):", ""]
         lines += ["| strategy / loss | IQM [95% CI] | runs |", "|---|---|---|"]
-        ranked = {}
-        for strategy in (candidate, *RANKED):
-            per_env = {e: _aucs(runs, e, strategy, loss, seeds) for e in ENVS}
-            ranked[strategy] = per_env
-        envs = [e for e in ENVS if all(ranked[s][e] for s in ranked)]
         iqms = {}
-        for strategy, per_env in ranked.items():
+        for strategy in (candidate, *RANKED):
+            per_env = {e: _aucs(runs, e, strategy, loss, seeds) for e in envs}
+            have = sum(bool(v) for v in per_env.values())
+            if have < len(envs):
+                lines.append(f"| `{strategy}` / {loss} | not ranked: runs in {have} of them | - |")
+                continue
             scores = {e: [normalise(e, v) for v in per_env[e].values()] for e in envs}
-            iqms[strategy] = stratified_iqm_ci(scores) if envs else (math.nan,) * 3
+            iqms[strategy] = i = stratified_iqm_ci(scores)
             n = sum(len(v) for v in scores.values())
-            i = iqms[strategy]
             lines.append(f"| `{strategy}` / {loss} | {i[0]:.3f} [{i[1]:.3f}, {i[2]:.3f}] | {n} |")
-        best = max((s for s in iqms if s != candidate), key=lambda s: iqms[s][0])
+        others = [s for s in iqms if s != candidate]
+        best = max(others, key=lambda s: iqms[s][0]) if others else None
         complete = len(envs) == len(ENVS) and all(len(cand[e]) == len(seeds) for e in ENVS)
+        not_yes = {e: v for e, v in status.items() if v != "yes"}
         lines += [
             "",
-            f"Envs in the IQM: {len(envs)} of {len(ENVS)}"
+            f"Candidate runs: {sum(len(v) for v in cand.values())} of {len(ENVS) * len(seeds)}"
             + ("" if complete else " (incomplete: not a verdict)")
             + ".",
             "",
             "Targets:",
             f"- not below `egreedy` nor `greedy` (same loss) on each env: "
-            f"{sum(not_below.values())} of {len(ENVS)} envs"
-            f" (below: {', '.join(e for e, v in not_below.items() if not v) or 'none'}; "
-            f"no runs: {', '.join(e for e in ENVS if e not in not_below) or 'none'})",
+            f"{len(status) - len(not_yes)} of {len(ENVS)} envs"
+            + "".join(f"; {e}: {v}" for e, v in not_yes.items())
+            + "".join(f"; {e}: no runs" for e in ENVS if e not in status),
             f"- ahead of `egreedy` on {', '.join(AHEAD_ENVS)}: "
             f"{sum(ahead.values())} of {len(AHEAD_ENVS)}",
-            f"- normalised IQM at least the best other strategy's (`{best}` "
-            f"{iqms[best][0]:.3f}): {'yes' if iqms[candidate][0] >= iqms[best][0] else 'no'} "
-            f"({iqms[candidate][0]:.3f})",
-            f"- (par margin of the suite, for reference: {PAR_MARGIN:g} of each env's range)",
         ]
+        if best is not None:
+            lines.append(
+                f"- normalised IQM at least the best other strategy's (`{best}` "
+                f"{iqms[best][0]:.3f}): "
+                f"{'yes' if iqms[candidate][0] >= iqms[best][0] else 'no'} "
+                f"({iqms[candidate][0]:.3f})"
+            )
+        lines.append(
+            f"- (par margin of the suite, for reference: {PAR_MARGIN:g} of each env's range)"
+        )
     text = "\n".join(lines) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / "verdict.md").write_text(text)

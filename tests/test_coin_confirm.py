@@ -42,10 +42,10 @@ def test_a_candidate_ahead_everywhere_meets_every_target(tmp_path):
     text = coin_confirm.verdict("coin-capped", "dqn", tmp_path, runs=runs)
     assert (tmp_path / "verdict.md").read_text() == text
     selection = text.split("## held-out seeds 5-9")[0]
-    assert "6 of 6 envs (below: none; no runs: none)" in selection
+    assert "on each env: 6 of 6 envs\n" in selection
     assert "ahead of `egreedy` on MountainCar-v0" in selection and ": 3 of 3" in selection
     assert "`reward-shift` 0.720): yes (0.920)" in selection
-    assert "(incomplete" not in selection
+    assert "Candidate runs: 30 of 30." in selection
     assert "No run of the candidate yet." in text.split("## held-out seeds 5-9")[1]
 
 
@@ -55,7 +55,7 @@ def test_a_candidate_below_epsilon_greedy_on_one_env_is_named(tmp_path):
         "coin-capped", lambda e, s: _scale(e, (0.1 if e == worse else 0.9) + 0.01 * s)
     )
     text = coin_confirm.verdict("coin-capped", "dqn", tmp_path, runs=runs)
-    assert f"5 of 6 envs (below: {worse}; no runs: none)" in text
+    assert f"on each env: 5 of 6 envs; {worse}: no\n" in text
     row = next(line for line in text.splitlines() if line.startswith(f"| {worse} |"))
     assert row.endswith("| no | - |")
 
@@ -67,5 +67,14 @@ def test_missing_envs_and_seeds_are_not_a_verdict(tmp_path):
         if r["env_id"] == "CartPole-v1"
     ]
     text = coin_confirm.verdict("coin-capped", "dqn", tmp_path, runs=runs)
-    assert "Envs in the IQM: 1 of 6 (incomplete: not a verdict)." in text
-    assert "no runs: Acrobot-v1" in text
+    assert "Candidate runs: 2 of 30 (incomplete: not a verdict)." in text
+    assert "; Acrobot-v1: no runs" in text
+    assert "over the candidate's envs (1)" in text
+
+
+def test_a_missing_baseline_is_named_not_counted_as_below(tmp_path):
+    runs = [r for r in _baselines() if r["strategy"] != "greedy" or r["env_id"] == "CartPole-v1"]
+    runs += _runs("coin-capped", lambda e, s: _scale(e, 0.9 + 0.01 * s))
+    text = coin_confirm.verdict("coin-capped", "dqn", tmp_path, runs=runs)
+    assert "; Acrobot-v1: no runs of greedy" in text
+    assert "| `greedy` / dqn | not ranked: runs in 1 of them | - |" in text
