@@ -116,6 +116,21 @@ STRATEGIES: dict[str, dict[str, Any]] = {
             initial_fraction=1.0,
         ),
     ),
+    # added 2026-12-17 (14:20 UTC), before any of its runs: coin_screen's ninth-screen
+    # candidate "coin-capped-nt" (the capped terminal value, the start at the largest
+    # per-step reward, eps_b where none, the bonus on the return basis)
+    "capped-nt-coin": dict(
+        kind="coin",
+        offset=dict(terminal="capped"),
+        coin=dict(
+            trigger="converged",
+            bonus_rule="scaled",
+            bonus_fraction=0.5,
+            initial_fraction=1.0,
+            start_basis="nonterminal",
+            scale_basis="return",
+        ),
+    ),
     "schedule-coin": dict(
         kind="coin",
         offset=dict(terminal_correction=True),
