@@ -270,7 +270,12 @@ def _loss_of(meta: dict[str, Any]) -> str:
     return str(loss)
 
 
-def select(out: str | Path, envs: tuple[str, ...] = ENVS, name: str = "selection.md") -> str:
+def select(
+    out: str | Path,
+    envs: tuple[str, ...] = ENVS,
+    name: str = "selection.md",
+    exclude: frozenset[str] = frozenset(),
+) -> str:
     """Applies the selection rule of ``benchmarks/results/coin_screen/README.md`` on
     ``envs``; returns the markdown table and verdict (also written to ``out/name``)."""
     import json
@@ -287,7 +292,11 @@ def select(out: str | Path, envs: tuple[str, ...] = ENVS, name: str = "selection
         auc = _auc(meta_path.with_suffix(".csv"), int(meta["settings"]["total_steps"]))
         lo, hi = NORMALISATION[env]
         scores.setdefault((key, env), []).append((auc - lo) / (hi - lo))
-    keys = sorted({k for k, _ in scores}, key=lambda k: (k[1], k[0]))
+    # a strategy with no run on one of the screen's envs belongs to another screen
+    keys = sorted(
+        {k for k, _ in scores if k[0] not in exclude and all((k, e) in scores for e in envs)},
+        key=lambda k: (k[1], k[0]),
+    )
 
     def mean(key: tuple[str, str], env: str) -> float:
         v = scores.get((key, env), [])
@@ -354,8 +363,8 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["select"]:
         if "--ninth" in argv:
             print(select(out, ENVS_NINTH, "selection_ninth.md"))
-        else:
-            print(select(out))
+        else:  # the ninth screen's candidates are judged on its own env set
+            print(select(out, exclude=frozenset(s for s, _ in QUEUE_NINTH if s in CANDIDATES)))
         return 0
     if argv[:1] == ["import"]:
         names = import_runs(argv[1], out)
