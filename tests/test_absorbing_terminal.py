@@ -2,25 +2,13 @@
 
 import pytest
 import torch
+from _offset_batches import controller, transitions
 from tensordict import TensorDict
-from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
+from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from torchrl_coin import RewardOffset
 
 GAMMA = 0.9
-
-
-def _transitions(rewards, terminated):
-    n = len(rewards)
-    return TensorDict(
-        {
-            "next": {
-                "reward": torch.tensor(rewards, dtype=torch.float32).reshape(n, 1),
-                "terminated": torch.tensor(terminated).reshape(n, 1),
-            }
-        },
-        batch_size=[n],
-    )
 
 
 def test_absorbing_update_is_the_self_loop_backup_with_target_lag():
@@ -42,7 +30,7 @@ def test_absorbing_value_converges_to_the_closed_form_and_lags_a_raised_offset()
     closed = RewardOffset(1.0, terminal="closed-form", gamma=GAMMA)
     off.update_absorbing(100_000)
     assert float(off.absorbing_value) == pytest.approx(-1.0 / (1 - GAMMA), rel=1e-5)
-    batch = _transitions([1.0, 5.0], [False, True])
+    batch = transitions([1.0, 5.0], [False, True])
     a = off(batch.clone())["next", "reward"]
     c = closed(batch.clone())["next", "reward"]
     torch.testing.assert_close(a, c)  # at convergence: exactly the closed form
@@ -54,7 +42,7 @@ def test_absorbing_value_converges_to_the_closed_form_and_lags_a_raised_offset()
 
 
 def test_terminal_modes_on_one_batch():
-    batch = _transitions([1.0, 1.0], [False, True])
+    batch = transitions([1.0, 1.0], [False, True])
     plain = RewardOffset(0.5, gamma=GAMMA)(batch.clone())["next", "reward"].squeeze(-1)
     closed = RewardOffset(0.5, terminal="closed-form", gamma=GAMMA)(batch.clone())
     absorbing = RewardOffset(0.5, terminal="absorbing", gamma=GAMMA)(batch.clone())
@@ -70,7 +58,7 @@ def test_absorbing_n_step_bootstrap_is_discounted_by_gamma_to_the_k():
     off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.5)
     off.update_absorbing(3)
     v = float(off.absorbing_value)
-    batch = _transitions([2.0], [True])
+    batch = transitions([2.0], [True])
     batch["steps_to_next_obs"] = torch.tensor([[3]])
     out = float(off(batch)["next", "reward"])
     expected = 2.0 - 1.0 * (1 - GAMMA**3) / (1 - GAMMA) + GAMMA**3 * v
@@ -113,7 +101,7 @@ def test_lemma2_holds_at_convergence_with_the_absorbing_value():
 def test_absorbing_in_a_replay_buffer_keeps_storage_raw():
     off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA)
     rb = ReplayBuffer(storage=LazyTensorStorage(10), batch_size=2, transform=off)
-    rb.extend(_transitions([1.0, 2.0], [False, True]))
+    rb.extend(transitions([1.0, 2.0], [False, True]))
     rb.sample()
     torch.testing.assert_close(
         rb.storage[:]["next", "reward"].squeeze(-1), torch.tensor([1.0, 2.0])
@@ -144,28 +132,16 @@ def test_terminal_clock_advances_the_absorbing_value_once_per_sampled_terminal()
     """``absorbing_clock="terminals"``: a batch with k terminal transitions is k updates of
     the absorbing value, a batch without any leaves it where it is (a rarely reached goal
     keeps a network's start value); the default clock counts learner updates."""
-    from torchrl.modules import MLP, QValueActor
-    from torchrl.objectives import DQNLoss
 
-    from torchrl_coin import DualCOIN
-
-    def controller(clock):
-        qnet = QValueActor(
-            MLP(in_features=3, out_features=2, num_cells=[8]),
-            in_keys=["observation"],
-            spec=OneHot(2),
-        )
-        loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
-        loss.make_value_estimator(gamma=GAMMA)
+    def make(clock):
         off = RewardOffset(
             1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1, absorbing_clock=clock
         )
-        rb = ReplayBuffer(storage=LazyTensorStorage(100), transform=off)
-        return DualCOIN.from_loss(loss, rb, bonus_rule=0.5), off
+        return controller(off, GAMMA), off
 
-    batch = _transitions([1.0, 1.0, 1.0, 1.0], [False, True, False, True])
-    quiet = _transitions([1.0, 1.0], [False, False])
-    coin, off = controller("terminals")
+    batch = transitions([1.0, 1.0, 1.0, 1.0], [False, True, False, True])
+    quiet = transitions([1.0, 1.0], [False, False])
+    coin, off = make("terminals")
     coin.observe_loss(quiet)
     assert float(off.absorbing_value) == 0.0  # no terminal transition sampled
     coin.observe_loss(batch)
@@ -174,7 +150,7 @@ def test_terminal_clock_advances_the_absorbing_value_once_per_sampled_terminal()
     assert float(off.absorbing_value) == pytest.approx(float(ref.absorbing_value), rel=1e-6)
     with pytest.raises(ValueError, match="observe_loss\\(sample\\)"):
         coin.observe_loss()
-    per_update, off_u = controller("updates")
+    per_update, off_u = make("updates")
     per_update.observe_loss(quiet)
     assert float(off_u.absorbing_value) < 0.0  # one update, whatever the batch holds
     with pytest.raises(ValueError, match="absorbing_clock"):
@@ -182,7 +158,7 @@ def test_terminal_clock_advances_the_absorbing_value_once_per_sampled_terminal()
     with pytest.raises(ValueError, match="absorbing_clock"):
         RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_clock="episodes")
     # "batches": one update per sampled batch that holds a terminal transition, however many
-    batches, off_b = controller("batches")
+    batches, off_b = make("batches")
     batches.observe_loss(quiet)
     assert float(off_b.absorbing_value) == 0.0
     batches.observe_loss(batch)  # two terminal transitions: one update

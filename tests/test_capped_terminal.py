@@ -2,25 +2,13 @@
 
 import pytest
 import torch
+from _offset_batches import controller, transitions
 from tensordict import TensorDict
-from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
+from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from torchrl_coin import RewardOffset
 
 GAMMA = 0.9
-
-
-def _transitions(rewards, terminated):
-    n = len(rewards)
-    return TensorDict(
-        {
-            "next": {
-                "reward": torch.tensor(rewards, dtype=torch.float32).reshape(n, 1),
-                "terminated": torch.tensor(terminated).reshape(n, 1),
-            }
-        },
-        batch_size=[n],
-    )
 
 
 def _shift(mode, offset, batch):
@@ -28,28 +16,28 @@ def _shift(mode, offset, batch):
 
 
 def test_capped_is_the_closed_form_within_the_per_step_reward_and_plain_without_one():
-    dense = _transitions([1.0, 1.0, 1.0], [False, True, False])  # +1 per step, ends in failure
+    dense = transitions([1.0, 1.0, 1.0], [False, True, False])  # +1 per step, ends in failure
     for b in (0.3, 1.0):  # B <= c = 1: exactly the closed form
         torch.testing.assert_close(_shift("capped", b, dense), _shift("closed-form", b, dense))
-    sparse = _transitions([0.0, 0.0, 0.9], [False, False, True])  # a goal, nothing per step
-    step_cost = _transitions([-1.0, -1.0, -1.0], [False, False, True])  # MountainCar-like
+    sparse = transitions([0.0, 0.0, 0.9], [False, False, True])  # a goal, nothing per step
+    step_cost = transitions([-1.0, -1.0, -1.0], [False, False, True])  # MountainCar-like
     for batch in (sparse, step_cost):  # c = 0: exactly the plain offset
         torch.testing.assert_close(_shift("capped", 0.7, batch), _shift("plain", 0.7, batch))
 
 
 def test_capped_charges_the_absorbing_state_min_of_offset_and_cap():
     off = RewardOffset(2.5, terminal="capped", gamma=GAMMA)
-    out = off(_transitions([1.0, 4.0], [False, True]))["next", "reward"].squeeze(-1)
+    out = off(transitions([1.0, 4.0], [False, True]))["next", "reward"].squeeze(-1)
     # the cap is the non-terminal reward (1), not the terminal one (4)
     assert float(off.step_reward_cap) == 1.0
     expected_terminal = 4.0 - 2.5 + GAMMA * (-min(2.5, 1.0) / (1 - GAMMA))
     torch.testing.assert_close(out, torch.tensor([1.0 - 2.5, expected_terminal]))
     assert float(off.terminal_value()) == pytest.approx(-1.0 / (1 - GAMMA))
     # the cap only grows, ignores non-finite rewards and never goes below 0
-    off(_transitions([0.5, float("inf"), -3.0], [False, False, False]))
+    off(transitions([0.5, float("inf"), -3.0], [False, False, False]))
     assert float(off.step_reward_cap) == 1.0
     fresh = RewardOffset(1.0, terminal="capped", gamma=GAMMA)
-    fresh(_transitions([-2.0], [False]))
+    fresh(transitions([-2.0], [False]))
     assert float(fresh.step_reward_cap) == 0.0
 
 
@@ -57,7 +45,7 @@ def _greedy_values(mode, offset, steps=3000):
     """Q-iteration on a one-state task: action 0 pays +1 and stays, action 1 pays +1 and
     ends the episode (CartPole's choice between standing and falling)."""
     off = RewardOffset(offset, terminal=mode, gamma=GAMMA)
-    stay, fall = _transitions([1.0], [False]), _transitions([1.0], [True])
+    stay, fall = transitions([1.0], [False]), transitions([1.0], [True])
     r_stay = float(off(stay)["next", "reward"])
     r_fall = float(off(fall)["next", "reward"])
     v = 0.0
@@ -81,11 +69,11 @@ def test_capped_keeps_failure_worse_than_staying_alive_where_plain_flips_it(offs
 def test_capped_n_step_rewards_count_as_their_mean_per_step_reward():
     off = RewardOffset(3.0, terminal="capped", gamma=GAMMA)
     k = 3
-    batch = _transitions([2.0 * (1 - GAMMA**k) / (1 - GAMMA)], [False])  # 2 per step for 3 steps
+    batch = transitions([2.0 * (1 - GAMMA**k) / (1 - GAMMA)], [False])  # 2 per step for 3 steps
     batch["steps_to_next_obs"] = torch.tensor([[k]])
     off(batch)
     assert float(off.step_reward_cap) == pytest.approx(2.0, rel=1e-5)
-    term = _transitions([5.0], [True])
+    term = transitions([5.0], [True])
     term["steps_to_next_obs"] = torch.tensor([[k]])
     out = float(off(term)["next", "reward"])
     expected = 5.0 - 3.0 * (1 - GAMMA**k) / (1 - GAMMA) + GAMMA**k * (-2.0 / (1 - GAMMA))
@@ -95,7 +83,7 @@ def test_capped_n_step_rewards_count_as_their_mean_per_step_reward():
 def test_capped_in_a_replay_buffer_keeps_storage_raw_and_its_cap_in_state_dict():
     off = RewardOffset(1.5, terminal="capped", gamma=GAMMA)
     rb = ReplayBuffer(storage=LazyTensorStorage(10), transform=off)
-    rb.extend(_transitions([1.0, 1.0, 1.0, 1.0], [False, True, False, True]))
+    rb.extend(transitions([1.0, 1.0, 1.0, 1.0], [False, True, False, True]))
     rb.sample(4)
     assert float(off.step_reward_cap) == 1.0
     assert torch.equal(rb.storage[:]["next", "reward"], torch.ones(4, 1))  # storage untouched
@@ -121,27 +109,14 @@ def test_capped_needs_gamma_and_the_terminal_flag():
 
 
 def test_dual_coin_checkpoints_the_cap():
-    from torchrl.modules import MLP, QValueActor
-    from torchrl.objectives import DQNLoss
-
-    from torchrl_coin import DualCOIN
-
-    def controller():
-        qnet = QValueActor(
-            MLP(in_features=3, out_features=2, num_cells=[8]),
-            in_keys=["observation"],
-            spec=OneHot(2),
-        )
-        loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
-        loss.make_value_estimator(gamma=GAMMA)
+    def make():
         off = RewardOffset(1.0, terminal="capped", gamma=GAMMA)
-        rb = ReplayBuffer(storage=LazyTensorStorage(100), transform=off)
-        return DualCOIN.from_loss(loss, rb, bonus_rule=0.5), off
+        return controller(off, GAMMA), off
 
-    coin, off = controller()
-    off(_transitions([0.75], [False]))
+    coin, off = make()
+    off(transitions([0.75], [False]))
     assert coin.metrics()["coin/step_reward_cap"] == pytest.approx(0.75)
-    other, other_off = controller()
+    other, other_off = make()
     other.load_state_dict(coin.state_dict())
     assert float(other_off.step_reward_cap) == pytest.approx(0.75)
 
@@ -150,7 +125,7 @@ def test_a_state_dict_from_before_the_learned_values_loads():
     """Checkpoints written before ``absorbing_value`` and ``step_reward_cap`` existed hold
     only the offset: they load, strictly, with both at a fresh transform's 0."""
     off = RewardOffset(1.0, terminal="capped", gamma=GAMMA)
-    off(_transitions([0.5], [False]))
+    off(transitions([0.5], [False]))
     off.load_state_dict({"offset": torch.tensor(2.0)})
     assert float(off.offset) == 2.0
     assert float(off.step_reward_cap) == 0.0 and float(off.absorbing_value) == 0.0

@@ -1,0 +1,39 @@
+"""Crafted transition batches and a small DQN controller for the terminal-mode tests."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
+
+from torchrl_coin import DualCOIN, RewardOffset
+
+
+def transitions(rewards, terminated) -> TensorDict:
+    """A replay-buffer batch of ``len(rewards)`` transitions with these rewards and flags."""
+    n = len(rewards)
+    return TensorDict(
+        {
+            "next": {
+                "reward": torch.tensor(rewards, dtype=torch.float32).reshape(n, 1),
+                "terminated": torch.tensor(terminated).reshape(n, 1),
+            }
+        },
+        batch_size=[n],
+    )
+
+
+def controller(offset: RewardOffset, gamma: float) -> DualCOIN:
+    """``DualCOIN.from_loss`` on a tiny Q-network's ``DQNLoss``, ``offset`` in its buffer."""
+    from torchrl.modules import MLP, QValueActor
+    from torchrl.objectives import DQNLoss
+
+    qnet = QValueActor(
+        MLP(in_features=3, out_features=2, num_cells=[8]),
+        in_keys=["observation"],
+        spec=OneHot(2),
+    )
+    loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
+    loss.make_value_estimator(gamma=gamma)
+    rb = ReplayBuffer(storage=LazyTensorStorage(100), transform=offset)
+    return DualCOIN.from_loss(loss, rb, bonus_rule=0.5)
