@@ -73,7 +73,9 @@ class RewardOffset(Transform):
       step but ends in failures, or in goals of different worth at different distances
       (a lava grid; the paper's bridge, where it is the plain offset and ends at the
       nearer, smaller goal), every step saved is worth ``B``, as with ``"plain"``; use
-      ``"closed-form"`` or ``"absorbing"`` there.
+      ``"closed-form"`` or ``"absorbing"`` there. Where ``B`` grows well above ``c`` (an
+      offset sized by rare large rewards, as LunarLander's crash), ending at once becomes
+      the cheapest episode.
 
     Truncation (a time limit) is not termination and gets no terminal value.
 
