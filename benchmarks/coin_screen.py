@@ -14,7 +14,7 @@ Usage (from the repository root, resumable: a finished run is never redone)::
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
 
 ``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy), or
-with ``--third`` ... ``--ninth`` that screen's queue; with ``--strategies`` it is the
+with ``--third`` ... ``--tenth`` that screen's queue; with ``--strategies`` it is the
 suite's ``run`` with the candidates registered.
 """
 
@@ -115,6 +115,17 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "start_basis": "nonterminal",
         "scale_basis": "return",
     },
+    # the tenth screen (registered 2026-12-17, 16:00 UTC, before its runs): the capped
+    # terminal value with a start sized by the median (typical) per-step reward, floored at
+    # eps_b, and a bonus of half that start per iteration
+    "coin-capped-median": {
+        **_COIN,
+        "terminal": "capped",
+        "start_basis": "median",
+        "start_floor": 0.1,
+        "bonus_rule": "start",
+        "scale_basis": "return",
+    },
 }
 
 #: (strategy, loss form) in the queue's order
@@ -180,6 +191,11 @@ QUEUE_NINTH: tuple[tuple[str, str], ...] = (
 )
 ENVS_NINTH = ("CartPole-v1", "MiniGrid-Empty-Random-6x6-v0", "LunarLander-v3")
 
+#: the tenth screen's queue (its baselines are the ninth screen's); its envs are the
+#: ninth screen's, LunarLander-v3 first (the env that broke every earlier start)
+QUEUE_TENTH: tuple[tuple[str, str], ...] = (("coin-capped-median", "dqn"),)
+ENVS_TENTH = ("LunarLander-v3", "MiniGrid-Empty-Random-6x6-v0", "CartPole-v1")
+
 #: ``run``'s flag for each later screen's queue
 SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--third": QUEUE_THIRD,
@@ -189,6 +205,12 @@ SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--seventh": QUEUE_SEVENTH,
     "--eighth": QUEUE_EIGHTH,
     "--ninth": QUEUE_NINTH,
+    "--tenth": QUEUE_TENTH,
+}
+#: the screens whose env set is not :data:`ENVS`: (envs, selection file)
+SCREEN_ENVS: dict[str, tuple[tuple[str, ...], str]] = {
+    "--ninth": (ENVS_NINTH, "selection_ninth.md"),
+    "--tenth": (ENVS_TENTH, "selection_tenth.md"),
 }
 
 #: the screening envs and seeds (selection seeds only)
@@ -361,10 +383,17 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     out = argv[argv.index("--out") + 1] if "--out" in argv else "benchmarks/results/coin_screen"
     if argv[:1] == ["select"]:
-        if "--ninth" in argv:
-            print(select(out, ENVS_NINTH, "selection_ninth.md"))
-        else:  # the ninth screen's candidates are judged on its own env set
-            print(select(out, exclude=frozenset(s for s, _ in QUEUE_NINTH if s in CANDIDATES)))
+        own = {
+            flag: frozenset(s for s, _ in SCREEN_FLAGS[flag] if s in CANDIDATES)
+            for flag in SCREEN_ENVS
+        }
+        for flag, (envs, name) in SCREEN_ENVS.items():
+            if flag in argv:  # that screen's candidates only, on its env set
+                others = frozenset().union(*(v for f, v in own.items() if f != flag))
+                print(select(out, envs, name, exclude=others))
+                return 0
+        # the later screens' candidates are judged on their own env sets
+        print(select(out, exclude=frozenset().union(*own.values())))
         return 0
     if argv[:1] == ["import"]:
         names = import_runs(argv[1], out)
@@ -380,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
             if flag in rest:
                 rest.remove(flag)
                 queue = later
-                envs = ENVS_NINTH if flag == "--ninth" else ENVS
+                envs = SCREEN_ENVS.get(flag, (ENVS, ""))[0]
         for strategy, loss in queue:
             code = suite_main(
                 [

@@ -131,6 +131,20 @@ STRATEGIES: dict[str, dict[str, Any]] = {
             scale_basis="return",
         ),
     ),
+    # the tenth screen's candidate (benchmarks/results/coin_screen/, coin-capped-median)
+    "capped-median-coin": dict(
+        kind="coin",
+        offset=dict(terminal="capped"),
+        coin=dict(
+            trigger="converged",
+            bonus_rule="start",
+            bonus_fraction=0.5,
+            initial_fraction=1.0,
+            start_basis="median",
+            start_floor=0.1,
+            scale_basis="return",
+        ),
+    ),
     "schedule-coin": dict(
         kind="coin",
         offset=dict(terminal_correction=True),

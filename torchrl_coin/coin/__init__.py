@@ -7,6 +7,7 @@ from torchrl_coin.coin.bonus import (
     DualBonus,
     ReferenceBonus,
     ScaledBonus,
+    StartBonus,
     VanillaBonus,
     make_bonus_rule,
 )
@@ -47,6 +48,7 @@ __all__ = [
     "RewardScale",
     "ScaledBonus",
     "ScheduleTrigger",
+    "StartBonus",
     "TDErrorTrigger",
     "Target",
     "Trigger",

@@ -14,6 +14,8 @@ iteration and the offset or table stays as it was.
 * :class:`ScaledBonus`: optimism on the task's scale, ``b = fraction * (1 - gamma) * V_scale``
   with ``V_scale`` the observed value scale (:class:`~torchrl_coin.coin.RewardScale`), so
   that each iteration lowers every value by ``fraction * V_scale``.
+* :class:`StartBonus`: ``b = fraction * B0``, ``B0`` the start offset that a scaled start
+  set: each iteration adds the same share of the optimism the run started with.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ __all__ = [
     "DualBonus",
     "ReferenceBonus",
     "ScaledBonus",
+    "StartBonus",
     "VanillaBonus",
     "make_bonus_rule",
 ]
@@ -240,6 +243,50 @@ class ScaledBonus(BonusRule):
         return self.fraction * (1.0 - self.gamma) * v
 
 
+class StartBonus(BonusRule):
+    """A bonus in units of the start offset: ``b = fraction * B0``.
+
+    ``B0`` is the offset that :class:`~torchrl_coin.DualCOIN`'s scaled start set
+    (``RewardScale.start_offset_value``; the initial offset where the scaled start left
+    it), so each iteration lowers every value by ``fraction * B0 / (1 - gamma)``, the
+    same share of the optimism the run began with. With a start on the median per-step
+    reward (``start_basis="median"``) the bonus is then on the per-step scale of the
+    task, not on the scale of its rarest or largest reward (LunarLander's landing and
+    crash rewards of 100 against per-step rewards of a few units). Skips the iteration
+    (returns ``None``) while no start offset is set.
+
+    Args:
+        scale (RewardScale): the tracker that the controller feeds.
+
+    Keyword Args:
+        fraction (float, optional): the bonus in units of ``B0``. Defaults to ``0.5``.
+
+    Examples:
+        >>> from torchrl_coin.coin import RewardScale, StartBonus
+        >>> scale = RewardScale()
+        >>> rule = StartBonus(scale, fraction=0.5)
+        >>> rule(None) is None  # no start offset yet
+        True
+        >>> scale.start_offset_value = 1.0  # CartPole: the median step pays 1
+        >>> rule(None)
+        0.5
+    """
+
+    needs_q_values = False
+
+    def __init__(self, scale: RewardScale, *, fraction: float = 0.5) -> None:
+        if not isinstance(scale, RewardScale):
+            raise ValueError(f"StartBonus: scale must be a RewardScale, got {scale!r}.")
+        self.scale = scale
+        self.fraction = _check_nonnegative("StartBonus", "fraction", fraction)
+
+    def __call__(self, q_values: torch.Tensor | None) -> float | None:
+        b0 = self.scale.start_offset_value
+        if not (b0 > 0.0 and math.isfinite(b0)):
+            return None
+        return self.fraction * b0
+
+
 def make_bonus_rule(
     rule: str | float | BonusRule,
     *,
@@ -254,7 +301,8 @@ def make_bonus_rule(
 
     Names: ``"paper"`` (:class:`DualBonus`), ``"reference"`` (:class:`ReferenceBonus`),
     ``"vanilla"`` (:class:`VanillaBonus`), ``"scaled"`` (:class:`ScaledBonus` with
-    ``fraction``; needs ``scale``).
+    ``fraction``; needs ``scale``), ``"start"`` (:class:`StartBonus` with ``fraction``;
+    needs ``scale``).
     """
     if isinstance(rule, BonusRule):
         return rule
@@ -274,7 +322,11 @@ def make_bonus_rule(
         if scale is None:
             raise ValueError("bonus_rule='scaled' needs the RewardScale tracker; pass scale=...")
         return ScaledBonus(gamma, scale, fraction=fraction, basis=basis)
+    if rule == "start":
+        if scale is None:
+            raise ValueError("bonus_rule='start' needs the RewardScale tracker; pass scale=...")
+        return StartBonus(scale, fraction=fraction)
     raise ValueError(
-        f"unknown bonus_rule {rule!r}: use 'paper', 'reference', 'vanilla', 'scaled', a number "
+        f"unknown bonus_rule {rule!r}: use 'paper', 'reference', 'vanilla', 'scaled', 'start', a number "
         "(constant bonus) or a BonusRule object."
     )

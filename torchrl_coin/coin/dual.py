@@ -21,12 +21,12 @@ from torchrl_coin.coin._checks import (
 from torchrl_coin.coin._dual_signals import BatchSignals
 from torchrl_coin.coin._dual_state import DualState
 from torchrl_coin.coin._dual_values import ValueReadout
-from torchrl_coin.coin.bonus import BonusRule, ScaledBonus, make_bonus_rule
+from torchrl_coin.coin.bonus import BonusRule, ScaledBonus, StartBonus, make_bonus_rule
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
 from torchrl_coin.coin.keys import COINKeys
 from torchrl_coin.coin.probes import ValueProbe
-from torchrl_coin.coin.scale import START_BASES, RewardScale
+from torchrl_coin.coin.scale import MEDIAN_SAMPLE, START_BASES, RewardScale
 from torchrl_coin.coin.trainer_hook import TrainerHook
 from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, make_trigger
 from torchrl_coin.transforms.reward_offset import RewardOffset
@@ -93,10 +93,11 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             These three are shortcuts for ``trigger_options``; with a trigger object or
             another named trigger they raise.
         bonus_rule (str, float or BonusRule, optional): ``"paper"``, ``"reference"``,
-            ``"vanilla"``, ``"scaled"`` (:class:`~torchrl_coin.coin.ScaledBonus`), a
-            number or a rule. Defaults to ``"reference"`` (see "Defaults" below).
+            ``"vanilla"``, ``"scaled"`` (:class:`~torchrl_coin.coin.ScaledBonus`),
+            ``"start"`` (``bonus_fraction`` times the start offset,
+            :class:`~torchrl_coin.coin.StartBonus`), a number or a rule. Defaults to ``"reference"`` (see "Defaults" below).
         bonus_fraction (float, optional): ``"scaled"``'s value drop per iteration, in
-            value scales. Defaults to ``0.5``.
+            value scales (``"start"``'s bonus, in start offsets). Defaults to ``0.5``.
         initial_offset (float, optional): the offset set at construction. ``None``
             (default) keeps an offset already set on the ``RewardOffset``, else means
             ``eps_b`` (the reference code starts its cumulative bonus there). An
@@ -119,8 +120,10 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             rewards from terminal ones, ``B0 = initial_fraction * (max(0, r_nt) + (1 -
             gamma) * max(0, r_T))`` (:meth:`RewardScale.optimism_bound`; with 1, the
             smallest offset that makes a network starting at 0 optimistic everywhere
-            under the terminal-consistent offset). Defaults to ``None``
-            (``scale_basis``).
+            under the terminal-consistent offset); ``"median"`` by the median
+            non-terminal reward of the first 10,000 steps (``B0 = initial_fraction *
+            median r``, the initial offset where it is 0 or less: the typical step,
+            not the rarest). Defaults to ``None`` (``scale_basis``).
         start_floor (float, optional): the scaled start offset is at least this
             (e.g. ``eps_b``: a per-step cost large enough for a greedy agent that
             repeats an action to lower that action's value below its alternatives
@@ -227,7 +230,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
                 trigger, trigger_options, dispersion_threshold, window, min_episodes_between
             ),
         )
-        self.scale = RewardScale()
+        # the median start keeps a sample of per-step rewards (the first MEDIAN_SAMPLE)
+        self.scale = RewardScale(sample_size=MEDIAN_SAMPLE if start_basis == "median" else 0)
         rule = make_bonus_rule(
             bonus_rule,
             gamma=self.gamma,
@@ -241,8 +245,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         self.scale.value_scale(self.gamma, scale_basis)  # checks the basis
         if start_basis not in START_BASES:
             raise ValueError(
-                f"DualCOIN: start_basis must be None (the scale_basis), 'nonterminal' or "
-                f"'bound', got {start_basis!r}."
+                "DualCOIN: start_basis must be None (the scale_basis), 'nonterminal', "
+                f"'bound' or 'median', got {start_basis!r}."
             )
         self.start_basis = start_basis
         if rule.needs_q_values and (value_network is None or replay_buffer is None):
@@ -274,7 +278,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             self.guard.max_offset_ratio is not None
             or initial_fraction is not None
             or trig.uses_convergence
-            or isinstance(getattr(rule, "rule", rule), ScaledBonus)
+            or isinstance(getattr(rule, "rule", rule), (ScaledBonus, StartBonus))
         )
         self.keys = keys if keys is not None else COINKeys()
         self._next_subkeys = self.keys.next_subkeys()
@@ -387,6 +391,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         )
         self.initialised = ready
         if b0 is None:
+            if ready:  # nothing to scale by: the initial offset is the start
+                self.scale.start_offset_value = self.offset
             return None
         if self.start_floor is not None:
             b0 = max(b0, self.start_floor)
@@ -395,6 +401,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             b0 = min(b0, limit)
         with torch.no_grad():
             self.reward_offset.offset.fill_(b0)
+        self.scale.start_offset_value = float(b0)
         return b0
 
     def step(self) -> float | None:

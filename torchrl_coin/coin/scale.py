@@ -18,6 +18,12 @@ rewards (paid on every step) from terminal ones (paid once): no discounted retur
 is the smallest under which a network that starts at 0 is optimistic everywhere, with the
 terminal-consistent offset (CartPole: 1.01; MiniGrid's goal of 0.97: 0.0097, where
 ``max |r|`` says 0.97).
+
+:attr:`RewardScale.median_nonterminal_reward` is the typical per-step reward rather than
+the largest: the median of the first ``sample_size`` non-terminal rewards. A maximum is set
+by the rarest step (LunarLander: a leg touching down pays about 100 once, while the
+median step of an untrained agent pays below 0); the median is the per-step reward at
+least half the steps pay.
 """
 
 from __future__ import annotations
@@ -27,14 +33,17 @@ from typing import Any
 
 import torch
 
-__all__ = ["SCALE_BASES", "START_BASES", "RewardScale"]
+__all__ = ["MEDIAN_SAMPLE", "SCALE_BASES", "START_BASES", "RewardScale"]
 
 #: what a value scale is measured from (see :meth:`RewardScale.value_scale`)
 SCALE_BASES = ("reward", "return")
 
 #: what DualCOIN's scaled start offset is sized by: ``None`` (the scale basis), the largest
-#: non-terminal reward, or :meth:`RewardScale.optimism_bound`
-START_BASES = (None, "nonterminal", "bound")
+#: non-terminal reward, :meth:`RewardScale.optimism_bound`, or the median non-terminal reward
+START_BASES = (None, "nonterminal", "bound", "median")
+
+#: how many non-terminal rewards (the first ones seen) DualCOIN's median start reads
+MEDIAN_SAMPLE = 10_000
 
 
 class RewardScale:
@@ -57,11 +66,18 @@ class RewardScale:
         100.0
     """
 
-    def __init__(self) -> None:
+    def __init__(self, sample_size: int = 0) -> None:
+        if isinstance(sample_size, bool) or not isinstance(sample_size, int) or sample_size < 0:
+            raise ValueError(f"RewardScale: sample_size must be an int >= 0, got {sample_size!r}.")
         self.max_abs_reward = 0.0
         self.max_abs_return = 0.0
         self.max_nonterminal_reward = 0.0  # the largest reward of a non-terminal step, if > 0
         self.max_terminal_reward = 0.0  # the largest reward of a terminal step, if > 0
+        self.sample_size = sample_size
+        # the first ``sample_size`` non-terminal rewards, in the order seen (for the median)
+        self.nonterminal_sample: list[float] = []
+        # the offset a scaled start set (DualCOIN writes it; ``"start"`` bonuses read it)
+        self.start_offset_value = 0.0
 
     def observe(
         self,
@@ -88,6 +104,29 @@ class RewardScale:
             ):
                 if bool(keep.any()):
                     setattr(self, name, max(getattr(self, name), float(r[keep].max())))
+            room = self.sample_size - len(self.nonterminal_sample)
+            if room > 0:
+                kept = r[~term & finite][:room]
+                self.nonterminal_sample.extend(kept.tolist())
+
+    @property
+    def median_nonterminal_reward(self) -> float | None:
+        """The median of the non-terminal rewards kept (the first ``sample_size`` seen;
+        the lower of the two middle values for an even count); ``None`` while none is kept.
+
+        Examples:
+            >>> import torch
+            >>> scale = RewardScale(sample_size=4)
+            >>> scale.observe(rewards=torch.tensor([-1.0, 3.0, 97.0, -2.0, 0.5, 5.0]),
+            ...               terminated=torch.tensor([False, False, False, False, True, False]))
+            >>> scale.nonterminal_sample  # the terminal 0.5 is not a per-step reward
+            [-1.0, 3.0, 97.0, -2.0]
+            >>> scale.median_nonterminal_reward, scale.max_nonterminal_reward
+            (-1.0, 97.0)
+        """
+        if not self.nonterminal_sample:
+            return None
+        return float(torch.tensor(self.nonterminal_sample, dtype=torch.float64).median())
 
     @property
     def reward_scale(self) -> float:
@@ -156,6 +195,10 @@ class RewardScale:
         - ``"bound"``: ``B0 = fraction * (1 - gamma) * optimism_bound``; waits for a
           non-zero reward; ``0`` where no reward is positive (step penalties: a network
           starting at 0 is optimistic already).
+        - ``"median"``: ``B0 = fraction * m``, ``m`` the median non-terminal reward
+          (:attr:`median_nonterminal_reward`): with 1, every shifted reward of a typical
+          step is at most 0. Ready at once; where the median step pays 0 or less
+          (sparse goals, step penalties, an untrained lander) the offset stays.
 
         Examples:
             >>> import torch
@@ -172,6 +215,8 @@ class RewardScale:
             (True, 0.5)
             >>> scale.start_offset(0.99, 1.0, "nonterminal")  # no non-terminal reward
             (True, None)
+            >>> scale.start_offset(0.99, 1.0, "median")  # keeps no sample: sample_size=0
+            (True, None)
         """
         if start_basis not in START_BASES:
             raise ValueError(
@@ -180,6 +225,9 @@ class RewardScale:
         if start_basis == "nonterminal":
             r = self.max_nonterminal_reward
             return True, (fraction * r if r > 0 else None)
+        if start_basis == "median":
+            m = self.median_nonterminal_reward
+            return True, (fraction * m if m is not None and m > 0 else None)
         if self.max_abs_reward == 0.0:
             return False, None
         if start_basis == "bound":
@@ -192,19 +240,31 @@ class RewardScale:
             "max_abs_return": self.max_abs_return,
             "max_nonterminal_reward": self.max_nonterminal_reward,
             "max_terminal_reward": self.max_terminal_reward,
+            "start_offset_value": self.start_offset_value,
+            "nonterminal_sample": list(self.nonterminal_sample),
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Restores :meth:`state_dict`; a negative or non-finite entry raises before any
+        state changes (entries from before one existed load as empty)."""
+        values = {}
         for name in (
             "max_abs_reward",
             "max_abs_return",
             "max_nonterminal_reward",
             "max_terminal_reward",
+            "start_offset_value",
         ):
             v = float(state_dict.get(name, 0.0))
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"RewardScale.load_state_dict: {name} must be >= 0, got {v!r}.")
+            values[name] = v
+        sample = [float(x) for x in state_dict.get("nonterminal_sample", [])]
+        if not all(math.isfinite(x) for x in sample):
+            raise ValueError("RewardScale.load_state_dict: nonterminal_sample must be finite.")
+        for name, v in values.items():
             setattr(self, name, v)
+        self.nonterminal_sample = sample[: self.sample_size] if self.sample_size else sample
 
     def __repr__(self) -> str:
         return (

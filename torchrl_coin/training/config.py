@@ -84,17 +84,18 @@ class DQNConfig:
     """DualCOIN: ``"nonterminal"`` sizes the scaled start by the largest non-terminal reward
     (``B0 = initial_fraction * max r``), ``"bound"`` by the return bound
     ``max(0, r_nt) / (1 - gamma) + max(0, r_T)`` (``B0 = initial_fraction * (1 - gamma) *
-    bound``); ``None``: by ``scale_basis``."""
+    bound``), ``"median"`` by the median non-terminal reward (``B0 = initial_fraction *
+    median r``; ``eps_b`` where it is 0 or less); ``None``: by ``scale_basis``."""
     start_floor: float | None = None
     """DualCOIN: the scaled start offset is at least this (``None``: no floor)."""
     bonus_fraction: float = 0.5
     """DualCOIN's ``bonus_rule="scaled"``: each iteration lowers the values by this many
-    value scales."""
+    value scales; ``"start"``: each bonus is this many start offsets."""
     trigger_options: dict[str, Any] = field(default_factory=dict)
     """Options of the named trigger (e.g. ``{"threshold": 0.1}`` for ``"converged"``)."""
     bonus_rule: str | float = "reference"
-    """``"paper"``, ``"reference"`` (default, chosen in ``benchmarks/coin_defaults.py``) or a
-    constant."""
+    """``"paper"``, ``"reference"`` (default, chosen in ``benchmarks/coin_defaults.py``),
+    ``"vanilla"``, ``"scaled"``, ``"start"`` or a constant."""
     trigger: str | Trigger = field(default="one-shot", metadata={"choices": TRIGGER_NAMES})
     """``"one-shot"`` (default, chosen in ``benchmarks/coin_defaults.py``), ``"dispersion"``
     or a Trigger object."""
@@ -210,10 +211,11 @@ class DQNConfig:
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"DQNConfig: {name} must be an integer >= {low}, got {v!r}.")
         if not isinstance(self.bonus_rule, (int, float)) or isinstance(self.bonus_rule, bool):
-            if self.bonus_rule not in ("paper", "reference", "vanilla", "scaled"):
+            if self.bonus_rule not in ("paper", "reference", "vanilla", "scaled", "start"):
                 raise ValueError(
                     f"DQNConfig: unknown bonus_rule {self.bonus_rule!r}; use 'paper', "
-                    "'reference', 'vanilla', 'scaled' or a number >= 0 (a constant bonus)."
+                    "'reference', 'vanilla', 'scaled', 'start' or a number >= 0 (a constant "
+                    "bonus)."
                 )
         else:
             _check_number("bonus_rule", self.bonus_rule, low=0.0)
