@@ -18,9 +18,16 @@ min_a Q) + eps_b`` over visited states, starting from ``B = eps_b``. Each copy (
 its own agent; the table is zero-initialised. Everything else is the bridge benchmark's
 setting (alpha 0.1, gamma 0.99, time limit 4H, 10,000 episodes, 5 seeds).
 
+With ``--bonus start`` every iteration adds ``0.5 * B0`` instead (``B0 = eps_b``: no step
+of the bridge pays a positive reward, so a start on the median per-step reward stays at
+``eps_b``), the bonus of ``DualCOIN(bonus_rule="start", start_basis="median")``: the
+terminal modes under a small offset, where ``b_dual`` makes it large.
+
 Usage (seconds on a CPU core)::
 
     python benchmarks/bridge_terminal.py --out benchmarks/results/bridge_terminal
+    python benchmarks/bridge_terminal.py --bonus start \
+        --out benchmarks/results/bridge_terminal/start_bonus
 """
 
 from __future__ import annotations
@@ -46,9 +53,17 @@ PANELS = (
 ALPHA, GAMMA, EPS_B, EPISODES, SEEDS, SWITCH = 0.1, 0.99, 0.1, 10_000, 5, 5000
 
 
-def run(H: int, slip: float, ns: bool, every: int, seed: int = 0) -> dict[str, torch.Tensor]:
+#: the bonus of an iteration: the paper's ``b_dual``, or half the start offset ``eps_b``
+BONUSES = ("paper", "start")
+
+
+def run(
+    H: int, slip: float, ns: bool, every: int, seed: int = 0, bonus: str = "paper"
+) -> dict[str, torch.Tensor]:
     """Returns ``{mode: [SEEDS, EPISODES]}`` undiscounted episode returns; the three modes
     run as copies of one batched env (copy ``m * SEEDS + j``: mode ``m``, seed ``j``)."""
+    if bonus not in BONUSES:
+        raise ValueError(f"bridge_terminal: bonus must be one of {BONUSES}, got {bonus!r}.")
     torch.manual_seed(seed)
     C = len(MODES) * SEEDS
     env = BridgeEnv(
@@ -96,7 +111,10 @@ def run(H: int, slip: float, ns: bool, every: int, seed: int = 0) -> dict[str, t
         if bool(fire.any()):
             qv = q[fire]
             gap = (qv.max(-1).values - qv.min(-1).values).masked_fill(~visited[fire], 0.0)
-            offset[fire] += horizon_factor * gap.max(-1).values + EPS_B
+            if bonus == "paper":
+                offset[fire] += horizon_factor * gap.max(-1).values + EPS_B
+            else:
+                offset[fire] += 0.5 * EPS_B
         ep_ret = ep_ret.masked_fill(done, 0.0)
         steps = steps.masked_fill(done, 0)
         state = env.reset_tensors(done)
@@ -124,6 +142,7 @@ def summarise(returns: torch.Tensor, optimum: float, ns: bool) -> dict:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bridge_terminal", description=__doc__.splitlines()[0])
     p.add_argument("--out", default=None, help="folder for results.json and summary.md")
+    p.add_argument("--bonus", default="paper", choices=BONUSES, help="an iteration's bonus")
     args = p.parse_args(argv)
     commit = subprocess.run(
         ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False
@@ -131,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     rows = []
     for name, H, slip, ns, every, optimum in PANELS:
-        by_mode = run(H, slip, ns, every)
+        by_mode = run(H, slip, ns, every, bonus=args.bonus)
         for mode in MODES:
             res = summarise(by_mode[mode], optimum, ns)
             rows.append({"panel": name, "mode": mode, **res})
@@ -144,6 +163,7 @@ def main(argv: list[str] | None = None) -> int:
             "alpha": ALPHA,
             "gamma": GAMMA,
             "eps_b": EPS_B,
+            "bonus": args.bonus,
             "episodes": EPISODES,
             "seeds": SEEDS,
             "switch_at_episode": SWITCH,
