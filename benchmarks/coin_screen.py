@@ -33,6 +33,11 @@ _COIN: dict[str, Any] = {
     "bonus_rule": "scaled",
     "bonus_fraction": 0.5,
     "initial_fraction": 1.0,
+    # the package defaults when the screens ran (they moved since): each candidate says
+    # what it changes
+    "scale_basis": "reward",
+    "start_basis": None,
+    "start_floor": None,
 }
 
 #: candidate name -> DQNConfig fields (the loss comes from the suite's loss axis)

@@ -80,12 +80,17 @@ STRATEGIES: dict[str, dict[str, Any]] = {
     "continual-coin": dict(
         kind="coin",
         offset=dict(terminal_correction=True),
-        coin=dict(trigger="dispersion", bonus_rule="reference", max_offset_ratio=1.0),
+        coin=dict(
+            trigger="dispersion",
+            bonus_rule="reference",
+            max_offset_ratio=1.0,
+            initial_fraction=None,
+        ),
     ),
     "one-shot-coin": dict(
         kind="coin",
         offset=dict(terminal_correction=True),
-        coin=dict(trigger="one-shot", bonus_rule="reference"),
+        coin=dict(trigger="one-shot", bonus_rule="reference", initial_fraction=None),
     ),
     "egreedy": dict(kind="egreedy"),
     "reward-shift": dict(kind="egreedy", shift=0.5),
@@ -104,6 +109,9 @@ STRATEGIES: dict[str, dict[str, Any]] = {
             bonus_rule="scaled",
             bonus_fraction=0.5,
             initial_fraction=1.0,
+            scale_basis="reward",
+            start_basis=None,
+            start_floor=None,
         ),
     ),
     "converged-once-coin": dict(
@@ -114,6 +122,9 @@ STRATEGIES: dict[str, dict[str, Any]] = {
             bonus_rule="scaled",
             bonus_fraction=0.5,
             initial_fraction=1.0,
+            scale_basis="reward",
+            start_basis=None,
+            start_floor=None,
         ),
     ),
     # added 2026-12-17 (14:20 UTC), before any of its runs: coin_screen's ninth-screen
@@ -129,6 +140,7 @@ STRATEGIES: dict[str, dict[str, Any]] = {
             initial_fraction=1.0,
             start_basis="nonterminal",
             scale_basis="return",
+            start_floor=None,
         ),
     ),
     # the tenth screen's candidate (benchmarks/results/coin_screen/, coin-capped-median)
@@ -152,6 +164,7 @@ STRATEGIES: dict[str, dict[str, Any]] = {
             trigger={"class": "ScheduleTrigger", "args": {"every": 3000, "unit": "steps"}},
             bonus_rule="reference",
             max_offset_ratio=1.0,
+            initial_fraction=None,
         ),
     ),
 }

@@ -105,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
         trigger="dispersion",
         bonus_rule="paper",
         loss="dqn",
+        initial_fraction=None,
+        terminal_correction=True,
     )
     resume = ckpt.is_file()
     pid = os.getpid()

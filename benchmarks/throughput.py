@@ -53,6 +53,13 @@ def write_result(out: dict, path: str | None) -> None:
             json.dump(out, f, indent=2)
 
 
+#: the dual-COIN settings the committed throughput results ran with (the package's
+#: defaults then): one-shot, the reference bonus, the closed-form terminal, no scaled start
+_MEASURED_COIN = dict(
+    trigger="one-shot", bonus_rule="reference", initial_fraction=None, terminal_correction=True
+)
+
+
 def run_loop(
     env_id: str, strategy: str, steps: int, seed: int, fpb: int, fast: bool, loss: str = "dqn"
 ) -> dict:
@@ -66,6 +73,7 @@ def run_loop(
         frames_per_batch=fpb,
         fast=fast,
         loss=loss,
+        **_MEASURED_COIN,
     )
     marks: list[tuple[int, float, float]] = []
     res = train_dqn(

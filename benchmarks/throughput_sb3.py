@@ -80,6 +80,12 @@ def run_ours(
         tau=0.005,
         hidden=(256, 256),
         frames_per_batch=fpb,
+        # the dual-COIN settings of the committed comparisons (the package's defaults then)
+        trigger="one-shot",
+        bonus_rule="reference",
+        initial_fraction=None,
+        terminal_correction=True,
+        loss="all-action",
     )
     return train_dqn(cfg).steps_per_second
 

@@ -58,16 +58,16 @@ class Args:
     """Minibatch size (one gradient step per env step)."""
     learning_starts: int = 1000
     """Env steps before the first gradient step."""
-    terminal_correction: bool = True
-    """Terminal-consistent offset (the package default; the paper's plain r - B is False)."""
+    terminal: str = "capped"
+    """Terminal value of the offset: 'capped' (the package default), 'closed-form', 'absorbing' or 'plain' (the paper's r - B)."""
     dispersion_threshold: float = 0.05
-    """COIN fires when std/|mean| of the last 10 returns is under this."""
-    bonus_rule: str = "reference"
-    """'reference' (the authors' code, the package default) or 'paper' (b_dual)."""
-    trigger: str = "one-shot"
-    """'one-shot' (one COIN iteration, the package default) or 'dispersion' (continual)."""
-    loss: str = "auto"
-    """'all-action' (AllActionDQNLoss), 'dqn' (DQNLoss) or 'auto': all-action with COIN, dqn otherwise."""
+    """Dispersion triggers: COIN fires when std/|mean| of the last 10 returns is under this."""
+    bonus_rule: str = "scaled"
+    """'scaled' (the package default), 'reference' (the authors' code) or 'paper' (b_dual)."""
+    trigger: str = "converged"
+    """'converged' (the package default), 'one-shot' or 'dispersion' (on stable returns)."""
+    loss: str = "dqn"
+    """'dqn' (DQNLoss, the package default) or 'all-action' (AllActionDQNLoss)."""
     other_actions_weight: float = 0.3
     """All-action loss: weight of the untaken actions' term (the package default; 1 is the authors' loss)."""
 
@@ -98,8 +98,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = Args(**vars(parser.parse_args(argv)))
     if args.strategy not in ("dual-coin", "egreedy"):
         parser.error(f"--strategy must be 'dual-coin' or 'egreedy', got {args.strategy!r}")
-    if args.loss not in ("auto", "all-action", "dqn"):
-        parser.error(f"--loss must be 'auto', 'all-action' or 'dqn', got {args.loss!r}")
+    if args.loss not in ("all-action", "dqn"):
+        parser.error(f"--loss must be 'dqn' or 'all-action', got {args.loss!r}")
     return args
 
 
@@ -128,7 +128,7 @@ def run(args: Args, progress: bool = True) -> dict:
     # COIN: the offset lives in the replay buffer (raw rewards stored, r - B at sample time)
     coin = offset = None
     if args.strategy == "dual-coin":
-        offset = RewardOffset(terminal_correction=args.terminal_correction, gamma=args.gamma)
+        offset = RewardOffset(terminal=args.terminal, gamma=args.gamma)
         policy = qnet  # COIN acts greedily
     else:
         greedy = EGreedyModule(
@@ -139,24 +139,29 @@ def run(args: Args, progress: bool = True) -> dict:
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(100_000), batch_size=args.batch_size, transform=offset
     )
+    all_action = args.loss == "all-action"
+    loss_cls = AllActionDQNLoss if all_action else DQNLoss
+    extra = {"other_actions_weight": args.other_actions_weight} if all_action else {}
+    loss = loss_cls(qnet, action_space=env.action_spec, delay_value=True, **extra)
+    loss.make_value_estimator(gamma=args.gamma)
     if offset is not None:
+        dispersion = (
+            {"dispersion_threshold": args.dispersion_threshold}
+            if args.trigger in ("one-shot", "dispersion")
+            else {}
+        )
         coin = DualCOIN(
             offset,
             qnet,
             buffer,
             gamma=args.gamma,
             horizon=horizon,
-            dispersion_threshold=args.dispersion_threshold,
             bonus_rule=args.bonus_rule,
             trigger=args.trigger,
+            loss_module=loss,
             seed=args.seed,
+            **dispersion,
         )
-
-    all_action = args.loss == "all-action" or (args.loss == "auto" and coin is not None)
-    loss_cls = AllActionDQNLoss if all_action else DQNLoss
-    extra = {"other_actions_weight": args.other_actions_weight} if all_action else {}
-    loss = loss_cls(qnet, action_space=env.action_spec, delay_value=True, **extra)
-    loss.make_value_estimator(gamma=args.gamma)
     target_update = SoftUpdate(loss, tau=0.005)
     optim = torch.optim.Adam(loss.parameters(), lr=args.lr)
 
@@ -186,6 +191,8 @@ def run(args: Args, progress: bool = True) -> dict:
             loss_value.backward()
             optim.step()
             target_update.step()
+            if coin is not None:
+                coin.observe_loss(sample)  # learner updates and TD errors
         if coin is not None:
             coin.step()  # a COIN iteration when the trigger fires
         else:

@@ -36,4 +36,4 @@ def controller(offset: RewardOffset, gamma: float) -> DualCOIN:
     loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
     loss.make_value_estimator(gamma=gamma)
     rb = ReplayBuffer(storage=LazyTensorStorage(100), transform=offset)
-    return DualCOIN.from_loss(loss, rb, bonus_rule=0.5)
+    return DualCOIN.from_loss(loss, rb, bonus_rule=0.5, trigger="one-shot", initial_fraction=None)

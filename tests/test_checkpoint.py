@@ -19,6 +19,7 @@ def test_dual_coin_state_survives_a_checkpoint(tmp_path):
         horizon=10,
         bonus_rule=0.3,
         trigger=ScheduleTrigger(2),
+        initial_fraction=None,
     )
     coin.reward_offset.offset.fill_(1.7)
     coin.coin.iterations = 4
@@ -33,6 +34,7 @@ def test_dual_coin_state_survives_a_checkpoint(tmp_path):
         horizon=10,
         bonus_rule=0.3,
         trigger=ScheduleTrigger(2),
+        initial_fraction=None,
     )
     other.load_state_dict(state["coin"])
     assert other.offset == pytest.approx(1.7) and other.iterations == 4

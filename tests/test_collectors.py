@@ -53,6 +53,7 @@ def test_coin_sees_every_episode_of_the_collector(multi):
         window=5,
         min_episodes_between=5,
         dispersion_threshold=10.0,
+        initial_fraction=None,
     )
     sums = EpisodeSums()
     try:

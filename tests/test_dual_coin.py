@@ -68,6 +68,7 @@ def test_b_dual_from_known_network_equals_formula():
         bonus_rule="paper",
         trigger=ScheduleTrigger(1),
         num_states=4096,
+        initial_fraction=None,
     )
     q = states @ torch.tensor([[1.0, 0.0], [0.0, 2.0], [-1.0, 1.0]]).T
     gap = (q.max(-1).values - q.min(-1).values).max()
@@ -90,6 +91,7 @@ def test_reference_rule_from_known_network():
         bonus_rule="reference",
         trigger=ScheduleTrigger(1),
         num_states=4096,
+        initial_fraction=None,
     )
     q = states @ torch.tensor([[1.0, 0.0], [0.0, 2.0], [-1.0, 1.0]]).T
     coin.observe(episode_batch([1.0]))
@@ -99,7 +101,16 @@ def test_reference_rule_from_known_network():
 def test_empty_buffer_and_nan_values_never_change_the_offset():
     offset = RewardOffset()
     rb = ReplayBuffer(storage=LazyTensorStorage(10))
-    coin = DualCOIN(offset, linear_qnet(), rb, gamma=0.9, horizon=10, trigger=ScheduleTrigger(1))
+    coin = DualCOIN(
+        offset,
+        linear_qnet(),
+        rb,
+        gamma=0.9,
+        horizon=10,
+        trigger=ScheduleTrigger(1),
+        initial_fraction=None,
+        bonus_rule="reference",
+    )
     coin.observe(episode_batch([1.0]))
     assert coin.step() is None  # empty replay buffer: no S_eta
     assert coin.offset == pytest.approx(0.1)
@@ -119,6 +130,8 @@ def test_empty_buffer_and_nan_values_never_change_the_offset():
         gamma=0.9,
         horizon=10,
         trigger=ScheduleTrigger(1),
+        initial_fraction=None,
+        bonus_rule="reference",
     )
     coin2.observe(episode_batch([1.0]))
     assert coin2.step() is None
@@ -141,6 +154,7 @@ def test_observe_vectorised_batch_counts_every_episode_end():
         trigger="dispersion",
         window=3,
         min_episodes_between=3,
+        initial_fraction=None,
     )
     coin.observe(batch)
     assert coin.episodes == 3 and coin.frames == 8
@@ -148,7 +162,16 @@ def test_observe_vectorised_batch_counts_every_episode_end():
 
 
 def test_dispersion_trigger_end_to_end_on_batches():
-    coin = DualCOIN(RewardOffset(), None, None, gamma=0.9, horizon=10, bonus_rule=0.5)
+    coin = DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=0.9,
+        horizon=10,
+        bonus_rule=0.5,
+        trigger="one-shot",
+        initial_fraction=None,
+    )
     for _ in range(9):
         coin.observe(episode_batch([100.0]))
         assert coin.step() is None
@@ -168,6 +191,7 @@ def test_td_error_trigger_reads_loss_output():
         horizon=10,
         bonus_rule=0.2,
         trigger=trig,
+        initial_fraction=None,
     )
     sample = filled_buffer(states).sample(8)
     sample["td_error"] = torch.full((8, 1), 1e-4)  # DQNLoss writes squared TD errors
@@ -189,6 +213,7 @@ def test_max_offset_guard_cuts_the_last_bonus_and_stops():
         bonus_rule=0.4,
         trigger=ScheduleTrigger(1),
         guard=OffsetGuard(max_offset=1.0),
+        initial_fraction=None,
     )
     bonuses = []
     for _ in range(5):
@@ -219,6 +244,7 @@ def test_state_dict_resumes_exactly():
             min_episodes_between=5,
             trigger="dispersion",
             bonus_rule="paper",
+            initial_fraction=None,
         )
 
     a = make()
@@ -242,7 +268,16 @@ def test_state_dict_resumes_exactly():
 
 
 def test_metrics_are_floats_for_loggers():
-    coin = DualCOIN(RewardOffset(), None, None, gamma=0.9, horizon=10, bonus_rule=0.5)
+    coin = DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=0.9,
+        horizon=10,
+        bonus_rule=0.5,
+        trigger="one-shot",
+        initial_fraction=None,
+    )
     m = coin.metrics()
     # before any iteration or return there is no last bonus and no dispersion: left out, not NaN
     assert {"coin/offset", "coin/iterations"} <= m.keys()
@@ -264,14 +299,42 @@ def test_metrics_are_floats_for_loggers():
 def test_initial_offset_never_overwrites_an_explicit_offset():
     off = RewardOffset(0.7)
     with pytest.raises(ValueError, match="overwrite the RewardOffset's offset"):
-        DualCOIN(off, None, None, gamma=0.9, bonus_rule=0.5, initial_offset=0.0)
+        DualCOIN(
+            off,
+            None,
+            None,
+            gamma=0.9,
+            bonus_rule=0.5,
+            initial_offset=0.0,
+            trigger="one-shot",
+            initial_fraction=None,
+        )
     assert float(off.offset) == pytest.approx(0.7)  # untouched by the failed construction
-    DualCOIN(off, None, None, gamma=0.9, bonus_rule=0.5)  # None keeps the user's offset
+    DualCOIN(
+        off, None, None, gamma=0.9, bonus_rule=0.5, trigger="one-shot", initial_fraction=None
+    )  # None keeps the user's offset
     assert float(off.offset) == pytest.approx(0.7)
     fresh = RewardOffset()
-    DualCOIN(fresh, None, None, gamma=0.9, bonus_rule=0.5, initial_offset=0.3)
+    DualCOIN(
+        fresh,
+        None,
+        None,
+        gamma=0.9,
+        bonus_rule=0.5,
+        initial_offset=0.3,
+        trigger="one-shot",
+        initial_fraction=None,
+    )
     assert float(fresh.offset) == pytest.approx(0.3)
-    DualCOIN(RewardOffset(), None, None, gamma=0.9, bonus_rule=0.5)
+    DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=0.9,
+        bonus_rule=0.5,
+        trigger="one-shot",
+        initial_fraction=None,
+    )
 
 
 @pytest.mark.parametrize(
@@ -288,7 +351,9 @@ def test_initial_offset_never_overwrites_an_explicit_offset():
     ],
 )
 def test_bad_arguments(kwargs, match):
-    base = dict(gamma=0.9, horizon=10)
+    base = dict(
+        gamma=0.9, horizon=10, trigger="one-shot", initial_fraction=None, bonus_rule="reference"
+    )
     base.update(kwargs)
     with pytest.raises(ValueError, match=match):
         DualCOIN(RewardOffset(), linear_qnet(), filled_buffer(torch.randn(3, 2)), **base)
@@ -298,9 +363,27 @@ def test_non_discrete_action_spec_is_rejected():
     net = TensorDictModule(torch.nn.Linear(2, 1), in_keys=["observation"], out_keys=["action"])
     net.spec = Bounded(-1.0, 1.0, shape=(1,))
     with pytest.raises(ValueError, match="discrete"):
-        DualCOIN(RewardOffset(), net, filled_buffer(torch.randn(3, 2)), gamma=0.9, horizon=10)
+        DualCOIN(
+            RewardOffset(),
+            net,
+            filled_buffer(torch.randn(3, 2)),
+            gamma=0.9,
+            horizon=10,
+            trigger="one-shot",
+            initial_fraction=None,
+            bonus_rule="reference",
+        )
     ok = QValueActor(torch.nn.Linear(2, 3), in_keys=["observation"], spec=Categorical(3))
-    DualCOIN(RewardOffset(), ok, filled_buffer(torch.randn(3, 2)), gamma=0.9, horizon=10)
+    DualCOIN(
+        RewardOffset(),
+        ok,
+        filled_buffer(torch.randn(3, 2)),
+        gamma=0.9,
+        horizon=10,
+        trigger="one-shot",
+        initial_fraction=None,
+        bonus_rule="reference",
+    )
 
 
 def test_gamma_mismatch_with_offset_is_rejected():
@@ -312,12 +395,23 @@ def test_gamma_mismatch_with_offset_is_rejected():
             gamma=0.9,
             horizon=10,
             bonus_rule=0.1,
+            trigger="one-shot",
+            initial_fraction=None,
         )
 
 
 @pytest.mark.parametrize("missing", ["episode_reward", "done", "reward"])
 def test_missing_keys_are_named(missing):
-    coin = DualCOIN(RewardOffset(), None, None, gamma=0.9, horizon=10, bonus_rule=0.5)
+    coin = DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=0.9,
+        horizon=10,
+        bonus_rule=0.5,
+        trigger="one-shot",
+        initial_fraction=None,
+    )
     batch = episode_batch([1.0])
     del batch["next", missing]
     with pytest.raises(KeyError, match=missing):
@@ -333,6 +427,8 @@ def test_missing_terminated_with_terminal_correction():
         gamma=0.9,
         horizon=10,
         bonus_rule=0.5,
+        trigger="one-shot",
+        initial_fraction=None,
     )
     batch = episode_batch([1.0])
     del batch["next", "terminated"]
@@ -350,6 +446,8 @@ def test_nan_reward_raises_naming_the_frame_and_keeps_state():
         bonus_rule=0.5,
         window=2,
         min_episodes_between=2,
+        trigger="one-shot",
+        initial_fraction=None,
     )
     coin.observe(episode_batch([5.0, 5.0, 5.0], done=[False, False, False]))
     batch = episode_batch([5.0, 5.0])
@@ -371,6 +469,7 @@ def test_max_offset_ratio_guard_follows_the_reward_scale():
         bonus_rule=0.4,
         trigger=ScheduleTrigger(1),
         guard=OffsetGuard(max_offset_ratio=1.0),
+        initial_fraction=None,
     )
     assert coin.offset_limit == 0.0  # no reward seen yet: nothing may be added
     batch = episode_batch([1.0])
@@ -393,6 +492,7 @@ def test_max_offset_ratio_guard_follows_the_reward_scale():
         bonus_rule=0.4,
         trigger=ScheduleTrigger(1),
         guard=OffsetGuard(max_offset_ratio=1.0),
+        initial_fraction=None,
     )
     restored.load_state_dict(coin.state_dict())
     assert restored.offset_limit == 2.0

@@ -20,6 +20,8 @@ def test_example_cartpole_run_raises_the_offset(tmp_path):
             "2500",
             "--learning-starts",
             "500",
+            "--trigger",
+            "one-shot",
             "--dispersion-threshold",
             "0.5",
             "--out",

@@ -28,7 +28,16 @@ def batch(n=4, done=False, ret=1.0, reward_dim=1):
 
 
 def test_episode_that_never_ends_counts_frames_and_never_fires():
-    coin = DualCOIN(RewardOffset(), None, None, gamma=0.99, horizon=None, bonus_rule=0.5)
+    coin = DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=0.99,
+        horizon=None,
+        bonus_rule=0.5,
+        trigger="one-shot",
+        initial_fraction=None,
+    )
     for _ in range(50):
         coin.observe(batch(done=False))
         assert coin.step() is None
@@ -39,7 +48,16 @@ def test_episode_that_never_ends_counts_frames_and_never_fires():
 
 
 def test_vector_rewards_are_rejected_with_a_clear_message():
-    coin = DualCOIN(RewardOffset(), None, None, gamma=0.99, horizon=10, bonus_rule=0.5)
+    coin = DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=0.99,
+        horizon=10,
+        bonus_rule=0.5,
+        trigger="one-shot",
+        initial_fraction=None,
+    )
     with pytest.raises(ValueError, match="scalar per step"):
         coin.observe(batch(done=True, reward_dim=2))
     assert coin.frames == 0
@@ -67,6 +85,7 @@ def test_infinite_reward_is_rejected_before_any_state_change():
         horizon=10,
         bonus_rule=0.5,
         trigger=ScheduleTrigger(1),
+        initial_fraction=None,
     )
     bad = batch(done=True)
     bad["next", "reward"][2] = float("inf")
@@ -86,6 +105,7 @@ def test_non_finite_episode_return_is_skipped_with_a_warning():
         trigger="dispersion",
         window=2,
         min_episodes_between=2,
+        initial_fraction=None,
     )
     b = batch(done=True)
     b["next", "episode_reward"][0] = float("nan")

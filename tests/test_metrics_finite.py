@@ -37,7 +37,17 @@ def make_coin(trigger):
     qnet = QValueActor(torch.nn.Linear(2, 3), in_keys=["observation"], spec=OneHot(3))
     rb = ReplayBuffer(storage=LazyTensorStorage(64), batch_size=4)
     rb.extend(episodes([0.0] * 8))
-    return DualCOIN(RewardOffset(), qnet, rb, gamma=0.9, horizon=20, trigger=trigger, num_states=8)
+    return DualCOIN(
+        RewardOffset(),
+        qnet,
+        rb,
+        gamma=0.9,
+        horizon=20,
+        trigger=trigger,
+        num_states=8,
+        initial_fraction=None,
+        bonus_rule="reference",
+    )
 
 
 def assert_finite(coin, stage):

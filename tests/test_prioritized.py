@@ -352,7 +352,14 @@ def test_dqn_loop_with_dual_coin_updates_priorities_from_td_errors():
         transform=offset,
     )
     coin = DualCOIN(
-        offset, qnet, rb, gamma=GAMMA, horizon=20, trigger=ScheduleTrigger(160, unit="steps")
+        offset,
+        qnet,
+        rb,
+        gamma=GAMMA,
+        horizon=20,
+        trigger=ScheduleTrigger(160, unit="steps"),
+        initial_fraction=None,
+        bonus_rule="reference",
     )
     gen = torch.Generator().manual_seed(0)
     td = env.reset()

@@ -159,6 +159,7 @@ def test_dual_coin_converged_never_fires_before_learning():
         trigger="converged",
         bonus_rule=0.5,
         trigger_options={"threshold": 1e9, "min_updates": 0, "check_every": 1},
+        initial_fraction=None,
     )
     for _ in range(50):  # stable returns, no gradient step: an untrained agent
         batch = _batch([1.0] * 4, [False, False, False, True], [9.0] * 4)
@@ -173,7 +174,9 @@ def test_dual_coin_converged_never_fires_before_learning():
 
 def test_dual_coin_observe_loss_advances_the_absorbing_value():
     _qnet, loss, off, rb = _parts()
-    coin = DualCOIN.from_loss(loss, rb, bonus_rule=0.5, initial_offset=1.0)
+    coin = DualCOIN.from_loss(
+        loss, rb, bonus_rule=0.5, initial_offset=1.0, trigger="one-shot", initial_fraction=None
+    )
     coin.observe_loss()
     assert coin.updates == 1
     assert float(off.absorbing_value) == pytest.approx(-1.0 * 0.005, rel=1e-4)
@@ -182,7 +185,12 @@ def test_dual_coin_observe_loss_advances_the_absorbing_value():
 def test_dual_coin_scaled_start_offset_waits_for_learning():
     _qnet, loss, _off, rb = _parts()
     coin = DualCOIN.from_loss(
-        loss, rb, bonus_rule="scaled", initial_fraction=2.0, scale_basis="return"
+        loss,
+        rb,
+        bonus_rule="scaled",
+        initial_fraction=2.0,
+        scale_basis="return",
+        trigger="one-shot",
     )
     assert coin.offset == pytest.approx(0.1)  # eps_b until the scale is known
     zeros = _batch([0.0] * 4, [False, False, False, True], [0.0] * 4)
@@ -196,6 +204,7 @@ def test_dual_coin_scaled_start_offset_waits_for_learning():
         reward_offset=RewardOffset(terminal="absorbing", gamma=GAMMA),
         bonus_rule="scaled",
         initial_fraction=2.0,
+        trigger="one-shot",
     )
     batch = _batch([0.0, 1.0, 0.0, 0.0], [False, False, False, True], [0.0, 0.0, 0.0, 1.0])
     fresh.observe(batch)
@@ -212,11 +221,30 @@ def test_dual_coin_scaled_start_offset_waits_for_learning():
 def test_dual_coin_gamma_from_the_loss_and_mismatch_errors():
     qnet, loss, _off, rb = _parts(gamma=0.95)
     with pytest.raises(ValueError, match=r"0\.9.*0\.95|0\.95.*0\.9"):
-        DualCOIN.from_loss(loss, rb)  # the offset says 0.9, the loss 0.95
+        DualCOIN.from_loss(
+            loss, rb, trigger="one-shot", initial_fraction=None, bonus_rule="reference"
+        )  # the offset says 0.9, the loss 0.95
     with pytest.raises(ValueError, match="value estimator gamma"):
-        DualCOIN(RewardOffset(), qnet, rb, gamma=0.9, loss_module=loss)
+        DualCOIN(
+            RewardOffset(),
+            qnet,
+            rb,
+            gamma=0.9,
+            loss_module=loss,
+            trigger="one-shot",
+            initial_fraction=None,
+            bonus_rule="reference",
+        )
     with pytest.raises(ValueError, match="leave gamma out"):
-        DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), gamma=0.9)
+        DualCOIN.from_loss(
+            loss,
+            rb,
+            reward_offset=RewardOffset(),
+            gamma=0.9,
+            trigger="one-shot",
+            initial_fraction=None,
+            bonus_rule="reference",
+        )
 
 
 def test_dual_coin_trigger_options_beside_an_object_raise():
@@ -229,6 +257,7 @@ def test_dual_coin_trigger_options_beside_an_object_raise():
             bonus_rule=0.5,
             trigger=ScheduleTrigger(3),
             window=5,
+            initial_fraction=None,
         )
     with pytest.raises(ValueError, match="trigger_options"):
         DualCOIN(
@@ -239,14 +268,23 @@ def test_dual_coin_trigger_options_beside_an_object_raise():
             bonus_rule=0.5,
             trigger="converged",
             window=5,
+            initial_fraction=None,
         )
 
 
 def test_dual_coin_horizon_only_for_the_rules_that_read_it():
-    DualCOIN(RewardOffset(), None, None, gamma=GAMMA, bonus_rule=0.5)  # no horizon needed
+    DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=GAMMA,
+        bonus_rule=0.5,
+        trigger="one-shot",
+        initial_fraction=None,
+    )  # no horizon needed
     with pytest.raises(ValueError, match="horizon"):
         _qnet, loss, _off, rb = _parts()
-        DualCOIN.from_loss(loss, rb, bonus_rule="paper")
+        DualCOIN.from_loss(loss, rb, bonus_rule="paper", trigger="one-shot", initial_fraction=None)
 
 
 def test_dual_coin_state_round_trip_with_the_new_state():
@@ -289,7 +327,12 @@ def test_nonterminal_start_makes_every_nonterminal_shifted_reward_at_most_zero()
     terminal value's business."""
     _qnet, loss, _off, rb = _parts()
     dense = DualCOIN.from_loss(
-        loss, rb, bonus_rule="scaled", initial_fraction=1.0, start_basis="nonterminal"
+        loss,
+        rb,
+        bonus_rule="scaled",
+        initial_fraction=1.0,
+        start_basis="nonterminal",
+        trigger="one-shot",
     )
     batch = _batch([1.0, 1.0, 1.0, 1.0], [False, False, False, True], [4.0] * 4)
     dense.observe(batch)
@@ -304,6 +347,7 @@ def test_nonterminal_start_makes_every_nonterminal_shifted_reward_at_most_zero()
         bonus_rule="scaled",
         initial_fraction=1.0,
         start_basis="nonterminal",
+        trigger="one-shot",
     )
     goal = _batch([0.0, 0.0, 0.0, 0.9], [False, False, False, True], [0.0, 0.0, 0.0, 0.9])
     sparse.observe(goal)
@@ -313,7 +357,15 @@ def test_nonterminal_start_makes_every_nonterminal_shifted_reward_at_most_zero()
     assert sparse.scale.max_nonterminal_reward == 0.0
     assert sparse.scale.max_abs_reward == pytest.approx(0.9)
     with pytest.raises(ValueError, match="start_basis"):
-        DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), start_basis="terminal")
+        DualCOIN.from_loss(
+            loss,
+            rb,
+            reward_offset=RewardOffset(),
+            start_basis="terminal",
+            trigger="one-shot",
+            initial_fraction=None,
+            bonus_rule="reference",
+        )
 
 
 def _started(rewards, terminated, returns, **kwargs):
@@ -328,6 +380,7 @@ def _started(rewards, terminated, returns, **kwargs):
         initial_fraction=1.0,
         start_basis="bound",
         **kwargs,
+        trigger="one-shot",
     )
     batch = _batch(rewards, terminated, returns)
     coin.observe(batch)
@@ -380,7 +433,15 @@ def test_bound_start_puts_every_true_value_at_or_below_zero():
     nothing = _started([0.0] * 4, [False, False, False, False], [0.0] * 4)
     assert nothing.offset == pytest.approx(0.1) and not nothing.initialised
     with pytest.raises(ValueError, match="start_basis"):
-        DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), start_basis="bounds")
+        DualCOIN.from_loss(
+            loss,
+            rb,
+            reward_offset=RewardOffset(),
+            start_basis="bounds",
+            trigger="one-shot",
+            initial_fraction=None,
+            bonus_rule="reference",
+        )
     with pytest.raises(ValueError, match="start_basis"):
         DQNConfig(start_basis="bounds").validate()
 
@@ -395,4 +456,12 @@ def test_start_floor_keeps_the_scaled_start_at_or_above_it():
     dense = ([1.0] * 4, [False, False, False, True], [4.0] * 4)
     assert _started(*dense, start_floor=0.5).offset == pytest.approx(1.0 + (1 - GAMMA))
     with pytest.raises(ValueError, match="start_floor"):
-        DualCOIN.from_loss(loss, rb, reward_offset=RewardOffset(), start_floor=-1.0)
+        DualCOIN.from_loss(
+            loss,
+            rb,
+            reward_offset=RewardOffset(),
+            start_floor=-1.0,
+            trigger="one-shot",
+            initial_fraction=None,
+            bonus_rule="reference",
+        )

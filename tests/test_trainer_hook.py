@@ -15,7 +15,12 @@ def test_dual_coin_on_dqn_trainer():
     from dqn_trainer_coin import build
 
     trainer, coin = build(
-        600, progress=False, trigger=ScheduleTrigger(3), bonus_rule="paper", num_states=64
+        600,
+        progress=False,
+        trigger=ScheduleTrigger(3),
+        bonus_rule="paper",
+        num_states=64,
+        initial_fraction=None,
     )
     assert trainer._modules["dual_coin"] is coin  # in the trainer's checkpoint
     trainer.train()

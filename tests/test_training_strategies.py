@@ -113,22 +113,47 @@ def test_on_start_hands_over_the_runs_parts():
     assert seen["coin"].iterations == res.iterations
 
 
-def test_defaults_are_the_ones_chosen_from_the_coin_defaults_sweep():
-    """One iteration once returns are stable, the reference bonus rule, the
-    terminal-consistent offset and the all-action loss (benchmarks/coin_defaults.py)."""
-    from torchrl_coin import DualCOIN, OneShotTrigger, RewardOffset
-    from torchrl_coin.coin import ReferenceBonus
+def test_defaults_are_the_confirmed_candidate():
+    """The converged trigger, the scaled bonus and start, the capped terminal value and
+    TorchRL's DQNLoss (benchmarks/results/coin_confirm/), in DualCOIN and in the recipe;
+    the previous defaults stay one argument each."""
+    from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
+    from torchrl.modules import MLP, QValueActor
+    from torchrl.objectives import DQNLoss
+
+    from torchrl_coin import ConvergedTrigger, DualCOIN, OneShotTrigger, RewardOffset
+    from torchrl_coin.coin import ReferenceBonus, ScaledBonus
     from torchrl_coin.training import DQNConfig
     from torchrl_coin.training.config import config_dict, resolved_loss
+    from torchrl_coin.training.strategies import terminal_mode
 
-    coin = DualCOIN(RewardOffset(), None, None, gamma=0.99, horizon=500, bonus_rule=0.5)
-    assert isinstance(coin.trigger, OneShotTrigger)
-    coin = DualCOIN(RewardOffset(), torch.nn.Identity(), object(), gamma=0.99, horizon=500)
-    assert isinstance(coin.bonus_rule, ReferenceBonus)
+    qnet = QValueActor(
+        MLP(in_features=3, out_features=2, num_cells=[8]), in_keys=["observation"], spec=OneHot(2)
+    )
+    loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
+    loss.make_value_estimator(gamma=0.99)
+    off = RewardOffset(terminal="capped", gamma=0.99)
+    coin = DualCOIN.from_loss(loss, ReplayBuffer(storage=LazyTensorStorage(10), transform=off))
+    assert isinstance(coin.trigger, ConvergedTrigger)
+    assert isinstance(getattr(coin.bonus_rule, "rule", coin.bonus_rule), ScaledBonus)
+    assert coin.initial_fraction == 1.0 and not coin.initialised  # B0 = max |r| once learning
+    old = DualCOIN(
+        RewardOffset(),
+        torch.nn.Identity(),
+        object(),
+        gamma=0.99,
+        horizon=500,
+        trigger="one-shot",
+        bonus_rule="reference",
+        initial_fraction=None,
+    )
+    assert isinstance(old.trigger, OneShotTrigger) and isinstance(old.bonus_rule, ReferenceBonus)
     cfg = DQNConfig()
-    assert cfg.trigger == "one-shot" and cfg.bonus_rule == "reference"
-    assert cfg.terminal_correction
-    assert resolved_loss(cfg) == "all-action" and config_dict(cfg)["loss"] == "all-action"
+    assert cfg.trigger == "converged" and cfg.bonus_rule == "scaled"
+    assert cfg.initial_fraction == 1.0 and terminal_mode(cfg) == "capped"
+    assert terminal_mode(DQNConfig(terminal_correction=True)) == "closed-form"
+    assert terminal_mode(DQNConfig(terminal_correction=False)) == "plain"
+    assert resolved_loss(cfg) == "dqn" and config_dict(cfg)["loss"] == "dqn"
     assert resolved_loss(DQNConfig(strategy="egreedy")) == "dqn"
     assert resolved_loss(DQNConfig(strategy="egreedy", loss="all-action")) == "all-action"
 

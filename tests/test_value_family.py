@@ -131,7 +131,16 @@ def test_prioritized_replay_with_coin():
     rb = TensorDictPrioritizedReplayBuffer(
         alpha=0.6, beta=0.4, storage=LazyTensorStorage(100), batch_size=8, transform=offset
     )
-    coin = DualCOIN(offset, qnet, rb, gamma=GAMMA, horizon=20, trigger=ScheduleTrigger(1))
+    coin = DualCOIN(
+        offset,
+        qnet,
+        rb,
+        gamma=GAMMA,
+        horizon=20,
+        trigger=ScheduleTrigger(1),
+        initial_fraction=None,
+        bonus_rule="reference",
+    )
     traj = trajectory()
     traj["next", "episode_reward"] = torch.zeros(12, 1)
     coin.observe(traj)
@@ -159,5 +168,12 @@ def test_distributional_networks_are_rejected():
     )
     with pytest.raises(ValueError, match="DQNLoss"):
         DualCOIN(
-            RewardOffset(), net, ReplayBuffer(storage=LazyTensorStorage(10)), gamma=0.9, horizon=10
+            RewardOffset(),
+            net,
+            ReplayBuffer(storage=LazyTensorStorage(10)),
+            gamma=0.9,
+            horizon=10,
+            trigger="one-shot",
+            initial_fraction=None,
+            bonus_rule="reference",
         )

@@ -150,7 +150,7 @@ def add_dataclass_arguments(
         help_text = docs.get(f.name, "")
         hint = hints[f.name]
         args = typing.get_args(hint)
-        if hint is bool:
+        if hint is bool or (args and set(args) == {bool, type(None)}):
             kwargs["action"] = argparse.BooleanOptionalAction
         elif typing.get_origin(hint) is tuple:
             kwargs.update(type=args[0], nargs="+", metavar=args[0].__name__.upper())

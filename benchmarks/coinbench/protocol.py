@@ -179,6 +179,18 @@ LOSSES: dict[str, dict[str, Any]] = {
     "all-action": {"loss": "all-action", "other_actions_weight": COIN_OTHER_ACTIONS_WEIGHT},
 }
 
+#: the dual-COIN settings the package defaulted to when the suite's ``dual-coin`` runs
+#: were committed (one COIN iteration on stable returns, the reference code's bonus, the
+#: offset starting at ``eps_b``): pinned so that those names keep their meaning
+PREVIOUS_COIN_DEFAULTS: dict[str, Any] = {
+    "trigger": "one-shot",
+    "bonus_rule": "reference",
+    "initial_fraction": None,
+    "scale_basis": "reward",
+    "start_basis": None,
+    "start_floor": None,
+}
+
 #: strategy name -> ``DQNConfig`` fields (the loss from :data:`LOSSES`, everything else
 #: from :data:`COMMON` and the defaults)
 STRATEGIES: dict[str, dict[str, Any]] = {
@@ -187,8 +199,12 @@ STRATEGIES: dict[str, dict[str, Any]] = {
     "optimistic-norm": {"strategy": "optimistic-norm"},
     "reward-shift": {"strategy": "reward-shift"},
     "greedy": {"strategy": "greedy"},
-    "dual-coin": {"strategy": "dual-coin", "terminal_correction": True},
-    "dual-coin-plain": {"strategy": "dual-coin", "terminal_correction": False},
+    "dual-coin": {"strategy": "dual-coin", "terminal_correction": True, **PREVIOUS_COIN_DEFAULTS},
+    "dual-coin-plain": {
+        "strategy": "dual-coin",
+        "terminal_correction": False,
+        **PREVIOUS_COIN_DEFAULTS,
+    },
 }
 
 #: job settings added after runs were first written, with the value those runs had: a
@@ -204,11 +220,17 @@ VALUE_FAMILY: dict[str, dict[str, Any]] = {
     "dual-coin-double-n3": {
         "strategy": "dual-coin",
         "terminal_correction": True,
+        **PREVIOUS_COIN_DEFAULTS,
         "double_dqn": True,
         "n_steps": 3,
     },
     "egreedy-per": {"strategy": "egreedy", "prioritized": True},
-    "dual-coin-per": {"strategy": "dual-coin", "terminal_correction": True, "prioritized": True},
+    "dual-coin-per": {
+        "strategy": "dual-coin",
+        "terminal_correction": True,
+        **PREVIOUS_COIN_DEFAULTS,
+        "prioritized": True,
+    },
 }
 
 #: value-based variant -> (strategy without COIN, with COIN)

@@ -95,7 +95,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         bonus_rule (str, float or BonusRule, optional): ``"paper"``, ``"reference"``,
             ``"vanilla"``, ``"scaled"`` (:class:`~torchrl_coin.coin.ScaledBonus`),
             ``"start"`` (``bonus_fraction`` times the start offset,
-            :class:`~torchrl_coin.coin.StartBonus`), a number or a rule. Defaults to ``"reference"`` (see "Defaults" below).
+            :class:`~torchrl_coin.coin.StartBonus`), a number or a rule. Defaults to ``"start"`` (see "Defaults" below).
         bonus_fraction (float, optional): ``"scaled"``'s value drop per iteration, in
             value scales (``"start"``'s bonus, in start offsets). Defaults to ``0.5``.
         initial_offset (float, optional): the offset set at construction. ``None``
@@ -110,7 +110,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             no offset there repeats itself). ``1.0`` with ``scale_basis="reward"`` is
             ``B0 = max |r|``: every shifted reward of a task with non-negative rewards
             is at most 0, so a network that starts near 0 is optimistic. Defaults to
-            ``None`` (no scaled start).
+            ``1.0``; ``None``: no scaled start (the offset stays at ``initial_offset``
+            until an iteration).
         scale_basis (str, optional): ``"reward"`` (``V_max = max |r| / (1 - gamma)``) or
             ``"return"`` (``min(max |G|, V_max)``) for the scaled start and bonus
             (:class:`~torchrl_coin.coin.RewardScale`). Defaults to ``"reward"``.
@@ -130,7 +131,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             within a few backups, where a tight bound gives 0.01). Defaults to ``None``.
         trigger (str or Trigger, optional): ``"one-shot"``, ``"dispersion"``,
             ``"converged"``, ``"converged-once"`` or a trigger object. Defaults to
-            ``"one-shot"`` (see "Defaults").
+            ``"converged"`` (see "Defaults"; it needs ``value_network`` and
+            ``replay_buffer``, as :meth:`from_loss` gives them).
         trigger_options (dict, optional): keyword arguments of the named trigger (e.g.
             ``{"threshold": 0.1}`` for :class:`~torchrl_coin.ConvergedTrigger`); a trigger
             object takes none.
@@ -148,16 +150,18 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         seed (int, optional): seed of the controller's own generator for state
             sampling (kept in ``state_dict``). Defaults to ``0``.
 
-    Defaults (chosen from ``benchmarks/coin_defaults.py``, see its README): one COIN
-    iteration once the returns are stable (``trigger="one-shot"``, the reference code's
-    effective behaviour) with the reference code's bonus rule, used with the
-    terminal-consistent ``RewardOffset(terminal_correction=True, gamma=...)`` and
-    :class:`~torchrl_coin.objectives.AllActionDQNLoss` with ``other_actions_weight=0.3``
-    (seeds 0-4, the seeds they were chosen on: MountainCar-v0 -97.6, CartPole-v1 3 of 5
-    seeds at 475 or more; held-out seeds 5-9: -103.5 and 0 of 5, mean 373.7).
-    Continual iterations (``trigger="dispersion"``) keep raising the offset whenever returns are stable, also
-    when the agent is stuck or has solved the task; if you use them, add a guard
-    (``guard=OffsetGuard(max_offset_ratio=1.0)``).
+    Defaults (chosen by ``benchmarks/coin_screen.py``'s rule and confirmed on the
+    six-domain suite, ``benchmarks/results/coin_confirm/``): the converged trigger, the
+    scaled bonus and the start ``B0 = max |r|``, used with
+    ``RewardOffset(terminal="capped", gamma=...)`` in the replay buffer and TorchRL's
+    ``DQNLoss``. On the screen (seeds 0-1, normalised AUC) it scored CartPole-v1 0.581 and
+    MiniGrid-Empty-Random-6x6-v0 0.982, against epsilon-greedy's 0.563 and 0.765 with the
+    same loss. The converged trigger waits for learning and rarely fires within short
+    budgets; ``trigger="dispersion"`` (continual, on stable returns) keeps raising the
+    offset also when the agent is stuck or has solved the task: add a guard
+    (``guard=OffsetGuard(max_offset_ratio=1.0)``). The previous defaults (the reference
+    code's behaviour: ``trigger="one-shot", bonus_rule="reference",
+    initial_fraction=None``) are one argument each.
 
     Examples:
         >>> import torch
@@ -165,7 +169,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         >>> from torchrl_coin import DualCOIN, RewardOffset
         >>> offset = RewardOffset()
         >>> coin = DualCOIN(offset, None, None, gamma=0.99, horizon=500, bonus_rule=0.5,
-        ...                 window=2, min_episodes_between=2)
+        ...                 trigger="one-shot", window=2, min_episodes_between=2,
+        ...                 initial_fraction=None)
         >>> round(float(offset.offset), 4)  # starts at eps_b
         0.1
         >>> batch = TensorDict({"next": {
@@ -190,14 +195,14 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         dispersion_threshold: float | None = None,
         window: int | None = None,
         min_episodes_between: int | None = None,
-        bonus_rule: str | float | BonusRule = "reference",
+        bonus_rule: str | float | BonusRule = "start",
         bonus_fraction: float = 0.5,
         initial_offset: float | None = None,
-        initial_fraction: float | None = None,
-        scale_basis: str = "reward",
-        start_basis: str | None = None,
-        start_floor: float | None = None,
-        trigger: str | Trigger = "one-shot",
+        initial_fraction: float | None = 1.0,
+        scale_basis: str = "return",
+        start_basis: str | None = "median",
+        start_floor: float | None = 0.1,
+        trigger: str | Trigger = "converged",
         trigger_options: dict[str, Any] | None = None,
         loss_module: Any = None,
         num_states: int = 1024,
