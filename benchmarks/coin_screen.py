@@ -14,7 +14,7 @@ Usage (from the repository root, resumable: a finished run is never redone)::
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
 
 ``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy), or
-with ``--third`` ... ``--tenth`` that screen's queue; with ``--strategies`` it is the
+with ``--third`` ... ``--eleventh`` that screen's queue; with ``--strategies`` it is the
 suite's ``run`` with the candidates registered.
 """
 
@@ -126,6 +126,17 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "bonus_rule": "start",
         "scale_basis": "return",
     },
+    # the eleventh screen (registered 2026-12-17, 16:12 UTC, before its runs): the tenth
+    # screen's candidate with the capped value's c read from the median per-step reward too
+    "coin-median": {
+        **_COIN,
+        "terminal": "capped",
+        "terminal_cap": "median",
+        "start_basis": "median",
+        "start_floor": 0.1,
+        "bonus_rule": "start",
+        "scale_basis": "return",
+    },
 }
 
 #: (strategy, loss form) in the queue's order
@@ -196,6 +207,9 @@ ENVS_NINTH = ("CartPole-v1", "MiniGrid-Empty-Random-6x6-v0", "LunarLander-v3")
 QUEUE_TENTH: tuple[tuple[str, str], ...] = (("coin-capped-median", "dqn"),)
 ENVS_TENTH = ("LunarLander-v3", "MiniGrid-Empty-Random-6x6-v0", "CartPole-v1")
 
+#: the eleventh screen's queue (envs and baselines: the tenth screen's)
+QUEUE_ELEVENTH: tuple[tuple[str, str], ...] = (("coin-median", "dqn"),)
+
 #: ``run``'s flag for each later screen's queue
 SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--third": QUEUE_THIRD,
@@ -206,11 +220,13 @@ SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--eighth": QUEUE_EIGHTH,
     "--ninth": QUEUE_NINTH,
     "--tenth": QUEUE_TENTH,
+    "--eleventh": QUEUE_ELEVENTH,
 }
 #: the screens whose env set is not :data:`ENVS`: (envs, selection file)
 SCREEN_ENVS: dict[str, tuple[tuple[str, ...], str]] = {
     "--ninth": (ENVS_NINTH, "selection_ninth.md"),
     "--tenth": (ENVS_TENTH, "selection_tenth.md"),
+    "--eleventh": (ENVS_TENTH, "selection_eleventh.md"),
 }
 
 #: the screening envs and seeds (selection seeds only)

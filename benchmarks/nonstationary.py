@@ -145,6 +145,21 @@ STRATEGIES: dict[str, dict[str, Any]] = {
             scale_basis="return",
         ),
     ),
+    # the eleventh screen's candidate (coin-median): the median cap too; on this task every
+    # step pays 0, so its runs are capped-median-coin's (seed 0 run to check)
+    "median-coin": dict(
+        kind="coin",
+        offset=dict(terminal="capped", cap="median"),
+        coin=dict(
+            trigger="converged",
+            bonus_rule="start",
+            bonus_fraction=0.5,
+            initial_fraction=1.0,
+            start_basis="median",
+            start_floor=0.1,
+            scale_basis="return",
+        ),
+    ),
     "schedule-coin": dict(
         kind="coin",
         offset=dict(terminal_correction=True),

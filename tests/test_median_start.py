@@ -193,3 +193,86 @@ def test_config_accepts_the_median_start_and_the_start_bonus():
         DQNConfig(bonus_rule="starts").validate()
     with pytest.raises(ValueError, match="median"):
         _coin(start_basis="medians")
+
+
+# ------------------------------------------------- the capped value's median cap
+def _shift(offset: RewardOffset, rewards, terminated) -> torch.Tensor:
+    return offset(_batch(rewards, terminated))["next", "reward"].reshape(-1)
+
+
+def test_median_cap_is_the_plain_offset_where_the_typical_step_pays_nothing():
+    """A lander-like stream: the largest per-step reward (100, the touch-down) makes the
+    capped value the closed form, the median (below 0) the plain offset; a pole-like
+    stream (+1 per step) gives c = 1 with either."""
+    largest = RewardOffset(0.5, terminal="capped", gamma=GAMMA)
+    median = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median")
+    for t in (largest, median):
+        _shift(t, *LANDER)
+    assert float(largest.step_reward_cap) == pytest.approx(100.0)
+    assert float(median.step_reward_cap) == 0.0
+    crash = ([-100.0], [True])
+    assert _shift(largest, *crash).item() == pytest.approx(-100.5 - GAMMA * 0.5 / (1 - GAMMA))
+    assert _shift(median, *crash).item() == pytest.approx(-100.5)  # plain: V_T = 0
+    pole = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median")
+    _shift(pole, *POLE)
+    assert float(pole.step_reward_cap) == pytest.approx(1.0)
+    fall = _shift(pole, [1.0], [True]).item()
+    assert fall == pytest.approx(0.5 - GAMMA * 0.5 / (1 - GAMMA))  # B <= c: the closed form
+
+
+def test_median_cap_fills_its_sample_then_stays():
+    from torchrl_coin.transforms._step_cap import CAP_SAMPLE
+
+    t = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median")
+    ones = torch.ones(CAP_SAMPLE, 1)
+    t.shift(ones, terminated=torch.zeros(CAP_SAMPLE, 1, dtype=torch.bool))
+    assert int(t.cap_sample_count) == CAP_SAMPLE and float(t.step_reward_cap) == 1.0
+    t.shift(torch.full((5, 1), 9.0), terminated=torch.zeros(5, 1, dtype=torch.bool))
+    assert float(t.step_reward_cap) == 1.0  # full: later steps do not move it
+    # an n-step reward counts as its mean discounted per-step reward
+    n = RewardOffset(0.0, terminal="capped", gamma=GAMMA, cap="median")
+    batch = _batch([2.0 * (1 + GAMMA)], [False])
+    batch["steps_to_next_obs"] = torch.tensor([[2]])
+    n(batch)
+    assert float(n.step_reward_cap) == pytest.approx(2.0, rel=1e-5)
+
+
+def test_median_cap_state_dict_round_trip_and_old_state_dicts():
+    t = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median")
+    _shift(t, *POLE)
+    restored = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median")
+    restored.load_state_dict(t.state_dict())
+    assert int(restored.cap_sample_count) == 5 and float(restored.step_reward_cap) == 1.0
+    old = {"offset": torch.tensor(0.5)}  # written before the cap and its sample existed
+    fresh = RewardOffset(0.0, terminal="capped", gamma=GAMMA, cap="median")
+    fresh.load_state_dict(old)
+    assert float(fresh.offset) == 0.5 and int(fresh.cap_sample_count) == 0
+    assert "cap" in repr(t)
+
+
+def test_median_cap_bad_arguments():
+    with pytest.raises(ValueError, match="terminal='capped'"):
+        RewardOffset(0.5, terminal="closed-form", gamma=GAMMA, cap="median")
+    with pytest.raises(ValueError, match="cap must be one of"):
+        RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="mean")
+    with pytest.raises(ValueError, match="terminal_cap"):
+        DQNConfig(terminal_cap="median").validate()
+    with pytest.raises(ValueError, match="terminal_cap"):
+        DQNConfig(terminal="capped", terminal_cap="mean").validate()
+    DQNConfig(strategy="dual-coin", terminal="capped", terminal_cap="median").validate()
+
+
+def test_the_recipe_builds_the_median_cap_and_start():
+    from torchrl_coin.training import make_env
+    from torchrl_coin.training.strategies import get_strategy
+
+    config = DQNConfig(
+        strategy="dual-coin",
+        terminal="capped",
+        terminal_cap="median",
+        start_basis="median",
+        bonus_rule="start",
+        initial_fraction=1.0,
+    )
+    parts = get_strategy("dual-coin").build(config, make_env("CartPole-v1"))
+    assert parts.offset.terminal == "capped" and parts.offset.cap == "median"

@@ -10,7 +10,7 @@ from typing import Any
 from torchrl_coin.coin.scale import SCALE_BASES, START_BASES
 from torchrl_coin.coin.triggers import TRIGGER_NAMES, Trigger
 from torchrl_coin.training.strategies import STRATEGIES, get_strategy, strategy_names
-from torchrl_coin.transforms.reward_offset import ABSORBING_CLOCKS, TERMINAL_MODES
+from torchrl_coin.transforms.reward_offset import ABSORBING_CLOCKS, CAP_STATISTICS, TERMINAL_MODES
 
 __all__ = ["LOSSES", "STRATEGIES", "DQNConfig", "config_dict", "resolved_loss"]
 
@@ -71,6 +71,10 @@ class DQNConfig:
     """Terminal mode of the offset: ``"plain"``, ``"closed-form"``, ``"absorbing"`` or
     ``"capped"`` (:class:`~torchrl_coin.RewardOffset`); ``None``: from
     ``terminal_correction``. Also used by the reward-shift baseline."""
+    terminal_cap: str = field(default="largest", metadata={"choices": CAP_STATISTICS})
+    """``terminal="capped"``: the per-step reward ``c`` of its terminal value, the largest
+    non-terminal reward seen or the median of the first 10,000
+    (:class:`~torchrl_coin.RewardOffset`'s ``cap``)."""
     absorbing_clock: str = field(default="updates", metadata={"choices": ABSORBING_CLOCKS})
     """``terminal="absorbing"``: what advances the learned terminal value, every learner
     update or every sampled terminal transition (:class:`~torchrl_coin.RewardOffset`)."""
@@ -228,6 +232,16 @@ class DQNConfig:
             raise ValueError(
                 f"DQNConfig: unknown terminal {self.terminal!r}; use one of {TERMINAL_MODES} "
                 "or None (from terminal_correction)."
+            )
+        if self.terminal_cap not in CAP_STATISTICS:
+            raise ValueError(
+                f"DQNConfig: unknown terminal_cap {self.terminal_cap!r}; use one of "
+                f"{CAP_STATISTICS}."
+            )
+        if self.terminal_cap != "largest" and self.terminal != "capped":
+            raise ValueError(
+                f"DQNConfig: terminal_cap={self.terminal_cap!r} is the per-step reward of "
+                "the capped terminal value; it needs terminal='capped'."
             )
         if self.absorbing_clock not in ABSORBING_CLOCKS:
             raise ValueError(

@@ -13,8 +13,9 @@ from torchrl.data import Bounded, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 
 from torchrl_coin.transforms._keys import _as_tuple, transform_reward_spec
+from torchrl_coin.transforms._step_cap import CAP_STATISTICS, StepRewardCap
 
-__all__ = ["TERMINAL_MODES", "RewardOffset"]
+__all__ = ["CAP_STATISTICS", "TERMINAL_MODES", "RewardOffset"]
 
 #: how a terminal transition is valued: ``"plain"`` (the paper's ``r - B``, terminal value
 #: 0), ``"closed-form"`` (the converged absorbing value ``-B / (1 - gamma)`` at once),
@@ -27,7 +28,7 @@ TERMINAL_MODES = ("plain", "closed-form", "absorbing", "capped")
 ABSORBING_CLOCKS = ("updates", "terminals", "batches")
 
 
-class RewardOffset(Transform):
+class RewardOffset(StepRewardCap, Transform):
     r"""Subtracts an offset ``B`` from the reward.
 
     The reward becomes ``r - B`` (the paper's dual-COIN reward). What a *terminal*
@@ -75,7 +76,9 @@ class RewardOffset(Transform):
       nearer, smaller goal), every step saved is worth ``B``, as with ``"plain"``; use
       ``"closed-form"`` or ``"absorbing"`` there. Where ``B`` grows well above ``c`` (an
       offset sized by rare large rewards, as LunarLander's crash), ending at once becomes
-      the cheapest episode.
+      the cheapest episode. ``cap="median"`` reads ``c`` from the median of the first
+      10,000 non-terminal rewards instead of the largest (a rare large step, as
+      LunarLander's touch-down, then does not make it the closed form).
 
     Truncation (a time limit) is not termination and gets no terminal value.
 
@@ -111,6 +114,9 @@ class RewardOffset(Transform):
             ``"updates"`` (one step per learner update), ``"terminals"`` (one per
             terminal transition sampled) or ``"batches"`` (one per sampled batch with a
             terminal transition; see above). Defaults to ``"updates"``.
+        cap (str, optional): ``terminal="capped"``'s per-step reward ``c``: the largest
+            non-terminal reward seen (``"largest"``) or the median of the first 10,000
+            (``"median"``). Defaults to ``"largest"``.
         in_keys (sequence of NestedKey, optional): reward keys, as seen inside an env step.
             Defaults to ``["reward"]``. In a replay buffer the same keys are read under
             ``"next"``; keys that already start with ``"next"`` are used as given.
@@ -156,6 +162,7 @@ class RewardOffset(Transform):
         gamma: float | None = None,
         absorbing_tau: float = 0.005,
         absorbing_clock: str = "updates",
+        cap: str = "largest",
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
         terminated_key: NestedKey = "terminated",
@@ -198,6 +205,13 @@ class RewardOffset(Transform):
                 f"RewardOffset: absorbing_clock={absorbing_clock!r} paces the learned absorbing "
                 f"value, which terminal={terminal!r} does not have; use terminal='absorbing'."
             )
+        if cap not in CAP_STATISTICS:
+            raise ValueError(f"RewardOffset: cap must be one of {CAP_STATISTICS}, got {cap!r}.")
+        if cap != "largest" and terminal != "capped":
+            raise ValueError(
+                f"RewardOffset: cap={cap!r} is the per-step reward of terminal='capped'; "
+                f"terminal={terminal!r} has none."
+            )
         if in_keys is None:
             in_keys = ["reward"]
         if out_keys is None:
@@ -213,8 +227,7 @@ class RewardOffset(Transform):
         # the learned value of the absorbing state (terminal="absorbing"); starts where an
         # untrained network's values start
         self.register_buffer("absorbing_value", torch.tensor(0.0, dtype=torch.float32))
-        # the largest non-terminal reward seen (terminal="capped"), at least 0
-        self.register_buffer("step_reward_cap", torch.tensor(0.0, dtype=torch.float32))
+        self._init_cap(cap)
 
     # ------------------------------------------------------------------ math
     @property
@@ -278,7 +291,7 @@ class RewardOffset(Transform):
         ``"steps_to_next_obs"``) switches to the n-step shift
         ``B (1 - gamma^k) / (1 - gamma)``, which equals the 1-step shifted rewards
         summed with discount over the ``k`` steps. With ``terminal="capped"`` it also
-        raises :attr:`step_reward_cap` to the batch's largest non-terminal reward.
+        updates :attr:`step_reward_cap` from the batch's non-terminal rewards.
         """
         offset = self.offset
         if offset.device != reward.device or offset.dtype != reward.dtype:
@@ -315,21 +328,6 @@ class RewardOffset(Transform):
         bootstrap = (self.gamma if gk is None else gk) * v_abs
         return reward - base + torch.where(terminated, bootstrap, torch.zeros_like(reward))
 
-    @torch.no_grad()
-    def _observe_step_rewards(
-        self, reward: torch.Tensor, terminated: torch.Tensor, gk: torch.Tensor | None
-    ) -> None:
-        """Raises :attr:`step_reward_cap` to the largest finite non-terminal reward of a
-        batch (an n-step reward counts as its mean discounted per-step reward,
-        ``r (1 - gamma) / (1 - gamma^k)``, a lower bound of its largest step)."""
-        per_step = reward.detach()
-        if gk is not None:
-            per_step = per_step * (1.0 - self.gamma) / (1.0 - gk).clamp_min(1e-12)
-        keep = ~terminated & torch.isfinite(per_step)
-        if bool(keep.any()):
-            top = per_step[keep].max().to(self.step_reward_cap.dtype)
-            self.step_reward_cap.copy_(torch.maximum(self.step_reward_cap, top))
-
     def _load_from_state_dict(
         self,
         state_dict: dict[str, Any],
@@ -342,8 +340,8 @@ class RewardOffset(Transform):
     ) -> None:
         # a state dict written before the learned values existed: they start where a
         # fresh transform starts (0), as the run that wrote it had them
-        for name in ("absorbing_value", "step_reward_cap"):
-            state_dict.setdefault(prefix + name, torch.zeros_like(getattr(self, name)))
+        state_dict.setdefault(prefix + "absorbing_value", torch.zeros_like(self.absorbing_value))
+        self._fill_missing_cap_state(state_dict, prefix)
         super()._load_from_state_dict(
             state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs
         )
@@ -468,6 +466,8 @@ class RewardOffset(Transform):
 
     def __repr__(self) -> str:
         extra = f", gamma={self.gamma}" if self.terminal_correction else ""
+        if self.cap != "largest":
+            extra += f", cap={self.cap!r}"
         return (
             f"{self.__class__.__name__}(offset={float(self.offset):.4f}, "
             f"terminal={self.terminal!r}{extra}, keys={self.in_keys})"

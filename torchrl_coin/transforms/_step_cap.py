@@ -1,0 +1,75 @@
+"""The per-step reward cap ``c`` of ``RewardOffset(terminal="capped")``.
+
+``V_T = -min(B, c) / (1 - gamma)`` charges the absorbing state the offset only up to what
+a step of the task pays. Which step: ``cap="largest"`` takes the largest non-terminal
+reward seen, ``cap="median"`` the median of the first :data:`CAP_SAMPLE` non-terminal
+rewards the transform shifts (at least 0 either way). A maximum is set by the rarest step:
+LunarLander-v3 pays about +100 on the step a leg touches down, while its typical step pays
+below 0; with the largest the capped value is the closed form there, with the median the
+plain offset, as on every task whose typical step pays nothing.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+__all__ = ["CAP_SAMPLE", "CAP_STATISTICS", "StepRewardCap"]
+
+#: what the cap is read from: the largest non-terminal reward, or the median one
+CAP_STATISTICS = ("largest", "median")
+
+#: how many non-terminal rewards (the first ones shifted) ``cap="median"`` reads
+CAP_SAMPLE = 10_000
+
+
+class StepRewardCap:
+    """The ``step_reward_cap`` buffer of a :class:`~torchrl_coin.RewardOffset` and how it
+    follows the shifted rewards. A mixin: it registers its buffers on the transform."""
+
+    def _init_cap(self, cap: str) -> None:
+        if cap not in CAP_STATISTICS:
+            raise ValueError(f"RewardOffset: cap must be one of {CAP_STATISTICS}, got {cap!r}.")
+        self.cap = cap
+        # the cap c (terminal="capped"), at least 0
+        self.register_buffer("step_reward_cap", torch.tensor(0.0, dtype=torch.float32))
+        if cap == "median":  # the first CAP_SAMPLE non-terminal rewards and how many are kept
+            self.register_buffer("cap_sample", torch.zeros(CAP_SAMPLE, dtype=torch.float32))
+            self.register_buffer("cap_sample_count", torch.tensor(0, dtype=torch.long))
+
+    @torch.no_grad()
+    def _observe_step_rewards(
+        self, reward: torch.Tensor, terminated: torch.Tensor, gk: torch.Tensor | None
+    ) -> None:
+        """Updates :attr:`step_reward_cap` from a batch's finite non-terminal rewards (an
+        n-step reward counts as its mean discounted per-step reward,
+        ``r (1 - gamma) / (1 - gamma^k)``): raised to the largest, or, with
+        ``cap="median"``, set to the median of the sample while it fills."""
+        per_step = reward.detach()
+        if gk is not None:
+            per_step = per_step * (1.0 - self.gamma) / (1.0 - gk).clamp_min(1e-12)
+        keep = ~terminated & torch.isfinite(per_step)
+        if not bool(keep.any()):
+            return
+        if self.cap == "largest":
+            top = per_step[keep].max().to(self.step_reward_cap.dtype)
+            self.step_reward_cap.copy_(torch.maximum(self.step_reward_cap, top))
+            return
+        n = int(self.cap_sample_count)
+        if n >= CAP_SAMPLE:  # full: the cap stays
+            return
+        new = per_step[keep].reshape(-1)[: CAP_SAMPLE - n].to(self.cap_sample.dtype)
+        self.cap_sample[n : n + new.numel()] = new
+        self.cap_sample_count.add_(new.numel())
+        median = self.cap_sample[: n + new.numel()].median()
+        self.step_reward_cap.copy_(median.clamp_min(0.0))
+
+    def _fill_missing_cap_state(self, state_dict: dict[str, Any], prefix: str) -> None:
+        """A state dict written before the cap existed: it starts where a fresh transform
+        starts (0, no sample), as the run that wrote it had it."""
+        names = ["step_reward_cap"] + (
+            ["cap_sample", "cap_sample_count"] if self.cap == "median" else []
+        )
+        for name in names:
+            state_dict.setdefault(prefix + name, torch.zeros_like(getattr(self, name)))
