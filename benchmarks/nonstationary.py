@@ -76,6 +76,17 @@ SOLVED_AT_END = 39.0
 # as {"class": "TDErrorTrigger", "args": {...}} is built from torchrl_coin.coin.
 # Every entry spells out what it uses, so that its committed runs keep their meaning
 # when the package's defaults move.
+#: DualCOIN of the tenth and eleventh screens' candidates: the converged trigger, the start
+#: on the median per-step reward (eps_b where it is 0 or less), bonuses of half the start
+_MEDIAN_START: dict[str, Any] = dict(
+    trigger="converged",
+    bonus_rule="start",
+    bonus_fraction=0.5,
+    initial_fraction=1.0,
+    start_basis="median",
+    start_floor=0.1,
+    scale_basis="return",
+)
 STRATEGIES: dict[str, dict[str, Any]] = {
     "continual-coin": dict(
         kind="coin",
@@ -132,33 +143,11 @@ STRATEGIES: dict[str, dict[str, Any]] = {
         ),
     ),
     # the tenth screen's candidate (benchmarks/results/coin_screen/, coin-capped-median)
-    "capped-median-coin": dict(
-        kind="coin",
-        offset=dict(terminal="capped"),
-        coin=dict(
-            trigger="converged",
-            bonus_rule="start",
-            bonus_fraction=0.5,
-            initial_fraction=1.0,
-            start_basis="median",
-            start_floor=0.1,
-            scale_basis="return",
-        ),
-    ),
+    "capped-median-coin": dict(kind="coin", offset=dict(terminal="capped"), coin=_MEDIAN_START),
     # the eleventh screen's candidate (coin-median): the median cap too; on this task every
     # step pays 0, so its runs are capped-median-coin's (seed 0 run to check)
     "median-coin": dict(
-        kind="coin",
-        offset=dict(terminal="capped", cap="median"),
-        coin=dict(
-            trigger="converged",
-            bonus_rule="start",
-            bonus_fraction=0.5,
-            initial_fraction=1.0,
-            start_basis="median",
-            start_floor=0.1,
-            scale_basis="return",
-        ),
+        kind="coin", offset=dict(terminal="capped", cap="median"), coin=_MEDIAN_START
     ),
     "schedule-coin": dict(
         kind="coin",
