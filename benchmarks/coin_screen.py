@@ -14,7 +14,7 @@ Usage (from the repository root, resumable: a finished run is never redone)::
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
 
 ``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy), or
-with ``--third`` ... ``--eleventh`` that screen's queue; with ``--strategies`` it is the
+with ``--third`` ... ``--twelfth`` that screen's queue; with ``--strategies`` it is the
 suite's ``run`` with the candidates registered.
 """
 
@@ -137,6 +137,17 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "bonus_rule": "start",
         "scale_basis": "return",
     },
+    # the twelfth screen (registered 2026-12-17, 16:30 UTC, before its runs): coin-median
+    # with the start floored at reward shift's constant (0.5) instead of eps_b
+    "coin-median-floor": {
+        **_COIN,
+        "terminal": "capped",
+        "terminal_cap": "median",
+        "start_basis": "median",
+        "start_floor": 0.5,
+        "bonus_rule": "start",
+        "scale_basis": "return",
+    },
 }
 
 #: (strategy, loss form) in the queue's order
@@ -209,6 +220,8 @@ ENVS_TENTH = ("LunarLander-v3", "MiniGrid-Empty-Random-6x6-v0", "CartPole-v1")
 
 #: the eleventh screen's queue (envs and baselines: the tenth screen's)
 QUEUE_ELEVENTH: tuple[tuple[str, str], ...] = (("coin-median", "dqn"),)
+#: the twelfth screen's queue (envs and baselines: the tenth screen's)
+QUEUE_TWELFTH: tuple[tuple[str, str], ...] = (("coin-median-floor", "dqn"),)
 
 #: ``run``'s flag for each later screen's queue
 SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
@@ -221,12 +234,14 @@ SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--ninth": QUEUE_NINTH,
     "--tenth": QUEUE_TENTH,
     "--eleventh": QUEUE_ELEVENTH,
+    "--twelfth": QUEUE_TWELFTH,
 }
 #: the screens whose env set is not :data:`ENVS`: (envs, selection file)
 SCREEN_ENVS: dict[str, tuple[tuple[str, ...], str]] = {
     "--ninth": (ENVS_NINTH, "selection_ninth.md"),
     "--tenth": (ENVS_TENTH, "selection_tenth.md"),
     "--eleventh": (ENVS_TENTH, "selection_eleventh.md"),
+    "--twelfth": (ENVS_TENTH, "selection_twelfth.md"),
 }
 
 #: the screening envs and seeds (selection seeds only)

@@ -149,6 +149,12 @@ STRATEGIES: dict[str, dict[str, Any]] = {
     "median-coin": dict(
         kind="coin", offset=dict(terminal="capped", cap="median"), coin=_MEDIAN_START
     ),
+    # the twelfth screen's candidate (coin-median-floor): the start floored at 0.5
+    "median-floor-coin": dict(
+        kind="coin",
+        offset=dict(terminal="capped", cap="median"),
+        coin={**_MEDIAN_START, "start_floor": 0.5},
+    ),
     "schedule-coin": dict(
         kind="coin",
         offset=dict(terminal_correction=True),
