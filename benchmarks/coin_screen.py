@@ -115,7 +115,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "start_basis": "nonterminal",
         "scale_basis": "return",
     },
-    # the tenth screen (registered 2026-12-17, 16:00 UTC, before its runs): the capped
+    # the tenth screen (registered 2026-12-17, 15:56 UTC, before its runs): the capped
     # terminal value with a start sized by the median (typical) per-step reward, floored at
     # eps_b, and a bonus of half that start per iteration
     "coin-capped-median": {
@@ -126,7 +126,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "bonus_rule": "start",
         "scale_basis": "return",
     },
-    # the eleventh screen (registered 2026-12-17, 16:12 UTC, before its runs): the tenth
+    # the eleventh screen (registered 2026-12-17, 16:10 UTC, before its runs): the tenth
     # screen's candidate with the capped value's c read from the median per-step reward too
     "coin-median": {
         **_COIN,
@@ -137,7 +137,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "bonus_rule": "start",
         "scale_basis": "return",
     },
-    # the twelfth screen (registered 2026-12-17, 16:30 UTC, before its runs): coin-median
+    # the twelfth screen (registered 2026-12-17, 16:25 UTC, before its runs): coin-median
     # with the start floored at reward shift's constant (0.5) instead of eps_b
     "coin-median-floor": {
         **_COIN,
