@@ -14,7 +14,7 @@ Usage (from the repository root, resumable: a finished run is never redone)::
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
 
 ``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy), or
-with ``--third`` ... ``--tenth`` that screen's queue; with ``--strategies`` it is the
+with ``--third`` ... ``--twelfth`` that screen's queue; with ``--strategies`` it is the
 suite's ``run`` with the candidates registered.
 """
 
@@ -120,7 +120,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "start_basis": "nonterminal",
         "scale_basis": "return",
     },
-    # the tenth screen (registered 2026-12-17, 16:00 UTC, before its runs): the capped
+    # the tenth screen (registered 2026-12-17, 15:56 UTC, before its runs): the capped
     # terminal value with a start sized by the median (typical) per-step reward, floored at
     # eps_b, and a bonus of half that start per iteration
     "coin-capped-median": {
@@ -128,6 +128,28 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "terminal": "capped",
         "start_basis": "median",
         "start_floor": 0.1,
+        "bonus_rule": "start",
+        "scale_basis": "return",
+    },
+    # the eleventh screen (registered 2026-12-17, 16:10 UTC, before its runs): the tenth
+    # screen's candidate with the capped value's c read from the median per-step reward too
+    "coin-median": {
+        **_COIN,
+        "terminal": "capped",
+        "terminal_cap": "median",
+        "start_basis": "median",
+        "start_floor": 0.1,
+        "bonus_rule": "start",
+        "scale_basis": "return",
+    },
+    # the twelfth screen (registered 2026-12-17, 16:25 UTC, before its runs): coin-median
+    # with the start floored at reward shift's constant (0.5) instead of eps_b
+    "coin-median-floor": {
+        **_COIN,
+        "terminal": "capped",
+        "terminal_cap": "median",
+        "start_basis": "median",
+        "start_floor": 0.5,
         "bonus_rule": "start",
         "scale_basis": "return",
     },
@@ -201,6 +223,11 @@ ENVS_NINTH = ("CartPole-v1", "MiniGrid-Empty-Random-6x6-v0", "LunarLander-v3")
 QUEUE_TENTH: tuple[tuple[str, str], ...] = (("coin-capped-median", "dqn"),)
 ENVS_TENTH = ("LunarLander-v3", "MiniGrid-Empty-Random-6x6-v0", "CartPole-v1")
 
+#: the eleventh screen's queue (envs and baselines: the tenth screen's)
+QUEUE_ELEVENTH: tuple[tuple[str, str], ...] = (("coin-median", "dqn"),)
+#: the twelfth screen's queue (envs and baselines: the tenth screen's)
+QUEUE_TWELFTH: tuple[tuple[str, str], ...] = (("coin-median-floor", "dqn"),)
+
 #: ``run``'s flag for each later screen's queue
 SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--third": QUEUE_THIRD,
@@ -211,11 +238,15 @@ SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--eighth": QUEUE_EIGHTH,
     "--ninth": QUEUE_NINTH,
     "--tenth": QUEUE_TENTH,
+    "--eleventh": QUEUE_ELEVENTH,
+    "--twelfth": QUEUE_TWELFTH,
 }
 #: the screens whose env set is not :data:`ENVS`: (envs, selection file)
 SCREEN_ENVS: dict[str, tuple[tuple[str, ...], str]] = {
     "--ninth": (ENVS_NINTH, "selection_ninth.md"),
     "--tenth": (ENVS_TENTH, "selection_tenth.md"),
+    "--eleventh": (ENVS_TENTH, "selection_eleventh.md"),
+    "--twelfth": (ENVS_TENTH, "selection_twelfth.md"),
 }
 
 #: the screening envs and seeds (selection seeds only)
