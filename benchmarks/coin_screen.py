@@ -38,6 +38,7 @@ _COIN: dict[str, Any] = {
     "scale_basis": "reward",
     "start_basis": None,
     "start_floor": None,
+    "terminal_cap": "largest",
 }
 
 #: candidate name -> DQNConfig fields (the loss comes from the suite's loss axis)

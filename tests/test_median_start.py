@@ -255,8 +255,7 @@ def test_median_cap_bad_arguments():
         RewardOffset(0.5, terminal="closed-form", gamma=GAMMA, cap="median")
     with pytest.raises(ValueError, match="cap must be one of"):
         RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="mean")
-    with pytest.raises(ValueError, match="terminal_cap"):
-        DQNConfig(terminal_cap="median").validate()
+    DQNConfig(terminal="closed-form").validate()  # the median cap is read only when capped
     with pytest.raises(ValueError, match="terminal_cap"):
         DQNConfig(terminal="capped", terminal_cap="mean").validate()
     DQNConfig(strategy="dual-coin", terminal="capped", terminal_cap="median").validate()

@@ -72,10 +72,10 @@ class DQNConfig:
     """Terminal mode of the offset: ``"plain"``, ``"closed-form"``, ``"absorbing"`` or ``"capped"``
     (:class:`~torchrl_coin.RewardOffset`); ``None``: from ``terminal_correction`` (dual-COIN's
     default: ``"capped"``). Also used by the reward-shift baseline (``None``: plain)."""
-    terminal_cap: str = field(default="largest", metadata={"choices": CAP_STATISTICS})
-    """``terminal="capped"``: the per-step reward ``c`` of its terminal value, the largest
-    non-terminal reward seen or the median of the first 10,000
-    (:class:`~torchrl_coin.RewardOffset`'s ``cap``)."""
+    terminal_cap: str = field(default="median", metadata={"choices": CAP_STATISTICS})
+    """The capped terminal value's per-step reward ``c``: the median of the first 10,000
+    non-terminal rewards (default) or the largest seen (:class:`~torchrl_coin.RewardOffset`'s
+    ``cap``). Read only when the terminal mode is ``"capped"``."""
     absorbing_clock: str = field(default="updates", metadata={"choices": ABSORBING_CLOCKS})
     """``terminal="absorbing"``: what advances the learned terminal value, every learner
     update or every sampled terminal transition (:class:`~torchrl_coin.RewardOffset`)."""
@@ -240,11 +240,6 @@ class DQNConfig:
             raise ValueError(
                 f"DQNConfig: unknown terminal_cap {self.terminal_cap!r}; use one of "
                 f"{CAP_STATISTICS}."
-            )
-        if self.terminal_cap != "largest" and self.terminal != "capped":
-            raise ValueError(
-                f"DQNConfig: terminal_cap={self.terminal_cap!r} is the per-step reward of "
-                "the capped terminal value; it needs terminal='capped'."
             )
         if self.absorbing_clock not in ABSORBING_CLOCKS:
             raise ValueError(

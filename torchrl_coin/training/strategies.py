@@ -171,7 +171,7 @@ def dual_coin(config: DQNConfig, env: EnvBase) -> StrategyParts:
         gamma=config.gamma,
         absorbing_tau=config.tau,
         absorbing_clock=config.absorbing_clock,
-        cap=config.terminal_cap,
+        cap=config.terminal_cap if terminal_mode(config) == "capped" else "largest",
     )
 
     def controller(qnet, replay_buffer, loss, horizon) -> DualCOIN:
