@@ -276,3 +276,17 @@ def test_the_recipe_builds_the_median_cap_and_start():
     )
     parts = get_strategy("dual-coin").build(config, make_env("CartPole-v1"))
     assert parts.offset.terminal == "capped" and parts.offset.cap == "median"
+
+
+def test_start_floor_raises_the_initial_offset_where_nothing_scales_the_start():
+    """With the median start a task whose median step pays 0 or less keeps the initial
+    offset, unless a floor above it is given: then the start is the floor."""
+    torch.manual_seed(0)
+    for stream in (LANDER, GOAL):
+        coin = _start(_coin(start_basis="median", start_floor=0.5), stream)
+        assert coin.offset == pytest.approx(0.5)
+        assert coin.scale.start_offset_value == pytest.approx(0.5)
+    pole = _start(_coin(start_basis="median", start_floor=0.5), POLE)
+    assert pole.offset == pytest.approx(1.0)  # the median step's 1 is above the floor
+    low = _start(_coin(start_basis="median", start_floor=0.05), LANDER)
+    assert low.offset == pytest.approx(0.1)  # the initial eps_b is above the floor

@@ -124,7 +124,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             non-terminal reward of the first 10,000 steps (``B0 = initial_fraction *
             median r``, the initial offset where it is 0 or less: the typical step,
             not the rarest). Defaults to ``None`` (``scale_basis``).
-        start_floor (float, optional): the scaled start offset is at least this
+        start_floor (float, optional): the scaled start offset is at least this, also
+            where nothing scales it (the initial offset is then raised to it)
             (e.g. ``eps_b``: a per-step cost large enough for a greedy agent that
             repeats an action to lower that action's value below its alternatives
             within a few backups, where a tight bound gives 0.01). Defaults to ``None``.
@@ -390,10 +391,13 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             self.gamma, self.initial_fraction, self.start_basis, self.scale_basis
         )
         self.initialised = ready
-        if b0 is None:
-            if ready:  # nothing to scale by: the initial offset is the start
+        if b0 is None:  # nothing to scale by: the initial offset is the start ...
+            if not ready:
+                return None
+            if self.start_floor is None or self.offset >= self.start_floor:
                 self.scale.start_offset_value = self.offset
-            return None
+                return None
+            b0 = self.offset  # ... raised to the floor
         if self.start_floor is not None:
             b0 = max(b0, self.start_floor)
         limit = self.offset_limit

@@ -91,7 +91,8 @@ class DQNConfig:
     bound``), ``"median"`` by the median non-terminal reward (``B0 = initial_fraction *
     median r``; ``eps_b`` where it is 0 or less); ``None``: by ``scale_basis``."""
     start_floor: float | None = None
-    """DualCOIN: the scaled start offset is at least this (``None``: no floor)."""
+    """DualCOIN: the scaled start offset is at least this, also where nothing scales it
+    (``None``: no floor)."""
     bonus_fraction: float = 0.5
     """DualCOIN's ``bonus_rule="scaled"``: each iteration lowers the values by this many
     value scales; ``"start"``: each bonus is this many start offsets."""
