@@ -13,7 +13,7 @@ Usage (from the repository root, resumable: a finished run is never redone)::
         --seeds 0 1 2 3 4 --workers 2 --no-summary --out benchmarks/results/coin_confirm
     python benchmarks/coin_confirm.py verdict --candidate coin-capped --loss dqn
 
-``verdict`` writes ``verdict.md`` next to the runs: per env, the candidate's mean AUC and
+``verdict`` writes ``verdict_<candidate>.md`` next to the runs: per env, the candidate's mean AUC and
 the 95% bootstrap CI of its difference from each baseline with the same loss, and the
 normalised IQM AUC over the six envs of every strategy with that loss, for the selection
 and the held-out seeds apart.
@@ -76,7 +76,7 @@ def verdict(
     out: Path = DEFAULT_OUT,
     runs: Sequence[Mapping[str, Any]] | None = None,
 ) -> str:
-    """The rule's tables and verdicts as markdown (also written to ``out/verdict.md``).
+    """The rule's tables and verdicts as markdown (also written to ``out/verdict_<candidate>.md``).
 
     ``runs``: finished runs with their ``"auc"`` (default: those of the suite's folder and
     of ``out``, :func:`_load`)."""
@@ -184,7 +184,7 @@ def verdict(
         )
     text = "\n".join(lines) + "\n"
     out.mkdir(parents=True, exist_ok=True)
-    (out / "verdict.md").write_text(text)
+    (out / f"verdict_{candidate}.md").write_text(text)
     return text
 
 

@@ -40,7 +40,7 @@ def _baselines(egreedy_at=0.5):
 def test_a_candidate_ahead_everywhere_meets_every_target(tmp_path):
     runs = _baselines() + _runs("coin-capped", lambda e, s: _scale(e, 0.9 + 0.01 * s))
     text = coin_confirm.verdict("coin-capped", "dqn", tmp_path, runs=runs)
-    assert (tmp_path / "verdict.md").read_text() == text
+    assert (tmp_path / "verdict_coin-capped.md").read_text() == text
     selection = text.split("## held-out seeds 5-9")[0]
     assert "on each env: 6 of 6 envs\n" in selection
     assert "ahead of `egreedy` on MountainCar-v0" in selection and ": 3 of 3" in selection
