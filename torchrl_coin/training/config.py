@@ -234,26 +234,12 @@ class DQNConfig:
                 f"DQNConfig: unknown terminal {self.terminal!r}; use one of {TERMINAL_MODES} "
                 "or None (from terminal_correction)."
             )
-        if self.terminal_cap not in CAP_STATISTICS:
-            raise ValueError(
-                f"DQNConfig: unknown terminal_cap {self.terminal_cap!r}; use one of "
-                f"{CAP_STATISTICS}."
-            )
-        if self.terminal_cap != "largest" and self.terminal != "capped":
-            raise ValueError(
-                f"DQNConfig: terminal_cap={self.terminal_cap!r} is the per-step reward of "
-                "the capped terminal value; it needs terminal='capped'."
-            )
-        if self.absorbing_clock not in ABSORBING_CLOCKS:
-            raise ValueError(
-                f"DQNConfig: unknown absorbing_clock {self.absorbing_clock!r}; use one of "
-                f"{ABSORBING_CLOCKS}."
-            )
-        if self.absorbing_clock != "updates" and self.terminal != "absorbing":
-            raise ValueError(
-                f"DQNConfig: absorbing_clock={self.absorbing_clock!r} paces the learned "
-                "absorbing value; it needs terminal='absorbing'."
-            )
+        self._check_terminal_option(
+            "terminal_cap", CAP_STATISTICS, "capped", "is the per-step reward of the capped value"
+        )
+        self._check_terminal_option(
+            "absorbing_clock", ABSORBING_CLOCKS, "absorbing", "paces the learned absorbing value"
+        )
         if self.initial_fraction is not None:
             _check_number("initial_fraction", self.initial_fraction, low=0.0)
         _check_number("bonus_fraction", self.bonus_fraction, low=0.0)
@@ -271,6 +257,17 @@ class DQNConfig:
             raise ValueError(
                 f"DQNConfig: trigger_options must be a dict, got {self.trigger_options!r}."
             )
+
+    def _check_terminal_option(
+        self, name: str, choices: tuple[str, ...], terminal: str, what: str
+    ) -> None:
+        """An option of one terminal mode: one of ``choices``, and other than its first
+        (the default) only with ``terminal``."""
+        value = getattr(self, name)
+        if value not in choices:
+            raise ValueError(f"DQNConfig: unknown {name} {value!r}; use one of {choices}.")
+        if value != choices[0] and self.terminal != terminal:
+            raise ValueError(f"DQNConfig: {name}={value!r} {what}; it needs terminal={terminal!r}.")
 
 
 def _check_number(
