@@ -92,8 +92,9 @@ class DQNConfig:
     ``max(0, r_nt) / (1 - gamma) + max(0, r_T)`` (``B0 = initial_fraction * (1 - gamma) *
     bound``), ``"median"`` by the median non-terminal reward (``B0 = initial_fraction *
     median r``; ``eps_b`` where it is 0 or less); ``None``: by ``scale_basis``."""
-    start_floor: float | None = 0.1
-    """DualCOIN: the scaled start offset is at least this (``None``: no floor)."""
+    start_floor: float | None = 0.5
+    """DualCOIN: the scaled start offset is at least this, also where nothing scales it
+    (default ``0.5``, reward shift's constant; ``None``: no floor)."""
     bonus_fraction: float = 0.5
     """DualCOIN's ``bonus_rule="scaled"``: each iteration lowers the values by this many
     value scales; ``"start"``: each bonus is this many start offsets."""
@@ -241,16 +242,9 @@ class DQNConfig:
                 f"DQNConfig: unknown terminal_cap {self.terminal_cap!r}; use one of "
                 f"{CAP_STATISTICS}."
             )
-        if self.absorbing_clock not in ABSORBING_CLOCKS:
-            raise ValueError(
-                f"DQNConfig: unknown absorbing_clock {self.absorbing_clock!r}; use one of "
-                f"{ABSORBING_CLOCKS}."
-            )
-        if self.absorbing_clock != "updates" and self.terminal != "absorbing":
-            raise ValueError(
-                f"DQNConfig: absorbing_clock={self.absorbing_clock!r} paces the learned "
-                "absorbing value; it needs terminal='absorbing'."
-            )
+        self._check_terminal_option(
+            "absorbing_clock", ABSORBING_CLOCKS, "absorbing", "paces the learned absorbing value"
+        )
         if self.initial_fraction is not None:
             _check_number("initial_fraction", self.initial_fraction, low=0.0)
         _check_number("bonus_fraction", self.bonus_fraction, low=0.0)
@@ -268,6 +262,17 @@ class DQNConfig:
             raise ValueError(
                 f"DQNConfig: trigger_options must be a dict, got {self.trigger_options!r}."
             )
+
+    def _check_terminal_option(
+        self, name: str, choices: tuple[str, ...], terminal: str, what: str
+    ) -> None:
+        """An option of one terminal mode: one of ``choices``, and other than its first
+        (the default) only with ``terminal``."""
+        value = getattr(self, name)
+        if value not in choices:
+            raise ValueError(f"DQNConfig: unknown {name} {value!r}; use one of {choices}.")
+        if value != choices[0] and self.terminal != terminal:
+            raise ValueError(f"DQNConfig: {name}={value!r} {what}; it needs terminal={terminal!r}.")
 
 
 def _check_number(
