@@ -327,6 +327,6 @@ def make_bonus_rule(
             raise ValueError("bonus_rule='start' needs the RewardScale tracker; pass scale=...")
         return StartBonus(scale, fraction=fraction)
     raise ValueError(
-        f"unknown bonus_rule {rule!r}: use 'paper', 'reference', 'vanilla', 'scaled', 'start', a number "
-        "(constant bonus) or a BonusRule object."
+        f"unknown bonus_rule {rule!r}: use 'paper', 'reference', 'vanilla', 'scaled', "
+        "'start', a number (constant bonus) or a BonusRule object."
     )

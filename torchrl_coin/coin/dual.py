@@ -95,7 +95,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         bonus_rule (str, float or BonusRule, optional): ``"paper"``, ``"reference"``,
             ``"vanilla"``, ``"scaled"`` (:class:`~torchrl_coin.coin.ScaledBonus`),
             ``"start"`` (``bonus_fraction`` times the start offset,
-            :class:`~torchrl_coin.coin.StartBonus`), a number or a rule. Defaults to ``"reference"`` (see "Defaults" below).
+            :class:`~torchrl_coin.coin.StartBonus`), a number or a rule. Defaults to
+            ``"reference"`` (see "Defaults" below).
         bonus_fraction (float, optional): ``"scaled"``'s value drop per iteration, in
             value scales (``"start"``'s bonus, in start offsets). Defaults to ``0.5``.
         initial_offset (float, optional): the offset set at construction. ``None``
