@@ -29,8 +29,8 @@ class StepRewardCap:
     follows the shifted rewards. A mixin: it registers its buffers on the transform."""
 
     def _init_cap(self, cap: str) -> None:
-        if cap not in CAP_STATISTICS:
-            raise ValueError(f"RewardOffset: cap must be one of {CAP_STATISTICS}, got {cap!r}.")
+        """Registers the buffers of ``cap`` (one of :data:`CAP_STATISTICS`, checked by
+        :class:`~torchrl_coin.RewardOffset` with its other arguments)."""
         self.cap = cap
         # the cap c (terminal="capped"), at least 0
         self.register_buffer("step_reward_cap", torch.tensor(0.0, dtype=torch.float32))
