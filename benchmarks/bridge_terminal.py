@@ -10,7 +10,11 @@ the shifted reward ``r' = r - B + terminated * gamma * V_T`` (the formula of
 * ``absorbing``: a learned absorbing value, updated with every Q-update at the Q-learning
   rate on its self-loop target, ``V <- V + alpha * (-B + gamma * V - V)``, so it lags a
   raised offset the way every Q-value does (``RewardOffset.update_absorbing`` with
-  ``absorbing_tau = alpha``).
+  ``absorbing_tau = alpha``);
+* ``capped-ending`` (only with ``--modes``): ``RewardOffset(terminal="capped",
+  ending_floor=True)``. No step of the bridge pays a positive reward, so its cap is 0 and
+  ``V_T = -min(B / (1 - gamma), m)``, ``m`` the largest terminal reward the copy has seen
+  (at least 0).
 
 Dual-COIN raises ``B`` on Figure 2's fixed schedule (every 2,000 episodes deterministic,
 4,000 stochastic) by the paper's ``b_dual = (1 - gamma) / (1 - gamma^T) * max_s (max_a Q -
@@ -21,13 +25,18 @@ setting (alpha 0.1, gamma 0.99, time limit 4H, 10,000 episodes, 5 seeds).
 With ``--bonus start`` every iteration adds ``0.5 * B0`` instead (``B0 = eps_b``: no step
 of the bridge pays a positive reward, so a start on the median per-step reward stays at
 ``eps_b``), the bonus of ``DualCOIN(bonus_rule="start", start_basis="median")``: the
-terminal modes under a small offset, where ``b_dual`` makes it large.
+terminal modes under a small offset, where ``b_dual`` makes it large. ``--start`` sets the
+initial offset (default ``eps_b``; 0.5 is ``DualCOIN(start_floor=0.5)`` on the bridge) and
+with ``--bonus start`` each iteration then adds half of it.
 
 Usage (seconds on a CPU core)::
 
     python benchmarks/bridge_terminal.py --out benchmarks/results/bridge_terminal
     python benchmarks/bridge_terminal.py --bonus start \
         --out benchmarks/results/bridge_terminal/start_bonus
+    python benchmarks/bridge_terminal.py --bonus start --start 0.5 \
+        --modes plain closed-form capped-ending \
+        --out benchmarks/results/bridge_terminal/ending_floor
 """
 
 from __future__ import annotations
@@ -43,7 +52,10 @@ import torch
 
 from torchrl_coin.envs import BridgeEnv
 
+#: the modes run by default (their copies' layout fixes the committed results' random
+#: streams), and every mode ``--modes`` can pick
 MODES = ("plain", "closed-form", "absorbing")
+ALL_MODES = (*MODES, "capped-ending")
 #: name, H, slip probability, non-stationary, COIN period (episodes), optimum before/after
 PANELS = (
     ("h15_det", 15, 0.0, False, 2000, 30.0),
@@ -58,14 +70,24 @@ BONUSES = ("paper", "start")
 
 
 def run(
-    H: int, slip: float, ns: bool, every: int, seed: int = 0, bonus: str = "paper"
+    H: int,
+    slip: float,
+    ns: bool,
+    every: int,
+    seed: int = 0,
+    bonus: str = "paper",
+    start: float = EPS_B,
+    modes: tuple[str, ...] = MODES,
 ) -> dict[str, torch.Tensor]:
-    """Returns ``{mode: [SEEDS, EPISODES]}`` undiscounted episode returns; the three modes
-    run as copies of one batched env (copy ``m * SEEDS + j``: mode ``m``, seed ``j``)."""
+    """Returns ``{mode: [SEEDS, EPISODES]}`` undiscounted episode returns; the modes run
+    as copies of one batched env (copy ``m * SEEDS + j``: mode ``m``, seed ``j``)."""
     if bonus not in BONUSES:
         raise ValueError(f"bridge_terminal: bonus must be one of {BONUSES}, got {bonus!r}.")
+    unknown = [m for m in modes if m not in ALL_MODES]
+    if unknown or not modes:
+        raise ValueError(f"bridge_terminal: modes must be among {ALL_MODES}, got {modes!r}.")
     torch.manual_seed(seed)
-    C = len(MODES) * SEEDS
+    C = len(modes) * SEEDS
     env = BridgeEnv(
         H,
         slip_prob=slip,
@@ -74,15 +96,17 @@ def run(
         switch_at_episode=SWITCH if ns else None,
     )
     N, A = env.num_cells, env.num_actions
-    mode = torch.arange(len(MODES)).repeat_interleave(SEEDS)
-    plain, closed = mode == MODES.index("plain"), mode == MODES.index("closed-form")
-    absorbing = mode == MODES.index("absorbing")
+    mode = torch.tensor([ALL_MODES.index(m) for m in modes]).repeat_interleave(SEEDS)
+    plain, closed = mode == ALL_MODES.index("plain"), mode == ALL_MODES.index("closed-form")
+    absorbing = mode == ALL_MODES.index("absorbing")
+    ending = mode == ALL_MODES.index("capped-ending")
     cap = 4 * H
     horizon_factor = (1 - GAMMA) / (1 - GAMMA**cap)
     q = torch.zeros(C, N, A)
     visited = torch.zeros(C, N, dtype=torch.bool)
-    offset = torch.full((C,), EPS_B)
+    offset = torch.full((C,), float(start))
     v_abs = torch.zeros(C)
+    ending_max = torch.zeros(C)  # capped-ending's m: the largest terminal reward, at least 0
     zeros = torch.zeros(C)
     returns = torch.zeros(C, EPISODES)
     ep = torch.zeros(C, dtype=torch.long)
@@ -95,7 +119,10 @@ def run(
         visited[idx, state] = True
         action = q[idx, state].argmax(-1)
         nxt, reward, term = env.step_tensors(action, validate=False)
+        ending_max = torch.where(term, torch.maximum(ending_max, reward), ending_max)
+        capped_ending = -torch.minimum(offset / (1 - GAMMA), ending_max)
         v_term = torch.where(plain, zeros, torch.where(closed, -offset / (1 - GAMMA), v_abs))
+        v_term = torch.where(ending, capped_ending, v_term)
         shifted = reward - offset + term.float() * GAMMA * v_term
         boot = torch.where(term, zeros, GAMMA * q[idx, nxt].max(-1).values)
         q[idx, state, action] += ALPHA * (shifted + boot - q[idx, state, action])
@@ -114,12 +141,12 @@ def run(
             if bonus == "paper":
                 offset[fire] += horizon_factor * gap.max(-1).values + EPS_B
             else:
-                offset[fire] += 0.5 * EPS_B
+                offset[fire] += 0.5 * float(start)
         ep_ret = ep_ret.masked_fill(done, 0.0)
         steps = steps.masked_fill(done, 0)
         state = env.reset_tensors(done)
     torch.set_grad_enabled(True)
-    return {m: returns[i * SEEDS : (i + 1) * SEEDS] for i, m in enumerate(MODES)}
+    return {m: returns[i * SEEDS : (i + 1) * SEEDS] for i, m in enumerate(modes)}
 
 
 def summarise(returns: torch.Tensor, optimum: float, ns: bool) -> dict:
@@ -143,6 +170,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bridge_terminal", description=__doc__.splitlines()[0])
     p.add_argument("--out", default=None, help="folder for results.json and summary.md")
     p.add_argument("--bonus", default="paper", choices=BONUSES, help="an iteration's bonus")
+    p.add_argument("--start", type=float, default=EPS_B, help="the initial offset B0")
+    p.add_argument(
+        "--modes", nargs="+", default=list(MODES), choices=ALL_MODES, help="terminal modes to run"
+    )
     args = p.parse_args(argv)
     commit = subprocess.run(
         ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False
@@ -150,8 +181,10 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     rows = []
     for name, H, slip, ns, every, optimum in PANELS:
-        by_mode = run(H, slip, ns, every, bonus=args.bonus)
-        for mode in MODES:
+        by_mode = run(
+            H, slip, ns, every, bonus=args.bonus, start=args.start, modes=tuple(args.modes)
+        )
+        for mode in args.modes:
             res = summarise(by_mode[mode], optimum, ns)
             rows.append({"panel": name, "mode": mode, **res})
             print(name, mode, res, flush=True)
@@ -164,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
             "gamma": GAMMA,
             "eps_b": EPS_B,
             "bonus": args.bonus,
+            "start": args.start,
+            "modes": list(args.modes),
             "episodes": EPISODES,
             "seeds": SEEDS,
             "switch_at_episode": SWITCH,

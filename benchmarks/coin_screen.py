@@ -14,7 +14,7 @@ Usage (from the repository root, resumable: a finished run is never redone)::
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
 
 ``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy), or
-with ``--third`` ... ``--twelfth`` that screen's queue; with ``--strategies`` it is the
+with ``--third`` ... ``--thirteenth`` that screen's queue; with ``--strategies`` it is the
 suite's ``run`` with the candidates registered.
 """
 
@@ -148,6 +148,18 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "bonus_rule": "start",
         "scale_basis": "return",
     },
+    # the thirteenth screen (registered 2026-12-17, 18:44 UTC, before its runs):
+    # coin-median-floor with the capped value's charge raised to the largest ending found
+    "coin-ending": {
+        **_COIN,
+        "terminal": "capped",
+        "terminal_cap": "median",
+        "terminal_ending_floor": True,
+        "start_basis": "median",
+        "start_floor": 0.5,
+        "bonus_rule": "start",
+        "scale_basis": "return",
+    },
 }
 
 #: (strategy, loss form) in the queue's order
@@ -222,6 +234,8 @@ ENVS_TENTH = ("LunarLander-v3", "MiniGrid-Empty-Random-6x6-v0", "CartPole-v1")
 QUEUE_ELEVENTH: tuple[tuple[str, str], ...] = (("coin-median", "dqn"),)
 #: the twelfth screen's queue (envs and baselines: the tenth screen's)
 QUEUE_TWELFTH: tuple[tuple[str, str], ...] = (("coin-median-floor", "dqn"),)
+#: the thirteenth screen's queue (envs and baselines: the tenth screen's)
+QUEUE_THIRTEENTH: tuple[tuple[str, str], ...] = (("coin-ending", "dqn"),)
 
 #: ``run``'s flag for each later screen's queue
 SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
@@ -235,6 +249,7 @@ SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--tenth": QUEUE_TENTH,
     "--eleventh": QUEUE_ELEVENTH,
     "--twelfth": QUEUE_TWELFTH,
+    "--thirteenth": QUEUE_THIRTEENTH,
 }
 #: the screens whose env set is not :data:`ENVS`: (envs, selection file)
 SCREEN_ENVS: dict[str, tuple[tuple[str, ...], str]] = {
@@ -242,6 +257,7 @@ SCREEN_ENVS: dict[str, tuple[tuple[str, ...], str]] = {
     "--tenth": (ENVS_TENTH, "selection_tenth.md"),
     "--eleventh": (ENVS_TENTH, "selection_eleventh.md"),
     "--twelfth": (ENVS_TENTH, "selection_twelfth.md"),
+    "--thirteenth": (ENVS_TENTH, "selection_thirteenth.md"),
 }
 
 #: the screening envs and seeds (selection seeds only)

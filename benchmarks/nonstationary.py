@@ -155,6 +155,13 @@ STRATEGIES: dict[str, dict[str, Any]] = {
         offset=dict(terminal="capped", cap="median"),
         coin={**_MEDIAN_START, "start_floor": 0.5},
     ),
+    # the thirteenth screen's candidate (coin-ending): median-floor-coin with the capped
+    # value's charge at least the largest terminal reward seen
+    "ending-floor-coin": dict(
+        kind="coin",
+        offset=dict(terminal="capped", cap="median", ending_floor=True),
+        coin={**_MEDIAN_START, "start_floor": 0.5},
+    ),
     "schedule-coin": dict(
         kind="coin",
         offset=dict(terminal_correction=True),

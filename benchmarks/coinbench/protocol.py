@@ -193,7 +193,11 @@ STRATEGIES: dict[str, dict[str, Any]] = {
 
 #: job settings added after runs were first written, with the value those runs had: a
 #: finished run whose JSON lacks the key is compared as if it held this value
-SETTINGS_BEFORE: dict[str, Any] = {"other_actions_weight": 1.0, "terminal_cap": "largest"}
+SETTINGS_BEFORE: dict[str, Any] = {
+    "other_actions_weight": 1.0,
+    "terminal_cap": "largest",
+    "terminal_ending_floor": False,
+}
 
 #: the value-family variants, each with and without dual-COIN (epsilon-greedy without):
 #: Double DQN + 3-step returns, and prioritized replay. Not part of the six-domain

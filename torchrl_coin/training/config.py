@@ -75,6 +75,9 @@ class DQNConfig:
     """``terminal="capped"``: the per-step reward ``c`` of its terminal value, the largest
     non-terminal reward seen or the median of the first 10,000
     (:class:`~torchrl_coin.RewardOffset`'s ``cap``)."""
+    terminal_ending_floor: bool = False
+    """``terminal="capped"``: charge the absorbing state at least the largest terminal reward
+    seen, at most the closed form (:class:`~torchrl_coin.RewardOffset`'s ``ending_floor``)."""
     absorbing_clock: str = field(default="updates", metadata={"choices": ABSORBING_CLOCKS})
     """``terminal="absorbing"``: what advances the learned terminal value, every learner
     update or every sampled terminal transition (:class:`~torchrl_coin.RewardOffset`)."""
@@ -237,6 +240,15 @@ class DQNConfig:
         self._check_terminal_option(
             "terminal_cap", CAP_STATISTICS, "capped", "is the per-step reward of the capped value"
         )
+        if not isinstance(self.terminal_ending_floor, bool):
+            raise ValueError(
+                f"DQNConfig: terminal_ending_floor must be a bool, got {self.terminal_ending_floor!r}."
+            )
+        if self.terminal_ending_floor and self.terminal != "capped":
+            raise ValueError(
+                "DQNConfig: terminal_ending_floor=True raises the capped value's charge; it "
+                "needs terminal='capped'."
+            )
         self._check_terminal_option(
             "absorbing_clock", ABSORBING_CLOCKS, "absorbing", "paces the learned absorbing value"
         )

@@ -169,6 +169,7 @@ def dual_coin(config: DQNConfig, env: EnvBase) -> StrategyParts:
         absorbing_tau=config.tau,
         absorbing_clock=config.absorbing_clock,
         cap=config.terminal_cap,
+        ending_floor=config.terminal_ending_floor,
     )
 
     def controller(qnet, replay_buffer, loss, horizon) -> DualCOIN:

@@ -7,6 +7,14 @@ rewards the transform shifts (at least 0 either way). A maximum is set by the ra
 LunarLander-v3 pays about +100 on the step a leg touches down, while its typical step pays
 below 0; with the largest the capped value is the closed form there, with the median the
 plain offset, as on every task whose typical step pays nothing.
+
+``ending_floor=True`` raises the charge to at least ``m``, the largest terminal reward seen
+(at least 0), and never above the closed form's ``B / (1 - gamma)``:
+``V_T = -min(B / (1 - gamma), max(min(B, c) / (1 - gamma), m))``. A found ending is then
+worth at most about ``(1 - gamma) m - B``, the level where an unvisited state's values
+start, instead of ``r_T - B`` above it, so that a greedy agent does not stop at the first
+goal it reaches (the paper's bridge: +10 found before +30) while the per-step cost stays
+the plain offset's on tasks whose steps pay nothing.
 """
 
 from __future__ import annotations
@@ -28,10 +36,14 @@ class StepRewardCap:
     """The ``step_reward_cap`` buffer of a :class:`~torchrl_coin.RewardOffset` and how it
     follows the shifted rewards. A mixin: it registers its buffers on the transform."""
 
-    def _init_cap(self, cap: str) -> None:
-        """Registers the buffers of ``cap`` (one of :data:`CAP_STATISTICS`, checked by
-        :class:`~torchrl_coin.RewardOffset` with its other arguments)."""
+    def _init_cap(self, cap: str, ending_floor: bool = False) -> None:
+        """Registers the buffers of ``cap`` (one of :data:`CAP_STATISTICS`) and of
+        ``ending_floor`` (both checked by :class:`~torchrl_coin.RewardOffset` with its
+        other arguments)."""
         self.cap = cap
+        self.ending_floor = ending_floor
+        if ending_floor:  # the largest terminal reward seen, at least 0
+            self.register_buffer("ending_reward_max", torch.tensor(0.0, dtype=torch.float32))
         # the cap c (terminal="capped"), at least 0
         self.register_buffer("step_reward_cap", torch.tensor(0.0, dtype=torch.float32))
         if cap == "median":  # the first CAP_SAMPLE non-terminal rewards and how many are kept
@@ -65,11 +77,34 @@ class StepRewardCap:
         median = self.cap_sample[: n + new.numel()].median()
         self.step_reward_cap.copy_(median.clamp_min(0.0))
 
+    def capped_charge(self, offset: torch.Tensor) -> torch.Tensor:
+        """What the capped value charges for the absorbing state, ``-V_T`` (0-d tensor):
+        ``min(B, c) / (1 - gamma)``, with ``ending_floor`` raised to the largest terminal
+        reward ``m`` and kept at most ``B / (1 - gamma)``."""
+        scale = 1.0 - self.gamma
+        charge = torch.minimum(offset, self.step_reward_cap) / scale
+        if self.ending_floor:
+            floor = self.ending_reward_max.to(charge.dtype)
+            charge = torch.minimum(offset / scale, torch.maximum(charge, floor))
+        return charge
+
+    @torch.no_grad()
+    def _observe_ending_rewards(self, reward: torch.Tensor, terminated: torch.Tensor) -> None:
+        """Raises :attr:`ending_reward_max` to a batch's largest finite terminal reward
+        (an n-step reward counts as it is, the discounted sum up to the ending)."""
+        if not self.ending_floor:
+            return
+        keep = terminated & torch.isfinite(reward)
+        if bool(keep.any()):
+            top = reward.detach()[keep].max().to(self.ending_reward_max.dtype)
+            self.ending_reward_max.copy_(torch.maximum(self.ending_reward_max, top))
+
     def _fill_missing_cap_state(self, state_dict: dict[str, Any], prefix: str) -> None:
         """A state dict written before the cap existed: it starts where a fresh transform
         starts (0, no sample), as the run that wrote it had it."""
         names = ["step_reward_cap"] + (
             ["cap_sample", "cap_sample_count"] if self.cap == "median" else []
         )
+        names += ["ending_reward_max"] if self.ending_floor else []
         for name in names:
             state_dict.setdefault(prefix + name, torch.zeros_like(getattr(self, name)))

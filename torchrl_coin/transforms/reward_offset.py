@@ -79,6 +79,13 @@ class RewardOffset(StepRewardCap, Transform):
       the cheapest episode. ``cap="median"`` reads ``c`` from the median of the first
       10,000 non-terminal rewards instead of the largest (a rare large step, as
       LunarLander's touch-down, then does not make it the closed form).
+      ``ending_floor=True`` charges the absorbing state at least the largest terminal
+      reward seen, ``m`` (at least 0), and never more than the closed form:
+      ``V_T = -min(B / (1 - gamma), max(min(B, c) / (1 - gamma), m))``, so that a found
+      goal is worth at most about ``(1 - gamma) m - B``, near an unvisited state's start,
+      rather than ``r_T - B`` above it: a greedy agent does not stop at the first goal it
+      reaches (the bridge's +10 before its +30), and a task whose steps pay nothing keeps
+      the plain offset's per-step cost.
 
     Truncation (a time limit) is not termination and gets no terminal value.
 
@@ -117,6 +124,9 @@ class RewardOffset(StepRewardCap, Transform):
         cap (str, optional): ``terminal="capped"``'s per-step reward ``c``: the largest
             non-terminal reward seen (``"largest"``) or the median of the first 10,000
             (``"median"``). Defaults to ``"largest"``.
+        ending_floor (bool, optional): ``terminal="capped"`` only: the absorbing state's
+            charge is at least the largest terminal reward seen (see above). Defaults to
+            ``False``.
         in_keys (sequence of NestedKey, optional): reward keys, as seen inside an env step.
             Defaults to ``["reward"]``. In a replay buffer the same keys are read under
             ``"next"``; keys that already start with ``"next"`` are used as given.
@@ -163,6 +173,7 @@ class RewardOffset(StepRewardCap, Transform):
         absorbing_tau: float = 0.005,
         absorbing_clock: str = "updates",
         cap: str = "largest",
+        ending_floor: bool = False,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
         terminated_key: NestedKey = "terminated",
@@ -212,6 +223,13 @@ class RewardOffset(StepRewardCap, Transform):
                 f"RewardOffset: cap={cap!r} is the per-step reward of terminal='capped'; "
                 f"terminal={terminal!r} has none."
             )
+        if not isinstance(ending_floor, bool):
+            raise TypeError(f"RewardOffset: ending_floor must be a bool, got {ending_floor!r}.")
+        if ending_floor and terminal != "capped":
+            raise ValueError(
+                f"RewardOffset: ending_floor=True raises the capped value's charge; "
+                f"terminal={terminal!r} has none, use terminal='capped'."
+            )
         if in_keys is None:
             in_keys = ["reward"]
         if out_keys is None:
@@ -227,7 +245,7 @@ class RewardOffset(StepRewardCap, Transform):
         # the learned value of the absorbing state (terminal="absorbing"); starts where an
         # untrained network's values start
         self.register_buffer("absorbing_value", torch.tensor(0.0, dtype=torch.float32))
-        self._init_cap(cap)
+        self._init_cap(cap, ending_floor)
 
     # ------------------------------------------------------------------ math
     @property
@@ -250,7 +268,7 @@ class RewardOffset(StepRewardCap, Transform):
         if self.terminal == "absorbing":
             return self.absorbing_value
         if self.terminal == "capped":
-            return -torch.minimum(self.offset, self.step_reward_cap) / (1.0 - self.gamma)
+            return -self.capped_charge(self.offset)
         if self.terminal == "closed-form":
             return -self.offset / (1.0 - self.gamma)
         return torch.zeros_like(self.offset)
@@ -324,6 +342,7 @@ class RewardOffset(StepRewardCap, Transform):
             return reward - torch.where(terminated, base + extra, base)
         if self.terminal == "capped":
             self._observe_step_rewards(reward, terminated, gk)
+            self._observe_ending_rewards(reward, terminated)
         v_abs = self.terminal_value().to(device=reward.device, dtype=reward.dtype)
         bootstrap = (self.gamma if gk is None else gk) * v_abs
         return reward - base + torch.where(terminated, bootstrap, torch.zeros_like(reward))
@@ -468,6 +487,8 @@ class RewardOffset(StepRewardCap, Transform):
         extra = f", gamma={self.gamma}" if self.terminal_correction else ""
         if self.cap != "largest":
             extra += f", cap={self.cap!r}"
+        if self.ending_floor:
+            extra += ", ending_floor=True"
         return (
             f"{self.__class__.__name__}(offset={float(self.offset):.4f}, "
             f"terminal={self.terminal!r}{extra}, keys={self.in_keys})"
