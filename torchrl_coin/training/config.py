@@ -76,6 +76,10 @@ class DQNConfig:
     """The capped terminal value's per-step reward ``c``: the median of the first 10,000
     non-terminal rewards (default) or the largest seen (:class:`~torchrl_coin.RewardOffset`'s
     ``cap``). Read only when the terminal mode is ``"capped"``."""
+    terminal_ending_floor: bool = True
+    """The capped terminal value's charge at least the largest terminal reward seen, at most
+    the closed form (default; :class:`~torchrl_coin.RewardOffset`'s ``ending_floor``). Read
+    only when the terminal mode is ``"capped"``."""
     absorbing_clock: str = field(default="updates", metadata={"choices": ABSORBING_CLOCKS})
     """``terminal="absorbing"``: what advances the learned terminal value, every learner
     update or every sampled terminal transition (:class:`~torchrl_coin.RewardOffset`)."""
@@ -241,6 +245,10 @@ class DQNConfig:
             raise ValueError(
                 f"DQNConfig: unknown terminal_cap {self.terminal_cap!r}; use one of "
                 f"{CAP_STATISTICS}."
+            )
+        if not isinstance(self.terminal_ending_floor, bool):
+            raise ValueError(
+                f"DQNConfig: terminal_ending_floor must be a bool, got {self.terminal_ending_floor!r}."
             )
         self._check_terminal_option(
             "absorbing_clock", ABSORBING_CLOCKS, "absorbing", "paces the learned absorbing value"
