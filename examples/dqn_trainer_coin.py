@@ -33,7 +33,7 @@ def build(total_steps: int, seed: int = 0, progress: bool = True, **coin_kwargs)
     )
     qnet(env.reset())
     gamma = 0.99
-    offset = RewardOffset(terminal="capped", gamma=gamma)
+    offset = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=gamma)
     buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=32, transform=offset)
     loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
     loss.make_value_estimator(gamma=gamma)

@@ -54,7 +54,7 @@ def train(frames: int = 4_000, seed: int = 0, **coin_kwargs):
         MLP(out_features=2, num_cells=[64, 64]), in_keys=["observation"], spec=env.action_spec
     )
     qnet(env.reset())
-    offset = RewardOffset(terminal="capped", gamma=GAMMA)
+    offset = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=GAMMA)
     buffer = ReplayBuffer(storage=LazyTensorStorage(50_000), batch_size=32, transform=offset)
     coin = DualCOIN(offset, qnet, buffer, gamma=GAMMA, horizon=500, **coin_kwargs)
 

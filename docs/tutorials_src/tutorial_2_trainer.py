@@ -45,7 +45,7 @@ def make_trainer(seed: int = 0):
         MLP(out_features=2, num_cells=[64, 64]), in_keys=["observation"], spec=env.action_spec
     )
     qnet(env.reset())
-    offset = RewardOffset(terminal="capped", gamma=0.99)  # COIN
+    offset = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=0.99)  # COIN
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(50_000),
         batch_size=32,
