@@ -152,17 +152,17 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         seed (int, optional): seed of the controller's own generator for state
             sampling (kept in ``state_dict``). Defaults to ``0``.
 
-    Defaults (chosen by ``benchmarks/coin_screen.py``'s rule and confirmed on the
-    six-domain suite, ``benchmarks/results/coin_confirm/``): the converged trigger, the
-    scaled bonus and the start ``B0 = max |r|``, used with
-    ``RewardOffset(terminal="capped", gamma=...)`` in the replay buffer and TorchRL's
-    ``DQNLoss``. On the screen (seeds 0-1, normalised AUC) it scored CartPole-v1 0.581 and
-    MiniGrid-Empty-Random-6x6-v0 0.982, against epsilon-greedy's 0.563 and 0.765 with the
-    same loss. The converged trigger waits for learning and rarely fires within short
-    budgets; ``trigger="dispersion"`` (continual, on stable returns) keeps raising the
-    offset also when the agent is stuck or has solved the task: add a guard
-    (``guard=OffsetGuard(max_offset_ratio=1.0)``). The previous defaults (the reference
-    code's behaviour: ``trigger="one-shot", bonus_rule="reference",
+    Defaults (chosen by the thirteenth screen of ``benchmarks/coin_screen.py`` and adopted
+    by the six-domain rule of ``benchmarks/results/coin_confirm/``, both committed before
+    their runs): the offset starts at the median per-step reward of the first 10,000
+    steps, at least 0.5 (``start_basis="median"``, ``start_floor=0.5``), each iteration adds
+    half of that start (``bonus_rule="start"``), and iterations wait for learning and
+    convergence (``trigger="converged"``); used with ``RewardOffset(terminal="capped",
+    cap="median", ending_floor=True, gamma=...)`` in the replay buffer and TorchRL's
+    ``DQNLoss``. SIX_DOMAIN_SUMMARY ``trigger="dispersion"`` (continual, on stable
+    returns) keeps raising the offset also when the agent is stuck or has solved the task:
+    add a guard (``guard=OffsetGuard(max_offset_ratio=1.0)``). The previous defaults (the
+    reference code's behaviour: ``trigger="one-shot", bonus_rule="reference",
     initial_fraction=None``) are one argument each.
 
     Examples:

@@ -85,8 +85,9 @@ class DQNConfig:
     update or every sampled terminal transition (:class:`~torchrl_coin.RewardOffset`)."""
     initial_fraction: float | None = 1.0
     """DualCOIN: a start offset on the task's scale, ``B0 / (1 - gamma)`` this many value
-    scales, set once learning begins and a reward has been seen (default ``1.0``:
-    ``B0 = max |r|``; ``None``: the offset stays at ``eps_b``)."""
+    scales, set once learning begins and a reward has been seen (default ``1.0``: with the
+    default ``start_basis="median"``, ``B0`` = the median per-step reward; ``None``: the
+    offset stays at ``eps_b``)."""
     scale_basis: str = field(default="return", metadata={"choices": SCALE_BASES})
     """DualCOIN: what the scaled start and bonus are measured from: ``"reward"``
     (``max |r| / (1 - gamma)``) or ``"return"`` (also bounded by ``max |G|``)."""
@@ -105,8 +106,9 @@ class DQNConfig:
     trigger_options: dict[str, Any] = field(default_factory=dict)
     """Options of the named trigger (e.g. ``{"threshold": 0.1}`` for ``"converged"``)."""
     bonus_rule: str | float = "start"
-    """``"scaled"`` (default: ``bonus_fraction`` value scales per iteration), ``"paper"``,
-    ``"reference"`` (the authors' code), ``"vanilla"`` or a constant."""
+    """``"start"`` (default: ``bonus_fraction`` start offsets per iteration), ``"scaled"``
+    (``bonus_fraction`` value scales), ``"paper"``, ``"reference"`` (the authors' code),
+    ``"vanilla"`` or a constant."""
     trigger: str | Trigger = field(default="converged", metadata={"choices": TRIGGER_NAMES})
     """``"converged"`` (default: :class:`~torchrl_coin.ConvergedTrigger`), ``"one-shot"``
     (the authors' code's effective behaviour), ``"dispersion"``, another named trigger or a
