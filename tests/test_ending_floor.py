@@ -108,8 +108,6 @@ def test_bad_arguments_say_what_to_fix():
         RewardOffset(0.5, terminal="closed-form", gamma=GAMMA, ending_floor=True)
     with pytest.raises(TypeError, match="bool"):
         RewardOffset(0.5, terminal="capped", gamma=GAMMA, ending_floor="yes")
-    with pytest.raises(ValueError, match="terminal='capped'"):
-        DQNConfig(terminal_ending_floor=True).validate()
     with pytest.raises(ValueError, match="bool"):
         DQNConfig(terminal="capped", terminal_ending_floor=1).validate()
 
@@ -124,3 +122,6 @@ def test_the_recipe_builds_the_floor():
     config.validate()
     parts = get_strategy("dual-coin").build(config, make_env("CartPole-v1"))
     assert parts.offset.ending_floor and parts.offset.cap == "median"
+    # the floor belongs to the capped value: the recipe's other terminal modes go without it
+    closed = DQNConfig(strategy="dual-coin", terminal="closed-form")
+    assert not get_strategy("dual-coin").build(closed, make_env("CartPole-v1")).offset.ending_floor

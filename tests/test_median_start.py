@@ -57,6 +57,7 @@ def _coin(terminal: str = "capped", **kwargs) -> DualCOIN:
     offset = RewardOffset(terminal=terminal, gamma=GAMMA)
     rb = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=4, transform=offset)
     kwargs.setdefault("bonus_rule", "start")
+    kwargs.setdefault("start_floor", None)  # the mechanisms without the default's floor
     return DualCOIN.from_loss(loss, rb, initial_fraction=1.0, **kwargs)
 
 

@@ -190,6 +190,8 @@ def test_dual_coin_scaled_start_offset_waits_for_learning():
         bonus_rule="scaled",
         initial_fraction=2.0,
         scale_basis="return",
+        start_basis=None,
+        start_floor=None,
         trigger="one-shot",
     )
     assert coin.offset == pytest.approx(0.1)  # eps_b until the scale is known
@@ -347,6 +349,7 @@ def test_nonterminal_start_makes_every_nonterminal_shifted_reward_at_most_zero()
         bonus_rule="scaled",
         initial_fraction=1.0,
         start_basis="nonterminal",
+        start_floor=None,
         trigger="one-shot",
     )
     goal = _batch([0.0, 0.0, 0.0, 0.9], [False, False, False, True], [0.0, 0.0, 0.0, 0.9])
@@ -379,7 +382,7 @@ def _started(rewards, terminated, returns, **kwargs):
         bonus_rule="scaled",
         initial_fraction=1.0,
         start_basis="bound",
-        **kwargs,
+        **{"start_floor": None, **kwargs},
         trigger="one-shot",
     )
     batch = _batch(rewards, terminated, returns)

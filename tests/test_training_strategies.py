@@ -114,29 +114,31 @@ def test_on_start_hands_over_the_runs_parts():
 
 
 def test_defaults_are_the_confirmed_candidate():
-    """The converged trigger, the scaled bonus and start, the capped terminal value and
-    TorchRL's DQNLoss (benchmarks/results/coin_confirm/), in DualCOIN and in the recipe;
-    the previous defaults stay one argument each."""
+    """coin-ending (benchmarks/results/coin_confirm/): the median start floored at 0.5, the
+    start bonus, the converged trigger, the floored median-capped terminal value and
+    TorchRL's DQNLoss, in DualCOIN and in the recipe; the previous defaults stay one
+    argument each."""
     from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
     from torchrl.modules import MLP, QValueActor
     from torchrl.objectives import DQNLoss
 
     from torchrl_coin import ConvergedTrigger, DualCOIN, OneShotTrigger, RewardOffset
-    from torchrl_coin.coin import ReferenceBonus, ScaledBonus
-    from torchrl_coin.training import DQNConfig
+    from torchrl_coin.coin import ReferenceBonus, StartBonus
+    from torchrl_coin.training import DQNConfig, make_env
     from torchrl_coin.training.config import config_dict, resolved_loss
-    from torchrl_coin.training.strategies import terminal_mode
+    from torchrl_coin.training.strategies import get_strategy, terminal_mode
 
     qnet = QValueActor(
         MLP(in_features=3, out_features=2, num_cells=[8]), in_keys=["observation"], spec=OneHot(2)
     )
     loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
     loss.make_value_estimator(gamma=0.99)
-    off = RewardOffset(terminal="capped", gamma=0.99)
+    off = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=0.99)
     coin = DualCOIN.from_loss(loss, ReplayBuffer(storage=LazyTensorStorage(10), transform=off))
     assert isinstance(coin.trigger, ConvergedTrigger)
-    assert isinstance(getattr(coin.bonus_rule, "rule", coin.bonus_rule), ScaledBonus)
-    assert coin.initial_fraction == 1.0 and not coin.initialised  # B0 = max |r| once learning
+    assert isinstance(getattr(coin.bonus_rule, "rule", coin.bonus_rule), StartBonus)
+    assert coin.initial_fraction == 1.0 and not coin.initialised  # B0 once learning begins
+    assert coin.start_basis == "median" and coin.start_floor == 0.5
     old = DualCOIN(
         RewardOffset(),
         torch.nn.Identity(),
@@ -149,8 +151,11 @@ def test_defaults_are_the_confirmed_candidate():
     )
     assert isinstance(old.trigger, OneShotTrigger) and isinstance(old.bonus_rule, ReferenceBonus)
     cfg = DQNConfig()
-    assert cfg.trigger == "converged" and cfg.bonus_rule == "scaled"
-    assert cfg.initial_fraction == 1.0 and terminal_mode(cfg) == "capped"
+    assert cfg.trigger == "converged" and cfg.bonus_rule == "start"
+    assert cfg.initial_fraction == 1.0 and cfg.start_basis == "median" and cfg.start_floor == 0.5
+    assert terminal_mode(cfg) == "capped" and cfg.terminal_cap == "median"
+    offset = get_strategy("dual-coin").build(cfg, make_env("CartPole-v1")).offset
+    assert offset.terminal == "capped" and offset.cap == "median" and offset.ending_floor
     assert terminal_mode(DQNConfig(terminal_correction=True)) == "closed-form"
     assert terminal_mode(DQNConfig(terminal_correction=False)) == "plain"
     assert resolved_loss(cfg) == "dqn" and config_dict(cfg)["loss"] == "dqn"
