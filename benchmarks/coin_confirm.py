@@ -40,6 +40,9 @@ AHEAD_ENVS = ("MountainCar-v0", "MiniGrid-Empty-Random-6x6-v0", "MiniGrid-MultiR
 FLOOR_BASELINES = ("egreedy", "greedy")
 #: every strategy whose normalised IQM is ranked beside the candidate's (same loss)
 RANKED = ("egreedy", "boltzmann", "optimistic-norm", "reward-shift", "greedy")
+#: the adoption rule's (a): the upper end of the previous default's IQM CI
+#: (``benchmarks/results/coin_confirm/README.md``), which the candidate's lower end must pass
+PREVIOUS_DEFAULT_IQM_HIGH = 0.356
 
 _HERE = Path(__file__).resolve().parent
 DEFAULT_OUT = _HERE / "results" / "coin_confirm"
@@ -68,6 +71,11 @@ def _aucs(runs: Sequence[Mapping[str, Any]], env: str, strategy: str, loss: str,
         and r["loss"] == loss
         and int(r["seed"]) in seeds
     }
+
+
+def _mean(values) -> float:
+    values = list(values)
+    return sum(values) / len(values)
 
 
 def verdict(
@@ -111,6 +119,7 @@ def verdict(
         ]
         status: dict[str, str] = {}  # env -> "yes", "no" or "baseline missing"
         ahead: dict[str, bool] = {}
+        par_breaks: dict[str, float] = {}  # env -> mean AUC minus egreedy's, below the margin
         for env in ENVS:
             c = cand[env]
             if not c:
@@ -127,8 +136,12 @@ def verdict(
                 d, dlo, dhi = bootstrap_diff_ci(list(c.values()), list(b.values()))
                 cells.append(f"{d:+.3f} [{dlo:+.3f}, {dhi:+.3f}] (n={len(b)})")
                 below = below or dhi < 0
-                if base == "egreedy" and env in AHEAD_ENVS:
-                    ahead[env] = dlo > 0
+                if base == "egreedy":
+                    if env in AHEAD_ENVS:
+                        ahead[env] = dlo > 0
+                    gap = _mean(c.values()) - _mean(b.values())
+                    if gap < -PAR_MARGIN * (ENVS[env]["threshold"] - ENVS[env]["random"]):
+                        par_breaks[env] = gap
             status[env] = (
                 "no" if below else f"no runs of {', '.join(missing)}" if missing else "yes"
             )
@@ -182,6 +195,21 @@ def verdict(
         lines.append(
             f"- (par margin of the suite, for reference: {PAR_MARGIN:g} of each env's range)"
         )
+        if candidate in iqms:
+            low = iqms[candidate][1]
+            lines += [
+                "",
+                "Adoption rule (`README.md`; (c), the bridge, is read from the screen):",
+                f"- (a) normalised IQM CI lower end above {PREVIOUS_DEFAULT_IQM_HIGH}: "
+                f"{'yes' if low > PREVIOUS_DEFAULT_IQM_HIGH else 'no'} ({low:.3f})",
+                "- (b) on no env below `egreedy`'s mean AUC by more than the par margin: "
+                + (
+                    "yes"
+                    if not par_breaks
+                    else "no; " + "; ".join(f"{e}: {g:+.3f}" for e, g in par_breaks.items())
+                )
+                + ("" if "egreedy" in iqms else " (`egreedy` runs missing on some env)"),
+            ]
     text = "\n".join(lines) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / f"verdict_{candidate}.md").write_text(text)

@@ -78,3 +78,22 @@ def test_a_missing_baseline_is_named_not_counted_as_below(tmp_path):
     text = coin_confirm.verdict("coin-capped", "dqn", tmp_path, runs=runs)
     assert "; Acrobot-v1: no runs of greedy" in text
     assert "| `greedy` / dqn | not ranked: runs in 1 of them | - |" in text
+
+
+def test_the_adoption_rule_reads_the_iqm_and_the_par_margin(tmp_path):
+    """(a) passes for a candidate well above the previous default's IQM; (b) names an env
+    where the candidate's mean AUC is below epsilon-greedy's by more than 0.1 of its range,
+    and not one below it by less."""
+    worse, near = "LunarLander-v3", "CartPole-v1"
+    shift = {worse: -0.2, near: -0.05}
+    runs = _baselines() + _runs(
+        "coin-x", lambda e, s: _scale(e, 0.5 + shift.get(e, 0.3) + 0.01 * s)
+    )
+    text = coin_confirm.verdict("coin-x", "dqn", tmp_path, runs=runs).split("## held-out")[0]
+    assert "- (a) normalised IQM CI lower end above 0.356: yes" in text
+    gap = _scale(worse, 0.3) - _scale(worse, 0.5)
+    assert f"by more than the par margin: no; {worse}: {gap:+.3f}\n" in text
+    assert near not in text.split("(b)")[1]
+    low = _baselines() + _runs("coin-x", lambda e, s: _scale(e, 0.2 + 0.01 * s))
+    text = coin_confirm.verdict("coin-x", "dqn", tmp_path, runs=low).split("## held-out")[0]
+    assert "- (a) normalised IQM CI lower end above 0.356: no" in text
