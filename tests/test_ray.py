@@ -24,7 +24,17 @@ def test_dual_coin_with_ray_collector(local_ray):
 
     from torchrl_coin import ScheduleTrigger
 
-    coin = run(400, workers=2, frames_per_batch=100, trigger=ScheduleTrigger(5), num_states=64)
+    # the schedule fires before any learner update: the offset starts at eps_b and each
+    # iteration adds the reference bonus (the default start waits for learning)
+    coin = run(
+        400,
+        workers=2,
+        frames_per_batch=100,
+        trigger=ScheduleTrigger(5),
+        num_states=64,
+        initial_fraction=None,
+        bonus_rule="reference",
+    )
     assert coin.frames == 400
     assert coin.episodes >= 5  # short random-ish CartPole episodes from both workers
     assert coin.iterations >= 1 and coin.offset > 0.1

@@ -189,6 +189,8 @@ PREVIOUS_COIN_DEFAULTS: dict[str, Any] = {
     "scale_basis": "reward",
     "start_basis": None,
     "start_floor": None,
+    "terminal_cap": "largest",
+    "terminal_ending_floor": False,
 }
 
 #: strategy name -> ``DQNConfig`` fields (the loss from :data:`LOSSES`, everything else
@@ -211,6 +213,7 @@ STRATEGIES: dict[str, dict[str, Any]] = {
 #: finished run whose JSON lacks the key is compared as if it held this value
 SETTINGS_BEFORE: dict[str, Any] = {
     "other_actions_weight": 1.0,
+    "scale_basis": "reward",
     "terminal_cap": "largest",
     "terminal_ending_floor": False,
 }
