@@ -73,11 +73,6 @@ def _aucs(runs: Sequence[Mapping[str, Any]], env: str, strategy: str, loss: str,
     }
 
 
-def _mean(values) -> float:
-    values = list(values)
-    return sum(values) / len(values)
-
-
 def verdict(
     candidate: str,
     loss: str,
@@ -139,9 +134,9 @@ def verdict(
                 if base == "egreedy":
                     if env in AHEAD_ENVS:
                         ahead[env] = dlo > 0
-                    gap = _mean(c.values()) - _mean(b.values())
-                    if gap < -PAR_MARGIN * (ENVS[env]["threshold"] - ENVS[env]["random"]):
-                        par_breaks[env] = gap
+                    # d: the mean AUC minus egreedy's (bootstrap_diff_ci's estimate)
+                    if d < -PAR_MARGIN * (ENVS[env]["threshold"] - ENVS[env]["random"]):
+                        par_breaks[env] = d
             status[env] = (
                 "no" if below else f"no runs of {', '.join(missing)}" if missing else "yes"
             )

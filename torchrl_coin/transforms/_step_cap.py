@@ -92,12 +92,14 @@ class StepRewardCap:
     def _observe_ending_rewards(self, reward: torch.Tensor, terminated: torch.Tensor) -> None:
         """Raises :attr:`ending_reward_max` to a batch's largest finite terminal reward
         (an n-step reward counts as it is, the discounted sum up to the ending)."""
-        if not self.ending_floor:
+        if not self.ending_floor or reward.numel() == 0:
             return
         keep = terminated & torch.isfinite(reward)
-        if bool(keep.any()):
-            top = reward.detach()[keep].max().to(self.ending_reward_max.dtype)
-            self.ending_reward_max.copy_(torch.maximum(self.ending_reward_max, top))
+        # no host sync on the sample-time path: a batch without an ending leaves it as it is
+        top = reward.detach().masked_fill(~keep, -torch.inf).max()
+        self.ending_reward_max.copy_(
+            torch.maximum(self.ending_reward_max, top.to(self.ending_reward_max.dtype))
+        )
 
     def _fill_missing_cap_state(self, state_dict: dict[str, Any], prefix: str) -> None:
         """A state dict written before the cap existed: it starts where a fresh transform
