@@ -323,6 +323,7 @@ def run_one(
     evals: list[list[float]] = []
     losses: list[list[float]] = []
     offsets_log: list[list[float]] = []
+    coin_log: list[list[Any]] = []  # the controller's and trigger's metrics per evaluation
     t0 = time.time()
     td = env.reset()
     loss_sum, loss_n = 0.0, 0
@@ -360,6 +361,8 @@ def run_one(
             loss_sum, loss_n = 0.0, 0
             if offset is not None:
                 offsets_log.append([step + 1, float(offset.offset)])
+            if coin is not None:
+                coin_log.append([step + 1, coin.metrics()])
     wall = time.time() - t0
     return dict(
         strategy=name,
@@ -372,6 +375,7 @@ def run_one(
         mean_loss=losses,
         offset=offsets_log,
         coin_iterations=[list(h) for h in coin.history] if coin is not None else [],
+        coin_metrics=coin_log,
         final_offset=float(offset.offset) if offset is not None else 0.0,
         wall_s=wall,
         **(code if code is not None else git_commit()),

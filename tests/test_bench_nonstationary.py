@@ -40,6 +40,10 @@ def test_coin_run_records_switch_evals_and_iterations(bench):
     assert steps == sorted(steps) and all(0 < s <= 400 for s in steps)
     assert r["final_offset"] == pytest.approx(r["coin_iterations"][-1][2])
     assert r["episodes"] and all(0 < e[0] <= 400 for e in r["episodes"])
+    # the controller's metrics at each evaluation: the offset there is the logged one
+    assert [m[0] for m in r["coin_metrics"]] == [100, 200, 300, 400]
+    assert [m[1]["coin/offset"] for m in r["coin_metrics"]] == [o[1] for o in r["offset"]]
+    assert r["coin_metrics"][-1][1]["coin/iterations"] == len(r["coin_iterations"])
 
 
 @pytest.mark.slow
