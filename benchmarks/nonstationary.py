@@ -174,6 +174,20 @@ STRATEGIES: dict[str, dict[str, Any]] = {
         offset=dict(terminal="capped", cap="median", ending_floor=True),
         coin={**_MEDIAN_START, "start_floor": 0.5},
     ),
+    # registered 2026-12-17 (22:30 UTC), before any of its runs: ending-floor-coin with the
+    # converged trigger fitted to terminal values that do not follow B: learning also read
+    # from the recent TD errors' fall, the absorption test asking for the drop the terminal
+    # value implies over the mean episode length (ConvergedTrigger's accept_fitted and
+    # value_drop="horizon")
+    "ending-floor-horizon-coin": dict(
+        kind="coin",
+        offset=dict(terminal="capped", cap="median", ending_floor=True),
+        coin={
+            **_MEDIAN_START,
+            "start_floor": 0.5,
+            "trigger_options": {"accept_fitted": True, "value_drop": "horizon"},
+        },
+    ),
     "schedule-coin": dict(
         kind="coin",
         offset=dict(terminal_correction=True),

@@ -8,6 +8,8 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_coin.coin.value_drop import iteration_value_drop, terminal_charge
+
 __all__ = ["ValueReadout"]
 
 
@@ -51,6 +53,22 @@ class ValueReadout:
             td_error=self.recent_td_error(),
             reward_scale=self.scale.reward_scale,
             value_scale=self.scale.value_scale(self.gamma, self.scale_basis),
+        )
+
+    def _iteration_drop(self, before: float, bonus: float) -> float:
+        """The value drop an iteration from offset ``before`` adding ``bonus`` asks of the
+        converged trigger: ``bonus / (1 - gamma)``, or with its ``value_drop="horizon"``
+        what the terminal value in force implies over the mean episode length so far."""
+        trig = self._convergence_trigger()
+        if getattr(trig, "value_drop", "closed-form") != "horizon":
+            return bonus / (1.0 - self.gamma)
+        length = self.frames / self.episodes if self.episodes else float(self.frames)
+        return iteration_value_drop(
+            bonus,
+            self.gamma,
+            length,
+            terminal_charge(self.reward_offset, before),
+            terminal_charge(self.reward_offset, before + bonus),
         )
 
     def sample_states(self, num_states: int | None = None) -> TensorDictBase | None:

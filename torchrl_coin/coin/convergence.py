@@ -15,8 +15,18 @@ approximation, and adds what the tabular definition takes for granted:
   Dividing by ``|Q|`` instead would loosen the test as the offset grows, since every
   value grows by ``B / (1 - gamma)``;
 * **the last iteration was absorbed** (continual use): the probe set's mean value has
-  fallen by at least ``absorbed`` of the ``b / (1 - gamma)`` that the last bonus ``b``
-  asked for, so an iteration is never stacked on one the learner has not taken in.
+  fallen by at least ``absorbed`` of the drop that the last bonus ``b`` asked for, so an
+  iteration is never stacked on one the learner has not taken in.
+
+Two options fit the tests to terminal values that do not follow ``B``
+(``RewardOffset(terminal="plain")``, or ``"capped"`` where no step pays): there a value
+``k`` steps before the ending holds ``B`` only ``k`` times, so an iteration lowers it by
+about ``b`` per step left, not by ``b / (1 - gamma)``, and a charge that cancels the
+ending's reward (the ending floor) keeps learned values near 0 on every scale.
+``value_drop="horizon"`` asks the controller for the drop the terminal value in force
+implies over the episodes seen (:func:`~torchrl_coin.coin.value_drop.iteration_value_drop`);
+``accept_fitted=True`` also counts as learning a fall of the recent TD errors from at
+least ``threshold`` (measured once learning began) to under it.
 
 The controller (:class:`~torchrl_coin.DualCOIN`) measures these signals every
 ``check_every`` env steps and hands them over with :meth:`ConvergedTrigger.observe_convergence`.
@@ -30,7 +40,10 @@ from typing import Any
 
 from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, _check_positive_int
 
-__all__ = ["ConvergedTrigger"]
+__all__ = ["VALUE_DROPS", "ConvergedTrigger"]
+
+#: what an iteration's value drop is measured against (see :class:`ConvergedTrigger`)
+VALUE_DROPS = ("closed-form", "horizon")
 
 
 class ConvergedTrigger(Trigger):
@@ -43,9 +56,14 @@ class ConvergedTrigger(Trigger):
             between two. Defaults to ``5000``.
         min_value_change (float, optional): the probe set's mean value must have moved
             by this many value scales since learning began. Defaults to ``0.1``.
-        absorbed (float, optional): fraction of the last bonus's value drop
-            ``b / (1 - gamma)`` that the probe values must show before the next
-            iteration. Defaults to ``0.5``.
+        absorbed (float, optional): fraction of the last bonus's value drop that the
+            probe values must show before the next iteration. Defaults to ``0.5``.
+        value_drop (str, optional): what that drop is: ``"closed-form"``
+            (``b / (1 - gamma)``, default) or ``"horizon"`` (what the terminal value in
+            force implies over the mean episode length; the controller computes it).
+        accept_fitted (bool, optional): also count as learning that the recent TD errors
+            fell from at least ``threshold`` to under it, where the probe values moved
+            less than ``min_value_change``. Defaults to ``False``.
         once (bool, optional): at most one iteration. Defaults to ``False`` (continual).
         check_every (int, optional): env steps between two measurements (the controller
             reads it). Defaults to ``1000``.
@@ -82,6 +100,8 @@ class ConvergedTrigger(Trigger):
         min_updates: int = 5000,
         min_value_change: float = 0.1,
         absorbed: float = 0.5,
+        value_drop: str = "closed-form",
+        accept_fitted: bool = False,
         once: bool = False,
         check_every: int = 1000,
         recent: int = 1000,
@@ -96,6 +116,16 @@ class ConvergedTrigger(Trigger):
         self.absorbed = _check_nonnegative("ConvergedTrigger", "absorbed", absorbed)
         if self.absorbed > 1:
             raise ValueError(f"ConvergedTrigger: absorbed must be in [0, 1], got {absorbed!r}.")
+        if value_drop not in VALUE_DROPS:
+            raise ValueError(
+                f"ConvergedTrigger: unknown value_drop {value_drop!r}; use one of {VALUE_DROPS}."
+            )
+        self.value_drop = value_drop
+        if not isinstance(accept_fitted, bool):
+            raise ValueError(
+                f"ConvergedTrigger: accept_fitted must be a bool, got {accept_fitted!r}."
+            )
+        self.accept_fitted = accept_fitted
         self.once = bool(once)
         self.check_every = _check_positive_int("ConvergedTrigger", "check_every", check_every)
         self.recent = _check_positive_int("ConvergedTrigger", "recent", recent)
@@ -109,6 +139,7 @@ class ConvergedTrigger(Trigger):
         self.value_at_last: float | None = None  # probe mean value at the last iteration
         self.drop_needed = 0.0
         self.fired_count = 0
+        self.saw_unfitted = False  # a TD ratio at or above threshold since learning began
         self._fresh = False
 
     def observe_convergence(
@@ -138,9 +169,11 @@ class ConvergedTrigger(Trigger):
             self.td_ratio = math.nan
         else:
             self.td_ratio = float(td_error) / reward_scale
+            if self.td_ratio >= self.threshold:
+                self.saw_unfitted = True
 
     def observe_bonus(self, value_drop: float) -> None:
-        """The controller tells the drop ``b / (1 - gamma)`` that the bonus just added asks for."""
+        """The controller tells the value drop that the bonus just added asks for."""
         self.drop_needed = max(0.0, float(value_drop))
 
     @property
@@ -162,13 +195,20 @@ class ConvergedTrigger(Trigger):
             return False
         if self.updates - self.updates_at_last < self.min_updates or self.start_value is None:
             return False
-        if self.fired_count == 0 and not (self.value_moved >= self.min_value_change):
-            return False  # (nan-safe) learning has not moved the values yet
+        if self.fired_count == 0 and not self._learned():
+            return False
         if not (self.td_ratio < self.threshold):
             return False
         if self.value_at_last is not None and self.drop_needed > 0:
             return bool(self.absorbed_fraction >= self.absorbed)
         return True
+
+    def _learned(self) -> bool:
+        """Learning has happened: the probe values moved (nan-safe), or, with
+        ``accept_fitted``, the recent TD errors fell from at least ``threshold``."""
+        if self.value_moved >= self.min_value_change:
+            return True
+        return self.accept_fitted and self.saw_unfitted and self.td_ratio < self.threshold
 
     def fired(self) -> None:
         self.fired_count += 1
@@ -199,6 +239,7 @@ class ConvergedTrigger(Trigger):
             "value_at_last": self.value_at_last,
             "drop_needed": self.drop_needed,
             "fired_count": self.fired_count,
+            "saw_unfitted": self.saw_unfitted,
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
@@ -213,4 +254,5 @@ class ConvergedTrigger(Trigger):
         self.value_at_last = None if va is None else float(va)
         self.drop_needed = float(state_dict.get("drop_needed", 0.0))
         self.fired_count = int(state_dict.get("fired_count", 0))
+        self.saw_unfitted = bool(state_dict.get("saw_unfitted", False))
         self._fresh = False

@@ -438,7 +438,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
                 self.reward_offset.offset.fill_(limit)
             bonus = limit - before
             self.coin.last_bonus = bonus
-        self.trigger.observe_bonus(bonus / (1.0 - self.gamma))
+        self.trigger.observe_bonus(self._iteration_drop(before, bonus))
         self.history.append((self.frames, bonus, self.offset))
         return bonus
 
