@@ -174,7 +174,7 @@ STRATEGIES: dict[str, dict[str, Any]] = {
         offset=dict(terminal="capped", cap="median", ending_floor=True),
         coin={**_MEDIAN_START, "start_floor": 0.5},
     ),
-    # registered 2026-12-17 (22:30 UTC), before any of its runs: ending-floor-coin with the
+    # registered 2026-12-17 (22:08 UTC), before any of its runs: ending-floor-coin with the
     # converged trigger fitted to terminal values that do not follow B: learning also read
     # from the recent TD errors' fall, the absorption test asking for the drop the terminal
     # value implies over the mean episode length (ConvergedTrigger's accept_fitted and
