@@ -9,9 +9,10 @@ curve into ``--out``.
 
 Everything is plain TorchRL: ``GymEnv`` + ``StepCounter`` + ``RewardSum``, an MLP
 ``QValueActor``, a ``Collector``, ``ReplayBuffer(LazyTensorStorage,
-transform=RewardOffset)``, ``DQNLoss`` (with COIN by default its all-action form,
-``AllActionDQNLoss`` with weight 0.3 on the untaken actions) + ``SoftUpdate``. COIN adds two objects: the ``RewardOffset`` in
-the replay buffer and the ``DualCOIN`` controller.
+transform=RewardOffset)``, ``DQNLoss`` (or, with ``--loss all-action``, ``AllActionDQNLoss`` with weight 0.3 on the
+untaken actions) + ``SoftUpdate``. COIN adds two objects: the ``RewardOffset`` in the
+replay buffer and the ``DualCOIN`` controller, both at the package's defaults unless a
+flag says otherwise.
 """
 
 from __future__ import annotations
@@ -60,10 +61,14 @@ class Args:
     """Env steps before the first gradient step."""
     terminal: str = "capped"
     """Terminal value of the offset: 'capped' (the package default), 'closed-form', 'absorbing' or 'plain' (the paper's r - B)."""
+    cap: str = "median"
+    """'capped': the per-step reward c of its terminal value, 'median' (the package default) or 'largest'."""
+    ending_floor: bool = True
+    """'capped': charge an ending at least the largest terminal reward found (the package default)."""
     dispersion_threshold: float = 0.05
     """Dispersion triggers: COIN fires when std/|mean| of the last 10 returns is under this."""
-    bonus_rule: str = "scaled"
-    """'scaled' (the package default), 'reference' (the authors' code) or 'paper' (b_dual)."""
+    bonus_rule: str = "start"
+    """'start' (the package default: half the start offset), 'scaled', 'reference' (the authors' code) or 'paper' (b_dual)."""
     trigger: str = "converged"
     """'converged' (the package default), 'one-shot' or 'dispersion' (on stable returns)."""
     loss: str = "dqn"
@@ -128,7 +133,10 @@ def run(args: Args, progress: bool = True) -> dict:
     # COIN: the offset lives in the replay buffer (raw rewards stored, r - B at sample time)
     coin = offset = None
     if args.strategy == "dual-coin":
-        offset = RewardOffset(terminal=args.terminal, gamma=args.gamma)
+        capped = {"cap": args.cap, "ending_floor": args.ending_floor}
+        offset = RewardOffset(
+            terminal=args.terminal, gamma=args.gamma, **(capped if args.terminal == "capped" else {})
+        )
         policy = qnet  # COIN acts greedily
     else:
         greedy = EGreedyModule(
