@@ -188,6 +188,19 @@ STRATEGIES: dict[str, dict[str, Any]] = {
             "trigger_options": {"accept_fitted": True, "value_drop": "horizon"},
         },
     ),
+    # registered 2026-12-17 (22:18 UTC), before any of its runs: ending-floor-horizon-coin with
+    # every raise of the offset past its start charged to the absorbing state as the closed
+    # form charges it (RewardOffset's iteration_charge): the start keeps the capped value's
+    # charge, each COIN iteration lowers every value by b / (1 - gamma)
+    "ending-iteration-coin": dict(
+        kind="coin",
+        offset=dict(terminal="capped", cap="median", ending_floor=True, iteration_charge=True),
+        coin={
+            **_MEDIAN_START,
+            "start_floor": 0.5,
+            "trigger_options": {"accept_fitted": True, "value_drop": "horizon"},
+        },
+    ),
     "schedule-coin": dict(
         kind="coin",
         offset=dict(terminal_correction=True),

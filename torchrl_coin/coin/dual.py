@@ -424,6 +424,9 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         if not self.initialised:
             self._initialise()
             return None
+        mark = getattr(self.reward_offset, "mark_charge_base", None)
+        if mark is not None:  # iterations may begin from this offset
+            mark()
         if self.trigger.uses_convergence:
             self._measure_convergence()
         limit = self.offset_limit

@@ -15,10 +15,19 @@ worth at most about ``(1 - gamma) m - B``, the level where an unvisited state's 
 start, instead of ``r_T - B`` above it, so that a greedy agent does not stop at the first
 goal it reaches (the paper's bridge: +10 found before +30) while the per-step cost stays
 the plain offset's on tasks whose steps pay nothing.
+
+``iteration_charge=True`` charges every raise of the offset past its start ``B_s`` (the
+offset when COIN iterations may begin, :meth:`StepRewardCap.mark_charge_base`) as the
+closed form does: ``V_T = -min(B / (1 - gamma), charge(B) + (B - B_s) / (1 - gamma))``.
+A COIN iteration adding ``b`` then lowers every value by ``b / (1 - gamma)`` (Lemma 2),
+as the closed form's iterations do, instead of by ``b`` per step left to the ending (a
+few ``b`` on short episodes, too little to send a greedy agent past what it has found),
+while the start keeps the capped value's charge.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
@@ -36,12 +45,17 @@ class StepRewardCap:
     """The ``step_reward_cap`` buffer of a :class:`~torchrl_coin.RewardOffset` and how it
     follows the shifted rewards. A mixin: it registers its buffers on the transform."""
 
-    def _init_cap(self, cap: str, ending_floor: bool = False) -> None:
-        """Registers the buffers of ``cap`` (one of :data:`CAP_STATISTICS`) and of
-        ``ending_floor`` (both checked by :class:`~torchrl_coin.RewardOffset` with its
-        other arguments)."""
+    def _init_cap(
+        self, cap: str, ending_floor: bool = False, iteration_charge: bool = False
+    ) -> None:
+        """Registers the buffers of ``cap`` (one of :data:`CAP_STATISTICS`), of
+        ``ending_floor`` and of ``iteration_charge`` (all checked by
+        :class:`~torchrl_coin.RewardOffset` with its other arguments)."""
         self.cap = cap
         self.ending_floor = ending_floor
+        self.iteration_charge = iteration_charge
+        if iteration_charge:  # the start offset B_s (nan: not marked yet, no extra charge)
+            self.register_buffer("charge_base", torch.tensor(float("nan"), dtype=torch.float32))
         if ending_floor:  # the largest terminal reward seen, at least 0
             self.register_buffer("ending_reward_max", torch.tensor(0.0, dtype=torch.float32))
         # the cap c (terminal="capped"), at least 0
@@ -86,7 +100,19 @@ class StepRewardCap:
         if self.ending_floor:
             floor = self.ending_reward_max.to(charge.dtype)
             charge = torch.minimum(offset / scale, torch.maximum(charge, floor))
+        if self.iteration_charge:
+            base = self.charge_base.to(charge.dtype)
+            raised = torch.where(torch.isnan(base), torch.zeros_like(offset), offset - base)
+            charge = torch.minimum(offset / scale, charge + raised.clamp_min(0.0) / scale)
         return charge
+
+    @torch.no_grad()
+    def mark_charge_base(self) -> None:
+        """``iteration_charge``: takes the current offset as the start ``B_s`` whose later
+        raises are charged as the closed form charges them (once; later calls keep it).
+        :class:`~torchrl_coin.DualCOIN` calls it when its iterations may begin."""
+        if self.iteration_charge and bool(torch.isnan(self.charge_base)):
+            self.charge_base.copy_(self.offset)
 
     @torch.no_grad()
     def _observe_ending_rewards(self, reward: torch.Tensor, terminated: torch.Tensor) -> None:
@@ -110,3 +136,5 @@ class StepRewardCap:
         names += ["ending_reward_max"] if self.ending_floor else []
         for name in names:
             state_dict.setdefault(prefix + name, torch.zeros_like(getattr(self, name)))
+        if self.iteration_charge:  # no start marked: no extra charge
+            state_dict.setdefault(prefix + "charge_base", torch.full_like(self.charge_base, math.nan))

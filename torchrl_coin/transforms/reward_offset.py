@@ -127,6 +127,11 @@ class RewardOffset(StepRewardCap, Transform):
         ending_floor (bool, optional): ``terminal="capped"`` only: the absorbing state's
             charge is at least the largest terminal reward seen (see above). Defaults to
             ``False``.
+        iteration_charge (bool, optional): ``terminal="capped"`` only: every raise of
+            the offset past its start is charged to the absorbing state as the closed form
+            charges it: ``V_T = -min(B / (1 - gamma), charge(B) + (B - B_s) / (1 - gamma))``,
+            ``B_s`` the offset when :meth:`mark_charge_base` was first called (DualCOIN
+            calls it when its iterations may begin). Defaults to ``False``.
         in_keys (sequence of NestedKey, optional): reward keys, as seen inside an env step.
             Defaults to ``["reward"]``. In a replay buffer the same keys are read under
             ``"next"``; keys that already start with ``"next"`` are used as given.
@@ -174,6 +179,7 @@ class RewardOffset(StepRewardCap, Transform):
         absorbing_clock: str = "updates",
         cap: str = "largest",
         ending_floor: bool = False,
+        iteration_charge: bool = False,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
         terminated_key: NestedKey = "terminated",
@@ -230,6 +236,15 @@ class RewardOffset(StepRewardCap, Transform):
                 f"RewardOffset: ending_floor=True raises the capped value's charge; "
                 f"terminal={terminal!r} has none, use terminal='capped'."
             )
+        if not isinstance(iteration_charge, bool):
+            raise TypeError(
+                f"RewardOffset: iteration_charge must be a bool, got {iteration_charge!r}."
+            )
+        if iteration_charge and terminal != "capped":
+            raise ValueError(
+                f"RewardOffset: iteration_charge=True adds to the capped value's charge; "
+                f"terminal={terminal!r} has none, use terminal='capped'."
+            )
         if in_keys is None:
             in_keys = ["reward"]
         if out_keys is None:
@@ -245,7 +260,7 @@ class RewardOffset(StepRewardCap, Transform):
         # the learned value of the absorbing state (terminal="absorbing"); starts where an
         # untrained network's values start
         self.register_buffer("absorbing_value", torch.tensor(0.0, dtype=torch.float32))
-        self._init_cap(cap, ending_floor)
+        self._init_cap(cap, ending_floor, iteration_charge)
 
     # ------------------------------------------------------------------ math
     @property
@@ -489,6 +504,8 @@ class RewardOffset(StepRewardCap, Transform):
             extra += f", cap={self.cap!r}"
         if self.ending_floor:
             extra += ", ending_floor=True"
+        if self.iteration_charge:
+            extra += ", iteration_charge=True"
         return (
             f"{self.__class__.__name__}(offset={float(self.offset):.4f}, "
             f"terminal={self.terminal!r}{extra}, keys={self.in_keys})"
