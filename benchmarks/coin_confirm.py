@@ -190,7 +190,22 @@ def verdict(
         lines.append(
             f"- (par margin of the suite, for reference: {PAR_MARGIN:g} of each env's range)"
         )
-        if candidate in iqms:
+        if candidate in iqms and seeds == SEED_SETS["held-out seeds 5-9"]:
+            high = iqms[candidate][2]
+            lines += [
+                "",
+                "Held-out check (`README.md`: either one reverts the adoption):",
+                f"- normalised IQM CI upper end below {PREVIOUS_DEFAULT_IQM_HIGH}: "
+                f"{'yes' if high < PREVIOUS_DEFAULT_IQM_HIGH else 'no'} ({high:.3f})",
+                "- on some env below `egreedy`'s mean AUC by more than the par margin: "
+                + (
+                    "no"
+                    if not par_breaks
+                    else "yes; " + "; ".join(f"{e}: {g:+.3f}" for e, g in par_breaks.items())
+                )
+                + ("" if "egreedy" in iqms else " (`egreedy` runs missing on some env)"),
+            ]
+        elif candidate in iqms:
             low = iqms[candidate][1]
             lines += [
                 "",

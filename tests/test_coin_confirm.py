@@ -97,3 +97,25 @@ def test_the_adoption_rule_reads_the_iqm_and_the_par_margin(tmp_path):
     low = _baselines() + _runs("coin-x", lambda e, s: _scale(e, 0.2 + 0.01 * s))
     text = coin_confirm.verdict("coin-x", "dqn", tmp_path, runs=low).split("## held-out")[0]
     assert "- (a) normalised IQM CI lower end above 0.356: no" in text
+
+
+def test_the_held_out_check_reads_the_iqm_upper_end_and_the_par_margin(tmp_path):
+    """Seeds 5-9: the adoption is reverted if the candidate's IQM CI lies wholly below the
+    previous default's upper end (0.356), or on some env it is below epsilon-greedy by more
+    than the par margin; the selection's adoption lines are not printed there."""
+    held = range(5, 10)
+    worse = "Acrobot-v1"
+    runs = _baselines() + [
+        {**r, "seed": r["seed"] + 5} for r in _baselines() if r["strategy"] == "egreedy"
+    ]
+    runs += _runs("coin-x", lambda e, s: _scale(e, 0.9 + 0.01 * s))
+    runs += _runs("coin-x", lambda e, s: _scale(e, 0.2 if e == worse else 0.9), seeds=held)
+    text = coin_confirm.verdict("coin-x", "dqn", tmp_path, runs=runs).split("## held-out")[1]
+    assert "- normalised IQM CI upper end below 0.356: no" in text
+    gap = _scale(worse, 0.2) - _scale(worse, 0.52)
+    assert f"by more than the par margin: yes; {worse}: {gap:+.3f}\n" in text
+    assert "(a) normalised IQM CI lower end" not in text
+    runs_low = [r for r in runs if not (r["strategy"] == "coin-x" and r["seed"] >= 5)]
+    runs_low += _runs("coin-x", lambda e, s: _scale(e, 0.1), seeds=held)
+    text = coin_confirm.verdict("coin-x", "dqn", tmp_path, runs=runs_low).split("## held-out")[1]
+    assert "- normalised IQM CI upper end below 0.356: yes (0.100)" in text
