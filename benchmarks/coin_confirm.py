@@ -190,40 +190,44 @@ def verdict(
         lines.append(
             f"- (par margin of the suite, for reference: {PAR_MARGIN:g} of each env's range)"
         )
-        if candidate in iqms and seeds == SEED_SETS["held-out seeds 5-9"]:
-            high = iqms[candidate][2]
-            lines += [
-                "",
-                "Held-out check (`README.md`: either one reverts the adoption):",
-                f"- normalised IQM CI upper end below {PREVIOUS_DEFAULT_IQM_HIGH}: "
-                f"{'yes' if high < PREVIOUS_DEFAULT_IQM_HIGH else 'no'} ({high:.3f})",
-                "- on some env below `egreedy`'s mean AUC by more than the par margin: "
-                + (
-                    "no"
-                    if not par_breaks
-                    else "yes; " + "; ".join(f"{e}: {g:+.3f}" for e, g in par_breaks.items())
-                )
-                + ("" if "egreedy" in iqms else " (`egreedy` runs missing on some env)"),
-            ]
-        elif candidate in iqms:
-            low = iqms[candidate][1]
-            lines += [
-                "",
-                "Adoption rule (`README.md`; (c), the bridge, is read from the screen):",
-                f"- (a) normalised IQM CI lower end above {PREVIOUS_DEFAULT_IQM_HIGH}: "
-                f"{'yes' if low > PREVIOUS_DEFAULT_IQM_HIGH else 'no'} ({low:.3f})",
-                "- (b) on no env below `egreedy`'s mean AUC by more than the par margin: "
-                + (
-                    "yes"
-                    if not par_breaks
-                    else "no; " + "; ".join(f"{e}: {g:+.3f}" for e, g in par_breaks.items())
-                )
-                + ("" if "egreedy" in iqms else " (`egreedy` runs missing on some env)"),
-            ]
+        if candidate in iqms:
+            lines += _rule_lines(iqms, candidate, par_breaks, seeds)
     text = "\n".join(lines) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / f"verdict_{candidate}.md").write_text(text)
     return text
+
+
+def _rule_lines(
+    iqms: Mapping[str, Any], candidate: str, par_breaks: Mapping[str, float], seeds
+) -> list[str]:
+    """The adoption rule's (a) and (b) on the selection seeds; on the held-out seeds, the
+    check that reverts the adoption (IQM CI upper end, par margin)."""
+    _, low, high = iqms[candidate]
+    breaks = "; ".join(f"{e}: {g:+.3f}" for e, g in par_breaks.items())
+    missing = "" if "egreedy" in iqms else " (`egreedy` runs missing on some env)"
+    par = "by more than the par margin: "
+    if seeds == SEED_SETS["held-out seeds 5-9"]:
+        return [
+            "",
+            "Held-out check (`README.md`: either one reverts the adoption):",
+            f"- normalised IQM CI upper end below {PREVIOUS_DEFAULT_IQM_HIGH}: "
+            f"{'yes' if high < PREVIOUS_DEFAULT_IQM_HIGH else 'no'} ({high:.3f})",
+            "- on some env below `egreedy`'s mean AUC "
+            + par
+            + ("no" if not par_breaks else f"yes; {breaks}")
+            + missing,
+        ]
+    return [
+        "",
+        "Adoption rule (`README.md`; (c), the bridge, is read from the screen):",
+        f"- (a) normalised IQM CI lower end above {PREVIOUS_DEFAULT_IQM_HIGH}: "
+        f"{'yes' if low > PREVIOUS_DEFAULT_IQM_HIGH else 'no'} ({low:.3f})",
+        "- (b) on no env below `egreedy`'s mean AUC "
+        + par
+        + ("yes" if not par_breaks else f"no; {breaks}")
+        + missing,
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
