@@ -84,3 +84,18 @@ def test_dual_coin_marks_the_offset_its_iterations_start_from():
     assert math.isnan(float(t.charge_base))
     coin.step()  # no iteration (nothing observed), but iterations may begin from here
     assert float(t.charge_base) == pytest.approx(0.5)
+
+
+def test_the_recipe_builds_the_iteration_charge_for_the_capped_value_only():
+    from torchrl_coin.training import DQNConfig, make_env
+    from torchrl_coin.training.strategies import get_strategy
+
+    build = get_strategy("dual-coin").build
+    on = DQNConfig(strategy="dual-coin", terminal_iteration_charge=True)
+    on.validate()
+    assert build(on, make_env("CartPole-v1")).offset.iteration_charge  # the default: capped
+    closed = DQNConfig(strategy="dual-coin", terminal="closed-form", terminal_iteration_charge=True)
+    assert not build(closed, make_env("CartPole-v1")).offset.iteration_charge
+    assert not build(DQNConfig(strategy="dual-coin"), make_env("CartPole-v1")).offset.iteration_charge
+    with pytest.raises(ValueError, match="terminal_iteration_charge must be a bool"):
+        DQNConfig(terminal_iteration_charge="yes").validate()

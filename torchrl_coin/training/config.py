@@ -80,6 +80,11 @@ class DQNConfig:
     """The capped terminal value's charge at least the largest terminal reward seen, at most
     the closed form (default; :class:`~torchrl_coin.RewardOffset`'s ``ending_floor``). Read
     only when the terminal mode is ``"capped"``."""
+    terminal_iteration_charge: bool = False
+    """The capped terminal value charges every raise of the offset past its start as the
+    closed form does, so that each COIN iteration lowers every value by ``b / (1 - gamma)``
+    (:class:`~torchrl_coin.RewardOffset`'s ``iteration_charge``; measured on the deep
+    non-stationary bridge only). Read only when the terminal mode is ``"capped"``."""
     absorbing_clock: str = field(default="updates", metadata={"choices": ABSORBING_CLOCKS})
     """``terminal="absorbing"``: what advances the learned terminal value, every learner
     update or every sampled terminal transition (:class:`~torchrl_coin.RewardOffset`)."""
@@ -251,6 +256,11 @@ class DQNConfig:
         if not isinstance(self.terminal_ending_floor, bool):
             raise ValueError(
                 f"DQNConfig: terminal_ending_floor must be a bool, got {self.terminal_ending_floor!r}."
+            )
+        if not isinstance(self.terminal_iteration_charge, bool):
+            raise ValueError(
+                "DQNConfig: terminal_iteration_charge must be a bool, got "
+                f"{self.terminal_iteration_charge!r}."
             )
         self._check_terminal_option(
             "absorbing_clock", ABSORBING_CLOCKS, "absorbing", "paces the learned absorbing value"

@@ -173,6 +173,7 @@ def dual_coin(config: DQNConfig, env: EnvBase) -> StrategyParts:
         absorbing_clock=config.absorbing_clock,
         cap=config.terminal_cap if terminal_mode(config) == "capped" else "largest",
         ending_floor=config.terminal_ending_floor and terminal_mode(config) == "capped",
+        iteration_charge=config.terminal_iteration_charge and terminal_mode(config) == "capped",
     )
 
     def controller(qnet, replay_buffer, loss, horizon) -> DualCOIN:
