@@ -68,6 +68,11 @@ def test_the_start_is_marked_once_and_kept_in_the_state_dict():
     v.load_state_dict(old)
     assert math.isnan(float(v.charge_base))
     assert "iteration_charge=True" in repr(v)
+    # loading a state without a start into a marked transform: the next mark takes the offset
+    t.load_state_dict(old)
+    assert math.isnan(float(t.charge_base))
+    t.mark_charge_base()
+    assert float(t.charge_base) == pytest.approx(0.5)  # old's offset
 
 
 def test_bad_iteration_charge():

@@ -56,6 +56,7 @@ class StepRewardCap:
         self.iteration_charge = iteration_charge
         if iteration_charge:  # the start offset B_s (nan: not marked yet, no extra charge)
             self.register_buffer("charge_base", torch.tensor(float("nan"), dtype=torch.float32))
+        self._charge_marked = False  # host-side: B_s is known to be set (no device read)
         if ending_floor:  # the largest terminal reward seen, at least 0
             self.register_buffer("ending_reward_max", torch.tensor(0.0, dtype=torch.float32))
         # the cap c (terminal="capped"), at least 0
@@ -111,8 +112,11 @@ class StepRewardCap:
         """``iteration_charge``: takes the current offset as the start ``B_s`` whose later
         raises are charged as the closed form charges them (once; later calls keep it).
         :class:`~torchrl_coin.DualCOIN` calls it when its iterations may begin."""
-        if self.iteration_charge and bool(torch.isnan(self.charge_base)):
+        if not self.iteration_charge or self._charge_marked:
+            return
+        if bool(torch.isnan(self.charge_base)):
             self.charge_base.copy_(self.offset)
+        self._charge_marked = True
 
     @torch.no_grad()
     def _observe_ending_rewards(self, reward: torch.Tensor, terminated: torch.Tensor) -> None:
@@ -136,5 +140,6 @@ class StepRewardCap:
         names += ["ending_reward_max"] if self.ending_floor else []
         for name in names:
             state_dict.setdefault(prefix + name, torch.zeros_like(getattr(self, name)))
+        self._charge_marked = False  # read the loaded B_s again at the next mark
         if self.iteration_charge:  # no start marked: no extra charge
             state_dict.setdefault(prefix + "charge_base", torch.full_like(self.charge_base, math.nan))
