@@ -40,13 +40,15 @@ def make_env(seed: int):
 # ----------------------------
 # The offset lives in the replay buffer: raw rewards are stored, ``r - B`` is
 # what the loss samples. ``terminal="capped"`` makes a terminal transition pay
-# the value of an absorbing state charged the offset up to the per-step reward, so
-# that falling does not become attractive when ``B`` grows (and reaching a goal
-# that ends the episode still does). ``DualCOIN`` with no other argument uses its
-# defaults: once learning has begun, the offset is set on the reward's scale
-# (``B0 = max |r|``, so a network that starts near 0 is optimistic), and a COIN
-# iteration happens when the values have converged (:class:`~torchrl_coin.ConvergedTrigger`;
-# :doc:`/defaults` says why).
+# the value of an absorbing state charged the offset up to the typical per-step
+# reward (``cap="median"``) and at least the best ending reward found
+# (``ending_floor``), so that falling does not become attractive when ``B`` grows
+# and a greedy agent does not stop at the first goal it reaches. ``DualCOIN`` with
+# no other argument uses its defaults: once learning has begun, the offset is set
+# on the task's scale (``B0`` = the median per-step reward, at least 0.5; 1 on
+# CartPole, so every shifted step pays at most 0 and a network that starts near 0
+# is optimistic), and a COIN iteration happens when the values have converged
+# (:class:`~torchrl_coin.ConvergedTrigger`; :doc:`/defaults` says why).
 def train(frames: int = 4_000, seed: int = 0, **coin_kwargs):
     torch.manual_seed(seed)
     env = make_env(seed)
@@ -117,8 +119,8 @@ show(returns, offsets, "defaults")
 
 # %%
 # With the defaults, a short run like this one ends before a COIN iteration:
-# the offset rises once, from ``eps_b = 0.1`` to ``max |r| = 1`` when learning
-# begins (the optimistic start), and the converged trigger waits for at least
+# the offset rises once, from ``eps_b = 0.1`` to the median step's reward, 1,
+# when learning begins (the optimistic start), and the converged trigger waits for at least
 # 5,000 learner updates and for the values to settle. That is by design: the
 # returns of an untrained agent are not converged values, and an iteration then
 # would only add noise (the benchmarks measured it).
