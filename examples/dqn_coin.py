@@ -135,7 +135,9 @@ def run(args: Args, progress: bool = True) -> dict:
     if args.strategy == "dual-coin":
         capped = {"cap": args.cap, "ending_floor": args.ending_floor}
         offset = RewardOffset(
-            terminal=args.terminal, gamma=args.gamma, **(capped if args.terminal == "capped" else {})
+            terminal=args.terminal,
+            gamma=args.gamma,
+            **(capped if args.terminal == "capped" else {}),
         )
         policy = qnet  # COIN acts greedily
     else:

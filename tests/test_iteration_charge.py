@@ -84,8 +84,16 @@ def test_bad_iteration_charge():
 
 def test_dual_coin_marks_the_offset_its_iterations_start_from():
     t = _offset(iteration_charge=True)
-    coin = DualCOIN(t, None, None, gamma=GAMMA, trigger="one-shot", bonus_rule=0.5,
-                    initial_fraction=None, initial_offset=0.5)
+    coin = DualCOIN(
+        t,
+        None,
+        None,
+        gamma=GAMMA,
+        trigger="one-shot",
+        bonus_rule=0.5,
+        initial_fraction=None,
+        initial_offset=0.5,
+    )
     assert math.isnan(float(t.charge_base))
     coin.step()  # no iteration (nothing observed), but iterations may begin from here
     assert float(t.charge_base) == pytest.approx(0.5)
@@ -101,6 +109,8 @@ def test_the_recipe_builds_the_iteration_charge_for_the_capped_value_only():
     assert build(on, make_env("CartPole-v1")).offset.iteration_charge  # the default: capped
     closed = DQNConfig(strategy="dual-coin", terminal="closed-form", terminal_iteration_charge=True)
     assert not build(closed, make_env("CartPole-v1")).offset.iteration_charge
-    assert not build(DQNConfig(strategy="dual-coin"), make_env("CartPole-v1")).offset.iteration_charge
+    assert not build(
+        DQNConfig(strategy="dual-coin"), make_env("CartPole-v1")
+    ).offset.iteration_charge
     with pytest.raises(ValueError, match="terminal_iteration_charge must be a bool"):
         DQNConfig(terminal_iteration_charge="yes").validate()

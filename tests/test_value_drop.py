@@ -76,7 +76,9 @@ def test_accept_fitted_counts_a_fall_of_the_td_errors_as_learning():
         # fitted: TD errors small, but the probe values moved by 0.02 scales only
         assert _measure(t, 20, 0.2, td=0.01) is accept
     t = ConvergedTrigger(threshold=0.1, min_updates=10, accept_fitted=True)
-    assert not _measure(t, 20, 0.2, td=0.01)  # never unfitted: small TD errors alone are not learning
+    assert not _measure(
+        t, 20, 0.2, td=0.01
+    )  # never unfitted: small TD errors alone are not learning
     u = ConvergedTrigger(threshold=0.1, min_updates=10, accept_fitted=True)
     _measure(u, 1, 0.0, td=1.0)
     v = ConvergedTrigger(threshold=0.1, min_updates=10, accept_fitted=True)

@@ -160,11 +160,12 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
     convergence (``trigger="converged"``); used with ``RewardOffset(terminal="capped",
     cap="median", ending_floor=True, gamma=...)`` in the replay buffer and TorchRL's
     ``DQNLoss``. Over six domains (seeds 0-4) its normalised IQM AUC is 0.691 [0.589,
-    0.758] against epsilon-greedy's 0.514 and the previous defaults' 0.305. ``trigger="dispersion"`` (continual, on stable
-    returns) keeps raising the offset also when the agent is stuck or has solved the task:
-    add a guard (``guard=OffsetGuard(max_offset_ratio=1.0)``). The previous defaults (the
-    reference code's behaviour: ``trigger="one-shot", bonus_rule="reference",
-    initial_fraction=None``) are one argument each.
+    0.758] against epsilon-greedy's 0.514 and the previous defaults' 0.305.
+    ``trigger="dispersion"`` (continual, on stable returns) keeps raising the offset also
+    when the agent is stuck or has solved the task: add a guard
+    (``guard=OffsetGuard(max_offset_ratio=1.0)``). The previous defaults (the reference
+    code's behaviour: ``trigger="one-shot", bonus_rule="reference", initial_fraction=None``)
+    are one argument each.
 
     Examples:
         >>> import torch

@@ -142,4 +142,6 @@ class StepRewardCap:
             state_dict.setdefault(prefix + name, torch.zeros_like(getattr(self, name)))
         self._charge_marked = False  # read the loaded B_s again at the next mark
         if self.iteration_charge:  # no start marked: no extra charge
-            state_dict.setdefault(prefix + "charge_base", torch.full_like(self.charge_base, math.nan))
+            state_dict.setdefault(
+                prefix + "charge_base", torch.full_like(self.charge_base, math.nan)
+            )
