@@ -9,8 +9,8 @@ curve into ``--out``.
 
 Everything is plain TorchRL: ``GymEnv`` + ``StepCounter`` + ``RewardSum``, an MLP
 ``QValueActor``, a ``Collector``, ``ReplayBuffer(LazyTensorStorage,
-transform=RewardOffset)``, ``DQNLoss`` (or, with ``--loss all-action``, ``AllActionDQNLoss`` with weight 0.3 on the
-untaken actions) + ``SoftUpdate``. COIN adds two objects: the ``RewardOffset`` in the
+transform=RewardOffset)``, ``DQNLoss`` (with COIN by default its all-action form,
+``AllActionDQNLoss`` with weight 0.3 on the untaken actions) + ``SoftUpdate``. COIN adds two objects: the ``RewardOffset`` in the
 replay buffer and the ``DualCOIN`` controller, both at the package's defaults unless a
 flag says otherwise.
 """
@@ -59,20 +59,20 @@ class Args:
     """Minibatch size (one gradient step per env step)."""
     learning_starts: int = 1000
     """Env steps before the first gradient step."""
-    terminal: str = "capped"
-    """Terminal value of the offset: 'capped' (the package default), 'closed-form', 'absorbing' or 'plain' (the paper's r - B)."""
+    terminal: str = "closed-form"
+    """Terminal value of the offset: 'closed-form' (the package default), 'capped', 'absorbing' or 'plain' (the paper's r - B)."""
     cap: str = "median"
-    """'capped': the per-step reward c of its terminal value, 'median' (the package default) or 'largest'."""
+    """'capped': the per-step reward c of its terminal value, 'median' or 'largest'."""
     ending_floor: bool = True
-    """'capped': charge an ending at least the largest terminal reward found (the package default)."""
+    """'capped': charge an ending at least the largest terminal reward found."""
     dispersion_threshold: float = 0.05
     """Dispersion triggers: COIN fires when std/|mean| of the last 10 returns is under this."""
-    bonus_rule: str = "start"
-    """'start' (the package default: half the start offset), 'scaled', 'reference' (the authors' code) or 'paper' (b_dual)."""
-    trigger: str = "converged"
-    """'converged' (the package default), 'one-shot' or 'dispersion' (on stable returns)."""
-    loss: str = "dqn"
-    """'dqn' (DQNLoss, the package default) or 'all-action' (AllActionDQNLoss)."""
+    bonus_rule: str = "reference"
+    """'reference' (the authors' code, the package default), 'start' (half the start offset), 'scaled' or 'paper' (b_dual)."""
+    trigger: str = "one-shot"
+    """'one-shot' (one COIN iteration, the package default), 'converged' or 'dispersion' (on stable returns)."""
+    loss: str = "auto"
+    """'all-action' (AllActionDQNLoss), 'dqn' (DQNLoss) or 'auto' (the package default): all-action with COIN, dqn otherwise."""
     other_actions_weight: float = 0.3
     """All-action loss: weight of the untaken actions' term (the package default; 1 is the authors' loss)."""
 
@@ -103,8 +103,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = Args(**vars(parser.parse_args(argv)))
     if args.strategy not in ("dual-coin", "egreedy"):
         parser.error(f"--strategy must be 'dual-coin' or 'egreedy', got {args.strategy!r}")
-    if args.loss not in ("all-action", "dqn"):
-        parser.error(f"--loss must be 'dqn' or 'all-action', got {args.loss!r}")
+    if args.loss not in ("auto", "all-action", "dqn"):
+        parser.error(f"--loss must be 'auto', 'all-action' or 'dqn', got {args.loss!r}")
     return args
 
 
@@ -149,7 +149,7 @@ def run(args: Args, progress: bool = True) -> dict:
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(100_000), batch_size=args.batch_size, transform=offset
     )
-    all_action = args.loss == "all-action"
+    all_action = args.loss == "all-action" or (args.loss == "auto" and offset is not None)
     loss_cls = AllActionDQNLoss if all_action else DQNLoss
     extra = {"other_actions_weight": args.other_actions_weight} if all_action else {}
     loss = loss_cls(qnet, action_space=env.action_spec, delay_value=True, **extra)

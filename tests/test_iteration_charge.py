@@ -104,9 +104,9 @@ def test_the_recipe_builds_the_iteration_charge_for_the_capped_value_only():
     from torchrl_coin.training.strategies import get_strategy
 
     build = get_strategy("dual-coin").build
-    on = DQNConfig(strategy="dual-coin", terminal_iteration_charge=True)
+    on = DQNConfig(strategy="dual-coin", terminal="capped", terminal_iteration_charge=True)
     on.validate()
-    assert build(on, make_env("CartPole-v1")).offset.iteration_charge  # the default: capped
+    assert build(on, make_env("CartPole-v1")).offset.iteration_charge
     closed = DQNConfig(strategy="dual-coin", terminal="closed-form", terminal_iteration_charge=True)
     assert not build(closed, make_env("CartPole-v1")).offset.iteration_charge
     assert not build(

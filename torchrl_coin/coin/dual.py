@@ -96,7 +96,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             ``"vanilla"``, ``"scaled"`` (:class:`~torchrl_coin.coin.ScaledBonus`),
             ``"start"`` (``bonus_fraction`` times the start offset,
             :class:`~torchrl_coin.coin.StartBonus`), a number or a rule. Defaults to
-            ``"start"`` (see "Defaults" below).
+            ``"reference"`` (see "Defaults" below).
         bonus_fraction (float, optional): ``"scaled"``'s value drop per iteration, in
             value scales (``"start"``'s bonus, in start offsets). Defaults to ``0.5``.
         initial_offset (float, optional): the offset set at construction. ``None``
@@ -111,8 +111,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             no offset there repeats itself). ``1.0`` with ``scale_basis="reward"`` is
             ``B0 = max |r|``: every shifted reward of a task with non-negative rewards
             is at most 0, so a network that starts near 0 is optimistic. Defaults to
-            ``1.0``; ``None``: no scaled start (the offset stays at ``initial_offset``
-            until an iteration).
+            ``None`` (no scaled start: the offset stays at ``initial_offset`` until an
+            iteration).
         scale_basis (str, optional): ``"reward"`` (``V_max = max |r| / (1 - gamma)``) or
             ``"return"`` (``min(max |G|, V_max)``) for the scaled start and bonus
             (:class:`~torchrl_coin.coin.RewardScale`). Defaults to ``"reward"``.
@@ -133,8 +133,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             within a few backups, where a tight bound gives 0.01). Defaults to ``None``.
         trigger (str or Trigger, optional): ``"one-shot"``, ``"dispersion"``,
             ``"converged"``, ``"converged-once"`` or a trigger object. Defaults to
-            ``"converged"`` (see "Defaults"; it needs ``value_network`` and
-            ``replay_buffer``, as :meth:`from_loss` gives them).
+            ``"one-shot"`` (see "Defaults"; ``"converged"`` needs ``value_network``
+            and ``replay_buffer``, as :meth:`from_loss` gives them).
         trigger_options (dict, optional): keyword arguments of the named trigger (e.g.
             ``{"threshold": 0.1}`` for :class:`~torchrl_coin.ConvergedTrigger`); a trigger
             object takes none.
@@ -152,20 +152,24 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         seed (int, optional): seed of the controller's own generator for state
             sampling (kept in ``state_dict``). Defaults to ``0``.
 
-    Defaults (chosen by the thirteenth screen of ``benchmarks/coin_screen.py`` and adopted
-    by the six-domain rule of ``benchmarks/results/coin_confirm/``, both committed before
-    their runs): the offset starts at the median per-step reward of the first 10,000
-    steps, at least 0.5 (``start_basis="median"``, ``start_floor=0.5``), each iteration adds
-    half of that start (``bonus_rule="start"``), and iterations wait for learning and
-    convergence (``trigger="converged"``); used with ``RewardOffset(terminal="capped",
-    cap="median", ending_floor=True, gamma=...)`` in the replay buffer and TorchRL's
-    ``DQNLoss``. Over six domains (seeds 0-4) its normalised IQM AUC is 0.691 [0.589,
-    0.758] against epsilon-greedy's 0.514 and the previous defaults' 0.305.
+    Defaults (chosen from ``benchmarks/coin_defaults.py``, see its README): one COIN
+    iteration once the returns are stable (``trigger="one-shot"``, the reference code's
+    effective behaviour) with the reference code's bonus rule, used with the
+    terminal-consistent ``RewardOffset(terminal_correction=True, gamma=...)`` and
+    :class:`~torchrl_coin.objectives.AllActionDQNLoss` with ``other_actions_weight=0.3``
+    (seeds 0-4, the seeds they were chosen on: MountainCar-v0 -97.6, CartPole-v1 3 of 5
+    seeds at 475 or more; held-out seeds 5-9: -103.5 and 0 of 5, mean 373.7). They are
+    not a default that explores well across tasks: over the six domains of the suite
+    (with the all-action weight 1 they then had) their normalised IQM AUC is 0.305
+    [0.274, 0.352]. The candidate that does better on
+    the selection seeds (``trigger="converged", bonus_rule="start", initial_fraction=1.0,
+    scale_basis="return", start_basis="median", start_floor=0.5`` with
+    ``RewardOffset(terminal="capped", cap="median", ending_floor=True)`` and
+    ``DQNLoss``: 0.691 [0.589, 0.758]) was the default from 2026-12-17 and was
+    withdrawn on 2026-12-18 by its held-out check (``docs/defaults.rst``).
     ``trigger="dispersion"`` (continual, on stable returns) keeps raising the offset also
     when the agent is stuck or has solved the task: add a guard
-    (``guard=OffsetGuard(max_offset_ratio=1.0)``). The previous defaults (the reference
-    code's behaviour: ``trigger="one-shot", bonus_rule="reference", initial_fraction=None``)
-    are one argument each.
+    (``guard=OffsetGuard(max_offset_ratio=1.0)``).
 
     Examples:
         >>> import torch
@@ -199,14 +203,14 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         dispersion_threshold: float | None = None,
         window: int | None = None,
         min_episodes_between: int | None = None,
-        bonus_rule: str | float | BonusRule = "start",
+        bonus_rule: str | float | BonusRule = "reference",
         bonus_fraction: float = 0.5,
         initial_offset: float | None = None,
-        initial_fraction: float | None = 1.0,
-        scale_basis: str = "return",
-        start_basis: str | None = "median",
-        start_floor: float | None = 0.5,
-        trigger: str | Trigger = "converged",
+        initial_fraction: float | None = None,
+        scale_basis: str = "reward",
+        start_basis: str | None = None,
+        start_floor: float | None = None,
+        trigger: str | Trigger = "one-shot",
         trigger_options: dict[str, Any] | None = None,
         loss_module: Any = None,
         num_states: int = 1024,
