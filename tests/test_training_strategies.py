@@ -113,6 +113,26 @@ def test_on_start_hands_over_the_runs_parts():
     assert seen["coin"].iterations == res.iterations
 
 
+def test_dual_coin_egreedy_dithers_and_raises_the_offset():
+    """dual-coin-egreedy: the epsilon-greedy module after the greedy actor (annealed from
+    eps_init), dual-COIN's offset in the buffer and its controller iterating; DQNLoss."""
+    from torchrl.modules import EGreedyModule
+
+    from torchrl_coin.coin import ScheduleTrigger
+    from torchrl_coin.training.config import resolved_loss
+
+    seen = {}
+    config = DQNConfig(
+        strategy="dual-coin-egreedy", trigger=ScheduleTrigger(5), bonus_rule=0.2, **TINY
+    )
+    res = train_dqn(config, on_start=seen.update)
+    explore = [m for m in seen["policy"].modules() if isinstance(m, EGreedyModule)]
+    assert len(explore) == 1 and float(explore[0].eps) < config.eps_init  # annealed
+    assert res.iterations >= 1 and res.iterations == seen["coin"].iterations
+    assert float(seen["offset"].offset) == pytest.approx(0.1 + 0.2 * res.iterations)
+    assert resolved_loss(config) == "dqn"
+
+
 def test_defaults_are_the_reference_behaviour_and_the_withdrawn_candidate_one_call_away():
     """The defaults of benchmarks/coin_defaults.py (one-shot trigger, reference bonus, the
     closed-form terminal value, the all-action loss at weight 0.3), in DualCOIN and in the

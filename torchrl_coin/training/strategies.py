@@ -243,5 +243,16 @@ def greedy(config: DQNConfig, env: EnvBase) -> StrategyParts:
     return StrategyParts()
 
 
+@register_strategy("dual-coin-egreedy", default_loss="dqn")
+def dual_coin_egreedy(config: DQNConfig, env: EnvBase) -> StrategyParts:
+    """Dual-COIN's offset and controller with annealed epsilon-greedy acting: COIN's
+    optimism beside the dithering of a constant reward shift's agent (``"reward-shift"``
+    is this with a constant offset and no controller)."""
+    parts = dual_coin(config, env)
+    return StrategyParts(
+        explore=_egreedy(config, env), offset=parts.offset, controller=parts.controller
+    )
+
+
 #: the built-in strategies, in the order of the benchmark tables
 STRATEGIES: tuple[str, ...] = strategy_names()
