@@ -14,7 +14,7 @@ Usage (from the repository root, resumable: a finished run is never redone)::
     python benchmarks/coin_screen.py select --out benchmarks/results/coin_screen
 
 ``run`` without ``--strategies`` runs :data:`QUEUE` in order (strategy by strategy), or
-with ``--third`` ... ``--thirteenth`` that screen's queue; with ``--strategies`` it is the
+with ``--third`` ... ``--fourteenth`` that screen's queue; with ``--strategies`` it is the
 suite's ``run`` with the candidates registered.
 """
 
@@ -167,6 +167,19 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "bonus_rule": "start",
         "scale_basis": "return",
     },
+    # the fourteenth screen (registered 2026-12-18, before its runs): coin-ending's offset
+    # and controller with annealed epsilon-greedy acting
+    "coin-ending-egreedy": {
+        **_COIN,
+        "strategy": "dual-coin-egreedy",
+        "terminal": "capped",
+        "terminal_cap": "median",
+        "terminal_ending_floor": True,
+        "start_basis": "median",
+        "start_floor": 0.5,
+        "bonus_rule": "start",
+        "scale_basis": "return",
+    },
 }
 
 #: (strategy, loss form) in the queue's order
@@ -243,6 +256,8 @@ QUEUE_ELEVENTH: tuple[tuple[str, str], ...] = (("coin-median", "dqn"),)
 QUEUE_TWELFTH: tuple[tuple[str, str], ...] = (("coin-median-floor", "dqn"),)
 #: the thirteenth screen's queue (envs and baselines: the tenth screen's)
 QUEUE_THIRTEENTH: tuple[tuple[str, str], ...] = (("coin-ending", "dqn"),)
+#: the fourteenth screen's queue (envs and baselines: the tenth screen's)
+QUEUE_FOURTEENTH: tuple[tuple[str, str], ...] = (("coin-ending-egreedy", "dqn"),)
 
 #: ``run``'s flag for each later screen's queue
 SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
@@ -257,6 +272,7 @@ SCREEN_FLAGS: dict[str, tuple[tuple[str, str], ...]] = {
     "--eleventh": QUEUE_ELEVENTH,
     "--twelfth": QUEUE_TWELFTH,
     "--thirteenth": QUEUE_THIRTEENTH,
+    "--fourteenth": QUEUE_FOURTEENTH,
 }
 #: the screens whose env set is not :data:`ENVS`: (envs, selection file)
 SCREEN_ENVS: dict[str, tuple[tuple[str, ...], str]] = {
@@ -265,6 +281,7 @@ SCREEN_ENVS: dict[str, tuple[tuple[str, ...], str]] = {
     "--eleventh": (ENVS_TENTH, "selection_eleventh.md"),
     "--twelfth": (ENVS_TENTH, "selection_twelfth.md"),
     "--thirteenth": (ENVS_TENTH, "selection_thirteenth.md"),
+    "--fourteenth": (ENVS_TENTH, "selection_fourteenth.md"),
 }
 
 #: the screening envs and seeds (selection seeds only)

@@ -69,8 +69,9 @@ OLD_OPTIMUM = 30.0
 SOLVED_AT_END = 39.0
 
 # ---------------------------------------------------------------- strategies
-# kind: "coin" (DualCOIN raising a RewardOffset; greedy acting), "egreedy" (annealed
-# epsilon-greedy), "greedy" (neither). "shift" is a constant offset for the
+# kind: "coin" (DualCOIN raising a RewardOffset; greedy acting, or annealed
+# epsilon-greedy with acting="egreedy"), "egreedy" (annealed epsilon-greedy), "greedy"
+# (neither). "shift" is a constant offset for the
 # "egreedy"/"greedy" kinds. "offset" holds RewardOffset keyword arguments, "coin" the
 # DualCOIN keyword arguments (gamma and horizon come from SETTINGS). A trigger given
 # as {"class": "TDErrorTrigger", "args": {...}} is built from torchrl_coin.coin.
@@ -201,6 +202,14 @@ STRATEGIES: dict[str, dict[str, Any]] = {
             "trigger_options": {"accept_fitted": True, "value_drop": "horizon"},
         },
     ),
+    # registered 2026-12-18, before any of its runs: the fourteenth screen's candidate
+    # (coin-ending-egreedy): ending-floor-coin with annealed epsilon-greedy acting
+    "ending-floor-egreedy-coin": dict(
+        kind="coin",
+        acting="egreedy",
+        offset=dict(terminal="capped", cap="median", ending_floor=True),
+        coin={**_MEDIAN_START, "start_floor": 0.5},
+    ),
     "schedule-coin": dict(
         kind="coin",
         offset=dict(terminal_correction=True),
@@ -281,7 +290,7 @@ def run_one(
     )
     kind = spec["kind"]
     explore = None
-    if kind == "egreedy":
+    if kind == "egreedy" or (kind == "coin" and spec.get("acting") == "egreedy"):
         explore = EGreedyModule(
             env.action_spec,
             eps_init=s["eps_init"],

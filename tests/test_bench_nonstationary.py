@@ -47,6 +47,21 @@ def test_coin_run_records_switch_evals_and_iterations(bench):
 
 
 @pytest.mark.slow
+def test_coin_with_egreedy_acting_dithers(bench):
+    """acting="egreedy": the same DualCOIN and offset, actions from an annealed
+    epsilon-greedy module: the episodes differ from greedy acting's on the same seed."""
+    coin = dict(trigger={"class": "ScheduleTrigger", "args": {"every": 20}}, bonus_rule=0.2)
+    greedy = dict(kind="coin", offset=dict(terminal_correction=True), coin=coin)
+    code = {"commit": "x", "dirty": False}
+    a = bench.run_one("greedy-acting", greedy, 0, _tiny(bench), code=code)
+    b = bench.run_one("egreedy-acting", {**greedy, "acting": "egreedy"}, 0, _tiny(bench), code=code)
+    assert b["coin_iterations"] and b["spec"]["acting"] == "egreedy"
+    assert a["episodes"] != b["episodes"]
+    again = bench.run_one("greedy-acting", greedy, 0, _tiny(bench), code=code)
+    assert again["episodes"] == a["episodes"]  # deterministic: the acting made the difference
+
+
+@pytest.mark.slow
 def test_sweep_is_resumable_and_summarised(bench, tmp_path, monkeypatch):
     monkeypatch.setattr(bench, "SETTINGS", _tiny(bench))
     out = tmp_path / "res"
