@@ -161,8 +161,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
     seeds at 475 or more; held-out seeds 5-9: -103.5 and 0 of 5, mean 373.7). They are
     not a default that explores well across tasks: over the six domains of the suite
     (with the all-action weight 1 they then had) their normalised IQM AUC is 0.305
-    [0.274, 0.352]. The candidate that does better on
-    the selection seeds (``trigger="converged", bonus_rule="start", initial_fraction=1.0,
+    [0.274, 0.352]. The candidate that does better on the selection seeds
+    (``trigger="converged", bonus_rule="start", initial_fraction=1.0,
     scale_basis="return", start_basis="median", start_floor=0.5`` with
     ``RewardOffset(terminal="capped", cap="median", ending_floor=True)`` and
     ``DQNLoss``: 0.691 [0.589, 0.758]) was the default from 2026-12-17 and was
