@@ -2,7 +2,8 @@
 
 A candidate that passed ``benchmarks/coin_screen.py`` runs on the six-domain suite
 (``benchmarks/dqn_suite.py``: same protocol, budgets and run files) with its screened loss
-form, on the selection seeds 0-4 and then the held-out seeds 5-9; its baselines with the
+form, on the selection seeds 0-4 and then its held-out seeds (5-9, or 10-14 for a candidate
+designed after reading 5-9: :data:`HELD_OUT_SEEDS`); its baselines with the
 same loss are read from the suite's committed runs (``benchmarks/results/dqn_suite/runs``)
 and from this folder (``greedy``). The rule and the targets are fixed in
 ``benchmarks/results/coin_confirm/README.md`` before the runs.
@@ -30,10 +31,29 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 #: the seed sets, reported apart
-SEED_SETS: dict[str, tuple[int, ...]] = {
-    "selection seeds 0-4": (0, 1, 2, 3, 4),
-    "held-out seeds 5-9": (5, 6, 7, 8, 9),
-}
+SELECTION_SEEDS: tuple[int, ...] = (0, 1, 2, 3, 4)
+#: the held-out seeds of a candidate: 5-9, unless its design read those
+#: (``benchmarks/results/coin_confirm/README.md`` says why for each entry)
+HELD_OUT_SEEDS: dict[str, tuple[int, ...]] = {"coin-ending-egreedy": (10, 11, 12, 13, 14)}
+DEFAULT_HELD_OUT: tuple[int, ...] = (5, 6, 7, 8, 9)
+
+
+def seed_sets(candidate: str) -> dict[str, tuple[int, ...]]:
+    """The candidate's seed sets, reported apart: the selection seeds, then its held-out ones.
+
+    Examples:
+        >>> list(seed_sets("coin-ending"))
+        ['selection seeds 0-4', 'held-out seeds 5-9']
+        >>> seed_sets("coin-ending-egreedy")["held-out seeds 10-14"]
+        (10, 11, 12, 13, 14)
+    """
+    held = HELD_OUT_SEEDS.get(candidate, DEFAULT_HELD_OUT)
+    return {
+        "selection seeds 0-4": SELECTION_SEEDS,
+        f"held-out seeds {held[0]}-{held[-1]}": held,
+    }
+
+
 #: the envs where the candidate must be ahead of epsilon-greedy (a target set for the default)
 AHEAD_ENVS = ("MountainCar-v0", "MiniGrid-Empty-Random-6x6-v0", "MiniGrid-MultiRoom-N2-S4-v0")
 #: the baselines the candidate must not fall below on any env (same loss)
@@ -99,7 +119,7 @@ def verdict(
         "suite's (`benchmarks/results/dqn_suite/runs`). AUC: the suite's (mean over env "
         "steps of the training return); CIs: 95% percentile bootstrap, 2,000 resamples.",
     ]
-    for title, seeds in SEED_SETS.items():
+    for title, seeds in seed_sets(candidate).items():
         cand = {e: _aucs(runs, e, candidate, loss, seeds) for e in ENVS}
         if not any(cand.values()):
             lines += ["", f"## {title}", "", "No run of the candidate yet."]
@@ -207,7 +227,7 @@ def _rule_lines(
     breaks = "; ".join(f"{e}: {g:+.3f}" for e, g in par_breaks.items())
     missing = "" if "egreedy" in iqms else " (`egreedy` runs missing on some env)"
     par = "by more than the par margin: "
-    if seeds == SEED_SETS["held-out seeds 5-9"]:
+    if seeds != SELECTION_SEEDS:
         return [
             "",
             "Held-out check (`README.md`: either one reverts the adoption):",

@@ -119,3 +119,18 @@ def test_the_held_out_check_reads_the_iqm_upper_end_and_the_par_margin(tmp_path)
     runs_low += _runs("coin-x", lambda e, s: _scale(e, 0.1), seeds=held)
     text = coin_confirm.verdict("coin-x", "dqn", tmp_path, runs=runs_low).split("## held-out")[1]
     assert "- normalised IQM CI upper end below 0.356: yes (0.100)" in text
+
+
+def test_a_candidate_designed_after_seeds_5_9_is_held_out_on_10_14(tmp_path, monkeypatch):
+    """A candidate listed in HELD_OUT_SEEDS is checked on its own held-out seeds: runs on
+    seeds 5-9 are not read for it, runs on 10-14 are."""
+    monkeypatch.setitem(coin_confirm.HELD_OUT_SEEDS, "coin-x", (10, 11, 12, 13, 14))
+    runs = _baselines() + _runs("coin-x", lambda e, s: _scale(e, 0.9 + 0.01 * s))
+    runs += _runs("coin-x", lambda e, s: _scale(e, 0.1), seeds=range(5, 10))
+    text = coin_confirm.verdict("coin-x", "dqn", tmp_path, runs=runs)
+    assert "## held-out seeds 10-14" in text and "## held-out seeds 5-9" not in text
+    assert "No run of the candidate yet." in text.split("## held-out seeds 10-14")[1]
+    late = [{**r, "seed": r["seed"] + 10} for r in _baselines() if r["strategy"] == "egreedy"]
+    late += _runs("coin-x", lambda e, s: _scale(e, 0.1), seeds=range(10, 15))
+    text = coin_confirm.verdict("coin-x", "dqn", tmp_path, runs=runs + late)
+    assert "- normalised IQM CI upper end below 0.356: yes" in text.split("## held-out")[1]
