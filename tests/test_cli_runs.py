@@ -12,7 +12,7 @@ from torchrl_coin.cli import main
 from torchrl_coin.training import DQNConfig, train_dqn
 
 SHORT = ["--steps", "300", "--learning-starts", "100", "--hidden", "16", "--no-progress"]
-NAME = "CartPole-v1__dual-coin__0"
+NAME = f"CartPole-v1__{DQNConfig().strategy}__0"
 
 
 def _train(out, *extra):

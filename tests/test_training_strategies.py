@@ -123,7 +123,11 @@ def test_dual_coin_egreedy_dithers_and_raises_the_offset():
 
     seen = {}
     config = DQNConfig(
-        strategy="dual-coin-egreedy", trigger=ScheduleTrigger(5), bonus_rule=0.2, **TINY
+        strategy="dual-coin-egreedy",
+        trigger=ScheduleTrigger(5),
+        bonus_rule=0.2,
+        initial_fraction=None,  # the offset starts at eps_b = 0.1
+        **TINY,
     )
     res = train_dqn(config, on_start=seen.update)
     explore = [m for m in seen["policy"].modules() if isinstance(m, EGreedyModule)]
@@ -133,12 +137,13 @@ def test_dual_coin_egreedy_dithers_and_raises_the_offset():
     assert resolved_loss(config) == "dqn"
 
 
-def test_defaults_are_the_reference_behaviour_and_the_withdrawn_candidate_one_call_away():
-    """The defaults of benchmarks/coin_defaults.py (one-shot trigger, reference bonus, the
-    closed-form terminal value, the all-action loss at weight 0.3), in DualCOIN and in the
-    recipe; coin-ending (withdrawn by its held-out check) is the arguments the docs give."""
+def test_defaults_are_the_confirmed_candidate():
+    """coin-ending-egreedy (benchmarks/results/coin_confirm/): the median start floored at
+    0.5, the start bonus, the converged trigger, the floored median-capped terminal value,
+    TorchRL's DQNLoss and annealed epsilon-greedy acting, in DualCOIN and in the recipe;
+    the reference code's behaviour stays one argument each."""
     from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
-    from torchrl.modules import MLP, QValueActor
+    from torchrl.modules import MLP, EGreedyModule, QValueActor
     from torchrl.objectives import DQNLoss
 
     from torchrl_coin import ConvergedTrigger, DualCOIN, OneShotTrigger, RewardOffset
@@ -147,56 +152,42 @@ def test_defaults_are_the_reference_behaviour_and_the_withdrawn_candidate_one_ca
     from torchrl_coin.training.config import config_dict, resolved_loss
     from torchrl_coin.training.strategies import get_strategy, terminal_mode
 
-    coin = DualCOIN(RewardOffset(), torch.nn.Identity(), object(), gamma=0.99, horizon=500)
-    assert isinstance(coin.trigger, OneShotTrigger)
-    assert isinstance(getattr(coin.bonus_rule, "rule", coin.bonus_rule), ReferenceBonus)
-    assert coin.initial_fraction is None and coin.start_basis is None
-    assert coin.start_floor is None and float(coin.offset) == pytest.approx(0.1)  # eps_b
-    cfg = DQNConfig()
-    assert cfg.trigger == "one-shot" and cfg.bonus_rule == "reference"
-    assert cfg.initial_fraction is None and cfg.start_basis is None and cfg.start_floor is None
-    assert terminal_mode(cfg) == "closed-form"
-    assert resolved_loss(cfg) == "all-action" and config_dict(cfg)["loss"] == "all-action"
-    assert cfg.other_actions_weight == 0.3
-    offset = get_strategy("dual-coin").build(cfg, make_env("CartPole-v1")).offset
-    assert offset.terminal == "closed-form"
-    assert terminal_mode(DQNConfig(terminal_correction=False)) == "plain"
-    assert resolved_loss(DQNConfig(strategy="egreedy")) == "dqn"
-    assert resolved_loss(DQNConfig(strategy="egreedy", loss="all-action")) == "all-action"
-
-    # coin-ending, as docs/defaults.rst spells it
     qnet = QValueActor(
         MLP(in_features=3, out_features=2, num_cells=[8]), in_keys=["observation"], spec=OneHot(2)
     )
     loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
     loss.make_value_estimator(gamma=0.99)
     off = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=0.99)
-    ending = DualCOIN.from_loss(
-        loss,
-        ReplayBuffer(storage=LazyTensorStorage(10), transform=off),
-        trigger="converged",
-        bonus_rule="start",
-        initial_fraction=1.0,
-        scale_basis="return",
-        start_basis="median",
-        start_floor=0.5,
+    coin = DualCOIN.from_loss(loss, ReplayBuffer(storage=LazyTensorStorage(10), transform=off))
+    assert isinstance(coin.trigger, ConvergedTrigger)
+    assert isinstance(getattr(coin.bonus_rule, "rule", coin.bonus_rule), StartBonus)
+    assert coin.initial_fraction == 1.0 and not coin.initialised  # B0 once learning begins
+    assert coin.start_basis == "median" and coin.start_floor == 0.5
+    old = DualCOIN(
+        RewardOffset(),
+        torch.nn.Identity(),
+        object(),
+        gamma=0.99,
+        horizon=500,
+        trigger="one-shot",
+        bonus_rule="reference",
+        initial_fraction=None,
     )
-    assert isinstance(ending.trigger, ConvergedTrigger)
-    assert isinstance(getattr(ending.bonus_rule, "rule", ending.bonus_rule), StartBonus)
-    assert ending.initial_fraction == 1.0 and not ending.initialised  # B0 once learning begins
-    ending_cfg = DQNConfig(
-        loss="dqn",
-        terminal="capped",
-        trigger="converged",
-        bonus_rule="start",
-        initial_fraction=1.0,
-        scale_basis="return",
-        start_basis="median",
-        start_floor=0.5,
-    )
-    built = get_strategy("dual-coin").build(ending_cfg, make_env("CartPole-v1")).offset
-    assert built.terminal == "capped" and built.cap == "median" and built.ending_floor
-    assert resolved_loss(ending_cfg) == "dqn"
+    assert isinstance(old.trigger, OneShotTrigger) and isinstance(old.bonus_rule, ReferenceBonus)
+    cfg = DQNConfig()
+    assert cfg.strategy == "dual-coin-egreedy"
+    assert cfg.trigger == "converged" and cfg.bonus_rule == "start"
+    assert cfg.initial_fraction == 1.0 and cfg.start_basis == "median" and cfg.start_floor == 0.5
+    assert terminal_mode(cfg) == "capped" and cfg.terminal_cap == "median"
+    parts = get_strategy(cfg.strategy).build(cfg, make_env("CartPole-v1"))
+    assert isinstance(parts.explore, EGreedyModule) and parts.controller is not None
+    assert parts.offset.terminal == "capped" and parts.offset.cap == "median"
+    assert parts.offset.ending_floor
+    assert terminal_mode(DQNConfig(terminal_correction=True)) == "closed-form"
+    assert terminal_mode(DQNConfig(terminal_correction=False)) == "plain"
+    assert resolved_loss(cfg) == "dqn" and config_dict(cfg)["loss"] == "dqn"
+    assert resolved_loss(DQNConfig(strategy="dual-coin")) == "dqn"
+    assert resolved_loss(DQNConfig(strategy="egreedy", loss="all-action")) == "all-action"
 
 
 def test_a_registered_strategy_is_trained_by_name(monkeypatch):

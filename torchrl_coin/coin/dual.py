@@ -96,7 +96,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             ``"vanilla"``, ``"scaled"`` (:class:`~torchrl_coin.coin.ScaledBonus`),
             ``"start"`` (``bonus_fraction`` times the start offset,
             :class:`~torchrl_coin.coin.StartBonus`), a number or a rule. Defaults to
-            ``"reference"`` (see "Defaults" below).
+            ``"start"`` (see "Defaults" below).
         bonus_fraction (float, optional): ``"scaled"``'s value drop per iteration, in
             value scales (``"start"``'s bonus, in start offsets). Defaults to ``0.5``.
         initial_offset (float, optional): the offset set at construction. ``None``
@@ -111,11 +111,11 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             no offset there repeats itself). ``1.0`` with ``scale_basis="reward"`` is
             ``B0 = max |r|``: every shifted reward of a task with non-negative rewards
             is at most 0, so a network that starts near 0 is optimistic. Defaults to
-            ``None`` (no scaled start: the offset stays at ``initial_offset`` until an
-            iteration).
+            ``1.0``; ``None``: no scaled start (the offset stays at ``initial_offset``
+            until an iteration).
         scale_basis (str, optional): ``"reward"`` (``V_max = max |r| / (1 - gamma)``) or
             ``"return"`` (``min(max |G|, V_max)``) for the scaled start and bonus
-            (:class:`~torchrl_coin.coin.RewardScale`). Defaults to ``"reward"``.
+            (:class:`~torchrl_coin.coin.RewardScale`). Defaults to ``"return"``.
         start_basis (str, optional): ``"nonterminal"`` sizes the scaled start by the
             largest *non-terminal* reward instead (``B0 = initial_fraction * max r`` over
             non-terminal steps); ``"bound"`` by the return bound that tells per-step
@@ -125,16 +125,17 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             under the terminal-consistent offset); ``"median"`` by the median
             non-terminal reward of the first 10,000 steps (``B0 = initial_fraction *
             median r``, the initial offset where it is 0 or less: the typical step,
-            not the rarest). Defaults to ``None`` (``scale_basis``).
+            not the rarest). Defaults to ``"median"``; ``None``: by ``scale_basis``.
         start_floor (float, optional): the scaled start offset is at least this, also
             where nothing scales it (the initial offset is then raised to it)
             (e.g. ``eps_b``: a per-step cost large enough for a greedy agent that
             repeats an action to lower that action's value below its alternatives
-            within a few backups, where a tight bound gives 0.01). Defaults to ``None``.
+            within a few backups, where a tight bound gives 0.01). Defaults to ``0.5``
+            (reward shift's constant); ``None``: no floor.
         trigger (str or Trigger, optional): ``"one-shot"``, ``"dispersion"``,
             ``"converged"``, ``"converged-once"`` or a trigger object. Defaults to
-            ``"one-shot"`` (see "Defaults"; ``"converged"`` needs ``value_network``
-            and ``replay_buffer``, as :meth:`from_loss` gives them).
+            ``"converged"`` (see "Defaults"; it needs ``value_network`` and
+            ``replay_buffer``, as :meth:`from_loss` gives them).
         trigger_options (dict, optional): keyword arguments of the named trigger (e.g.
             ``{"threshold": 0.1}`` for :class:`~torchrl_coin.ConvergedTrigger`); a trigger
             object takes none.
@@ -152,21 +153,18 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         seed (int, optional): seed of the controller's own generator for state
             sampling (kept in ``state_dict``). Defaults to ``0``.
 
-    Defaults (chosen from ``benchmarks/coin_defaults.py``, see its README): one COIN
-    iteration once the returns are stable (``trigger="one-shot"``, the reference code's
-    effective behaviour) with the reference code's bonus rule, used with the
-    terminal-consistent ``RewardOffset(terminal_correction=True, gamma=...)`` and
-    :class:`~torchrl_coin.objectives.AllActionDQNLoss` with ``other_actions_weight=0.3``
-    (seeds 0-4, the seeds they were chosen on: MountainCar-v0 -97.6, CartPole-v1 3 of 5
-    seeds at 475 or more; held-out seeds 5-9: -103.5 and 0 of 5, mean 373.7). They are
-    not a default that explores well across tasks: over the six domains of the suite
-    (with the all-action weight 1 they then had) their normalised IQM AUC is 0.305
-    [0.274, 0.352]. The candidate that does better on the selection seeds
-    (``trigger="converged", bonus_rule="start", initial_fraction=1.0,
-    scale_basis="return", start_basis="median", start_floor=0.5`` with
-    ``RewardOffset(terminal="capped", cap="median", ending_floor=True)`` and
-    ``DQNLoss``: 0.691 [0.589, 0.758]) was the default from 2026-12-17 and was
-    withdrawn on 2026-12-18 by its held-out check (``docs/defaults.rst``).
+    Defaults (the fourteenth screen's ``coin-ending-egreedy``, adopted by the six-domain
+    rule of ``benchmarks/results/coin_confirm/``, both committed before their runs): the
+    offset starts at the median per-step reward of the first 10,000 steps, at least 0.5
+    (``start_basis="median"``, ``start_floor=0.5``), each iteration adds half of that start
+    (``bonus_rule="start"``), and iterations wait for learning and convergence
+    (``trigger="converged"``); used with ``RewardOffset(terminal="capped", cap="median",
+    ending_floor=True, gamma=...)`` in the replay buffer, TorchRL's ``DQNLoss`` and an
+    annealed :class:`~torchrl.modules.EGreedyModule` after the Q-value actor
+    (``docs/defaults.rst`` has the numbers). Greedy acting, the paper's, is the same
+    controller without the ``EGreedyModule``. The reference code's behaviour is
+    ``trigger="one-shot", bonus_rule="reference", initial_fraction=None,
+    scale_basis="reward", start_basis=None, start_floor=None``.
     ``trigger="dispersion"`` (continual, on stable returns) keeps raising the offset also
     when the agent is stuck or has solved the task: add a guard
     (``guard=OffsetGuard(max_offset_ratio=1.0)``).
@@ -203,14 +201,14 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         dispersion_threshold: float | None = None,
         window: int | None = None,
         min_episodes_between: int | None = None,
-        bonus_rule: str | float | BonusRule = "reference",
+        bonus_rule: str | float | BonusRule = "start",
         bonus_fraction: float = 0.5,
         initial_offset: float | None = None,
-        initial_fraction: float | None = None,
-        scale_basis: str = "reward",
-        start_basis: str | None = None,
-        start_floor: float | None = None,
-        trigger: str | Trigger = "one-shot",
+        initial_fraction: float | None = 1.0,
+        scale_basis: str = "return",
+        start_basis: str | None = "median",
+        start_floor: float | None = 0.5,
+        trigger: str | Trigger = "converged",
         trigger_options: dict[str, Any] | None = None,
         loss_module: Any = None,
         num_states: int = 1024,

@@ -24,7 +24,7 @@ class DQNConfig:
 
     env_id: str = "CartPole-v1"
     """Gymnasium environment id."""
-    strategy: str = field(default="dual-coin", metadata={"choices": strategy_names})
+    strategy: str = field(default="dual-coin-egreedy", metadata={"choices": strategy_names})
     """How the agent explores: one of ``STRATEGIES`` (see :mod:`~torchrl_coin.training.strategies`)."""
     total_steps: int = 50_000
     """Environment steps to train for."""
@@ -64,13 +64,14 @@ class DQNConfig:
     shift: float = 0.5
     """Reward-shift baseline's constant offset (Sun et al. 2022, as the reference)."""
     # --- dual-COIN ---
-    terminal_correction: bool = True
-    """Terminal-consistent offset (see the docs); ``False`` is the paper's plain ``r - B``.
-    Read only when ``terminal`` is ``None``."""
+    terminal_correction: bool | None = None
+    """``True``: the closed-form terminal-consistent offset; ``False``: the paper's plain
+    ``r - B``; ``None`` (default): ``terminal="capped"``. Read only when ``terminal`` is
+    ``None``."""
     terminal: str | None = field(default=None, metadata={"choices": TERMINAL_MODES})
     """Terminal mode of the offset: ``"plain"``, ``"closed-form"``, ``"absorbing"`` or ``"capped"``
-    (:class:`~torchrl_coin.RewardOffset`); ``None``: from ``terminal_correction``. Also used
-    by the reward-shift baseline (``None``: plain)."""
+    (:class:`~torchrl_coin.RewardOffset`); ``None``: from ``terminal_correction`` (dual-COIN's
+    default: ``"capped"``). Also used by the reward-shift baseline (``None``: plain)."""
     terminal_cap: str = field(default="median", metadata={"choices": CAP_STATISTICS})
     """The capped terminal value's per-step reward ``c``: the median of the first 10,000
     non-terminal rewards (default) or the largest seen (:class:`~torchrl_coin.RewardOffset`'s
@@ -87,32 +88,36 @@ class DQNConfig:
     absorbing_clock: str = field(default="updates", metadata={"choices": ABSORBING_CLOCKS})
     """``terminal="absorbing"``: what advances the learned terminal value, every learner
     update or every sampled terminal transition (:class:`~torchrl_coin.RewardOffset`)."""
-    initial_fraction: float | None = None
+    initial_fraction: float | None = 1.0
     """DualCOIN: a start offset on the task's scale, ``B0 / (1 - gamma)`` this many value
-    scales, set once learning begins (``None``: ``eps_b``)."""
-    scale_basis: str = field(default="reward", metadata={"choices": SCALE_BASES})
+    scales, set once learning begins and a reward has been seen (default ``1.0``: with the
+    default ``start_basis="median"``, ``B0`` = the median per-step reward; ``None``: the
+    offset stays at ``eps_b``)."""
+    scale_basis: str = field(default="return", metadata={"choices": SCALE_BASES})
     """DualCOIN: what the scaled start and bonus are measured from: ``"reward"``
     (``max |r| / (1 - gamma)``) or ``"return"`` (also bounded by ``max |G|``)."""
-    start_basis: str | None = field(default=None, metadata={"choices": START_BASES})
+    start_basis: str | None = field(default="median", metadata={"choices": START_BASES})
     """DualCOIN: ``"nonterminal"`` sizes the scaled start by the largest non-terminal reward
     (``B0 = initial_fraction * max r``), ``"bound"`` by the return bound
     ``max(0, r_nt) / (1 - gamma) + max(0, r_T)`` (``B0 = initial_fraction * (1 - gamma) *
     bound``), ``"median"`` by the median non-terminal reward (``B0 = initial_fraction *
     median r``; ``eps_b`` where it is 0 or less); ``None``: by ``scale_basis``."""
-    start_floor: float | None = None
+    start_floor: float | None = 0.5
     """DualCOIN: the scaled start offset is at least this, also where nothing scales it
-    (``None``: no floor)."""
+    (default ``0.5``, reward shift's constant; ``None``: no floor)."""
     bonus_fraction: float = 0.5
     """DualCOIN's ``bonus_rule="scaled"``: each iteration lowers the values by this many
     value scales; ``"start"``: each bonus is this many start offsets."""
     trigger_options: dict[str, Any] = field(default_factory=dict)
     """Options of the named trigger (e.g. ``{"threshold": 0.1}`` for ``"converged"``)."""
-    bonus_rule: str | float = "reference"
-    """``"paper"``, ``"reference"`` (default, chosen in ``benchmarks/coin_defaults.py``),
-    ``"vanilla"``, ``"scaled"``, ``"start"`` or a constant."""
-    trigger: str | Trigger = field(default="one-shot", metadata={"choices": TRIGGER_NAMES})
-    """``"one-shot"`` (default, chosen in ``benchmarks/coin_defaults.py``), ``"dispersion"``
-    or a Trigger object."""
+    bonus_rule: str | float = "start"
+    """``"start"`` (default: ``bonus_fraction`` start offsets per iteration), ``"scaled"``
+    (``bonus_fraction`` value scales), ``"paper"``, ``"reference"`` (the authors' code),
+    ``"vanilla"`` or a constant."""
+    trigger: str | Trigger = field(default="converged", metadata={"choices": TRIGGER_NAMES})
+    """``"converged"`` (default: :class:`~torchrl_coin.ConvergedTrigger`), ``"one-shot"``
+    (the authors' code's effective behaviour), ``"dispersion"``, another named trigger or a
+    Trigger object."""
     eps_b: float = 0.1
     """DualCOIN: ``eps_b`` of the bonus rules, added to every bonus (and the start offset
     unless ``initial_fraction`` is set)."""
@@ -129,9 +134,9 @@ class DQNConfig:
     loss: str = field(default="auto", metadata={"choices": LOSSES})
     """``"dqn"``: TorchRL's ``DQNLoss`` (taken action only); ``"all-action"``:
     :class:`~torchrl_coin.objectives.AllActionDQNLoss` (the untaken actions regressed to
-    the target network too, as the authors' code does); ``"auto"`` (default):
-    ``"all-action"`` for dual-COIN (chosen in ``benchmarks/coin_defaults.py``),
-    ``"dqn"`` for every other strategy."""
+    the target network too, as the authors' code does); ``"auto"`` (default): ``"dqn"``
+    for every strategy (before 2026-12-17 and on 2026-12-18, ``"all-action"`` for
+    dual-COIN)."""
     other_actions_weight: float = 0.3
     """Weight of the untaken actions' term of the all-action loss (``0`` gives
     ``DQNLoss``'s gradient, ``1`` the authors' loss); not read by ``loss="dqn"``. Default

@@ -140,9 +140,12 @@ def _egreedy(config: DQNConfig, env: EnvBase) -> EGreedyModule:
 
 
 def terminal_mode(config: DQNConfig) -> str:
-    """The offset's terminal mode: ``config.terminal``, else from ``terminal_correction``."""
+    """The offset's terminal mode: ``config.terminal``, else from ``terminal_correction``
+    (``True``: closed form, ``False``: plain, ``None``: capped)."""
     if config.terminal is not None:
         return config.terminal
+    if config.terminal_correction is None:
+        return "capped"
     return "closed-form" if config.terminal_correction else "plain"
 
 
@@ -158,7 +161,7 @@ def trigger_options(config: DQNConfig) -> dict[str, Any]:
     return options
 
 
-@register_strategy("dual-coin", default_loss="all-action")
+@register_strategy("dual-coin")
 def dual_coin(config: DQNConfig, env: EnvBase) -> StrategyParts:
     """Greedy acting; :class:`~torchrl_coin.DualCOIN` lowers the rewards' offset."""
     # gamma always: n-step rewards need it whatever the terminal mode
