@@ -1,18 +1,18 @@
 """Dual-COIN DQN with TorchRL, in one file.
 
 Trains a DQN agent on a Gymnasium env (CartPole-v1 by default) with dual-COIN
-exploration (greedy actions, a reward offset raised at COIN iterations) or with
-annealed epsilon-greedy, and writes a CSV of episode returns and a PNG learning
-curve into ``--out``.
+exploration (a reward offset raised at COIN iterations, with annealed epsilon-greedy
+acting by default, greedy with ``--acting greedy``) or with annealed epsilon-greedy
+alone, and writes a CSV of episode returns and a PNG learning curve into ``--out``.
 
     python examples/dqn_coin.py --total-steps 50000 --out results
 
 Everything is plain TorchRL: ``GymEnv`` + ``StepCounter`` + ``RewardSum``, an MLP
 ``QValueActor``, a ``Collector``, ``ReplayBuffer(LazyTensorStorage,
-transform=RewardOffset)``, ``DQNLoss`` (with COIN by default its all-action form,
-``AllActionDQNLoss`` with weight 0.3 on the untaken actions) + ``SoftUpdate``. COIN adds two objects: the ``RewardOffset`` in the
-replay buffer and the ``DualCOIN`` controller, both at the package's defaults unless a
-flag says otherwise.
+transform=RewardOffset)``, ``DQNLoss`` (or, with ``--loss all-action``,
+``AllActionDQNLoss`` with weight 0.3 on the untaken actions) + ``SoftUpdate``, an
+``EGreedyModule``. COIN adds two objects: the ``RewardOffset`` in the replay buffer and
+the ``DualCOIN`` controller, both at the package's defaults unless a flag says otherwise.
 """
 
 from __future__ import annotations
@@ -48,7 +48,9 @@ class Args:
     seed: int = 0
     """Random seed (torch, env, COIN's state sampler)."""
     strategy: str = "dual-coin"
-    """'dual-coin' (greedy + COIN) or 'egreedy' (annealed epsilon-greedy, no offset)."""
+    """'dual-coin' (COIN's offset and controller) or 'egreedy' (annealed epsilon-greedy, no offset)."""
+    acting: str = "egreedy"
+    """dual-coin's acting: 'egreedy' (annealed epsilon-greedy, the package default) or 'greedy' (the paper's)."""
     out: str = "results"
     """Output folder for the CSV and the PNG."""
     gamma: float = 0.99
@@ -59,20 +61,20 @@ class Args:
     """Minibatch size (one gradient step per env step)."""
     learning_starts: int = 1000
     """Env steps before the first gradient step."""
-    terminal: str = "closed-form"
-    """Terminal value of the offset: 'closed-form' (the package default), 'capped', 'absorbing' or 'plain' (the paper's r - B)."""
+    terminal: str = "capped"
+    """Terminal value of the offset: 'capped' (the package default), 'closed-form', 'absorbing' or 'plain' (the paper's r - B)."""
     cap: str = "median"
-    """'capped': the per-step reward c of its terminal value, 'median' or 'largest'."""
+    """'capped': the per-step reward c of its terminal value, 'median' (the package default) or 'largest'."""
     ending_floor: bool = True
-    """'capped': charge an ending at least the largest terminal reward found."""
+    """'capped': charge an ending at least the largest terminal reward found (the package default)."""
     dispersion_threshold: float = 0.05
     """Dispersion triggers: COIN fires when std/|mean| of the last 10 returns is under this."""
-    bonus_rule: str = "reference"
-    """'reference' (the authors' code, the package default), 'start' (half the start offset), 'scaled' or 'paper' (b_dual)."""
-    trigger: str = "one-shot"
-    """'one-shot' (one COIN iteration, the package default), 'converged' or 'dispersion' (on stable returns)."""
-    loss: str = "auto"
-    """'all-action' (AllActionDQNLoss), 'dqn' (DQNLoss) or 'auto' (the package default): all-action with COIN, dqn otherwise."""
+    bonus_rule: str = "start"
+    """'start' (the package default: half the start offset), 'scaled', 'reference' (the authors' code) or 'paper' (b_dual)."""
+    trigger: str = "converged"
+    """'converged' (the package default), 'one-shot' or 'dispersion' (on stable returns)."""
+    loss: str = "dqn"
+    """'dqn' (DQNLoss, the package default), 'all-action' (AllActionDQNLoss) or 'auto': all-action with COIN, dqn otherwise."""
     other_actions_weight: float = 0.3
     """All-action loss: weight of the untaken actions' term (the package default; 1 is the authors' loss)."""
 
@@ -103,6 +105,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = Args(**vars(parser.parse_args(argv)))
     if args.strategy not in ("dual-coin", "egreedy"):
         parser.error(f"--strategy must be 'dual-coin' or 'egreedy', got {args.strategy!r}")
+    if args.acting not in ("egreedy", "greedy"):
+        parser.error(f"--acting must be 'egreedy' or 'greedy', got {args.acting!r}")
     if args.loss not in ("auto", "all-action", "dqn"):
         parser.error(f"--loss must be 'auto', 'all-action' or 'dqn', got {args.loss!r}")
     return args
@@ -139,12 +143,12 @@ def run(args: Args, progress: bool = True) -> dict:
             gamma=args.gamma,
             **(capped if args.terminal == "capped" else {}),
         )
-        policy = qnet  # COIN acts greedily
-    else:
+    greedy = None  # the epsilon-greedy module, if the agent dithers
+    if args.strategy == "egreedy" or args.acting == "egreedy":
         greedy = EGreedyModule(
             env.action_spec, eps_init=1.0, eps_end=0.05, annealing_num_steps=args.total_steps // 5
         )
-        policy = TensorDictSequential(qnet, greedy)
+    policy = qnet if greedy is None else TensorDictSequential(qnet, greedy)
 
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(100_000), batch_size=args.batch_size, transform=offset
@@ -205,7 +209,7 @@ def run(args: Args, progress: bool = True) -> dict:
                 coin.observe_loss(sample)  # learner updates and TD errors
         if coin is not None:
             coin.step()  # a COIN iteration when the trigger fires
-        else:
+        if greedy is not None:
             greedy.step(batch.numel())
         bar.update(batch.numel())
         if rows:
