@@ -45,7 +45,7 @@ def run(
     )
     qnet(env.reset())
     gamma = 0.99
-    offset = RewardOffset(terminal_correction=True, gamma=gamma)
+    offset = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=gamma)
     buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=32, transform=offset)
     coin = DualCOIN(offset, qnet, buffer, gamma=gamma, horizon=500, **coin_kwargs)
     loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)

@@ -33,7 +33,7 @@ def build(total_steps: int, seed: int = 0, progress: bool = True, **coin_kwargs)
     )
     qnet(env.reset())
     gamma = 0.99
-    offset = RewardOffset(terminal_correction=True, gamma=gamma)
+    offset = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=gamma)
     buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=32, transform=offset)
     loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
     loss.make_value_estimator(gamma=gamma)
@@ -59,7 +59,9 @@ def build(total_steps: int, seed: int = 0, progress: bool = True, **coin_kwargs)
         save_trainer_interval=10**9,
         episode_reward_key="episode_reward",  # what RewardSum writes
     )
-    coin = DualCOIN(offset, qnet, buffer, gamma=gamma, horizon=500, seed=seed, **coin_kwargs)
+    coin = DualCOIN(
+        offset, qnet, buffer, gamma=gamma, horizon=500, loss_module=loss, seed=seed, **coin_kwargs
+    )
     coin.register(trainer)
     return trainer, coin
 

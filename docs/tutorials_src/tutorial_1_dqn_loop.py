@@ -39,12 +39,19 @@ def make_env(seed: int):
 # The COIN parts, and the loop
 # ----------------------------
 # The offset lives in the replay buffer: raw rewards are stored, ``r - B`` is
-# what the loss samples. ``terminal_correction=True`` makes a terminal
-# transition pay the value of an absorbing state, so that falling does not
-# become attractive when ``B`` grows. ``DualCOIN`` with no trigger argument
-# uses its default: one COIN iteration, once the returns of the last 10 episodes
-# are stable (``std / |mean| < 0.05``), with the reference code's bonus rule
-# (:doc:`/defaults` says why).
+# what the loss samples. ``terminal="capped"`` makes a terminal transition pay
+# the value of an absorbing state charged the offset up to the typical per-step
+# reward (``cap="median"``) and at least the best ending reward found
+# (``ending_floor``), so that falling does not become attractive when ``B`` grows
+# and a greedy agent does not stop at the first goal it reaches. ``DualCOIN`` with
+# no other argument uses its defaults: once learning has begun, the offset is set
+# on the task's scale (``B0`` = the median per-step reward, at least 0.5; 1 on
+# CartPole, so every shifted step pays at most 0 and a network that starts near 0
+# is optimistic), and a COIN iteration happens when the values have converged
+# (:class:`~torchrl_coin.ConvergedTrigger`; :doc:`/defaults` says why). This
+# loop acts greedily, as the paper's agent does, so that the offset alone
+# explores; the package's default acting adds TorchRL's ``EGreedyModule`` after
+# the Q-value actor (:doc:`/quickstart`).
 def train(frames: int = 4_000, seed: int = 0, **coin_kwargs):
     torch.manual_seed(seed)
     env = make_env(seed)
@@ -52,7 +59,7 @@ def train(frames: int = 4_000, seed: int = 0, **coin_kwargs):
         MLP(out_features=2, num_cells=[64, 64]), in_keys=["observation"], spec=env.action_spec
     )
     qnet(env.reset())
-    offset = RewardOffset(terminal_correction=True, gamma=GAMMA)
+    offset = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=GAMMA)
     buffer = ReplayBuffer(storage=LazyTensorStorage(50_000), batch_size=32, transform=offset)
     coin = DualCOIN(offset, qnet, buffer, gamma=GAMMA, horizon=500, **coin_kwargs)
 
@@ -114,14 +121,12 @@ def show(returns, offsets, title):
 show(returns, offsets, "defaults")
 
 # %%
-# With the defaults, a short run like this one usually ends before COIN acts:
-# the agent is still learning, its returns are not stable, and the offset stays
-# at its starting value ``eps_b = 0.1``. The one-shot trigger reads nothing but
-# the returns' dispersion, so where ten returns of an untrained agent happen to
-# be similar it fires on them, before any value has been learned (the
-# benchmarks measured it, :doc:`/defaults`);
-# :class:`~torchrl_coin.ConvergedTrigger` (``trigger="converged"``, with
-# ``loss_module=``) waits for learner updates and settled values instead.
+# With the defaults, a short run like this one ends before a COIN iteration:
+# the offset rises once, from ``eps_b = 0.1`` to the median step's reward, 1,
+# when learning begins (the optimistic start), and the converged trigger waits for at least
+# 5,000 learner updates and for the values to settle. That is by design: the
+# returns of an untrained agent are not converged values, and an iteration then
+# would only add noise (the benchmarks measured it).
 #
 # A fixed schedule, as a second step
 # ----------------------------------

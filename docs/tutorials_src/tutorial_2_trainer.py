@@ -45,7 +45,7 @@ def make_trainer(seed: int = 0):
         MLP(out_features=2, num_cells=[64, 64]), in_keys=["observation"], spec=env.action_spec
     )
     qnet(env.reset())
-    offset = RewardOffset(terminal_correction=True, gamma=0.99)  # COIN
+    offset = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=0.99)  # COIN
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(50_000),
         batch_size=32,
@@ -75,7 +75,7 @@ def make_trainer(seed: int = 0):
         checkpoint=Checkpoint(),
         save_trainer_file=checkpoint_file,  # saved every 10,000 frames and at the end
     )
-    coin = DualCOIN(offset, qnet, buffer, gamma=0.99, horizon=500)  # COIN, its defaults
+    coin = DualCOIN(offset, qnet, buffer, gamma=0.99, horizon=500, loss_module=loss)  # COIN
     coin.register(trainer)  # COIN: hooks + checkpoint
     return trainer, coin
 
@@ -95,7 +95,7 @@ print({k: round(v, 3) for k, v in coin.metrics().items() if v == v})  # finite v
 # --------------------------
 # The trainer saved itself at the end of training, COIN included (under
 # ``trainer_module.dual_coin``). A fresh trainer loads it: the offset, the
-# trigger's state (so a one-shot trigger that fired does not fire again) and
+# trigger's state (its probe set, its counters and the scale it has seen) and
 # the episode count come back with the networks and the buffer.
 fresh_trainer, fresh_coin = make_trainer()
 print(f"before loading: {fresh_coin.episodes} episodes, offset {fresh_coin.offset:.3f}")
