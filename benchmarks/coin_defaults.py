@@ -254,8 +254,9 @@ def run_one(env_id: str, config: str, seed: int, out: str) -> str:
     from torchrl_coin.results import write_episode_csv, write_json
     from torchrl_coin.training import DQNConfig, config_dict, train_dqn
 
-    # the grid ran before the scaled start existed: every config starts at eps_b
-    fields = {"initial_fraction": None, **CONFIGS[config]}
+    # the grid ran before the scaled start existed: every config starts at eps_b; every
+    # COIN config acts greedily (strategy "dual-coin")
+    fields = {"strategy": "dual-coin", "initial_fraction": None, **CONFIGS[config]}
     if "trigger" in fields:
         fields["trigger"] = build_trigger(fields["trigger"])
     cfg = DQNConfig(env_id=env_id, total_steps=BUDGETS[env_id], seed=seed, **fields)

@@ -99,6 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     # (the package's defaults until 2026-12-12), kept because they iterate COIN most often
     cfg = DQNConfig(
         env_id="CartPole-v1",
+        strategy="dual-coin",
         total_steps=args.steps,
         seed=args.seed,
         frames_per_batch=args.frames_per_batch,

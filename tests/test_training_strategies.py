@@ -123,7 +123,11 @@ def test_dual_coin_egreedy_dithers_and_raises_the_offset():
 
     seen = {}
     config = DQNConfig(
-        strategy="dual-coin-egreedy", trigger=ScheduleTrigger(5), bonus_rule=0.2, **TINY
+        strategy="dual-coin-egreedy",
+        trigger=ScheduleTrigger(5),
+        bonus_rule=0.2,
+        initial_fraction=None,  # the offset starts at eps_b = 0.1
+        **TINY,
     )
     res = train_dqn(config, on_start=seen.update)
     explore = [m for m in seen["policy"].modules() if isinstance(m, EGreedyModule)]
