@@ -250,6 +250,59 @@ def _rule_lines(
     ]
 
 
+def early_episodes(
+    steps: Sequence[int], returns: Sequence[float], horizon: int
+) -> tuple[float, float, int]:
+    """Mean return and mean length of the training episodes finished by env step ``horizon``.
+
+    ``steps`` are the env steps at which the episodes ended (a run file's ``env_step``).
+
+    Examples:
+        >>> early_episodes([100, 250, 400, 900], [-10.0, -20.0, 0.0, 5.0], horizon=400)
+        (-10.0, 133.33333333333334, 3)
+    """
+    ends = [(s, r) for s, r in zip(steps, returns) if s <= horizon]
+    if not ends:
+        return float("nan"), float("nan"), 0
+    lengths = [s - prev for (s, _), prev in zip(ends, [0] + [s for s, _ in ends[:-1]])]
+    return sum(r for _, r in ends) / len(ends), sum(lengths) / len(lengths), len(ends)
+
+
+def early(
+    env: str,
+    strategies: Sequence[str],
+    loss: str,
+    seeds: Sequence[int],
+    horizon: int = 25_000,
+    out: Path = DEFAULT_OUT,
+    runs: Sequence[Mapping[str, Any]] | None = None,
+) -> str:
+    """A Markdown table: per strategy and seed, the mean return and length of the training
+    episodes finished in the first ``horizon`` env steps (the early return an AUC counts)."""
+    if runs is None:
+        runs = _load([SUITE_RUNS, out])
+    cell = {
+        (r["strategy"], int(r["seed"])): r
+        for r in runs
+        if r["env_id"] == env and r["loss"] == loss and int(r["seed"]) in seeds
+    }
+    lines = [
+        f"{env}, {loss}: training episodes finished in the first {horizon} env steps",
+        "",
+        "| strategy | seed | mean return | mean length | episodes |",
+        "|---|---|---|---|---|",
+    ]
+    for strategy in strategies:
+        for seed in seeds:
+            r = cell.get((strategy, seed))
+            if r is None:
+                lines.append(f"| `{strategy}` | {seed} | (no finished run) | | |")
+                continue
+            ret, length, n = early_episodes(r["steps"], r["returns"], horizon)
+            lines.append(f"| `{strategy}` | {seed} | {ret:.1f} | {length:.0f} | {n} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python benchmarks/coin_confirm.py")
     sub = parser.add_subparsers(dest="cmd", required=True)
@@ -257,7 +310,19 @@ def main(argv: list[str] | None = None) -> int:
     v.add_argument("--candidate", required=True, help="a strategy of coin_screen's CANDIDATES")
     v.add_argument("--loss", default="dqn", help="its loss form (default: dqn)")
     v.add_argument("--out", default=str(DEFAULT_OUT), help=f"default: {DEFAULT_OUT}")
+    e = sub.add_parser("early", help="mean return and length of the early training episodes")
+    e.add_argument("--env", required=True, help="an env of the suite, e.g. LunarLander-v3")
+    e.add_argument("--strategies", nargs="+", required=True)
+    e.add_argument("--loss", default="dqn", help="the loss form (default: dqn)")
+    e.add_argument("--seeds", nargs="+", type=int, default=list(SELECTION_SEEDS))
+    e.add_argument("--horizon", type=int, default=25_000, help="env steps (default: 25000)")
+    e.add_argument("--out", default=str(DEFAULT_OUT), help=f"default: {DEFAULT_OUT}")
     args = parser.parse_args(argv)
+    if args.cmd == "early":
+        if args.horizon <= 0:
+            parser.error(f"--horizon must be a positive number of env steps, got {args.horizon}")
+        print(early(args.env, args.strategies, args.loss, args.seeds, args.horizon, Path(args.out)))
+        return 0
     print(verdict(args.candidate, args.loss, Path(args.out)))
     return 0
 

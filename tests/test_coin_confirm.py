@@ -134,3 +134,36 @@ def test_a_candidate_designed_after_seeds_5_9_is_held_out_on_10_14(tmp_path, mon
     late += _runs("coin-x", lambda e, s: _scale(e, 0.1), seeds=range(10, 15))
     text = coin_confirm.verdict("coin-x", "dqn", tmp_path, runs=runs + late)
     assert "- normalised IQM CI upper end below 0.356: yes" in text.split("## held-out")[1]
+
+
+def test_early_episodes_count_only_the_episodes_ended_by_the_horizon():
+    ret, length, n = coin_confirm.early_episodes([100, 250, 400, 900], [-10, -20, 0, 5], 400)
+    assert (ret, n) == (-10.0, 3)
+    assert length == (100 + 150 + 150) / 3
+    nan_ret, nan_len, none = coin_confirm.early_episodes([500], [1.0], 400)
+    assert none == 0 and nan_ret != nan_ret and nan_len != nan_len
+
+
+def test_the_early_table_names_a_missing_run_and_reads_each_seed():
+    runs = [
+        {
+            "env_id": "LunarLander-v3",
+            "strategy": "egreedy",
+            "loss": "dqn",
+            "seed": 0,
+            "steps": [100, 300, 30_000],
+            "returns": [-100.0, -50.0, 200.0],
+        },
+        {
+            "env_id": "LunarLander-v3",
+            "strategy": "egreedy",
+            "loss": "all-action",
+            "seed": 1,
+            "steps": [100],
+            "returns": [999.0],
+        },
+    ]
+    table = coin_confirm.early("LunarLander-v3", ["egreedy"], "dqn", [0, 1], 25_000, runs=runs)
+    assert "| `egreedy` | 0 | -75.0 | 150 | 2 |" in table
+    assert "| `egreedy` | 1 | (no finished run) | | |" in table
+    assert "999" not in table
