@@ -20,6 +20,7 @@ from torchrl_coin.training import DQNConfig, train_dqn
 ARGS = [
     "train",
     "--env", "CartPole-v1",
+    "--strategy", "dual-coin",
     "--steps", "2400",
     "--seed", "1",
     "--hidden", "32", "32",
