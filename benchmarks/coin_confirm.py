@@ -261,11 +261,13 @@ def early_episodes(
         >>> early_episodes([100, 250, 400, 900], [-10.0, -20.0, 0.0, 5.0], horizon=400)
         (-10.0, 133.33333333333334, 3)
     """
-    ends = [(s, r) for s, r in zip(steps, returns) if s <= horizon]
-    if not ends:
+    kept = [(s, r) for s, r in zip(steps, returns) if s <= horizon]
+    if not kept:
         return float("nan"), float("nan"), 0
-    lengths = [s - prev for (s, _), prev in zip(ends, [0] + [s for s, _ in ends[:-1]])]
-    return sum(r for _, r in ends) / len(ends), sum(lengths) / len(lengths), len(ends)
+    ends = [s for s, _ in kept]
+    n = len(kept)
+    # an episode's length is the steps since the previous one ended; ends[-1] is their sum
+    return sum(r for _, r in kept) / n, ends[-1] / n, n
 
 
 def early(
