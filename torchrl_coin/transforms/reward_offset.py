@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -13,19 +12,10 @@ from torchrl.data import Bounded, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 
 from torchrl_coin.transforms._keys import _as_tuple, transform_reward_spec
+from torchrl_coin.transforms._options import ABSORBING_CLOCKS, TERMINAL_MODES, check_offset_options
 from torchrl_coin.transforms._step_cap import CAP_STATISTICS, StepRewardCap
 
-__all__ = ["CAP_STATISTICS", "TERMINAL_MODES", "RewardOffset"]
-
-#: how a terminal transition is valued: ``"plain"`` (the paper's ``r - B``, terminal value
-#: 0), ``"closed-form"`` (the converged absorbing value ``-B / (1 - gamma)`` at once),
-#: ``"absorbing"`` (a learned absorbing value that lags behind the offset) and ``"capped"``
-#: (the closed form with the absorbing state charged at most the task's per-step reward)
-TERMINAL_MODES = ("plain", "closed-form", "absorbing", "capped")
-
-#: what advances the learned absorbing value: every learner update, or every terminal
-#: transition the learner samples (see :meth:`RewardOffset.update_absorbing`)
-ABSORBING_CLOCKS = ("updates", "terminals", "batches")
+__all__ = ["ABSORBING_CLOCKS", "CAP_STATISTICS", "TERMINAL_MODES", "RewardOffset"]
 
 
 class RewardOffset(StepRewardCap, Transform):
@@ -41,51 +31,23 @@ class RewardOffset(StepRewardCap, Transform):
     * ``"closed-form"`` (``terminal_correction=True``): ``V_T = -B / (1 - gamma)``, the
       converged absorbing value, so that every converged Q-value shifts by exactly
       ``B / (1 - gamma)`` and the greedy policy is unchanged (Lemma 2 carried to
-      episodic tasks): :math:`r' = r - B - \mathrm{terminated} \cdot \gamma B / (1 - \gamma)`.
-      While values are still learned it makes terminal transitions look worse than
-      anything else (non-terminal values reach theirs only through backups).
+      episodic tasks). While values are still learned it makes terminal transitions look
+      worse than anything else.
     * ``"absorbing"``: ``V_T`` is the learned :attr:`absorbing_value`, trained on its own
       self-loop target ``-B + gamma * V_T`` with the target network's lag
-      (:meth:`update_absorbing`, one call per learner update; :class:`~torchrl_coin.DualCOIN`
-      makes it in ``observe_loss``). It converges to the closed form but lags behind a
-      raised offset as the other values do. Replay buffer only. With
-      ``absorbing_clock="terminals"`` it takes one such update per *terminal transition
-      the learner samples* instead, as an ordinary state's value is fitted only when
-      the state is sampled: where termination is frequent (a failure, as in CartPole)
-      it converges as fast as the learner trains; where it is rare (a sparse goal not
-      yet found often) the terminal value stays near a network's start, so reaching
-      the goal looks as good as an unvisited state until it has been experienced.
-      ``absorbing_clock="batches"`` takes one update per sampled batch that holds at
-      least one terminal transition: never faster than the per-update clock (an
-      ordinary state's value cannot outrun the target network however often it is
-      sampled), slower where termination is rare.
-    * ``"capped"``: ``V_T = -min(B, c) / (1 - gamma)`` with ``c`` the largest
-      non-terminal reward seen so far (at least 0; :attr:`step_reward_cap`, tracked from
-      every batch or step the transform shifts): the absorbing state is charged the
-      offset only up to what a step of the task itself pays. Against the raw task, staying
-      alive then costs ``max(0, B - c)`` per step and nothing more. Where the offset is
-      within the per-step reward (``B <= c``: a dense reward, CartPole) it is the closed
-      form, exact by Lemma 2, so ending (failing) stays as bad as it was; where no step
-      pays a positive reward (``c = 0``: sparse goals, per-step costs) it is the plain
-      offset, whose only bias, that ending sooner pays, agrees with what a task that pays
-      only on reaching its goal or charges every step already rewards, and it has neither
-      the closed form's transient (a goal worth ``-B / (1 - gamma)`` while the other values
-      are still near the network's start). Its limit: on a task that pays nothing per
-      step but ends in failures, or in goals of different worth at different distances
-      (a lava grid; the paper's bridge, where it is the plain offset and ends at the
-      nearer, smaller goal), every step saved is worth ``B``, as with ``"plain"``; use
-      ``"closed-form"`` or ``"absorbing"`` there. Where ``B`` grows well above ``c`` (an
-      offset sized by rare large rewards, as LunarLander's crash), ending at once becomes
-      the cheapest episode. ``cap="median"`` reads ``c`` from the median of the first
-      10,000 non-terminal rewards instead of the largest (a rare large step, as
-      LunarLander's touch-down, then does not make it the closed form).
-      ``ending_floor=True`` charges the absorbing state at least the largest terminal
-      reward seen, ``m`` (at least 0), and never more than the closed form:
-      ``V_T = -min(B / (1 - gamma), max(min(B, c) / (1 - gamma), m))``, so that a found
-      goal is worth at most about ``(1 - gamma) m - B``, near an unvisited state's start,
-      rather than ``r_T - B`` above it: a greedy agent does not stop at the first goal it
-      reaches (the bridge's +10 before its +30), and a task whose steps pay nothing keeps
-      the plain offset's per-step cost.
+      (:meth:`update_absorbing`; ``absorbing_clock`` says what advances it). It converges
+      to the closed form but lags behind a raised offset as the other values do. Replay
+      buffer only.
+    * ``"capped"``: ``V_T = -min(B, c) / (1 - gamma)`` with ``c`` the largest (or, with
+      ``cap="median"``, the median) non-terminal reward seen, at least 0
+      (:attr:`step_reward_cap`): the closed form where the offset is within what a step
+      of the task pays (dense rewards), the plain offset where no step pays (sparse goals,
+      per-step costs). ``ending_floor=True`` charges the absorbing state at least the
+      largest terminal reward seen, so that a greedy agent does not stop at the first
+      goal it finds.
+
+    What each mode does to learning, where it fails and the measurements behind it are
+    in the docs' page "The reward offset, replay buffers and terminal states".
 
     Truncation (a time limit) is not termination and gets no terminal value.
 
@@ -186,65 +148,17 @@ class RewardOffset(StepRewardCap, Transform):
         steps_key: NestedKey = "steps_to_next_obs",
     ) -> None:
         offset_value = float(offset.item() if isinstance(offset, torch.Tensor) else offset)
-        if not math.isfinite(offset_value):
-            raise ValueError(f"RewardOffset: offset must be a finite number, got {offset!r}.")
-        if gamma is not None and not (0.0 <= float(gamma) < 1.0):
-            raise ValueError(f"RewardOffset: gamma must be in [0, 1), got {gamma!r}.")
-        if terminal is None:
-            terminal = "closed-form" if terminal_correction else "plain"
-        elif terminal_correction and terminal != "closed-form":
-            raise ValueError(
-                f"RewardOffset: terminal_correction=True is terminal='closed-form', but "
-                f"terminal={terminal!r} was passed too; pass only terminal=..."
-            )
-        if terminal not in TERMINAL_MODES:
-            raise ValueError(
-                f"RewardOffset: terminal must be one of {TERMINAL_MODES}, got {terminal!r}."
-            )
-        if terminal != "plain" and gamma is None:
-            raise ValueError(
-                f"RewardOffset(terminal={terminal!r}) needs the discount factor; "
-                "pass gamma=<your loss's gamma>."
-            )
-        tau = float(absorbing_tau) if isinstance(absorbing_tau, (int, float)) else math.nan
-        if isinstance(absorbing_tau, bool) or not (0.0 < tau <= 1.0):
-            raise ValueError(
-                f"RewardOffset: absorbing_tau must be in (0, 1] (the target network's "
-                f"soft-update rate), got {absorbing_tau!r}."
-            )
-        if absorbing_clock not in ABSORBING_CLOCKS:
-            raise ValueError(
-                f"RewardOffset: absorbing_clock must be one of {ABSORBING_CLOCKS}, got "
-                f"{absorbing_clock!r}."
-            )
-        if absorbing_clock != "updates" and terminal != "absorbing":
-            raise ValueError(
-                f"RewardOffset: absorbing_clock={absorbing_clock!r} paces the learned absorbing "
-                f"value, which terminal={terminal!r} does not have; use terminal='absorbing'."
-            )
-        if cap not in CAP_STATISTICS:
-            raise ValueError(f"RewardOffset: cap must be one of {CAP_STATISTICS}, got {cap!r}.")
-        if cap != "largest" and terminal != "capped":
-            raise ValueError(
-                f"RewardOffset: cap={cap!r} is the per-step reward of terminal='capped'; "
-                f"terminal={terminal!r} has none."
-            )
-        if not isinstance(ending_floor, bool):
-            raise TypeError(f"RewardOffset: ending_floor must be a bool, got {ending_floor!r}.")
-        if ending_floor and terminal != "capped":
-            raise ValueError(
-                f"RewardOffset: ending_floor=True raises the capped value's charge; "
-                f"terminal={terminal!r} has none, use terminal='capped'."
-            )
-        if not isinstance(iteration_charge, bool):
-            raise TypeError(
-                f"RewardOffset: iteration_charge must be a bool, got {iteration_charge!r}."
-            )
-        if iteration_charge and terminal != "capped":
-            raise ValueError(
-                f"RewardOffset: iteration_charge=True adds to the capped value's charge; "
-                f"terminal={terminal!r} has none, use terminal='capped'."
-            )
+        terminal, tau = check_offset_options(
+            offset_value,
+            terminal_correction=terminal_correction,
+            terminal=terminal,
+            gamma=gamma,
+            absorbing_tau=absorbing_tau,
+            absorbing_clock=absorbing_clock,
+            cap=cap,
+            ending_floor=ending_floor,
+            iteration_charge=iteration_charge,
+        )
         if in_keys is None:
             in_keys = ["reward"]
         if out_keys is None:
