@@ -251,23 +251,27 @@ def _rule_lines(
 
 
 def early_episodes(
-    steps: Sequence[int], returns: Sequence[float], horizon: int
+    steps: Sequence[int], returns: Sequence[float], horizon: int, start: int = 0
 ) -> tuple[float, float, int]:
-    """Mean return and mean length of the training episodes finished by env step ``horizon``.
+    """Mean return and mean length of the training episodes that ended after env step
+    ``start`` and by env step ``horizon``.
 
     ``steps`` are the env steps at which the episodes ended (a run file's ``env_step``).
 
     Examples:
         >>> early_episodes([100, 250, 400, 900], [-10.0, -20.0, 0.0, 5.0], horizon=400)
         (-10.0, 133.33333333333334, 3)
+        >>> early_episodes([100, 250, 400, 900], [-10.0, -20.0, 0.0, 5.0], 900, start=250)
+        (2.5, 325.0, 2)
     """
-    kept = [(s, r) for s, r in zip(steps, returns) if s <= horizon]
+    kept = [(s, r) for s, r in zip(steps, returns) if start < s <= horizon]
     if not kept:
         return float("nan"), float("nan"), 0
-    ends = [s for s, _ in kept]
+    # the first kept episode began where the last one ended by ``start`` did (or at 0);
+    # the kept lengths telescope to the steps between that end and the last kept end
+    begin = max((s for s in steps if s <= start), default=0)
     n = len(kept)
-    # an episode's length is the steps since the previous one ended; ends[-1] is their sum
-    return sum(r for _, r in kept) / n, ends[-1] / n, n
+    return sum(r for _, r in kept) / n, (kept[-1][0] - begin) / n, n
 
 
 def early(
@@ -278,9 +282,11 @@ def early(
     horizon: int = 25_000,
     out: Path = DEFAULT_OUT,
     runs: Sequence[Mapping[str, Any]] | None = None,
+    start: int = 0,
 ) -> str:
     """A Markdown table: per strategy and seed, the mean return and length of the training
-    episodes finished in the first ``horizon`` env steps (the early return an AUC counts)."""
+    episodes finished in the first ``horizon`` env steps (the early return an AUC counts),
+    or, with ``start``, of those that ended after env step ``start`` and by ``horizon``."""
     if runs is None:
         runs = _load([SUITE_RUNS, out])
     cell = {
@@ -288,8 +294,9 @@ def early(
         for r in runs
         if r["env_id"] == env and r["loss"] == loss and int(r["seed"]) in seeds
     }
+    span = f"the first {horizon} env steps" if start == 0 else f"env steps {start + 1} to {horizon}"
     lines = [
-        f"{env}, {loss}: training episodes finished in the first {horizon} env steps",
+        f"{env}, {loss}: training episodes finished in {span}",
         "",
         "| strategy | seed | mean return | mean length | episodes |",
         "|---|---|---|---|---|",
@@ -300,7 +307,7 @@ def early(
             if r is None:
                 lines.append(f"| `{strategy}` | {seed} | (no finished run) | | |")
                 continue
-            ret, length, n = early_episodes(r["steps"], r["returns"], horizon)
+            ret, length, n = early_episodes(r["steps"], r["returns"], horizon, start)
             lines.append(f"| `{strategy}` | {seed} | {ret:.1f} | {length:.0f} | {n} |")
     return "\n".join(lines)
 
@@ -318,12 +325,26 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--loss", default="dqn", help="the loss form (default: dqn)")
     e.add_argument("--seeds", nargs="+", type=int, default=list(SELECTION_SEEDS))
     e.add_argument("--horizon", type=int, default=25_000, help="env steps (default: 25000)")
+    e.add_argument(
+        "--start", type=int, default=0, help="count episodes that end after this env step (0)"
+    )
     e.add_argument("--out", default=str(DEFAULT_OUT), help=f"default: {DEFAULT_OUT}")
     args = parser.parse_args(argv)
     if args.cmd == "early":
         if args.horizon <= 0:
             parser.error(f"--horizon must be a positive number of env steps, got {args.horizon}")
-        print(early(args.env, args.strategies, args.loss, args.seeds, args.horizon, Path(args.out)))
+        if not 0 <= args.start < args.horizon:
+            parser.error(f"--start must be in [0, --horizon), got {args.start}")
+        table = early(
+            args.env,
+            args.strategies,
+            args.loss,
+            args.seeds,
+            args.horizon,
+            Path(args.out),
+            start=args.start,
+        )
+        print(table)
         return 0
     print(verdict(args.candidate, args.loss, Path(args.out)))
     return 0

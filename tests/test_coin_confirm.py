@@ -144,6 +144,16 @@ def test_early_episodes_count_only_the_episodes_ended_by_the_horizon():
     assert none == 0 and nan_ret != nan_ret and nan_len != nan_len
 
 
+def test_a_later_window_counts_its_episodes_from_the_last_end_before_it():
+    # episodes end at 100, 250, 400, 900: after step 250 two end, lasting 150 and 500 steps
+    ret, length, n = coin_confirm.early_episodes(
+        [100, 250, 400, 900], [-10, -20, 0, 5], 900, start=250
+    )
+    assert (ret, length, n) == (2.5, 325.0, 2)
+    # a window that starts between two ends: the episode ending at 400 began at 250
+    assert coin_confirm.early_episodes([100, 250, 400], [1, 2, 3], 400, start=300) == (3, 150, 1)
+
+
 def test_the_early_table_names_a_missing_run_and_reads_each_seed():
     runs = [
         {
@@ -167,3 +177,8 @@ def test_the_early_table_names_a_missing_run_and_reads_each_seed():
     assert "| `egreedy` | 0 | -75.0 | 150 | 2 |" in table
     assert "| `egreedy` | 1 | (no finished run) | | |" in table
     assert "999" not in table
+    late = coin_confirm.early(
+        "LunarLander-v3", ["egreedy"], "dqn", [0], 40_000, runs=runs, start=25_000
+    )
+    assert "env steps 25001 to 40000" in late
+    assert "| `egreedy` | 0 | 200.0 | 29700 | 1 |" in late
