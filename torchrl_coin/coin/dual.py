@@ -68,7 +68,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             for _ in range(updates):
                 sample = replay_buffer.sample()   # RewardOffset applies r - B here
                 loss = loss_module(sample)
-                coin.observe_loss(sample)  # TD errors (only read by TD-error triggers)
+                coin.observe_loss(sample)  # counts the update (the default trigger waits for them)
                 ...
             coin.step()                    # maybe a COIN iteration
 
