@@ -132,7 +132,8 @@ def verdict(
             "| not below both | ahead of egreedy |",
             "|---|---|---|---|---|---|---|",
         ]
-        status: dict[str, str] = {}  # env -> "yes", "no" or "baseline missing"
+        status: dict[str, str] = {}  # env -> "yes", "no" or what is read and what is missing
+        unread: dict[str, list[str]] = {}  # env -> the floor baselines without runs there
         ahead: dict[str, bool] = {}
         par_breaks: dict[str, float] = {}  # env -> mean AUC minus egreedy's, below the margin
         for env in ENVS:
@@ -157,8 +158,17 @@ def verdict(
                     # d: the mean AUC minus egreedy's (bootstrap_diff_ci's estimate)
                     if d < -PAR_MARGIN * (ENVS[env]["threshold"] - ENVS[env]["random"]):
                         par_breaks[env] = d
+            if missing:
+                unread[env] = missing
+            present = [b for b in FLOOR_BASELINES if b not in missing]
             status[env] = (
-                "no" if below else f"no runs of {', '.join(missing)}" if missing else "yes"
+                "no"
+                if below
+                else "yes"
+                if not missing
+                else f"not below {', '.join(present)}; no runs of {', '.join(missing)}"
+                if present
+                else f"no runs of {', '.join(missing)}"
             )
             lines.append(
                 f"| {env} | {len(c)} | {est:.3f} [{lo:.3f}, {hi:.3f}] | {cells[0]} | {cells[1]} "
@@ -185,7 +195,9 @@ def verdict(
         others = [s for s in iqms if s != candidate]
         best = max(others, key=lambda s: iqms[s][0]) if others else None
         complete = len(envs) == len(ENVS) and all(len(cand[e]) == len(seeds) for e in ENVS)
-        not_yes = {e: v for e, v in status.items() if v != "yes"}
+        below_envs = [e for e, v in status.items() if v == "no"]
+        partly = [e for e in unread if status[e] != "no"]
+        gaps = sorted({b for e in partly for b in unread[e]})
         lines += [
             "",
             f"Candidate runs: {sum(len(v) for v in cand.values())} of {len(ENVS) * len(seeds)}"
@@ -194,8 +206,15 @@ def verdict(
             "",
             "Targets:",
             f"- not below `egreedy` nor `greedy` (same loss) on each env: "
-            f"{len(status) - len(not_yes)} of {len(ENVS)} envs"
-            + "".join(f"; {e}: {v}" for e, v in not_yes.items())
+            f"{sum(v == 'yes' for v in status.values())} of {len(ENVS)} envs"
+            + "".join(f"; {e}: no" for e in below_envs)
+            + (
+                f"; not read against {', '.join(f'`{b}`' for b in gaps)} (no runs) on "
+                + ("every env" if len(partly) == len(ENVS) else ", ".join(partly))
+                + " (there: not below the baselines with runs)"
+                if partly
+                else ""
+            )
             + "".join(f"; {e}: no runs" for e in ENVS if e not in status),
             f"- ahead of `egreedy` on {', '.join(AHEAD_ENVS)}: "
             f"{sum(ahead.values())} of {len(AHEAD_ENVS)}",

@@ -265,6 +265,43 @@ def coin_screen() -> str:
     )
 
 
+def _markdown_to_rst(text: str, heading: str = "-") -> str:
+    """The subset of Markdown a verdict file uses: ``##`` headings, tables, ``-`` lists, text."""
+    out: list[str] = []
+    rows: list[list[str]] = []
+
+    def flush() -> None:
+        if rows:
+            out.extend([_table(rows[0], rows[1:]), ""])
+            rows.clear()
+
+    for line in text.splitlines():
+        line = line.replace("`", "``")
+        if line.startswith("|"):
+            if not line.startswith("|---"):
+                rows.append([c.strip() for c in line.strip("|").split("|")])
+            continue
+        flush()
+        if line.startswith("# "):
+            continue  # the page has its own title
+        if line.startswith("## "):
+            title = line[3:].strip()
+            title = title[0].upper() + title[1:]
+            out.extend([title, heading * len(title), ""])
+        else:
+            if line.startswith("- ") and out and out[-1] and not out[-1].startswith("- "):
+                out.append("")  # a list needs a blank line before it
+            out.append(line)
+    flush()
+    return "\n".join(out).strip() + "\n"
+
+
+def coin_confirm() -> str:
+    """The current defaults' verdict, as ``coin_confirm.py verdict`` wrote it."""
+    path = RESULTS / "coin_confirm" / "verdict_coin-ending-egreedy.md"
+    return _markdown_to_rst(path.read_text())
+
+
 def main() -> None:
     OUT.mkdir(exist_ok=True)
     pages = {
@@ -273,6 +310,7 @@ def main() -> None:
         "dqn_suite": dqn_suite(),
         "value_family": value_family(),
         "coin_screen": coin_screen(),
+        "coin_confirm": coin_confirm(),
         "table1": csv_table(
             RESULTS / "table1" / "table1.csv",
             "``torchrl-coin table1``; see ``benchmarks/results/table1/README.md``.",

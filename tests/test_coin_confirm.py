@@ -76,8 +76,14 @@ def test_a_missing_baseline_is_named_not_counted_as_below(tmp_path):
     runs = [r for r in _baselines() if r["strategy"] != "greedy" or r["env_id"] == "CartPole-v1"]
     runs += _runs("coin-capped", lambda e, s: _scale(e, 0.9 + 0.01 * s))
     text = coin_confirm.verdict("coin-capped", "dqn", tmp_path, runs=runs)
-    assert "; Acrobot-v1: no runs of greedy" in text
+    assert "on each env: 1 of 6 envs; not read against `greedy` (no runs) on Acrobot-v1, " in text
+    row = next(line for line in text.splitlines() if line.startswith("| Acrobot-v1 |"))
+    assert "| not below egreedy; no runs of greedy |" in row
     assert "| `greedy` / dqn | not ranked: runs in 1 of them | - |" in text
+    # with no run of greedy anywhere, the target is read against egreedy only and says so
+    runs = [r for r in runs if r["strategy"] != "greedy"]
+    text = coin_confirm.verdict("coin-capped", "dqn", tmp_path, runs=runs)
+    assert "0 of 6 envs; not read against `greedy` (no runs) on every env (there: not below" in text
 
 
 def test_the_adoption_rule_reads_the_iqm_and_the_par_margin(tmp_path):
