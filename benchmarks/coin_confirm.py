@@ -160,16 +160,7 @@ def verdict(
                         par_breaks[env] = d
             if missing:
                 unread[env] = missing
-            present = [b for b in FLOOR_BASELINES if b not in missing]
-            status[env] = (
-                "no"
-                if below
-                else "yes"
-                if not missing
-                else f"not below {', '.join(present)}; no runs of {', '.join(missing)}"
-                if present
-                else f"no runs of {', '.join(missing)}"
-            )
+            status[env] = _floor_status(below, missing)
             lines.append(
                 f"| {env} | {len(c)} | {est:.3f} [{lo:.3f}, {hi:.3f}] | {cells[0]} | {cells[1]} "
                 f"| {status[env]} | "
@@ -235,6 +226,25 @@ def verdict(
     out.mkdir(parents=True, exist_ok=True)
     (out / f"verdict_{candidate}.md").write_text(text)
     return text
+
+
+def _floor_status(below: bool, missing: Sequence[str]) -> str:
+    """The "not below both" cell: ``"no"`` if below a baseline that has runs, else ``"yes"``
+    or, where a baseline has no runs, which ones were read and which were not.
+
+    Examples:
+        >>> _floor_status(False, []), _floor_status(True, ["greedy"])
+        ('yes', 'no')
+        >>> _floor_status(False, ["greedy"])
+        'not below egreedy; no runs of greedy'
+    """
+    if below:
+        return "no"
+    if not missing:
+        return "yes"
+    present = [b for b in FLOOR_BASELINES if b not in missing]
+    gap = f"no runs of {', '.join(missing)}"
+    return f"not below {', '.join(present)}; {gap}" if present else gap
 
 
 def _rule_lines(
