@@ -341,6 +341,37 @@ def early(
     return "\n".join(lines)
 
 
+def compare(
+    a: str,
+    b: str,
+    loss: str,
+    seeds: Sequence[int],
+    out: Path = DEFAULT_OUT,
+    runs: Sequence[Mapping[str, Any]] | None = None,
+) -> str:
+    """A Markdown table: per env, strategy ``a``'s mean AUC minus ``b``'s on ``seeds``, with
+    the verdict's bootstrap CI (an env where either has no run is named, not compared)."""
+    from coinbench.protocol import ENVS
+    from coinbench.stats import bootstrap_diff_ci
+
+    if runs is None:
+        runs = _load([SUITE_RUNS, out])
+    lines = [
+        f"`{a}` minus `{b}` ({loss}), mean AUC, seeds {', '.join(map(str, seeds))}",
+        "",
+        "| env | difference [95% CI] | runs |",
+        "|---|---|---|",
+    ]
+    for env in ENVS:
+        x, y = _aucs(runs, env, a, loss, seeds), _aucs(runs, env, b, loss, seeds)
+        if not x or not y:
+            lines.append(f"| {env} | no runs of {a if not x else b} | - |")
+            continue
+        d, lo, hi = bootstrap_diff_ci(list(x.values()), list(y.values()))
+        lines.append(f"| {env} | {d:+.3f} [{lo:+.3f}, {hi:+.3f}] | {len(x)} and {len(y)} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python benchmarks/coin_confirm.py")
     sub = parser.add_subparsers(dest="cmd", required=True)
@@ -358,7 +389,16 @@ def main(argv: list[str] | None = None) -> int:
         "--start", type=int, default=0, help="count episodes that end after this env step (0)"
     )
     e.add_argument("--out", default=str(DEFAULT_OUT), help=f"default: {DEFAULT_OUT}")
+    c = sub.add_parser("compare", help="one strategy's mean AUC minus another's, per env")
+    c.add_argument("--a", required=True, help="a strategy, e.g. coin-ending-egreedy")
+    c.add_argument("--b", required=True, help="the strategy it is compared with")
+    c.add_argument("--loss", default="dqn", help="the loss form of both (default: dqn)")
+    c.add_argument("--seeds", nargs="+", type=int, default=list(SELECTION_SEEDS))
+    c.add_argument("--out", default=str(DEFAULT_OUT), help=f"default: {DEFAULT_OUT}")
     args = parser.parse_args(argv)
+    if args.cmd == "compare":
+        print(compare(args.a, args.b, args.loss, args.seeds, Path(args.out)))
+        return 0
     if args.cmd == "early":
         if args.horizon <= 0:
             parser.error(f"--horizon must be a positive number of env steps, got {args.horizon}")

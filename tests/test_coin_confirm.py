@@ -188,3 +188,11 @@ def test_the_early_table_names_a_missing_run_and_reads_each_seed():
     )
     assert "env steps 25001 to 40000" in late
     assert "| `egreedy` | 0 | 200.0 | 29700 | 1 |" in late
+
+
+def test_compare_gives_each_env_the_difference_and_names_a_missing_strategy():
+    runs = _runs("a", lambda e, s: 2.0 + s) + _runs("b", lambda e, s: 1.0 + s)
+    runs = [r for r in runs if not (r["strategy"] == "b" and r["env_id"] == "Acrobot-v1")]
+    table = coin_confirm.compare("a", "b", "dqn", list(SEEDS), runs=runs)
+    assert "| CartPole-v1 | +1.000 [" in table and "| 5 and 5 |" in table
+    assert "| Acrobot-v1 | no runs of b | - |" in table
