@@ -244,13 +244,18 @@ def bridge() -> str:
     )
 
 
+def _md_row(line: str) -> list[str]:
+    """The cells of a Markdown table row, code spans as reST literals."""
+    return [c.strip().replace("`", "``") for c in line.strip("|").split("|")]
+
+
 def coin_screen() -> str:
     """The screen's table and verdicts, as ``select`` wrote them into ``selection.md``."""
     path = RESULTS / "coin_screen" / "selection.md"
     rows, verdicts = [], []
     for line in path.read_text().splitlines():
         if line.startswith("|") and not line.startswith("|---"):
-            rows.append([c.strip().replace("`", "``") for c in line.strip("|").split("|")])
+            rows.append(_md_row(line))
         elif line.startswith(("- ", "Highest passing", "No candidate")):
             verdicts.append(line.replace("`", "``"))
     header, body = rows[0], rows[1:]
@@ -276,12 +281,12 @@ def _markdown_to_rst(text: str, heading: str = "-") -> str:
             rows.clear()
 
     for line in text.splitlines():
-        line = line.replace("`", "``")
         if line.startswith("|"):
             if not line.startswith("|---"):
-                rows.append([c.strip() for c in line.strip("|").split("|")])
+                rows.append(_md_row(line))
             continue
         flush()
+        line = line.replace("`", "``")
         if line.startswith("# "):
             continue  # the page has its own title
         if line.startswith("## "):
