@@ -365,7 +365,8 @@ def compare(
     for env in ENVS:
         x, y = _aucs(runs, env, a, loss, seeds), _aucs(runs, env, b, loss, seeds)
         if not x or not y:
-            lines.append(f"| {env} | no runs of {a if not x else b} | - |")
+            absent = ", ".join(name for name, got in ((a, x), (b, y)) if not got)
+            lines.append(f"| {env} | no runs of {absent} | - |")
             continue
         d, lo, hi = bootstrap_diff_ci(list(x.values()), list(y.values()))
         lines.append(f"| {env} | {d:+.3f} [{lo:+.3f}, {hi:+.3f}] | {len(x)} and {len(y)} |")

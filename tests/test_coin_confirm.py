@@ -196,3 +196,7 @@ def test_compare_gives_each_env_the_difference_and_names_a_missing_strategy():
     table = coin_confirm.compare("a", "b", "dqn", list(SEEDS), runs=runs)
     assert "| CartPole-v1 | +1.000 [" in table and "| 5 and 5 |" in table
     assert "| Acrobot-v1 | no runs of b | - |" in table
+    # seeds neither has: both are named
+    assert "| CartPole-v1 | no runs of a, b | - |" in coin_confirm.compare(
+        "a", "b", "dqn", [9], runs=runs
+    )
