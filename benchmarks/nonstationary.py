@@ -210,6 +210,21 @@ STRATEGIES: dict[str, dict[str, Any]] = {
         offset=dict(terminal="capped", cap="median", ending_floor=True),
         coin={**_MEDIAN_START, "start_floor": 0.5},
     ),
+    # ablations of ending-floor-egreedy-coin (registered 2026-12-18, 08:50 UTC, before their
+    # runs): without the ending floor, and without COIN iterations (the converged trigger
+    # at threshold 0: it measures as the default's does and never fires)
+    "median-floor-egreedy-coin": dict(
+        kind="coin",
+        acting="egreedy",
+        offset=dict(terminal="capped", cap="median"),
+        coin={**_MEDIAN_START, "start_floor": 0.5},
+    ),
+    "ending-floor-egreedy-fixed-coin": dict(
+        kind="coin",
+        acting="egreedy",
+        offset=dict(terminal="capped", cap="median", ending_floor=True),
+        coin={**_MEDIAN_START, "start_floor": 0.5, "trigger_options": {"threshold": 0.0}},
+    ),
     "schedule-coin": dict(
         kind="coin",
         offset=dict(terminal_correction=True),
