@@ -180,33 +180,19 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "bonus_rule": "start",
         "scale_basis": "return",
     },
-    # ablations of the defaults (registered 2026-12-18, 08:50 UTC, before their runs;
-    # benchmarks/results/coin_confirm/README.md): coin-ending-egreedy without the ending
-    # floor, and without COIN iterations (the converged trigger kept, at threshold 0, so
-    # that it measures as the default does and never fires)
-    "coin-median-floor-egreedy": {
-        **_COIN,
-        "strategy": "dual-coin-egreedy",
-        "terminal": "capped",
-        "terminal_cap": "median",
-        "terminal_ending_floor": False,
-        "start_basis": "median",
-        "start_floor": 0.5,
-        "bonus_rule": "start",
-        "scale_basis": "return",
-    },
-    "coin-ending-egreedy-fixed": {
-        **_COIN,
-        "strategy": "dual-coin-egreedy",
-        "terminal": "capped",
-        "terminal_cap": "median",
-        "terminal_ending_floor": True,
-        "start_basis": "median",
-        "start_floor": 0.5,
-        "bonus_rule": "start",
-        "scale_basis": "return",
-        "trigger_options": {"threshold": 0.0},
-    },
+}
+
+# ablations of the defaults (registered 2026-12-18, 08:50 UTC, before their runs;
+# benchmarks/results/coin_confirm/README.md): coin-ending-egreedy without the ending
+# floor, and without COIN iterations (the converged trigger kept, at threshold 0, so
+# that it measures as the default does and never fires)
+CANDIDATES["coin-median-floor-egreedy"] = {
+    **CANDIDATES["coin-ending-egreedy"],
+    "terminal_ending_floor": False,
+}
+CANDIDATES["coin-ending-egreedy-fixed"] = {
+    **CANDIDATES["coin-ending-egreedy"],
+    "trigger_options": {"threshold": 0.0},
 }
 
 #: (strategy, loss form) in the queue's order
