@@ -51,14 +51,14 @@ def run_ours(
 
         from throughput_floor import minimal_gym_env
 
-        from torchrl_coin.training import dqn
+        from torchrl_coin.training import _pipeline
 
         def make_minimal(env_id, seed=0, **_):
             env = minimal_gym_env(env_id)
             env.set_seed(seed)
             return env
 
-        with mock.patch.object(dqn, "make_env", make_minimal):
+        with mock.patch.object(_pipeline, "make_env", make_minimal):
             return run_ours(env_id, steps, seed, strategy, fpb, suite)
     from torchrl_coin.training import DQNConfig, train_dqn
 

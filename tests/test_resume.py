@@ -190,6 +190,7 @@ def test_n_step_checkpoint_that_stored_every_key_resumes_exactly(tmp_path, monke
     the reduced buffer with the uninterrupted run's result."""
     import shutil
 
+    import torchrl_coin.training._pipeline as pipeline
     import torchrl_coin.training.dqn as dqn
 
     cfg = DQNConfig(
@@ -197,7 +198,7 @@ def test_n_step_checkpoint_that_stored_every_key_resumes_exactly(tmp_path, monke
     )
     full = train_dqn(cfg)
     mid = tmp_path / "mid.ckpt"
-    real_save, real_keys = dqn.save_checkpoint, dqn.stored_keys
+    real_save, real_keys = dqn.save_checkpoint, pipeline.stored_keys
 
     def keep_first(path, state):
         out = real_save(path, state)
@@ -206,14 +207,14 @@ def test_n_step_checkpoint_that_stored_every_key_resumes_exactly(tmp_path, monke
         return out
 
     monkeypatch.setattr(dqn, "save_checkpoint", keep_first)
-    monkeypatch.setattr(dqn, "stored_keys", lambda *a, **k: None)  # the old behaviour
+    monkeypatch.setattr(pipeline, "stored_keys", lambda *a, **k: None)  # the old behaviour
     train_dqn(cfg, checkpoint_path=tmp_path / "run.ckpt", checkpoint_every=300)
     from torchrl_coin.checkpoint import load_checkpoint
 
     stored = load_checkpoint(mid)["parts"]["replay_buffer"]["data"]
     assert "episode_reward" in stored["next"]  # the old checkpoint holds every key
     monkeypatch.setattr(dqn, "save_checkpoint", real_save)
-    monkeypatch.setattr(dqn, "stored_keys", real_keys)
+    monkeypatch.setattr(pipeline, "stored_keys", real_keys)
     resumed = train_dqn(cfg, checkpoint_path=mid, resume=True)
     assert 0 < resumed.resumed_at < 900
     assert resumed.episode_returns == full.episode_returns

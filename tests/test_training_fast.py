@@ -314,7 +314,7 @@ def test_train_dqn_flushes_denormals_on_the_fast_path_only(fast):
 def test_n_step_run_keeps_only_the_read_keys_with_the_same_result(monkeypatch):
     """With MultiStepTransform the buffer stores the keys the loss, the offset and the
     transform read (not the collector's others): the same run, bit for bit."""
-    from torchrl_coin.training import dqn
+    from torchrl_coin.training import _pipeline
 
     cfg = DQNConfig(
         total_steps=600,
@@ -336,7 +336,7 @@ def test_n_step_run_keeps_only_the_read_keys_with_the_same_result(monkeypatch):
         return res
 
     lean = run()
-    monkeypatch.setattr(dqn, "stored_keys", lambda *a, **k: None)
+    monkeypatch.setattr(_pipeline, "stored_keys", lambda *a, **k: None)
     full = run()
     assert lean.episode_returns == full.episode_returns
     assert lean.coin_history == full.coin_history

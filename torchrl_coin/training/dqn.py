@@ -1,12 +1,15 @@
 """The DQN training loop of the recipe: TorchRL parts with COIN or a baseline strategy.
 
-A plain TorchRL pipeline: ``GymWrapper`` + ``RewardSum`` (:func:`make_env`), an MLP
-``QValueActor`` (:func:`make_q_network`), a ``Collector``, a ``ReplayBuffer`` with the
-strategy's reward transforms (:mod:`~torchrl_coin.training.buffer`), ``DQNLoss`` and a
-soft target update, with the strategy's controller (dual-COIN's
-:class:`~torchrl_coin.DualCOIN`) watching the collected batches. The strategies are
-builders in :mod:`~torchrl_coin.training.strategies`; the settings are
-:class:`~torchrl_coin.training.DQNConfig`.
+A plain TorchRL pipeline: ``GymWrapper`` + ``RewardSum``
+(:func:`~torchrl_coin.training.envs.make_env`), an MLP ``QValueActor``
+(:func:`~torchrl_coin.training.envs.make_q_network`), a ``Collector``, a ``ReplayBuffer``
+with the strategy's reward transforms (:mod:`~torchrl_coin.training.buffer`), ``DQNLoss``
+and a soft target update, with the strategy's controller (dual-COIN's
+:class:`~torchrl_coin.DualCOIN`) watching the collected batches. The parts are built in
+:mod:`~torchrl_coin.training._pipeline`; the strategies are builders in
+:mod:`~torchrl_coin.training.strategies`; the settings are
+:class:`~torchrl_coin.training.DQNConfig`. This module runs the loop: collection,
+updates, COIN's controller, evaluation, logging and checkpoints.
 """
 
 from __future__ import annotations
@@ -16,42 +19,26 @@ import os
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import torch
-from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType
-from torchrl.objectives import DQNLoss
 
 from torchrl_coin.checkpoint import save_checkpoint
-from torchrl_coin.objectives.all_action import AllActionDQNLoss
 from torchrl_coin.training._fast import (
     FAST_COLLECTOR_KWARGS,
-    FastAllActionDQNLoss,
-    FastDQNLoss,
-    adam_kwargs,
     import_pandas_once,
-    lean_greedy_policy,
     skip_private_key_filter,
 )
-from torchrl_coin.training.buffer import (
-    make_replay_buffer,
-    minibatches,
-    reset_multistep_windows,
-    stored_keys,
-)
-from torchrl_coin.training.config import DQNConfig, config_dict, resolved_loss
+from torchrl_coin.training._pipeline import build_pipeline
+from torchrl_coin.training.buffer import minibatches, reset_multistep_windows
+from torchrl_coin.training.config import DQNConfig, config_dict
 from torchrl_coin.training.denormals import flush_denormals
-from torchrl_coin.training.envs import _env_kwargs, env_horizon, make_env, make_q_network
-from torchrl_coin.training.evaluation import GreedyEvaluator
 from torchrl_coin.training.gym_envs import recorder_of, restore_reset_rng
 from torchrl_coin.training.result import RunResult
 from torchrl_coin.training.run_log import RunLog
-from torchrl_coin.training.state import RunParts, load_resume_state
-from torchrl_coin.training.strategies import get_strategy
-from torchrl_coin.training.target_update import PolyakUpdate
+from torchrl_coin.training.state import load_resume_state
 
 __all__ = ["train_dqn"]
 
@@ -126,81 +113,6 @@ def train_dqn(
         )
 
 
-@dataclass
-class _Pipeline:
-    """The parts of one run, as :func:`_build` makes them."""
-
-    env: Any
-    qnet: Any
-    policy: Any
-    rb: Any
-    loss: Any
-    updater: PolyakUpdate
-    optim: torch.optim.Optimizer
-    grads_of: list | None
-    coin: Any
-    explore: Any
-    offset: Any
-    norm: Any
-    stored_keys: list | None
-    evaluator: GreedyEvaluator | None
-
-    def parts(self) -> RunParts:
-        return RunParts(
-            self.loss,
-            self.optim,
-            self.rb,
-            self.coin,
-            self.explore,
-            self.offset,
-            self.norm,
-            self.stored_keys,
-        )
-
-
-def _build(config: DQNConfig) -> _Pipeline:
-    """Env, Q-network, strategy, replay buffer, loss, target update, optimizer, controller."""
-    env = make_env(config.env_id, config.seed, **_env_kwargs(config.fast))
-    horizon = env_horizon(config.env_id)
-    qnet = make_q_network(env, config.hidden)
-    strategy = get_strategy(config.strategy).build(config, env)
-    # what acts in the collector: the Q-network's greedy action (a lean module on the
-    # fast path), then the strategy's exploration module
-    lean = config.fast and not strategy.reads_action_values
-    actor = (lean_greedy_policy(qnet) if lean else None) or qnet
-    explore = strategy.explore
-    policy = actor if explore is None else TensorDictSequential(actor, explore)
-    offset, norm = strategy.offset, strategy.norm
-    rb = make_replay_buffer(config, [offset, norm])
-    if resolved_loss(config) == "all-action":
-        loss_cls = FastAllActionDQNLoss if config.fast else AllActionDQNLoss
-        loss_kwargs = {"other_actions_weight": config.other_actions_weight}
-    else:
-        loss_cls = FastDQNLoss if config.fast else DQNLoss
-        loss_kwargs = {}
-    loss = loss_cls(
-        qnet,
-        action_space=env.action_spec,
-        delay_value=True,
-        double_dqn=config.double_dqn,
-        **loss_kwargs,
-    )
-    loss.make_value_estimator(gamma=config.gamma)
-    updater = PolyakUpdate(loss, tau=config.tau)
-    optim = torch.optim.Adam(loss.parameters(), lr=config.lr, **adam_kwargs(config.fast))
-    # fast path: the optimizer's parameters, whose gradients each update clears
-    # (Optimizer.zero_grad's wrappers: ~10 us an update, benchmarks/update_pieces.py)
-    grads_of = [p for g in optim.param_groups for p in g["params"]] if config.fast else None
-    # what the replay buffer stores: the keys the loss and the offset read (fast path)
-    keys = stored_keys(loss, offset, n_step=config.n_steps > 1) if config.fast else None
-    coin = strategy.controller(qnet, rb, loss, horizon) if strategy.controller is not None else None
-    evaluator = GreedyEvaluator(config, qnet) if config.eval_every > 0 else None
-    return _Pipeline(
-        env, qnet, policy, rb, loss, updater, optim, grads_of, coin, explore, offset, norm,
-        keys, evaluator,
-    )  # fmt: skip
-
-
 def _train(
     config: DQNConfig,
     *,
@@ -225,7 +137,7 @@ def _train(
         import_pandas_once()
     torch.set_num_threads(config.num_threads)
     torch.manual_seed(config.seed)
-    p = _build(config)
+    p = build_pipeline(config)
     env, rb, loss, coin, norm = p.env, p.rb, p.loss, p.coin, p.norm
     parts = p.parts()
     run_log = RunLog(logger, log_every=log_every, controller=coin) if logger is not None else None
