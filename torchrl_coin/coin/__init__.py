@@ -14,9 +14,11 @@ from torchrl_coin.coin.bonus import (
 from torchrl_coin.coin.combinators import AllOf, AnyOf, OneShotTrigger
 from torchrl_coin.coin.convergence import ConvergedTrigger
 from torchrl_coin.coin.dual import DualCOIN
+from torchrl_coin.coin.greedy_td import GreedyTDTrigger
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget, QTableTarget, Target
 from torchrl_coin.coin.keys import COINKeys
+from torchrl_coin.coin.optimism import OptimismGap
 from torchrl_coin.coin.scale import RewardScale
 from torchrl_coin.coin.triggers import (
     TRIGGER_NAMES,
@@ -40,9 +42,11 @@ __all__ = [
     "DispersionTrigger",
     "DualBonus",
     "DualCOIN",
+    "GreedyTDTrigger",
     "OffsetGuard",
     "OffsetTarget",
     "OneShotTrigger",
+    "OptimismGap",
     "QTableTarget",
     "ReferenceBonus",
     "RewardScale",

@@ -37,6 +37,8 @@ class DualState:
             out["coin/absorbing_value"] = float(self.reward_offset.absorbing_value)
         if self.reward_offset.terminal == "capped":
             out["coin/step_reward_cap"] = float(self.reward_offset.step_reward_cap)
+        for k, v in self.optimism.last.items():
+            out[f"coin/{k}"] = float(v)
         for k, v in self.trigger.metrics().items():
             out[f"coin/{k}"] = float(v)
         return {k: v for k, v in out.items() if math.isfinite(v)}
@@ -62,6 +64,7 @@ class DualState:
             "absorbing_value": self.reward_offset.absorbing_value.detach().cpu().clone(),
             "step_reward_cap": self.reward_offset.step_reward_cap.detach().cpu().clone(),
             "probe": self.probe.state_dict(),
+            "optimism": self.optimism.state_dict(),
             "next_check": self._next_check,
             "history": [list(h) for h in self.history],
             "generator": self.generator.get_state(),
@@ -88,6 +91,7 @@ class DualState:
         self.initialised = bool(state_dict.get("initialised", True))
         self._next_check = int(state_dict.get("next_check", 0))
         self.probe.load_state_dict(state_dict.get("probe"))
+        self.optimism.load_state_dict(state_dict.get("optimism"))
         absorbing = state_dict.get("absorbing_value")
         if absorbing is not None:
             with torch.no_grad():

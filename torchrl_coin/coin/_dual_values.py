@@ -8,6 +8,8 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_coin.coin.convergence import ConvergedTrigger
+from torchrl_coin.coin.greedy_td import GreedyTDTrigger
 from torchrl_coin.coin.value_drop import iteration_value_drop, terminal_charge
 
 __all__ = ["ValueReadout"]
@@ -23,14 +25,8 @@ class ValueReadout:
 
     def probe_value(self) -> float | None:
         """Mean of ``max_a Q(s, a)`` over a fixed probe set of visited states (drawn once)."""
-        if self.value_network is None:
-            return None
-        if self.probe.states is None:
-            states = self.sample_states(self.probe.size)
-            if states is None:
-                return None
-            self.probe.set_states(states, getattr(self.value_network, "in_keys", None))
-        return self.probe.mean_value(self._forward_q)
+        q = self._probe_q()
+        return None if q is None else float(q.max(-1).values.mean())
 
     def recent_td_error(self) -> float | None:
         """Mean ``|TD error|`` of the last collected transitions, with the current offset.
@@ -47,6 +43,7 @@ class ValueReadout:
         if self.frames < self._next_check or self.updates == 0:
             return
         self._next_check = self.frames + every
+        self._measure_optimism()
         self.trigger.observe_convergence(
             updates=self.updates,
             probe_value=self.probe_value(),
@@ -54,6 +51,31 @@ class ValueReadout:
             reward_scale=self.scale.reward_scale,
             value_scale=self.scale.value_scale(self.gamma, self.scale_basis),
         )
+
+    def _probe_q(self) -> torch.Tensor | None:
+        """Q-values ``[N, A]`` of the probe set (drawn on first use; ``None`` if it cannot be)."""
+        if self.value_network is None:
+            return None
+        if self.probe.states is None:
+            states = self.sample_states(self.probe.size)
+            if states is None:
+                return None
+            self.probe.set_states(states, getattr(self.value_network, "in_keys", None))
+        return self._forward_q(self.probe.states.clone())
+
+    def _measure_optimism(self) -> None:
+        """Measures the optimism gap of the probe set since the last iteration."""
+        if self.optimism.reference is None:
+            return
+        q = self._probe_q()
+        if q is not None:
+            self.optimism.measure(q)
+
+    def _mark_optimism(self, bonus: float) -> None:
+        """Takes the probe set's greedy actions at an iteration as the optimism reference."""
+        q = self._probe_q()
+        if q is not None and bonus > 0:
+            self.optimism.mark(q, bonus / (1.0 - self.gamma))
 
     def _iteration_drop(self, before: float, bonus: float) -> float:
         """The value drop an iteration from offset ``before`` adding ``bonus`` asks of the
@@ -119,7 +141,7 @@ class ValueReadout:
         stack = [self.trigger]
         while stack:
             t = stack.pop(0)
-            if type(t).__name__ == "ConvergedTrigger":
+            if isinstance(t, (ConvergedTrigger, GreedyTDTrigger)):
                 return t
             stack.extend(getattr(t, "triggers", []) or [])
             inner = getattr(t, "trigger", None)

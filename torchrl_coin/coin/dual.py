@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -25,6 +26,7 @@ from torchrl_coin.coin.bonus import BonusRule, ScaledBonus, StartBonus, make_bon
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
 from torchrl_coin.coin.keys import COINKeys
+from torchrl_coin.coin.optimism import OptimismGap
 from torchrl_coin.coin.probes import ValueProbe
 from torchrl_coin.coin.scale import MEDIAN_SAMPLE, START_BASES, RewardScale
 from torchrl_coin.coin.trainer_hook import TrainerHook
@@ -302,6 +304,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         self.history: list[tuple[int, float, float]] = []  # (frames, bonus, offset after)
         self._pending_sample: TensorDictBase | None = None
         self.probe = ValueProbe(num_probe)  # the converged trigger's measurements
+        self.optimism = OptimismGap()  # the probe set's optimism gap since the last iteration
+        self._iteration_hooks: list[Callable[[float], Any]] = []
         self._next_check = 0
         with torch.no_grad():
             reward_offset.offset.fill_(initial_offset)
@@ -446,7 +450,20 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             self.coin.last_bonus = bonus
         self.trigger.observe_bonus(self._iteration_drop(before, bonus))
         self.history.append((self.frames, bonus, self.offset))
+        self._mark_optimism(bonus)
+        for hook in self._iteration_hooks:
+            hook(bonus)
         return bonus
+
+    def register_iteration_hook(self, hook: Callable[[float], Any]) -> None:
+        """Calls ``hook(bonus)`` after every COIN iteration (e.g. a loss's
+        :meth:`~torchrl_coin.objectives.SnapshotAnchorDQNLoss.take_snapshot`). Hooks are
+        not part of :meth:`state_dict`: register them again after a resume."""
+        if not callable(hook):
+            raise ValueError(
+                f"DualCOIN.register_iteration_hook: hook must be callable, got {hook!r}."
+            )
+        self._iteration_hooks.append(hook)
 
     def __repr__(self) -> str:
         return (

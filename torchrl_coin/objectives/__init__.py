@@ -1,5 +1,7 @@
-"""Loss modules built on TorchRL's: :class:`AllActionDQNLoss` (the reference code's loss form)."""
+"""Loss modules built on TorchRL's: :class:`AllActionDQNLoss` (the reference code's loss form)
+and :class:`SnapshotAnchorDQNLoss` (untaken actions held at a snapshot of Q)."""
 
 from torchrl_coin.objectives.all_action import AllActionDQNLoss, other_actions_mask
+from torchrl_coin.objectives.anchored import SnapshotAnchorDQNLoss
 
-__all__ = ["AllActionDQNLoss", "other_actions_mask"]
+__all__ = ["AllActionDQNLoss", "SnapshotAnchorDQNLoss", "other_actions_mask"]

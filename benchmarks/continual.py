@@ -1,0 +1,517 @@
+"""Continual optimism where only exploration decides: greedy DQN, paired seeds, survival endpoints.
+
+Every arm trains the same DQN (TorchRL ``QValueActor`` MLP, ``SoftUpdate``, Adam,
+``ReplayBuffer(LazyTensorStorage)`` with the arm's ``RewardOffset`` as its sample-time
+transform) and acts **greedily** from the first step (no epsilon: dithering cannot
+explain a discovery). Arms differ only in the offset, the COIN controller and the loss;
+within a comparison the loss is the same (each arm names its ``loss``).
+
+Tasks (``--task``):
+
+* ``nonstationary``: the bridge H=7 whose layout changes half-way (a path from the bridge
+  down to a new +40 goal opens at step 15,000 of 30,000); the endpoint is the first
+  training episode at the new goal, and whether the last two greedy evaluations reach it;
+* ``bridge11``: the stationary bridge H=11 (the start nearer the +10 end); the endpoint
+  is the first training episode at the +30 goal;
+* ``mountaincar``: MountainCar-v0, 120,000 steps; the endpoint is the first episode that
+  reaches the flag, and the final greedy evaluation (10 episodes).
+
+Each run writes one JSON (``DIR/runs/<task>__<arm>__seed<N>.json``) when it ends, with
+``"reached_new_optimum"`` (nonstationary) or ``"reached_optimum"``, ``"first_optimal_step"``,
+``"iterations"``, the COIN iterations, the greedy evaluations, the optimism gap on a fixed
+probe set (every ``optimism_every`` updates after each iteration: the best untaken
+action's value minus the reference greedy action's, and the share of probe states whose
+greedy action changed), and on the bridge the new state-action pairs per 1,000 steps.
+A run whose JSON exists is skipped (resumable).
+
+    python benchmarks/continual.py --task nonstationary --arm coin --seed 0 --out DIR
+    python benchmarks/continual.py --task nonstationary --arm coin no-iterations --seed 0 1 --out DIR
+    python benchmarks/continual.py summary DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+# ---------------------------------------------------------------- tasks
+TASKS: dict[str, dict[str, Any]] = {
+    "nonstationary": dict(
+        env="bridge",
+        H=7,
+        switch_fraction=0.5,
+        max_steps=25,
+        total_steps=30_000,
+        hidden=(64, 64),
+        batch_size=64,
+        buffer_size=10_000,  # FIFO: the old layout's falls leave the buffer
+        learning_starts=1_000,
+        optimum=40.0,
+        eval_points=20,
+        eval_episodes=1,
+    ),
+    "bridge11": dict(
+        env="bridge",
+        H=11,
+        switch_fraction=None,
+        max_steps=40,
+        total_steps=30_000,
+        hidden=(64, 64),
+        batch_size=64,
+        buffer_size=30_000,
+        learning_starts=1_000,
+        optimum=30.0,
+        eval_points=20,
+        eval_episodes=1,
+    ),
+    "mountaincar": dict(
+        env="MountainCar-v0",
+        max_steps=200,
+        total_steps=120_000,
+        hidden=(256, 256),  # the reference code's network
+        batch_size=32,
+        buffer_size=120_000,
+        learning_starts=1_000,
+        optimum=-120.0,  # the final greedy evaluation mean that counts as solved
+        eval_points=12,
+        eval_episodes=10,
+    ),
+}
+COMMON: dict[str, Any] = dict(gamma=0.99, lr=1e-3, tau=0.005, num_threads=1, optimism_every=250)
+
+# ---------------------------------------------------------------- arms
+# loss: "dqn" (TorchRL's DQNLoss), "all-action" (AllActionDQNLoss, untaken actions held at
+# the target network), "snapshot" (SnapshotAnchorDQNLoss, held at a snapshot taken at each
+# COIN iteration). offset: RewardOffset keyword arguments (gamma added). coin: None (a
+# constant offset) or DualCOIN keyword arguments with the trigger as
+# {"class": ..., "args": {...}} from torchrl_coin.coin, or "never" (no iterations: the
+# controller runs, measures and never fires).
+_COIN: dict[str, Any] = dict(
+    trigger={"class": "GreedyTDTrigger", "args": {"threshold": 0.05, "patience": 3}},
+    bonus_rule="paper",
+    eps_b=0.1,
+    initial_fraction=None,
+    start_basis=None,
+    start_floor=None,
+    scale_basis="reward",
+)
+_ABSORBING = dict(terminal="absorbing")
+ARMS: dict[str, dict[str, Any]] = {
+    # the candidate: Definition 5 on fresh greedy behaviour, the paper's dual bonus, a
+    # learned absorbing terminal value, untaken actions held at the target network
+    "coin": dict(loss="all-action", offset=_ABSORBING, coin=_COIN),
+    "no-iterations": dict(loss="all-action", offset=_ABSORBING, coin={**_COIN, "trigger": "never"}),
+    "schedule": dict(
+        loss="all-action",
+        offset=_ABSORBING,
+        coin={
+            **_COIN,
+            "trigger": {"class": "ScheduleTrigger", "args": {"every": 3000, "unit": "steps"}},
+        },
+    ),
+    "reward-shift": dict(loss="all-action", offset=dict(offset=0.5), coin=None),
+    "coin-closed": dict(loss="all-action", offset=dict(terminal="closed-form"), coin=_COIN),
+    "coin-snapshot": dict(loss="snapshot", offset=_ABSORBING, coin=_COIN),
+    "coin-dqn": dict(loss="dqn", offset=_ABSORBING, coin=_COIN),
+    "no-iterations-dqn": dict(loss="dqn", offset=_ABSORBING, coin={**_COIN, "trigger": "never"}),
+    "reward-shift-dqn": dict(loss="dqn", offset=dict(offset=0.5), coin=None),
+}
+
+
+def git_commit() -> dict[str, Any]:
+    root = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "torchrl_coin", "benchmarks/continual.py"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": head, "dirty": bool(dirty)}
+
+
+def _build_trigger(spec: Any) -> Any:
+    import torchrl_coin.coin as coin_mod
+
+    if spec == "never":
+        t = coin_mod.GreedyTDTrigger(threshold=0.05, patience=3)
+        t.ready = lambda value_scale=None: False  # measures, never fires
+        return t
+    if isinstance(spec, dict):
+        cls = getattr(coin_mod, spec["class"])
+        return cls(**spec.get("args", {}))
+    return spec
+
+
+def _make_env(task: dict[str, Any], seed: int, *, evaluation: bool = False) -> Any:
+    from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
+
+    if task["env"] == "bridge":
+        from torchrl_coin.envs import BridgeEnv, StepSwitchBridgeEnv
+
+        if evaluation:
+            base = BridgeEnv(task["H"], seed=seed + 10_000)
+        elif task["switch_fraction"] is not None:
+            switch_at = round(task["switch_fraction"] * task["total_steps"])
+            base = StepSwitchBridgeEnv(task["H"], switch_at_step=switch_at, seed=seed)
+        else:
+            base = BridgeEnv(task["H"], seed=seed)
+        return TransformedEnv(base, Compose(StepCounter(task["max_steps"]), RewardSum()))
+    from torchrl.envs import GymEnv
+
+    env = TransformedEnv(GymEnv(task["env"]), Compose(StepCounter(task["max_steps"]), RewardSum()))
+    env.set_seed(seed + (10_000 if evaluation else 0))
+    return env
+
+
+def _make_loss(kind: str, qnet: Any, spec: Any) -> Any:
+    from torchrl.objectives import DQNLoss
+
+    from torchrl_coin.objectives import AllActionDQNLoss, SnapshotAnchorDQNLoss
+
+    if kind == "dqn":
+        return DQNLoss(qnet, action_space=spec, delay_value=True)
+    if kind == "all-action":
+        return AllActionDQNLoss(qnet, action_space=spec, delay_value=True)
+    if kind == "snapshot":
+        return SnapshotAnchorDQNLoss(qnet, action_space=spec, delay_value=True)
+    raise KeyError(f"continual: unknown loss {kind!r}; use dqn, all-action or snapshot")
+
+
+# ---------------------------------------------------------------- one run
+def run_one(
+    task_name: str,
+    arm: str,
+    seed: int,
+    code: dict[str, Any] | None = None,
+    total_steps: int | None = None,
+) -> dict:
+    import torch
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.modules import MLP, QValueActor
+    from torchrl.objectives import SoftUpdate
+
+    from torchrl_coin import DualCOIN, RewardOffset
+    from torchrl_coin.coin import OptimismGap
+
+    task = {**COMMON, **TASKS[task_name]}
+    if total_steps is not None:  # smaller budgets for tests
+        task["total_steps"] = int(total_steps)
+    spec = ARMS[arm]
+    torch.set_num_threads(task["num_threads"])
+    torch.manual_seed(seed)
+    total = task["total_steps"]
+    env = _make_env(task, seed)
+    eval_env = _make_env(task, seed, evaluation=True)
+    bridge = task["env"] == "bridge"
+    base = env.base_env
+    n_obs = base.num_cells if bridge else env.observation_spec["observation"].shape[-1]
+    n_act = env.action_spec.space.n
+    qnet = QValueActor(
+        MLP(in_features=n_obs, out_features=n_act, num_cells=list(task["hidden"])),
+        in_keys=["observation"],
+        spec=env.action_spec,
+    )
+    gamma = task["gamma"]
+    okw = dict(spec["offset"])
+    if okw.get("terminal", "plain") != "plain":
+        okw["gamma"] = gamma
+    if okw.get("terminal") == "absorbing":
+        okw["absorbing_tau"] = task["tau"]  # the target network's lag
+    offset = RewardOffset(**okw)
+    rb = ReplayBuffer(
+        storage=LazyTensorStorage(task["buffer_size"]),
+        batch_size=task["batch_size"],
+        transform=offset,
+    )
+    loss = _make_loss(spec["loss"], qnet, env.action_spec)
+    loss.make_value_estimator(gamma=gamma)
+    updater = SoftUpdate(loss, tau=task["tau"])
+    optim = torch.optim.Adam(loss.parameters(), lr=task["lr"])
+    coin = None
+    if spec["coin"] is not None:
+        ckw = dict(spec["coin"])
+        ckw["trigger"] = _build_trigger(ckw["trigger"])
+        coin = DualCOIN(
+            offset, qnet, rb, gamma=gamma, horizon=task["max_steps"], loss_module=loss, **ckw
+        )
+        if spec["loss"] == "snapshot":
+            coin.register_iteration_hook(lambda bonus: loss.take_snapshot())
+
+    # the harness's optimism probe: a fixed set of visited states, re-marked at each iteration
+    gap = OptimismGap()
+    probe_states = None
+    optimism: list[list[float]] = []  # [update, gap (value units), greedy_changed, unit]
+    marks: list[int] = []  # the updates at which the reference was marked
+
+    def probe_q() -> torch.Tensor:
+        with torch.no_grad():
+            return qnet(probe_states.clone())["action_value"]
+
+    pairs: set[tuple[int, int]] = set()
+    new_pairs: list[int] = []
+    window_new = 0
+    switch_at = (
+        round(task["switch_fraction"] * total) if bridge and task["switch_fraction"] else None
+    )
+    eval_every = total // task["eval_points"]
+
+    def evaluate() -> float:
+        if switch_at is not None and base.switched and not bool(eval_env.base_env.layout_changed):
+            eval_env.base_env.switch_layout()
+        rets = []
+        for _ in range(task["eval_episodes"]):
+            with torch.no_grad():
+                ro = eval_env.rollout(task["max_steps"], qnet, break_when_any_done=True)
+            rets.append(float(ro["next", "reward"].sum()))
+        return sum(rets) / len(rets)
+
+    keep = [
+        "observation",
+        "action",
+        ("next", "observation"),
+        ("next", "reward"),
+        ("next", "done"),
+        ("next", "terminated"),
+        ("next", "truncated"),
+        ("next", "episode_reward"),
+    ]
+    episodes: list[list[float]] = []
+    evals: list[list[float]] = []
+    t0 = time.time()
+    td = env.reset()
+    updates = 0
+    for step in range(total):
+        with torch.no_grad():
+            td = qnet(td)
+        if bridge:
+            pair = (int(td["state"]), int(td["action"].argmax()))
+            if pair not in pairs:
+                pairs.add(pair)
+                window_new += 1
+        td, td_next = env.step_and_maybe_reset(td)
+        tr = td.select(*keep, strict=False).unsqueeze(0)
+        rb.extend(tr)
+        if coin is not None:
+            coin.observe(tr)
+        if bool(td["next", "done"]):
+            episodes.append([step + 1, round(float(td["next", "episode_reward"]), 3)])
+        if step + 1 >= task["learning_starts"]:
+            sample = rb.sample()
+            out = loss(sample)
+            optim.zero_grad()
+            out["loss"].backward()
+            optim.step()
+            updater.step()
+            updates += 1
+            if coin is not None:
+                coin.observe_loss(sample)
+            if probe_states is not None and updates % task["optimism_every"] == 0:
+                m = gap.measure(probe_q())
+                optimism.append(
+                    [updates, m["optimism_gap"] * gap.unit, m["greedy_changed"], gap.unit]
+                )
+        if coin is not None:
+            n_before = coin.iterations
+            coin.step()
+            if coin.iterations > n_before:  # mark the probe set's greedy actions now
+                if probe_states is None:
+                    probe_states = rb.storage[
+                        torch.randint(
+                            len(rb), (256,), generator=torch.Generator().manual_seed(seed)
+                        )
+                    ].select("observation")
+                gap.mark(probe_q(), coin.coin.last_bonus / (1.0 - gamma))
+                marks.append(updates)
+        elif switch_at is not None and step + 1 == switch_at and len(rb):
+            # arms without iterations: the reference is the greedy policy at the switch,
+            # in value units (no bonus to scale by)
+            probe_states = rb.storage[
+                torch.randint(len(rb), (256,), generator=torch.Generator().manual_seed(seed))
+            ].select("observation")
+            gap.mark(probe_q(), 1.0)
+            marks.append(updates)
+        td = td_next
+        if (step + 1) % 1000 == 0 and bridge:
+            new_pairs.append(window_new)
+            window_new = 0
+        if (step + 1) % eval_every == 0:
+            evals.append([step + 1, evaluate()])
+    wall = time.time() - t0
+
+    # endpoints
+    opt = task["optimum"]
+    if task_name == "mountaincar":
+        flags = [e[0] for e in episodes if e[1] > -200]
+        first = flags[0] if flags else None
+        final_eval = evals[-1][1]
+        reached = final_eval >= opt
+    else:
+        start = switch_at or 0
+        hits = [e[0] for e in episodes if e[0] > start and e[1] >= opt - 1]
+        first = hits[0] if hits else None
+        final_eval = sum(e[1] for e in evals[-2:]) / 2
+        reached = final_eval >= opt - 1
+    iterations = [list(h) for h in coin.history] if coin is not None else []
+    result = dict(
+        task=task_name,
+        arm=arm,
+        spec=spec,
+        seed=seed,
+        settings=task,
+        first_optimal_step=first,
+        first_optimal_after=None if first is None else first - (switch_at or 0),
+        final_eval=final_eval,
+        iterations=len(iterations),
+        iterations_after_switch=sum(1 for it in iterations if switch_at and it[0] > switch_at),
+        coin_iterations=iterations,
+        final_offset=float(offset.offset),
+        evals=evals,
+        episodes=episodes,
+        optimism=optimism,
+        optimism_marks=marks,
+        switch_update=None if switch_at is None else max(0, switch_at - task["learning_starts"]),
+        new_pairs_per_1000=new_pairs,
+        pairs_seen=len(pairs),
+        coin_metrics=coin.metrics() if coin is not None else {},
+        switch_at_step=switch_at,
+        wall_s=wall,
+        **(code if code is not None else git_commit()),
+        torch=torch.__version__,
+        torchrl=__import__("torchrl").__version__,
+        python=platform.python_version(),
+        host=platform.node(),
+    )
+    result["reached_new_optimum" if task_name == "nonstationary" else "reached_optimum"] = reached
+    return result
+
+
+def run_path(out: Path, task: str, arm: str, seed: int) -> Path:
+    return out / "runs" / f"{task}__{arm}__seed{seed}.json"
+
+
+def cmd_run(args: argparse.Namespace) -> None:
+    out = Path(args.out)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    for a in args.arm:
+        if a not in ARMS:
+            raise SystemExit(f"continual: unknown arm {a!r}; known: {sorted(ARMS)}")
+    code = git_commit()
+    print(f"results in {out}; code {code}", flush=True)
+    for seed in args.seed:  # seed-major: a partial sweep still pairs the arms
+        for arm in args.arm:
+            path = run_path(out, args.task, arm, seed)
+            if path.exists():
+                print(f"skip {path.name} (exists)", flush=True)
+                continue
+            res = run_one(args.task, arm, seed, code, args.total_steps)
+            tmp = path.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps(res))
+            os.replace(tmp, path)
+            key = "reached_new_optimum" if args.task == "nonstationary" else "reached_optimum"
+            print(
+                f"{args.task} {arm} seed {seed}: {key}={res[key]} first={res['first_optimal_step']} "
+                f"iterations={res['iterations']} offset={res['final_offset']:.2f} "
+                f"final_eval={res['final_eval']:.1f} {res['wall_s']:.0f}s",
+                flush=True,
+            )
+
+
+# ---------------------------------------------------------------- summary
+def load_runs(out: Path) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+
+
+def optimism_window(run: dict, lo: int, hi: int) -> tuple[float, float]:
+    """Mean greedy-changed share and mean gap (in units of the mark's unit) over the
+    measurements from ``lo`` to ``hi`` updates after the run's first mark after the
+    switch (the first mark, on a task without a switch), up to the next mark."""
+    start = run.get("switch_update") or 0
+    marks = [m for m in run["optimism_marks"] if m >= start]
+    if not marks:
+        return math.nan, math.nan
+    m0 = marks[0]
+    end = marks[1] if len(marks) > 1 else math.inf
+    rows = [r for r in run["optimism"] if m0 + lo < r[0] <= min(m0 + hi, end)]
+    if not rows:
+        return math.nan, math.nan
+    return (
+        sum(r[2] for r in rows) / len(rows),
+        sum(r[1] / r[3] for r in rows) / len(rows),
+    )
+
+
+def cmd_summary(args: argparse.Namespace) -> None:
+    out = Path(args.dir)
+    runs = load_runs(out)
+    if not runs:
+        raise SystemExit(f"continual summary: no runs in {out / 'runs'}")
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in runs:
+        groups.setdefault((r["task"], r["arm"]), []).append(r)
+    lines = [
+        "| task | arm | seeds | at the optimum at the end | first optimal episode (steps after the switch / start), per seed | "
+        "iterations per seed | greedy changed / gap, first 1k updates after the mark | same, 1k-5k |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (task, arm), rs in sorted(
+        groups.items(),
+        key=lambda kv: (kv[0][0], list(ARMS).index(kv[0][1]) if kv[0][1] in ARMS else 99),
+    ):
+        rs.sort(key=lambda r: r["seed"])
+        key = "reached_new_optimum" if task == "nonstationary" else "reached_optimum"
+        n_ok = sum(bool(r[key]) for r in rs)
+        firsts = " ".join(
+            str(r["first_optimal_after"]) if r["first_optimal_after"] is not None else "-"
+            for r in rs
+        )
+        its = " ".join(str(r["iterations"]) for r in rs)
+        a1 = [optimism_window(r, 0, 1000) for r in rs]
+        a5 = [optimism_window(r, 1000, 5000) for r in rs]
+
+        def fmt(pairs: list[tuple[float, float]]) -> str:
+            ok = [p for p in pairs if math.isfinite(p[0])]
+            if not ok:
+                return "-"
+            return f"{sum(p[0] for p in ok) / len(ok):.2f} / {sum(p[1] for p in ok) / len(ok):+.2f} (n={len(ok)})"
+
+        lines.append(
+            f"| {task} | {arm} | {len(rs)} | {n_ok}/{len(rs)} | {firsts} | {its} | {fmt(a1)} | {fmt(a5)} |"
+        )
+    text = "\n".join(lines) + "\n"
+    (out / "summary.md").write_text(text)
+    print(text)
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "summary":
+        p = argparse.ArgumentParser(prog="continual.py summary")
+        p.add_argument("dir")
+        cmd_summary(p.parse_args(argv[1:]))
+        return
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--task", choices=sorted(TASKS), required=True)
+    p.add_argument("--arm", nargs="+", required=True, help=f"one or more of {sorted(ARMS)}")
+    p.add_argument("--seed", nargs="+", type=int, required=True)
+    p.add_argument("--out", required=True, help="results folder (runs/ inside)")
+    p.add_argument("--total-steps", type=int, default=None, help="override the budget (tests)")
+    cmd_run(p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,141 @@
+"""Definition 5 for a deep learner: the TD errors of fresh greedy behaviour have settled.
+
+The paper's tabular trigger (Definition 5) fires when the largest ``|TD error|`` along
+the greedy trajectories falls under a threshold. :class:`GreedyTDTrigger` carries it
+to DQN as directly as it goes:
+
+* the transitions are the latest ones collected (what the policy did lately, not old
+  replay data); with greedy acting they are the greedy trajectories;
+* their TD errors are measured with the current network, target network and offset
+  (the controller runs the loss on them without gradients) and compared with the
+  reward's scale, ``mean |TD error| / max |r|``; dividing by ``|Q|`` would loosen
+  the test as the offset grows, since every value grows by ``B / (1 - gamma)``;
+* the test must hold at ``patience`` consecutive measurements, so one lucky window
+  does not fire it.
+
+Nothing else gates it: no test of how far the values moved, no test that the last
+bonus was absorbed (an iteration raises every TD error until the learner has taken it
+in, which resets the streak by itself). ``min_updates`` only spaces iterations by a
+fixed number of learner updates, so the trigger cannot be blocked indefinitely by
+anything but unsettled TD errors.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, _check_positive_int
+
+__all__ = ["GreedyTDTrigger"]
+
+
+class GreedyTDTrigger(Trigger):
+    """Fires when the latest transitions' TD errors stay small on the reward's scale.
+
+    The controller (:class:`~torchrl_coin.DualCOIN`) measures every ``check_every`` env
+    steps the mean ``|TD error|`` of the latest ``recent`` collected transitions under
+    the current offset and hands it over with :meth:`observe_convergence`.
+
+    Keyword Args:
+        threshold (float, optional): largest ``mean |TD error| / max |r|`` that counts as
+            settled. Defaults to ``0.05``.
+        patience (int, optional): consecutive settled measurements needed. Defaults to ``3``.
+        min_updates (int, optional): learner updates before the first iteration and
+            between two. Defaults to ``2000``.
+        check_every (int, optional): env steps between two measurements. Defaults to ``1000``.
+        recent (int, optional): the latest transitions measured. Defaults to ``1000``.
+
+    Examples:
+        >>> t = GreedyTDTrigger(threshold=0.1, patience=2, min_updates=10)
+        >>> t.observe_convergence(updates=20, td_error=0.05, reward_scale=1.0)
+        >>> t.ready()  # one settled measurement of the two asked for
+        False
+        >>> t.observe_convergence(updates=40, td_error=0.02, reward_scale=1.0)
+        >>> t.ready()
+        True
+        >>> t.fired(); t.observe_convergence(updates=45, td_error=0.01, reward_scale=1.0)
+        >>> t.ready()  # the streak starts again after an iteration
+        False
+    """
+
+    uses_convergence = True
+
+    def __init__(
+        self,
+        *,
+        threshold: float = 0.05,
+        patience: int = 3,
+        min_updates: int = 2000,
+        check_every: int = 1000,
+        recent: int = 1000,
+    ) -> None:
+        self.threshold = _check_nonnegative("GreedyTDTrigger", "threshold", threshold)
+        self.patience = _check_positive_int("GreedyTDTrigger", "patience", patience)
+        self.min_updates = _check_positive_int(
+            "GreedyTDTrigger", "min_updates", min_updates, minimum=0
+        )
+        self.check_every = _check_positive_int("GreedyTDTrigger", "check_every", check_every)
+        self.recent = _check_positive_int("GreedyTDTrigger", "recent", recent)
+        self.updates = 0
+        self.updates_at_last = 0
+        self.td_ratio = math.nan
+        self.streak = 0
+        self.fired_count = 0
+        self._fresh = False
+
+    def observe_convergence(
+        self,
+        *,
+        updates: int,
+        td_error: float | None,
+        reward_scale: float,
+        **measurements: Any,
+    ) -> None:
+        """Takes one measurement: learner updates so far, the mean ``|TD error|`` of the
+        latest transitions and ``max |r|``. Other measurements are ignored."""
+        self.updates = int(updates)
+        self._fresh = True
+        if td_error is None or not math.isfinite(td_error) or reward_scale <= 0:
+            self.td_ratio = math.nan
+            self.streak = 0
+            return
+        self.td_ratio = float(td_error) / float(reward_scale)
+        self.streak = self.streak + 1 if self.td_ratio < self.threshold else 0
+
+    def ready(self, value_scale: Callable[[], float | None] | None = None) -> bool:
+        if not self._fresh:
+            return False
+        self._fresh = False
+        if self.updates - self.updates_at_last < self.min_updates:
+            return False
+        return self.streak >= self.patience
+
+    def fired(self) -> None:
+        self.fired_count += 1
+        self.updates_at_last = self.updates
+        self.streak = 0
+
+    def metrics(self) -> dict[str, float]:
+        out = {"updates": float(self.updates), "settled_streak": float(self.streak)}
+        if math.isfinite(self.td_ratio):
+            out["td_error_ratio"] = self.td_ratio
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "updates": self.updates,
+            "updates_at_last": self.updates_at_last,
+            "td_ratio": self.td_ratio,
+            "streak": self.streak,
+            "fired_count": self.fired_count,
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.updates = int(state_dict.get("updates", 0))
+        self.updates_at_last = int(state_dict.get("updates_at_last", 0))
+        self.td_ratio = float(state_dict.get("td_ratio", math.nan))
+        self.streak = int(state_dict.get("streak", 0))
+        self.fired_count = int(state_dict.get("fired_count", 0))
+        self._fresh = False

@@ -1,0 +1,146 @@
+"""``SnapshotAnchorDQNLoss``: the untaken actions held at a snapshot of Q taken at a COIN iteration.
+
+A COIN iteration makes the actions the greedy policy has not been taking look better
+than the ones it has. With a Q-table that lasts until each action is tried; with a
+network, every gradient step on a taken action moves the untaken ones through the
+shared layers. :class:`~torchrl_coin.objectives.AllActionDQNLoss` holds the untaken
+actions at the target network, which follows the online network within a few hundred
+updates. This loss holds them at a *snapshot* of the network taken at each COIN
+iteration instead, the network analogue of a Q-table whose untried entries keep the
+values they had when optimism was restored. Per sample::
+
+    loss = d(Q(s, a), y) + w * sum_{a' != a} d(Q(s, a'), Q_snap(s, a'))
+
+The snapshot is released towards the online network by ``release`` per update
+(``Q_snap <- Q_snap + release * (Q - Q_snap)``, on forward calls with gradients
+enabled, so that a measurement under ``no_grad`` leaves it as it is): ``0`` keeps it frozen until the next
+iteration, so an action tried after the iteration is held at its old value by every
+transition in which it was not taken; a small ``release`` lets tried actions settle.
+Before the first snapshot (:meth:`take_snapshot`) the untaken actions are held at the
+target network, as :class:`~torchrl_coin.objectives.AllActionDQNLoss` holds them.
+
+With :class:`~torchrl_coin.DualCOIN`, take a snapshot at each iteration::
+
+    coin.register_iteration_hook(lambda bonus: loss.take_snapshot())
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictParams
+from torch import nn
+
+from torchrl_coin.objectives.all_action import AllActionDQNLoss
+
+__all__ = ["SnapshotAnchorDQNLoss"]
+
+
+class SnapshotAnchorDQNLoss(AllActionDQNLoss):
+    """``DQNLoss`` plus a regression of the untaken actions to a snapshot of the network.
+
+    Args:
+        value_network: as for :class:`~torchrl.objectives.DQNLoss` (initialised: the
+            snapshot copies its parameters).
+
+    Keyword Args:
+        other_actions_weight (float, optional): ``w`` above. Defaults to ``1.0``.
+        release (float, optional): the snapshot's soft update towards the online
+            network per forward call, in ``[0, 1]``. Defaults to ``0.0`` (frozen).
+        **kwargs: the other ``DQNLoss`` keywords.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import OneHot
+        >>> from torchrl.modules import MLP, QValueActor
+        >>> from torchrl_coin.objectives import SnapshotAnchorDQNLoss
+        >>> _ = torch.manual_seed(0)
+        >>> spec = OneHot(2)
+        >>> actor = QValueActor(MLP(in_features=3, out_features=2, num_cells=[8]),
+        ...                     in_keys=["observation"], spec=spec)
+        >>> loss = SnapshotAnchorDQNLoss(actor, action_space=spec)
+        >>> loss.make_value_estimator(gamma=0.9)
+        >>> loss.has_snapshot
+        False
+        >>> loss.take_snapshot(); loss.has_snapshot
+        True
+        >>> batch = TensorDict({"observation": torch.randn(4, 3), "action": spec.rand((4,)),
+        ...     "next": {"observation": torch.randn(4, 3), "reward": torch.ones(4, 1),
+        ...              "done": torch.zeros(4, 1, dtype=torch.bool),
+        ...              "terminated": torch.zeros(4, 1, dtype=torch.bool)}}, batch_size=[4])
+        >>> float(loss(batch)["loss_other_actions"])  # the snapshot is the network: 0
+        0.0
+    """
+
+    def __init__(
+        self,
+        value_network: nn.Module,
+        *,
+        other_actions_weight: float = 1.0,
+        release: float = 0.0,
+        **kwargs: Any,
+    ) -> None:
+        r = release
+        if isinstance(r, bool) or not (isinstance(r, (int, float)) and math.isfinite(r)):
+            raise ValueError(
+                f"SnapshotAnchorDQNLoss: release must be a number in [0, 1], got {release!r}."
+            )
+        if not 0.0 <= r <= 1.0:
+            raise ValueError(f"SnapshotAnchorDQNLoss: release must be in [0, 1], got {release!r}.")
+        super().__init__(value_network, other_actions_weight=other_actions_weight, **kwargs)
+        self.release = float(r)
+        params = self.value_network_params.data
+        if any(torch.nn.parameter.is_lazy(p) for p in params.values(True, True)):
+            raise ValueError(
+                "SnapshotAnchorDQNLoss: the value network has uninitialised (lazy) layers; "
+                "run it once on an input (e.g. qnet(env.reset())) before building the loss."
+            )
+        self.snapshot_params = TensorDictParams(params.clone(), no_convert=True)
+        self._has_snapshot = False
+
+    @property
+    def has_snapshot(self) -> bool:
+        """Whether a snapshot was taken (before one, the target network anchors)."""
+        return self._has_snapshot
+
+    @torch.no_grad()
+    def take_snapshot(self) -> None:
+        """Copies the online network's parameters into the snapshot."""
+        self.snapshot_params.data.update_(self.value_network_params.data)
+        self._has_snapshot = True
+
+    def other_actions_loss(self, tensordict: TensorDictBase) -> torch.Tensor:
+        if not self._has_snapshot:
+            return super().other_actions_loss(tensordict)
+        keys = self.tensor_keys
+        obs = tensordict.select(*self.value_network_in_keys)
+        online = obs.clone(False)
+        with self.value_network_params.to_module(self.value_network, preserve_module_state=False):
+            self.value_network(online)
+        anchor = obs.clone(False)
+        with (
+            torch.no_grad(),
+            self.snapshot_params.to_module(self.value_network, preserve_module_state=False),
+        ):
+            self.value_network(anchor)
+        per_sample = self._other_actions_per_sample(
+            online.get(keys.action_value),
+            anchor.get(keys.action_value),
+            tensordict.get(keys.action),
+        )
+        if self.release > 0 and torch.is_grad_enabled():  # training steps only
+            with torch.no_grad():
+                self.snapshot_params.data.lerp_(self.value_network_params.data, self.release)
+        return self._reduce_loss(
+            per_sample, tensordict=tensordict, weights=self._prioritized_weights(tensordict)
+        )
+
+    def get_extra_state(self) -> dict[str, Any]:
+        return {"has_snapshot": self._has_snapshot}
+
+    def set_extra_state(self, state: dict[str, Any]) -> None:
+        self._has_snapshot = bool(state.get("has_snapshot", False))
