@@ -384,7 +384,7 @@ def run_one(
         episodes=episodes,
         optimism=optimism,
         optimism_marks=marks,
-        switch_update=None if switch_at is None else max(0, switch_at - task["learning_starts"]),
+        switch_update=None if switch_at is None else max(0, switch_at - task["learning_starts"] + 1),
         new_pairs_per_1000=new_pairs,
         pairs_seen=len(pairs),
         coin_metrics=coin.metrics() if coin is not None else {},
@@ -455,44 +455,110 @@ def optimism_window(run: dict, lo: int, hi: int) -> tuple[float, float]:
     )
 
 
-def cmd_summary(args: argparse.Namespace) -> None:
-    out = Path(args.dir)
-    runs = load_runs(out)
-    if not runs:
-        raise SystemExit(f"continual summary: no runs in {out / 'runs'}")
-    groups: dict[tuple[str, str], list[dict]] = {}
+#: which comparisons the summary makes: each candidate against the baselines of its loss
+COMPARISONS: dict[str, list[str]] = {
+    "coin": ["no-iterations", "reward-shift", "schedule"],
+    "coin-closed": ["no-iterations", "reward-shift"],
+    "coin-snapshot": ["no-iterations", "reward-shift"],
+    "schedule": ["no-iterations"],
+    "coin-dqn": ["no-iterations-dqn", "reward-shift-dqn"],
+}
+
+
+def _key(task: str) -> str:
+    return "reached_new_optimum" if task == "nonstationary" else "reached_optimum"
+
+
+def _budget(run: dict) -> int:
+    return run["settings"]["total_steps"] - (run.get("switch_at_step") or 0)
+
+
+def summarize(runs: list[dict]) -> str:
+    """The summary's Markdown: per arm, then each candidate against its baselines on the
+    seeds both have (paired)."""
+    import sys as _sys
+
+    _sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from coinbench.survival import kaplan_meier, logrank, paired_share_diff_ci
+
+    groups: dict[tuple[str, str], dict[int, dict]] = {}
     for r in runs:
-        groups.setdefault((r["task"], r["arm"]), []).append(r)
+        groups.setdefault((r["task"], r["arm"]), {})[r["seed"]] = r
+    order = list(ARMS)
     lines = [
-        "| task | arm | seeds | at the optimum at the end | first optimal episode (steps after the switch / start), per seed | "
-        "iterations per seed | greedy changed / gap, first 1k updates after the mark | same, 1k-5k |",
-        "|---|---|---|---|---|---|---|---|",
+        "| task | arm | seeds | at the optimum at the end | found in training (share by the end, KM) | "
+        "first optimal episode, steps after the switch / start (per seed) | iterations per seed | "
+        "greedy changed / gap, 0-1k updates after the mark | same, 1k-5k |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for (task, arm), rs in sorted(
+    for (task, arm), by_seed in sorted(
         groups.items(),
-        key=lambda kv: (kv[0][0], list(ARMS).index(kv[0][1]) if kv[0][1] in ARMS else 99),
+        key=lambda kv: (kv[0][0], order.index(kv[0][1]) if kv[0][1] in order else 99),
     ):
-        rs.sort(key=lambda r: r["seed"])
-        key = "reached_new_optimum" if task == "nonstationary" else "reached_optimum"
-        n_ok = sum(bool(r[key]) for r in rs)
-        firsts = " ".join(
-            str(r["first_optimal_after"]) if r["first_optimal_after"] is not None else "-"
-            for r in rs
-        )
-        its = " ".join(str(r["iterations"]) for r in rs)
-        a1 = [optimism_window(r, 0, 1000) for r in rs]
-        a5 = [optimism_window(r, 1000, 5000) for r in rs]
+        rs = [by_seed[k] for k in sorted(by_seed)]
+        n_ok = sum(bool(r[_key(task)]) for r in rs)
+        firsts = [r["first_optimal_after"] for r in rs]
+        km = kaplan_meier(firsts, _budget(rs[0]))
+        found = km[-1][1] if km else 0.0
 
         def fmt(pairs: list[tuple[float, float]]) -> str:
             ok = [p for p in pairs if math.isfinite(p[0])]
             if not ok:
                 return "-"
-            return f"{sum(p[0] for p in ok) / len(ok):.2f} / {sum(p[1] for p in ok) / len(ok):+.2f} (n={len(ok)})"
+            changed = sum(p[0] for p in ok) / len(ok)
+            g = sum(p[1] for p in ok) / len(ok)
+            return f"{changed:.2f} / {g:+.2f} (n={len(ok)})"
 
         lines.append(
-            f"| {task} | {arm} | {len(rs)} | {n_ok}/{len(rs)} | {firsts} | {its} | {fmt(a1)} | {fmt(a5)} |"
+            f"| {task} | {arm} | {len(rs)} | {n_ok}/{len(rs)} | {found:.2f} | "
+            + " ".join("-" if f is None else str(f) for f in firsts)
+            + " | "
+            + " ".join(str(r["iterations"]) for r in rs)
+            + f" | {fmt([optimism_window(r, 0, 1000) for r in rs])}"
+            + f" | {fmt([optimism_window(r, 1000, 5000) for r in rs])} |"
         )
-    text = "\n".join(lines) + "\n"
+    lines += [
+        "",
+        "Paired comparisons (the seeds both arms have): the difference in the share at the "
+        "optimum at the end with a 95% bootstrap CI over seeds, and the log-rank test of the "
+        "time to the first optimal episode (censored at the budget).",
+        "",
+        "| task | candidate | baseline | seeds | share at the end: candidate - baseline [95% CI] | "
+        "log-rank chi2, p |",
+        "|---|---|---|---|---|---|",
+    ]
+    tasks = sorted({t for t, _ in groups})
+    for task in tasks:
+        for cand, bases in COMPARISONS.items():
+            for base in bases:
+                a, b = groups.get((task, cand)), groups.get((task, base))
+                if not a or not b:
+                    continue
+                seeds = sorted(set(a) & set(b))
+                if not seeds:
+                    continue
+                est, lo, hi = paired_share_diff_ci(
+                    [bool(a[k][_key(task)]) for k in seeds], [bool(b[k][_key(task)]) for k in seeds]
+                )
+                budget = _budget(a[seeds[0]])
+                chi2, p = logrank(
+                    [a[k]["first_optimal_after"] for k in seeds],
+                    [b[k]["first_optimal_after"] for k in seeds],
+                    budget,
+                )
+                lines.append(
+                    f"| {task} | {cand} | {base} | {len(seeds)} | {est:+.2f} [{lo:+.2f}, {hi:+.2f}] | "
+                    f"{chi2:.2f}, {p:.3f} |"
+                )
+    return "\n".join(lines) + "\n"
+
+
+def cmd_summary(args: argparse.Namespace) -> None:
+    out = Path(args.dir)
+    runs = load_runs(out)
+    if not runs:
+        raise SystemExit(f"continual summary: no runs in {out / 'runs'}")
+    text = summarize(runs)
     (out / "summary.md").write_text(text)
     print(text)
 

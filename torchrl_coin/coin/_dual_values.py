@@ -9,7 +9,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_coin.coin.convergence import ConvergedTrigger
-from torchrl_coin.coin.greedy_td import GreedyTDTrigger
+from torchrl_coin.coin.greedy_td import GreedyTDTrigger, online_bootstrap
 from torchrl_coin.coin.value_drop import iteration_value_drop, terminal_charge
 
 __all__ = ["ValueReadout"]
@@ -35,6 +35,12 @@ class ValueReadout:
         their rewards shifted by the ``RewardOffset``; without one, the mean of the last
         100 TD errors reported to :meth:`observe_loss` stands in.
         """
+        trig = self._convergence_trigger()
+        if self.loss_module is not None and getattr(trig, "bootstrap", "target") == "online":
+            with online_bootstrap(self.loss_module):
+                return self.probe.recent_td_error(
+                    self.loss_module, self.reward_offset, self.keys.td_error
+                )
         return self.probe.recent_td_error(self.loss_module, self.reward_offset, self.keys.td_error)
 
     def _measure_convergence(self) -> None:
@@ -76,6 +82,7 @@ class ValueReadout:
         q = self._probe_q()
         if q is not None and bonus > 0:
             self.optimism.mark(q, bonus / (1.0 - self.gamma))
+            self.optimism.measure(q)  # at the iteration: no greedy action changed yet
 
     def _iteration_drop(self, before: float, bonus: float) -> float:
         """The value drop an iteration from offset ``before`` adding ``bonus`` asks of the

@@ -10,6 +10,12 @@ to DQN as directly as it goes:
   (the controller runs the loss on them without gradients) and compared with the
   reward's scale, ``mean |TD error| / max |r|``; dividing by ``|Q|`` would loosen
   the test as the offset grows, since every value grows by ``B / (1 - gamma)``;
+* the TD errors bootstrap from the *online* network (``bootstrap="online"``): the
+  Bellman residual of the current Q-function. A loss measures them against the target
+  network, which the online network fits within a few updates while the target itself
+  is still moving: after an iteration those errors are small long before the values
+  have absorbed the bonus (a drop of ``b / (1 - gamma)`` takes on the order of
+  ``1 / (tau (1 - gamma))`` updates to travel through a soft-updated target);
 * the test must hold at ``patience`` consecutive measurements, so one lucky window
   does not fire it.
 
@@ -23,12 +29,55 @@ anything but unsettled TD errors.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
+
+import torch
 
 from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, _check_positive_int
 
-__all__ = ["GreedyTDTrigger"]
+__all__ = ["BOOTSTRAPS", "GreedyTDTrigger", "online_bootstrap"]
+
+#: what the measured TD errors bootstrap from: the online network (the Bellman residual of
+#: the current Q-function) or the loss's target network (what the loss itself measures)
+BOOTSTRAPS = ("online", "target")
+
+
+@contextmanager
+def online_bootstrap(loss_module: Any) -> Iterator[None]:
+    """Within the block, the loss's target network holds the online network's parameters,
+    so that the TD errors it writes are the current Q-function's Bellman residual; the
+    target parameters are restored on exit.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.data import OneHot
+        >>> from torchrl.modules import MLP, QValueActor
+        >>> from torchrl.objectives import DQNLoss
+        >>> actor = QValueActor(MLP(in_features=2, out_features=2, num_cells=[4]),
+        ...                     in_keys=["observation"], spec=OneHot(2))
+        >>> loss = DQNLoss(actor, action_space="one-hot", delay_value=True)
+        >>> with torch.no_grad():
+        ...     _ = loss.target_value_network_params.data.apply_(lambda p: p.zero_())
+        >>> with online_bootstrap(loss):
+        ...     same = (loss.target_value_network_params.data == loss.value_network_params.data).all()
+        >>> bool(same), bool((loss.target_value_network_params.data == 0).all())
+        (True, True)
+    """
+    target = getattr(loss_module, "target_value_network_params", None)
+    online = getattr(loss_module, "value_network_params", None)
+    if target is None or online is None:
+        yield
+        return
+    with torch.no_grad():
+        saved = target.data.clone()
+        target.data.update_(online.data)
+    try:
+        yield
+    finally:
+        with torch.no_grad():
+            target.data.update_(saved)
 
 
 class GreedyTDTrigger(Trigger):
@@ -46,6 +95,8 @@ class GreedyTDTrigger(Trigger):
             between two. Defaults to ``2000``.
         check_every (int, optional): env steps between two measurements. Defaults to ``1000``.
         recent (int, optional): the latest transitions measured. Defaults to ``1000``.
+        bootstrap (str, optional): ``"online"`` (the Bellman residual of the current
+            Q-function) or ``"target"`` (the loss's own TD errors). Defaults to ``"online"``.
 
     Examples:
         >>> t = GreedyTDTrigger(threshold=0.1, patience=2, min_updates=10)
@@ -70,6 +121,7 @@ class GreedyTDTrigger(Trigger):
         min_updates: int = 2000,
         check_every: int = 1000,
         recent: int = 1000,
+        bootstrap: str = "online",
     ) -> None:
         self.threshold = _check_nonnegative("GreedyTDTrigger", "threshold", threshold)
         self.patience = _check_positive_int("GreedyTDTrigger", "patience", patience)
@@ -78,6 +130,11 @@ class GreedyTDTrigger(Trigger):
         )
         self.check_every = _check_positive_int("GreedyTDTrigger", "check_every", check_every)
         self.recent = _check_positive_int("GreedyTDTrigger", "recent", recent)
+        if bootstrap not in BOOTSTRAPS:
+            raise ValueError(
+                f"GreedyTDTrigger: bootstrap must be one of {BOOTSTRAPS}, got {bootstrap!r}."
+            )
+        self.bootstrap = bootstrap
         self.updates = 0
         self.updates_at_last = 0
         self.td_ratio = math.nan

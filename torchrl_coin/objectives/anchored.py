@@ -22,6 +22,11 @@ target network, as :class:`~torchrl_coin.objectives.AllActionDQNLoss` holds them
 With :class:`~torchrl_coin.DualCOIN`, take a snapshot at each iteration::
 
     coin.register_iteration_hook(lambda bonus: loss.take_snapshot())
+
+or take it and move every value to the iteration's new fixed point at once (Lemma 2,
+:func:`shift_values`), so that only the untaken actions stay where they were::
+
+    coin.register_iteration_hook(loss.shift_at_iteration)
 """
 
 from __future__ import annotations
@@ -36,7 +41,72 @@ from torch import nn
 
 from torchrl_coin.objectives.all_action import AllActionDQNLoss
 
-__all__ = ["SnapshotAnchorDQNLoss"]
+
+def loss_gamma(loss_module: Any) -> float:
+    """The discount of the loss's value estimator (``make_value_estimator`` must have run)."""
+    from torchrl_coin.coin._checks import loss_discount
+
+    gamma = loss_discount(loss_module)
+    if gamma is None:
+        raise ValueError(
+            "SnapshotAnchorDQNLoss: the loss has no value estimator with a gamma; call "
+            "loss.make_value_estimator(gamma=...) first."
+        )
+    return gamma
+
+
+__all__ = ["SnapshotAnchorDQNLoss", "output_bias_key", "shift_values"]
+
+
+def output_bias_key(loss_module: Any) -> tuple[str, ...]:
+    """The key, in the loss's parameter tensordicts, of the value network's output bias
+    (the bias of its last ``nn.Linear``); raises a ``ValueError`` if it has none."""
+    net = getattr(loss_module, "value_network", None)
+    linears = (
+        [n for n, m in net.named_modules() if isinstance(m, nn.Linear)] if net is not None else []
+    )
+    if not linears or getattr(net.get_submodule(linears[-1]), "bias", None) is None:
+        raise ValueError(
+            "shift_values: the value network has no output nn.Linear with a bias to shift "
+            "(build the Q-network with an MLP or a Linear output layer with bias=True)."
+        )
+    return (*linears[-1].split("."), "bias")
+
+
+@torch.no_grad()
+def shift_values(loss_module: Any, delta: float) -> None:
+    """Adds ``delta`` to every action value of the online and the target network at once,
+    through the output layer's bias.
+
+    A COIN iteration that raises the reward offset by ``b`` moves every converged value by
+    ``-b / (1 - gamma)`` (Lemma 2, with the closed-form terminal value). A network reaches
+    that fixed point only through bootstrapped backups, slowest on states that loop,
+    fastest on endings, and the difference makes loops look better than endings while it
+    lasts. Shifting the outputs by ``delta = -b / (1 - gamma)`` puts every value there at
+    once; with :class:`SnapshotAnchorDQNLoss`, whose snapshot is taken just before the
+    shift, the untaken actions are then held ``b / (1 - gamma)`` above it: optimistic,
+    as a Q-table after vanilla COIN's ``Q <- Q + b`` once the visited entries are corrected.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import OneHot
+        >>> from torchrl.modules import MLP, QValueActor
+        >>> from torchrl.objectives import DQNLoss
+        >>> actor = QValueActor(MLP(in_features=3, out_features=2, num_cells=[4]),
+        ...                     in_keys=["observation"], spec=OneHot(2))
+        >>> loss = DQNLoss(actor, action_space="one-hot", delay_value=True)
+        >>> obs = TensorDict({"observation": torch.randn(5, 3)}, [5])
+        >>> before = actor(obs.clone())["action_value"]
+        >>> shift_values(loss, -10.0)
+        >>> torch.allclose(actor(obs.clone())["action_value"], before - 10.0)
+        True
+    """
+    key = output_bias_key(loss_module)
+    for name in ("value_network_params", "target_value_network_params"):
+        params = getattr(loss_module, name, None)
+        if params is not None:
+            params.get(key).data.add_(float(delta))
 
 
 class SnapshotAnchorDQNLoss(AllActionDQNLoss):
@@ -93,19 +163,29 @@ class SnapshotAnchorDQNLoss(AllActionDQNLoss):
             raise ValueError(f"SnapshotAnchorDQNLoss: release must be in [0, 1], got {release!r}.")
         super().__init__(value_network, other_actions_weight=other_actions_weight, **kwargs)
         self.release = float(r)
-        params = self.value_network_params.data
-        if any(torch.nn.parameter.is_lazy(p) for p in params.values(True, True)):
+        if any(torch.nn.parameter.is_lazy(p) for p in self.value_network_params.values(True, True)):
             raise ValueError(
                 "SnapshotAnchorDQNLoss: the value network has uninitialised (lazy) layers; "
                 "run it once on an input (e.g. qnet(env.reset())) before building the loss."
             )
-        self.snapshot_params = TensorDictParams(params.clone(), no_convert=True)
+        self.snapshot_params = TensorDictParams(
+            self.value_network_params.data.clone(), no_convert=True
+        )
         self._has_snapshot = False
 
     @property
     def has_snapshot(self) -> bool:
         """Whether a snapshot was taken (before one, the target network anchors)."""
         return self._has_snapshot
+
+    def shift_at_iteration(self, bonus: float) -> None:
+        """The snapshot, then the values shifted at once by ``-bonus / (1 - gamma)``
+        (:func:`shift_values`): a hook for :meth:`~torchrl_coin.DualCOIN.register_iteration_hook`
+        with ``RewardOffset(terminal="closed-form")``, whose converged values move by
+        exactly that much."""
+        gamma = loss_gamma(self)
+        self.take_snapshot()
+        shift_values(self, -float(bonus) / (1.0 - gamma))
 
     @torch.no_grad()
     def take_snapshot(self) -> None:

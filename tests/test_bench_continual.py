@@ -1,0 +1,96 @@
+"""The continual-optimism harness (benchmarks/continual.py) on a tiny budget, and its
+survival statistics (benchmarks/coinbench/survival.py)."""
+
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from coinbench.survival import kaplan_meier, logrank, paired_share_diff_ci
+
+ROOT = Path(__file__).resolve().parent.parent
+PATH = ROOT / "benchmarks" / "continual.py"
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_continual", PATH)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_logrank_by_hand():
+    # one event at 1 in a, b censored at 2: O - E = 1/2, V = 1/4, chi2 = 1
+    chi2, p = logrank([1], [None], budget=2)
+    assert chi2 == pytest.approx(1.0)
+    assert p == pytest.approx(math.erfc(math.sqrt(0.5)))
+    # the same curves give no evidence; no event at all gives none either
+    assert logrank([5, 10], [5, 10], budget=20)[0] == pytest.approx(0.0)
+    assert math.isnan(logrank([None], [None], budget=20)[1])
+
+
+def test_kaplan_meier_counts_censored_runs_at_risk():
+    assert kaplan_meier([10, None, 30, None], budget=100) == [(10, 0.25), (30, 0.5)]
+    with pytest.raises(ValueError, match="event times"):
+        kaplan_meier([200], budget=100)
+
+
+def test_paired_share_diff():
+    est, lo, hi = paired_share_diff_ci([True, True, False], [True, False, False])
+    assert est == pytest.approx(1 / 3) and lo <= est <= hi
+    with pytest.raises(ValueError, match="equally long"):
+        paired_share_diff_ci([True], [True, False])
+
+
+@pytest.mark.slow
+def test_nonstationary_run_writes_its_endpoints(tmp_path, bench):
+    out = tmp_path / "c"
+    cmd = [
+        sys.executable,
+        str(PATH),
+        "--task",
+        "nonstationary",
+        "--arm",
+        "schedule",
+        "reward-shift",
+        "--seed",
+        "0",
+        "--out",
+        str(out),
+        "--total-steps",
+        "2000",
+    ]
+    subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
+    run = json.loads((out / "runs" / "nonstationary__schedule__seed0.json").read_text())
+    assert isinstance(run["reached_new_optimum"], bool)
+    assert isinstance(run["iterations"], int)
+    assert run["switch_at_step"] == 1000
+    assert run["arm"] == "schedule" and run["seed"] == 0
+    # the schedule fires every 3,000 steps: none within 2,000
+    assert run["iterations"] == 0 and run["final_offset"] == pytest.approx(0.1)
+    assert len(run["new_pairs_per_1000"]) == 2 and run["pairs_seen"] == sum(
+        run["new_pairs_per_1000"]
+    )
+    shift = json.loads((out / "runs" / "nonstationary__reward-shift__seed0.json").read_text())
+    # without iterations the optimism reference is the greedy policy at the switch
+    assert len(shift["optimism_marks"]) == 1 and shift["final_offset"] == pytest.approx(0.5)
+    # resumable: a second call skips both runs
+    again = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
+    assert again.stdout.count("skip ") == 2
+    text = bench.summarize(bench.load_runs(out))
+    assert "| nonstationary | schedule | 1 |" in text
+
+
+def test_unknown_arm_is_refused(tmp_path):
+    r = subprocess.run(
+        [sys.executable, str(PATH), "--task", "bridge11", "--arm", "nope", "--seed", "0"]
+        + ["--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert r.returncode != 0 and "unknown arm 'nope'" in r.stderr
