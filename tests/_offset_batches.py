@@ -37,3 +37,10 @@ def controller(offset: RewardOffset, gamma: float) -> DualCOIN:
     loss.make_value_estimator(gamma=gamma)
     rb = ReplayBuffer(storage=LazyTensorStorage(100), transform=offset)
     return DualCOIN.from_loss(loss, rb, bonus_rule=0.5, trigger="one-shot", initial_fraction=None)
+
+
+def written(offset: RewardOffset, batch: TensorDict) -> TensorDict:
+    """``batch`` written to a replay buffer holding ``offset`` (``extend`` calls the
+    transform's inverse, where it gathers its statistics), then sampled (its forward)."""
+    offset.inv(batch)
+    return offset(batch.clone())

@@ -2,7 +2,7 @@
 
 import pytest
 import torch
-from _offset_batches import controller, transitions
+from _offset_batches import controller, transitions, written
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
@@ -12,7 +12,9 @@ GAMMA = 0.9
 
 
 def _shift(mode, offset, batch):
-    return RewardOffset(offset, terminal=mode, gamma=GAMMA)(batch.clone())["next", "reward"]
+    return written(RewardOffset(offset, terminal=mode, gamma=GAMMA), batch.clone())[
+        "next", "reward"
+    ]
 
 
 def test_capped_is_the_closed_form_within_the_per_step_reward_and_plain_without_one():
@@ -27,17 +29,17 @@ def test_capped_is_the_closed_form_within_the_per_step_reward_and_plain_without_
 
 def test_capped_charges_the_absorbing_state_min_of_offset_and_cap():
     off = RewardOffset(2.5, terminal="capped", gamma=GAMMA)
-    out = off(transitions([1.0, 4.0], [False, True]))["next", "reward"].squeeze(-1)
+    out = written(off, transitions([1.0, 4.0], [False, True]))["next", "reward"].squeeze(-1)
     # the cap is the non-terminal reward (1), not the terminal one (4)
     assert float(off.step_reward_cap) == 1.0
     expected_terminal = 4.0 - 2.5 + GAMMA * (-min(2.5, 1.0) / (1 - GAMMA))
     torch.testing.assert_close(out, torch.tensor([1.0 - 2.5, expected_terminal]))
     assert float(off.terminal_value()) == pytest.approx(-1.0 / (1 - GAMMA))
     # the cap only grows, ignores non-finite rewards and never goes below 0
-    off(transitions([0.5, float("inf"), -3.0], [False, False, False]))
+    written(off, transitions([0.5, float("inf"), -3.0], [False, False, False]))
     assert float(off.step_reward_cap) == 1.0
     fresh = RewardOffset(1.0, terminal="capped", gamma=GAMMA)
-    fresh(transitions([-2.0], [False]))
+    written(fresh, transitions([-2.0], [False]))
     assert float(fresh.step_reward_cap) == 0.0
 
 
@@ -46,6 +48,7 @@ def _greedy_values(mode, offset, steps=3000):
     ends the episode (CartPole's choice between standing and falling)."""
     off = RewardOffset(offset, terminal=mode, gamma=GAMMA)
     stay, fall = transitions([1.0], [False]), transitions([1.0], [True])
+    off.inv(stay), off.inv(fall)  # both are in the buffer
     r_stay = float(off(stay)["next", "reward"])
     r_fall = float(off(fall)["next", "reward"])
     v = 0.0
@@ -71,7 +74,7 @@ def test_capped_n_step_rewards_count_as_their_mean_per_step_reward():
     k = 3
     batch = transitions([2.0 * (1 - GAMMA**k) / (1 - GAMMA)], [False])  # 2 per step for 3 steps
     batch["steps_to_next_obs"] = torch.tensor([[k]])
-    off(batch)
+    written(off, batch)
     assert float(off.step_reward_cap) == pytest.approx(2.0, rel=1e-5)
     term = transitions([5.0], [True])
     term["steps_to_next_obs"] = torch.tensor([[k]])
@@ -84,8 +87,7 @@ def test_capped_in_a_replay_buffer_keeps_storage_raw_and_its_cap_in_state_dict()
     off = RewardOffset(1.5, terminal="capped", gamma=GAMMA)
     rb = ReplayBuffer(storage=LazyTensorStorage(10), transform=off)
     rb.extend(transitions([1.0, 1.0, 1.0, 1.0], [False, True, False, True]))
-    rb.sample(4)
-    assert float(off.step_reward_cap) == 1.0
+    assert float(off.step_reward_cap) == 1.0  # gathered as the data was written
     assert torch.equal(rb.storage[:]["next", "reward"], torch.ones(4, 1))  # storage untouched
     restored = RewardOffset(1.5, terminal="capped", gamma=GAMMA)
     restored.load_state_dict(off.state_dict())
@@ -114,7 +116,7 @@ def test_dual_coin_checkpoints_the_cap():
         return controller(off, GAMMA), off
 
     coin, off = make()
-    off(transitions([0.75], [False]))
+    written(off, transitions([0.75], [False]))
     assert coin.metrics()["coin/step_reward_cap"] == pytest.approx(0.75)
     other, other_off = make()
     other.load_state_dict(coin.state_dict())
@@ -125,7 +127,7 @@ def test_a_state_dict_from_before_the_learned_values_loads():
     """Checkpoints written before ``absorbing_value`` and ``step_reward_cap`` existed hold
     only the offset: they load, strictly, with both at a fresh transform's 0."""
     off = RewardOffset(1.0, terminal="capped", gamma=GAMMA)
-    off(transitions([0.5], [False]))
+    written(off, transitions([0.5], [False]))
     off.load_state_dict({"offset": torch.tensor(2.0)})
     assert float(off.offset) == 2.0
     assert float(off.step_reward_cap) == 0.0 and float(off.absorbing_value) == 0.0

@@ -29,6 +29,7 @@ def _shift(t: RewardOffset, rewards, terminated) -> torch.Tensor:
         },
         batch_size=[n],
     )
+    t.inv(batch)  # written to the buffer: the floor reads the endings there
     return t(batch)["next", "reward"].reshape(-1)
 
 
@@ -84,7 +85,7 @@ def test_only_finite_terminal_rewards_raise_the_floor():
         },
         batch_size=[1],
     )
-    t(batch)
+    t.inv(batch)
     assert float(t.ending_reward_max) == 7.0
 
 

@@ -20,8 +20,9 @@ def _offset(**kw):
 def _shift(t, offset):
     with torch.no_grad():
         t.offset.fill_(offset)
-    reward = torch.tensor([0.0, 3.0])
-    return t.shift(reward, terminated=torch.tensor([False, True]))
+    reward, terminated = torch.tensor([0.0, 3.0]), torch.tensor([False, True])
+    t.observe_rewards(reward, terminated)  # written: the floor reads the ending
+    return t.shift(reward, terminated)
 
 
 def test_before_the_start_is_marked_it_is_the_capped_value():

@@ -198,7 +198,9 @@ def test_config_accepts_the_median_start_and_the_start_bonus():
 
 # ------------------------------------------------- the capped value's median cap
 def _shift(offset: RewardOffset, rewards, terminated) -> torch.Tensor:
-    return offset(_batch(rewards, terminated))["next", "reward"].reshape(-1)
+    batch = _batch(rewards, terminated)
+    offset.inv(batch)  # written to the buffer: the cap reads the rewards there
+    return offset(batch)["next", "reward"].reshape(-1)
 
 
 def test_median_cap_is_the_plain_offset_where_the_typical_step_pays_nothing():
@@ -226,15 +228,15 @@ def test_median_cap_fills_its_sample_then_stays():
 
     t = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median")
     ones = torch.ones(CAP_SAMPLE, 1)
-    t.shift(ones, terminated=torch.zeros(CAP_SAMPLE, 1, dtype=torch.bool))
+    t.observe_rewards(ones, terminated=torch.zeros(CAP_SAMPLE, 1, dtype=torch.bool))
     assert int(t.cap_sample_count) == CAP_SAMPLE and float(t.step_reward_cap) == 1.0
-    t.shift(torch.full((5, 1), 9.0), terminated=torch.zeros(5, 1, dtype=torch.bool))
+    t.observe_rewards(torch.full((5, 1), 9.0), terminated=torch.zeros(5, 1, dtype=torch.bool))
     assert float(t.step_reward_cap) == 1.0  # full: later steps do not move it
     # an n-step reward counts as its mean discounted per-step reward
     n = RewardOffset(0.0, terminal="capped", gamma=GAMMA, cap="median")
     batch = _batch([2.0 * (1 + GAMMA)], [False])
     batch["steps_to_next_obs"] = torch.tensor([[2]])
-    n(batch)
+    n.inv(batch)
     assert float(n.step_reward_cap) == pytest.approx(2.0, rel=1e-5)
 
 

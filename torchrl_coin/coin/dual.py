@@ -241,8 +241,13 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
                 trigger, trigger_options, dispersion_threshold, window, min_episodes_between
             ),
         )
-        # the median start keeps a sample of per-step rewards (the first MEDIAN_SAMPLE)
-        self.scale = RewardScale(sample_size=MEDIAN_SAMPLE if start_basis == "median" else 0)
+        # the median start reads the median of the first MEDIAN_SAMPLE per-step rewards:
+        # the RewardOffset's (written to the buffer) where it keeps one, else its own
+        shares_median = start_basis == "median" and reward_offset.cap == "median"
+        self.scale = RewardScale(
+            sample_size=MEDIAN_SAMPLE if start_basis == "median" and not shares_median else 0,
+            median=reward_offset.median_step_reward if shares_median else None,
+        )
         rule = make_bonus_rule(
             bonus_rule,
             gamma=self.gamma,

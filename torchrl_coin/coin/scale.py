@@ -29,9 +29,12 @@ least half the steps pay.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import torch
+
+from torchrl_coin.transforms._step_cap import sample_extend, sample_median
 
 __all__ = ["MEDIAN_SAMPLE", "SCALE_BASES", "START_BASES", "RewardScale"]
 
@@ -48,6 +51,21 @@ MEDIAN_SAMPLE = 10_000
 
 class RewardScale:
     """Largest absolute reward and episode return observed so far.
+
+    The maxima are kept as 0-d tensors on the observed data's device and updated with
+    masked ops, so :meth:`observe` makes no host read; they are read (as floats) where a
+    rule asks for them.
+
+    Args:
+        sample_size (int, optional): how many non-terminal rewards (the first ones seen)
+            to keep for :attr:`median_nonterminal_reward`. Defaults to ``0`` (none).
+
+    Keyword Args:
+        median (callable, optional): where the median comes from instead of a sample of
+            its own: a callable returning it (or ``None``). :class:`~torchrl_coin.DualCOIN`
+            passes the :meth:`~torchrl_coin.RewardOffset.median_step_reward` of a
+            ``RewardOffset(cap="median")``, which keeps that median from the rewards
+            written to the replay buffer, so a run has one median. Defaults to ``None``.
 
     Examples:
         >>> import torch
@@ -66,19 +84,36 @@ class RewardScale:
         100.0
     """
 
-    def __init__(self, sample_size: int = 0) -> None:
+    #: the maxima kept (0-d tensors; each read as a float attribute of the same name)
+    MAXIMA = ("max_abs_reward", "max_abs_return", "max_nonterminal_reward", "max_terminal_reward")
+
+    def __init__(
+        self, sample_size: int = 0, *, median: Callable[[], float | None] | None = None
+    ) -> None:
         if isinstance(sample_size, bool) or not isinstance(sample_size, int) or sample_size < 0:
             raise ValueError(f"RewardScale: sample_size must be an int >= 0, got {sample_size!r}.")
-        self.max_abs_reward = 0.0
-        self.max_abs_return = 0.0
-        self.max_nonterminal_reward = 0.0  # the largest reward of a non-terminal step, if > 0
-        self.max_terminal_reward = 0.0  # the largest reward of a terminal step, if > 0
+        if median is not None and (sample_size or not callable(median)):
+            raise ValueError(
+                "RewardScale: median= is a callable that replaces the sample; pass it with "
+                f"sample_size=0, got median={median!r}, sample_size={sample_size}."
+            )
+        # max |r|, max |G|, the largest non-terminal and terminal rewards (at least 0)
+        self._maxima = torch.zeros(len(self.MAXIMA), dtype=torch.float32)
         self.sample_size = sample_size
+        self._median = median
         # the first ``sample_size`` non-terminal rewards, in the order seen (for the median)
-        self.nonterminal_sample: list[float] = []
+        self._sample = torch.zeros(sample_size, dtype=torch.float32)
+        self._sample_count = torch.zeros((), dtype=torch.long)
         # the offset a scaled start set (DualCOIN writes it; ``"start"`` bonuses read it)
         self.start_offset_value = 0.0
 
+    def __getattr__(self, name: str) -> float:
+        maxima = self.__dict__.get("_maxima")
+        if name in RewardScale.MAXIMA and maxima is not None:
+            return float(maxima[RewardScale.MAXIMA.index(name)])
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    @torch.no_grad()
     def observe(
         self,
         rewards: torch.Tensor | None = None,
@@ -86,33 +121,51 @@ class RewardScale:
         terminated: torch.Tensor | None = None,
     ) -> None:
         """Takes raw rewards, finished-episode returns and (optionally) the rewards'
-        terminal flags; non-finite values are ignored."""
-        for name, values in (("max_abs_reward", rewards), ("max_abs_return", returns)):
-            if values is None or values.numel() == 0:
+        terminal flags; non-finite values are ignored. No host read."""
+        tops = []
+        for values, keep in self._observed(rewards, returns, terminated):
+            if values is None:
+                tops.append(None)
                 continue
-            v = values.detach().abs()
-            v = v[torch.isfinite(v)]
-            if v.numel():
-                setattr(self, name, max(getattr(self, name), float(v.max())))
-        if rewards is not None and terminated is not None and rewards.numel():
+            if values.device != self._maxima.device:
+                self._maxima = self._maxima.to(values.device)
+                self._sample = self._sample.to(values.device)
+                self._sample_count = self._sample_count.to(values.device)
+            keep = keep & torch.isfinite(values)
+            tops.append(values.masked_fill(~keep, 0.0).max().to(self._maxima.dtype))
+        if any(t is not None for t in tops):
+            new = torch.stack([t if t is not None else self._maxima[i] for i, t in enumerate(tops)])
+            self._maxima = torch.maximum(self._maxima, new)
+        if self.sample_size and rewards is not None and terminated is not None and rewards.numel():
             r = rewards.detach().reshape(-1)
-            term = terminated.reshape(-1).bool()
-            finite = torch.isfinite(r)
-            for name, keep in (
-                ("max_nonterminal_reward", ~term & finite),
-                ("max_terminal_reward", term & finite),
-            ):
-                if bool(keep.any()):
-                    setattr(self, name, max(getattr(self, name), float(r[keep].max())))
-            room = self.sample_size - len(self.nonterminal_sample)
-            if room > 0:
-                kept = r[~term & finite][:room]
-                self.nonterminal_sample.extend(kept.tolist())
+            keep = ~terminated.reshape(-1).bool().to(r.device) & torch.isfinite(r)
+            sample_extend(self._sample, self._sample_count, r, keep)
+
+    @staticmethod
+    def _observed(
+        rewards: torch.Tensor | None, returns: torch.Tensor | None, terminated: torch.Tensor | None
+    ) -> list[tuple[torch.Tensor | None, Any]]:
+        """``(values, mask)`` for each of :attr:`MAXIMA` (``None`` where nothing says it)."""
+        out: list[tuple[torch.Tensor | None, Any]] = []
+        for values in (rewards, returns):
+            ok = values is not None and values.numel() > 0
+            out.append((values.detach().abs().reshape(-1), True) if ok else (None, None))
+        if rewards is None or terminated is None or not rewards.numel():
+            return [*out, (None, None), (None, None)]
+        r = rewards.detach().reshape(-1)
+        term = terminated.reshape(-1).bool().to(r.device)
+        return [*out, (r, ~term), (r, term)]
+
+    @property
+    def nonterminal_sample(self) -> list[float]:
+        """The non-terminal rewards kept for the median, in the order seen (a host read)."""
+        return self._sample[: int(self._sample_count)].tolist()
 
     @property
     def median_nonterminal_reward(self) -> float | None:
         """The median of the non-terminal rewards kept (the first ``sample_size`` seen;
         the lower of the two middle values for an even count); ``None`` while none is kept.
+        With ``median=...`` the value that callable returns.
 
         Examples:
             >>> import torch
@@ -124,9 +177,10 @@ class RewardScale:
             >>> scale.median_nonterminal_reward, scale.max_nonterminal_reward
             (-1.0, 97.0)
         """
-        if not self.nonterminal_sample:
-            return None
-        return float(torch.tensor(self.nonterminal_sample, dtype=torch.float64).median())
+        if self._median is not None:
+            return self._median()
+        m = float(sample_median(self._sample, self._sample_count))
+        return None if math.isnan(m) else m
 
     @property
     def reward_scale(self) -> float:
@@ -235,26 +289,16 @@ class RewardScale:
         return True, fraction * (1.0 - gamma) * self.value_scale(gamma, basis)
 
     def state_dict(self) -> dict[str, Any]:
-        return {
-            "max_abs_reward": self.max_abs_reward,
-            "max_abs_return": self.max_abs_return,
-            "max_nonterminal_reward": self.max_nonterminal_reward,
-            "max_terminal_reward": self.max_terminal_reward,
-            "start_offset_value": self.start_offset_value,
-            "nonterminal_sample": list(self.nonterminal_sample),
-        }
+        out: dict[str, Any] = {name: getattr(self, name) for name in self.MAXIMA}
+        out["start_offset_value"] = self.start_offset_value
+        out["nonterminal_sample"] = self.nonterminal_sample
+        return out
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         """Restores :meth:`state_dict`; a negative or non-finite entry raises before any
         state changes (entries from before one existed load as empty)."""
         values = {}
-        for name in (
-            "max_abs_reward",
-            "max_abs_return",
-            "max_nonterminal_reward",
-            "max_terminal_reward",
-            "start_offset_value",
-        ):
+        for name in (*self.MAXIMA, "start_offset_value"):
             v = float(state_dict.get(name, 0.0))
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"RewardScale.load_state_dict: {name} must be >= 0, got {v!r}.")
@@ -262,9 +306,13 @@ class RewardScale:
         sample = [float(x) for x in state_dict.get("nonterminal_sample", [])]
         if not all(math.isfinite(x) for x in sample):
             raise ValueError("RewardScale.load_state_dict: nonterminal_sample must be finite.")
-        for name, v in values.items():
-            setattr(self, name, v)
-        self.nonterminal_sample = sample[: self.sample_size] if self.sample_size else sample
+        device = self._maxima.device
+        self._maxima = torch.tensor([values[n] for n in self.MAXIMA], device=device)
+        self.start_offset_value = values["start_offset_value"]
+        kept = torch.tensor(sample[: self.sample_size], dtype=torch.float32, device=device)
+        self._sample = torch.zeros(self.sample_size, dtype=torch.float32, device=device)
+        self._sample[: kept.numel()] = kept
+        self._sample_count = torch.tensor(kept.numel(), device=device)
 
     def __repr__(self) -> str:
         return (

@@ -32,13 +32,56 @@ from typing import Any
 
 import torch
 
-__all__ = ["CAP_SAMPLE", "CAP_STATISTICS", "StepRewardCap"]
+__all__ = ["CAP_SAMPLE", "CAP_STATISTICS", "StepRewardCap", "sample_extend", "sample_median"]
 
 #: what the cap is read from: the largest non-terminal reward, or the median one
 CAP_STATISTICS = ("largest", "median")
 
-#: how many non-terminal rewards (the first ones shifted) ``cap="median"`` reads
+#: how many non-terminal rewards (the first ones written) ``cap="median"`` reads
 CAP_SAMPLE = 10_000
+
+
+@torch.no_grad()
+def sample_extend(
+    sample: torch.Tensor, count: torch.Tensor, values: torch.Tensor, keep: torch.Tensor
+) -> None:
+    """Appends the entries of ``values`` where ``keep`` is true to a fixed-size sample, in
+    order, until it is full; ``count`` (a 0-d long tensor) is how many it holds.
+
+    Masked tensor ops only: no host read, so a write on an accelerator does not wait.
+
+    Examples:
+        >>> import torch
+        >>> sample, count = torch.zeros(3), torch.tensor(0)
+        >>> sample_extend(sample, count, torch.tensor([5.0, 6.0, 7.0]), torch.tensor([True, False, True]))
+        >>> sample_extend(sample, count, torch.tensor([8.0, 9.0]), torch.tensor([True, True]))
+        >>> sample, count
+        (tensor([5., 7., 8.]), tensor(3))
+    """
+    size = sample.numel()
+    values = values.reshape(-1).to(sample.dtype)
+    keep = keep.reshape(-1)
+    position = count + torch.cumsum(keep, 0) - 1
+    accept = keep & (position < size)
+    # rejected entries go to one extra slot past the end, which is dropped
+    index = torch.where(accept, position, torch.full_like(position, size))
+    scratch = torch.cat([sample.reshape(-1), sample.new_zeros(1)])
+    scratch.scatter_(0, index, values)
+    sample.copy_(scratch[:size].reshape(sample.shape))
+    count.add_(accept.sum())
+
+
+def sample_median(sample: torch.Tensor, count: torch.Tensor) -> torch.Tensor:
+    """The median of the first ``count`` entries of ``sample`` (the lower of the two middle
+    values for an even count, as :func:`torch.median`); NaN while it is empty. No host read.
+
+    Examples:
+        >>> import torch
+        >>> sample_median(torch.tensor([3.0, -1.0, 2.0, 0.0]), torch.tensor(3))
+        tensor(2.)
+    """
+    filled = torch.arange(sample.numel(), device=sample.device) < count
+    return torch.where(filled, sample.reshape(-1), torch.nan).nanmedian()
 
 
 class StepRewardCap:
@@ -69,28 +112,34 @@ class StepRewardCap:
     def _observe_step_rewards(
         self, reward: torch.Tensor, terminated: torch.Tensor, gk: torch.Tensor | None
     ) -> None:
-        """Updates :attr:`step_reward_cap` from a batch's finite non-terminal rewards (an
+        """Updates :attr:`step_reward_cap` from written finite non-terminal rewards (an
         n-step reward counts as its mean discounted per-step reward,
         ``r (1 - gamma) / (1 - gamma^k)``): raised to the largest, or, with
-        ``cap="median"``, set to the median of the sample while it fills."""
+        ``cap="median"``, set to the median of the sample while it fills. No host read."""
         per_step = reward.detach()
         if gk is not None:
             per_step = per_step * (1.0 - self.gamma) / (1.0 - gk).clamp_min(1e-12)
         keep = ~terminated & torch.isfinite(per_step)
-        if not bool(keep.any()):
-            return
+        cap = self.step_reward_cap
         if self.cap == "largest":
-            top = per_step[keep].max().to(self.step_reward_cap.dtype)
-            self.step_reward_cap.copy_(torch.maximum(self.step_reward_cap, top))
+            top = per_step.masked_fill(~keep, -torch.inf).max().to(cap.device, cap.dtype)
+            cap.copy_(torch.maximum(cap, top))
             return
-        n = int(self.cap_sample_count)
-        if n >= CAP_SAMPLE:  # full: the cap stays
-            return
-        new = per_step[keep].reshape(-1)[: CAP_SAMPLE - n].to(self.cap_sample.dtype)
-        self.cap_sample[n : n + new.numel()] = new
-        self.cap_sample_count.add_(new.numel())
-        median = self.cap_sample[: n + new.numel()].median()
-        self.step_reward_cap.copy_(median.clamp_min(0.0))
+        sample, count = self.cap_sample, self.cap_sample_count
+        sample_extend(sample, count, per_step.to(sample.device), keep.to(sample.device))
+        median = sample_median(sample, count).to(cap.dtype)
+        # an empty sample keeps the cap (0); a full one gives the same median again
+        cap.copy_(torch.where(torch.isnan(median), cap, median.clamp_min(0.0)))
+
+    def median_step_reward(self) -> float | None:
+        """``cap="median"``: the median of the non-terminal rewards written so far (the
+        first :data:`CAP_SAMPLE`; ``None`` while none is, or with another cap). One host
+        read. :class:`~torchrl_coin.DualCOIN`'s median start reads it, so that a run keeps
+        one median of its per-step rewards."""
+        if self.cap != "median":
+            return None
+        m = float(sample_median(self.cap_sample, self.cap_sample_count))
+        return None if math.isnan(m) else m
 
     def capped_charge(self, offset: torch.Tensor) -> torch.Tensor:
         """What the capped value charges for the absorbing state, ``-V_T`` (0-d tensor):
@@ -120,15 +169,18 @@ class StepRewardCap:
 
     @torch.no_grad()
     def _observe_ending_rewards(self, reward: torch.Tensor, terminated: torch.Tensor) -> None:
-        """Raises :attr:`ending_reward_max` to a batch's largest finite terminal reward
+        """Raises :attr:`ending_reward_max` to the largest finite terminal reward written
         (an n-step reward counts as it is, the discounted sum up to the ending)."""
-        if not self.ending_floor or reward.numel() == 0:
+        if not self.ending_floor:
             return
         keep = terminated & torch.isfinite(reward)
-        # no host sync on the sample-time path: a batch without an ending leaves it as it is
+        # no host read: a write without an ending leaves it as it is
         top = reward.detach().masked_fill(~keep, -torch.inf).max()
         self.ending_reward_max.copy_(
-            torch.maximum(self.ending_reward_max, top.to(self.ending_reward_max.dtype))
+            torch.maximum(
+                self.ending_reward_max,
+                top.to(self.ending_reward_max.device, self.ending_reward_max.dtype),
+            )
         )
 
     def _fill_missing_cap_state(self, state_dict: dict[str, Any], prefix: str) -> None:

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import weakref
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDictBase, is_tensor_collection
 from tensordict.utils import NestedKey
 from torchrl.data import Bounded, TensorSpec, Unbounded
-from torchrl.envs.transforms import Transform
+from torchrl.envs import EnvBase
+from torchrl.envs.transforms import Compose, Transform
 
 from torchrl_coin.transforms._keys import _as_tuple, transform_reward_spec
 from torchrl_coin.transforms._options import ABSORBING_CLOCKS, TERMINAL_MODES, check_offset_options
@@ -57,10 +59,18 @@ class RewardOffset(StepRewardCap, Transform):
       ``"reward"`` (and ``"terminated"``) of the step's ``"next"`` tensordict and
       shifts the reward spec (a :class:`~torchrl.data.Bounded` spec gets shifted
       bounds, computed with the offset in force when the spec is built);
-    * inside ``ReplayBuffer(transform=...)``, at sample time: it reads the
-      transition's ``("next", "reward")`` and ``("next", "terminated")``. The
-      storage keeps the raw rewards, so raising the offset acts on every stored
+    * inside ``ReplayBuffer(transform=...)`` (or a ``Compose`` there), at sample time:
+      it reads the transition's ``("next", "reward")`` and ``("next", "terminated")``.
+      The storage keeps the raw rewards, so raising the offset acts on every stored
       transition at once, with no rewrite of the buffer.
+
+    Sampling is a read: :meth:`forward` and :meth:`shift` are pure functions of the raw
+    rewards and the transform's state. What ``terminal="capped"`` learns from the task
+    (the cap ``c``, the largest ending reward) is gathered where data is *written*: in a
+    replay buffer on ``extend`` / ``add`` (TorchRL calls a buffer transform's inverse
+    there; the data is stored unchanged), in an env on each step
+    (:meth:`observe_rewards`). So ``cap="median"`` is the median of the first 10,000
+    non-terminal rewards written, whatever the sampler draws and however often.
 
     The offset is the 0-d float buffer :attr:`offset`: it is in ``state_dict()``,
     follows ``.to(device)`` and is changed in place (``offset.add_(b)``).
@@ -175,6 +185,8 @@ class RewardOffset(StepRewardCap, Transform):
         # untrained network's values start
         self.register_buffer("absorbing_value", torch.tensor(0.0, dtype=torch.float32))
         self._init_cap(cap, ending_floor, iteration_charge)
+        # (key, state tensors, (B, V_T)) of the last device the constants were asked on
+        self._constants_cache: tuple[Any, ...] | None = None
 
     # ------------------------------------------------------------------ math
     @property
@@ -237,12 +249,13 @@ class RewardOffset(StepRewardCap, Transform):
         number ``k`` of real steps summed in an n-step reward, TorchRL's
         ``"steps_to_next_obs"``) switches to the n-step shift
         ``B (1 - gamma^k) / (1 - gamma)``, which equals the 1-step shifted rewards
-        summed with discount over the ``k`` steps. With ``terminal="capped"`` it also
-        updates :attr:`step_reward_cap` from the batch's non-terminal rewards.
+        summed with discount over the ``k`` steps.
+
+        A pure function of the rewards and the transform's state: it changes no buffer
+        (the statistics of ``terminal="capped"`` are gathered where data is written,
+        :meth:`observe_rewards`). It runs on ``reward``'s device, with no host read.
         """
-        offset = self.offset
-        if offset.device != reward.device or offset.dtype != reward.dtype:
-            offset = offset.to(device=reward.device, dtype=reward.dtype)
+        offset, v_abs = self._constants(reward.device, reward.dtype)
         if steps is None:
             base = offset
             gk = None
@@ -253,10 +266,24 @@ class RewardOffset(StepRewardCap, Transform):
                     "e.g. by MultiStepTransform); pass gamma=<the loss's gamma> so that the "
                     "offset of a k-step reward is B (1 - gamma^k) / (1 - gamma)."
                 )
-            gk = torch.full_like(reward, self.gamma) ** steps.reshape(reward.shape).to(reward.dtype)
+            gk = self._discount_k(reward, steps)
             base = offset * (1 - gk) / (1 - self.gamma)
         if self.terminal == "plain":
             return reward - base
+        terminated = self._flags(reward, terminated)
+        if self.terminal == "closed-form":  # r - B - terminated * gamma^k B / (1 - gamma)
+            extra = offset * self.terminal_factor if gk is None else offset * gk / (1 - self.gamma)
+            return reward - torch.where(terminated, base + extra, base)
+        bootstrap = (self.gamma if gk is None else gk) * v_abs
+        return reward - base + torch.where(terminated, bootstrap, torch.zeros_like(reward))
+
+    def _discount_k(self, reward: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+        """``gamma^k`` for the n-step rewards ``reward`` that sum ``steps`` real steps."""
+        return torch.full_like(reward, self.gamma) ** steps.reshape(reward.shape).to(reward.dtype)
+
+    def _flags(self, reward: torch.Tensor, terminated: torch.Tensor | None) -> torch.Tensor:
+        """The terminal flags as a bool tensor of ``reward``'s shape (required by every
+        mode but plain)."""
         if terminated is None:
             raise KeyError(
                 f"RewardOffset(terminal={self.terminal!r}) needs the terminal flag "
@@ -264,17 +291,48 @@ class RewardOffset(StepRewardCap, Transform):
             )
         if terminated.shape != reward.shape:
             terminated = terminated.reshape(reward.shape)
+        if terminated.device != reward.device:
+            terminated = terminated.to(reward.device)
         if terminated.dtype != torch.bool:
             terminated = terminated.bool()
-        if self.terminal == "closed-form":  # r - B - terminated * gamma^k B / (1 - gamma)
-            extra = offset * self.terminal_factor if gk is None else offset * gk / (1 - self.gamma)
-            return reward - torch.where(terminated, base + extra, base)
-        if self.terminal == "capped":
-            self._observe_step_rewards(reward, terminated, gk)
-            self._observe_ending_rewards(reward, terminated)
-        v_abs = self.terminal_value().to(device=reward.device, dtype=reward.dtype)
-        bootstrap = (self.gamma if gk is None else gk) * v_abs
-        return reward - base + torch.where(terminated, bootstrap, torch.zeros_like(reward))
+        return terminated
+
+    def _constants(self, device: torch.device, dtype: torch.dtype) -> tuple[torch.Tensor, ...]:
+        """The offset ``B`` and the terminal value ``V_T`` on ``device`` in ``dtype``.
+
+        The state lives where the transform is (``.to(device)``); batches sampled on
+        another device (a storage on the GPU, a transform on the CPU) get a copy that is
+        kept and made again only when a buffer of the transform has changed (their
+        in-place version counters say so, a host-side check), so a sample costs no copy
+        between devices while the offset stays.
+        """
+        if torch.compiler.is_compiling():
+            return self._compute_constants(device, dtype)
+        state = self._state_tensors()
+        key = (device, dtype, tuple(t._version for t in state))
+        cached = self._constants_cache
+        if (
+            cached is not None
+            and cached[0] == key
+            and all(a is b for a, b in zip(cached[1], state))
+        ):
+            return cached[2]
+        constants = self._compute_constants(device, dtype)
+        self._constants_cache = (key, state, constants)
+        return constants
+
+    def _state_tensors(self) -> tuple[torch.Tensor, ...]:
+        names = ["offset", "absorbing_value", "step_reward_cap"]
+        names += ["ending_reward_max"] if self.ending_floor else []
+        names += ["charge_base"] if self.iteration_charge else []
+        return tuple(getattr(self, name) for name in names)
+
+    @torch.no_grad()
+    def _compute_constants(
+        self, device: torch.device, dtype: torch.dtype
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        v_abs = self.terminal_value().to(device=device, dtype=dtype)
+        return self.offset.to(device=device, dtype=dtype), v_abs
 
     def _load_from_state_dict(
         self,
@@ -315,6 +373,8 @@ class RewardOffset(StepRewardCap, Transform):
                     f"tensordict (keys: {list(next_tensordict.keys(True, True))}); pass "
                     "in_keys=[<your reward key>]."
                 )
+            # an env step is where the env path writes: the statistics see it first
+            self.observe_rewards(reward, terminated)
             next_tensordict.set(out_key, self.shift(reward, terminated))
         return next_tensordict
 
@@ -328,19 +388,24 @@ class RewardOffset(StepRewardCap, Transform):
         key = _as_tuple(key)
         return key if key[0] == "next" else ("next", *key)
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Shifts the rewards of a batch of transitions (what ``ReplayBuffer.sample`` calls).
-
-        Rewards are read at ``("next", *in_key)``; the terminal flag at
-        ``("next", *terminated_key)``; n-step rewards are recognised by ``steps_key``
-        (see :meth:`shift`). The sampled batch is changed, the storage is not.
-        """
+    def _read_transitions(
+        self, tensordict: TensorDictBase, where: str
+    ) -> tuple[Callable[..., None], torch.Tensor | None, torch.Tensor | None, list]:
+        """What a batch of transitions holds for the offset: a setter of the out keys, the
+        terminal flags, the n-step counts and ``(reward, out_key)`` pairs. Missing keys
+        raise a ``KeyError`` saying what to store or pass (``where``: the batch's name)."""
         nxt = tensordict.get("next", None)
 
         def read(key: tuple[str, ...]) -> torch.Tensor | None:
             if nxt is None:
                 return tensordict.get(key, None)
             return nxt.get(key[1] if len(key) == 2 else key[1:], None)
+
+        def write(key: tuple[str, ...], value: torch.Tensor) -> None:
+            if nxt is not None:
+                nxt.set(key[1] if len(key) == 2 else key[1:], value)
+            else:
+                tensordict.set(key, value)
 
         terminated = None
         if self.terminal_correction:
@@ -349,24 +414,98 @@ class RewardOffset(StepRewardCap, Transform):
             if terminated is None:
                 raise KeyError(
                     f"RewardOffset(terminal={self.terminal!r}): terminal flag {tkey!r} not found "
-                    "in the sampled batch; store it in the replay buffer or pass "
+                    f"in the {where}; store it in the replay buffer or pass "
                     "terminated_key=<your key>."
                 )
         steps = tensordict.get(self.steps_key, None)
+        rewards = []
         for in_key, out_key in zip(self.in_keys, self.out_keys):
-            rkey, okey = self._transition_key(in_key), self._transition_key(out_key)
+            rkey = self._transition_key(in_key)
             reward = read(rkey)
             if reward is None:
                 raise KeyError(
-                    f"RewardOffset: reward key {rkey!r} not found in the sampled batch "
+                    f"RewardOffset: reward key {rkey!r} not found in the {where} "
                     f"(keys: {list(tensordict.keys(True, True))}); pass in_keys=[<your reward key>]."
                 )
-            shifted = self.shift(reward, terminated, steps)
-            if nxt is not None:
-                nxt.set(okey[1] if len(okey) == 2 else okey[1:], shifted)
-            else:
-                tensordict.set(okey, shifted)
+            rewards.append((reward, self._transition_key(out_key)))
+        return write, terminated, steps, rewards
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Shifts the rewards of a batch of transitions (what ``ReplayBuffer.sample`` calls).
+
+        Rewards are read at ``("next", *in_key)``; the terminal flag at
+        ``("next", *terminated_key)``; n-step rewards are recognised by ``steps_key``
+        (see :meth:`shift`). The sampled batch is changed; the storage and the
+        transform's state are not (sampling is a read).
+        """
+        write, terminated, steps, rewards = self._read_transitions(tensordict, "sampled batch")
+        for reward, okey in rewards:
+            write(okey, self.shift(reward, terminated, steps))
         return tensordict
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The replay buffer's write path (``extend`` / ``add`` call a transform's
+        inverse): gathers the statistics of ``terminal="capped"`` from the transitions
+        written (:meth:`observe_rewards`) and returns them unchanged, so the storage keeps
+        the raw rewards. Inside an env, where the step path gathers them, a no-op."""
+        if not self._gathers or self._in_env() or not is_tensor_collection(tensordict):
+            return tensordict
+        _, terminated, steps, rewards = self._read_transitions(tensordict, "data written")
+        for reward, _ in rewards:
+            self.observe_rewards(reward, terminated, steps)
+        return tensordict
+
+    @property
+    def _gathers(self) -> bool:
+        """Whether the transform keeps statistics of the rewards written."""
+        return self.terminal == "capped"
+
+    def _in_env(self) -> bool:
+        """Whether the transform sits in a :class:`~torchrl.envs.TransformedEnv` (through
+        any ``Compose``), not in a replay buffer."""
+        ref = self.__dict__.get("_container")
+        while ref is not None:
+            container = ref() if isinstance(ref, weakref.ref) else ref
+            if isinstance(container, EnvBase):
+                return True
+            if not isinstance(container, Compose):
+                return False
+            ref = container.__dict__.get("_container")
+        return False
+
+    @torch.no_grad()
+    def observe_rewards(
+        self,
+        reward: torch.Tensor,
+        terminated: torch.Tensor | None = None,
+        steps: torch.Tensor | None = None,
+    ) -> None:
+        """Gathers what ``terminal="capped"`` reads from written rewards: the cap ``c``
+        (:attr:`step_reward_cap`, from finite non-terminal rewards; its median sample with
+        ``cap="median"``) and, with ``ending_floor``, :attr:`ending_reward_max`. A no-op in
+        the other modes.
+
+        The replay buffer calls it when data is written (``extend`` / ``add``), an env
+        step when a step is taken; sampling never does. Masked tensor ops on the data's
+        device only: no host read.
+
+        Examples:
+            >>> import torch
+            >>> from torchrl_coin import RewardOffset
+            >>> t = RewardOffset(0.5, terminal="capped", cap="median", gamma=0.9)
+            >>> t.observe_rewards(torch.tensor([1.0, 3.0, 2.0, 9.0]),
+            ...                   terminated=torch.tensor([False, False, False, True]))
+            >>> t.step_reward_cap  # the median non-terminal reward; 9 ended an episode
+            tensor(2.)
+        """
+        if not self._gathers or reward.numel() == 0:
+            return
+        terminated = self._flags(reward, terminated)
+        gk = None
+        if steps is not None:
+            gk = self._discount_k(reward, steps)
+        self._observe_step_rewards(reward, terminated, gk)
+        self._observe_ending_rewards(reward, terminated)
 
     # ------------------------------------------------------------- specs
     def transform_reward_spec(self, reward_spec: TensorSpec) -> TensorSpec:
