@@ -110,17 +110,23 @@ def test_capped_needs_gamma_and_the_terminal_flag():
         off(TensorDict({"next": {"reward": torch.ones(2, 1)}}, batch_size=[2]))
 
 
-def test_dual_coin_checkpoints_the_cap():
+def test_the_replay_buffer_checkpoints_the_cap_and_old_controller_checkpoints_load_it():
     def make():
         off = RewardOffset(1.0, terminal="capped", gamma=GAMMA)
         return controller(off, GAMMA), off
 
-    coin, off = make()
-    written(off, transitions([0.75], [False]))
+    coin, _off = make()
+    coin.replay_buffer.extend(transitions([0.75], [False]))
     assert coin.metrics()["coin/step_reward_cap"] == pytest.approx(0.75)
+    assert "step_reward_cap" not in coin.state_dict()  # the transform owns it
     other, other_off = make()
+    other.replay_buffer.load_state_dict(coin.replay_buffer.state_dict())
     other.load_state_dict(coin.state_dict())
     assert float(other_off.step_reward_cap) == pytest.approx(0.75)
+    # a controller checkpoint from when it held a copy of the cap still restores it
+    old, old_off = make()
+    old.load_state_dict({**coin.state_dict(), "step_reward_cap": torch.tensor(0.5)})
+    assert float(old_off.step_reward_cap) == pytest.approx(0.5)
 
 
 def test_a_state_dict_from_before_the_learned_values_loads():

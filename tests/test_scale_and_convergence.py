@@ -307,7 +307,7 @@ def test_dual_coin_state_round_trip_with_the_new_state():
         coin.step()
     sd = coin.state_dict()
     _qnet2, loss2, off2, rb2 = _parts()
-    rb2.extend(batch)
+    rb2.load_state_dict(rb.state_dict())  # the buffer holds the transform's state
     other = DualCOIN.from_loss(
         loss2,
         rb2,

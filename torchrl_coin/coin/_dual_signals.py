@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import warnings
 
 import torch
@@ -61,26 +60,34 @@ class BatchSignals:
                 "Vector or multi-agent rewards have no single return to watch: reduce them "
                 "to one reward per step (e.g. a sum transform) before COIN."
             )
-        # a sum is finite when every reward is (cheap); only then is the exact check skipped
-        if not math.isfinite(float(reward.sum())) and not bool(torch.isfinite(reward).all()):
+        if done.shape != ep_reward.shape:
+            done = done.expand_as(ep_reward) if done.numel() < ep_reward.numel() else done
+        done = done.reshape(ep_reward.shape)
+        # one host read: are the rewards finite, did an episode end, is a return non-finite
+        flags = torch.stack(
+            [
+                torch.isfinite(reward).all(),
+                done.any(),
+                (done & ~torch.isfinite(ep_reward)).any(),
+            ]
+        ).tolist()
+        rewards_finite, any_done, bad_return = flags
+        if not rewards_finite:
             flat = (~torch.isfinite(reward)).reshape(-1).nonzero()[0].item()
             raise ValueError(
                 f"DualCOIN.observe: non-finite reward {reward.reshape(-1)[flat].item()} at "
                 f"frame {self.frames + flat} (position {flat} of this batch); fix the env "
                 "or filter the batch before observe() and the replay buffer."
             )
-        if done.shape != ep_reward.shape:
-            done = done.expand_as(ep_reward) if done.numel() < ep_reward.numel() else done
         num_frames = int(batch.numel())
         self.frames += num_frames
         self.trigger.observe_steps(num_frames)
         returns = None
-        if done.any():
-            returns = ep_reward[done.reshape(ep_reward.shape)]
-            finite = torch.isfinite(returns)
-            if not finite.all():
+        if any_done:
+            if bad_return:
                 warnings.warn("DualCOIN.observe: skipped non-finite episode returns.", stacklevel=2)
-                returns = returns[finite]
+                done = done & torch.isfinite(ep_reward)
+            returns = ep_reward[done]  # the second host read, only when an episode ended
             self.episodes += int(returns.numel())
             self.trigger.observe_episodes(returns)
         if self._tracks_scale:
@@ -89,8 +96,8 @@ class BatchSignals:
             self._keep_recent(batch)
 
     def _keep_recent(self, batch: TensorDictBase) -> None:
-        keep = int(getattr(self._convergence_trigger(), "recent", 1000))
-        self.probe.keep_recent(batch, keep, getattr(self.loss_module, "in_keys", None))
+        keys = self.loss_module.in_keys if self.loss_module is not None else None
+        self.probe.keep_recent(batch, self._recent, keys)
 
     def observe_loss(self, sample: TensorDictBase | None = None) -> None:
         """Counts one learner update; call it after each update, with the sampled batch.

@@ -48,9 +48,14 @@ class DualState:
                 logger.log_scalar(name, value, step=step if step is not None else self.frames)
 
     def state_dict(self) -> dict[str, Any]:
-        """The controller's state: offset, trigger and bonus state, counters, observed
-        scale, absorbing value, per-step reward cap, probe set, history and generator (a
-        checkpoint restores the run exactly)."""
+        """The controller's state: the offset it sets, trigger and bonus state, counters,
+        observed scale, probe set and recent window, history and generator.
+
+        The statistics of the :class:`~torchrl_coin.RewardOffset` (its cap, median
+        sample, ending floor, absorbing value, charge base) are the transform's own: they
+        are in its ``state_dict()``, so in the replay buffer's (``ReplayBuffer.state_dict()``
+        holds its transforms'). This state and the buffer's restore a run that continues
+        bit for bit."""
         return {
             "offset": self.reward_offset.offset.detach().cpu().clone(),
             "coin": self.coin.state_dict(),
@@ -59,8 +64,6 @@ class DualState:
             "scale": self.scale.state_dict(),
             "updates": self.updates,
             "initialised": self.initialised,
-            "absorbing_value": self.reward_offset.absorbing_value.detach().cpu().clone(),
-            "step_reward_cap": self.reward_offset.step_reward_cap.detach().cpu().clone(),
             "probe": self.probe.state_dict(),
             "next_check": self._next_check,
             "history": [list(h) for h in self.history],
@@ -69,7 +72,8 @@ class DualState:
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         """Restores :meth:`state_dict`; a non-finite or non-scalar offset raises before any
-        state changes."""
+        state changes. A checkpoint written when this state copied the transform's
+        ``absorbing_value`` and ``step_reward_cap`` still loads them."""
         offset = state_dict.get("offset")
         if offset is not None:
             offset = torch.as_tensor(offset, dtype=torch.float32)
@@ -88,18 +92,13 @@ class DualState:
         self.initialised = bool(state_dict.get("initialised", True))
         self._next_check = int(state_dict.get("next_check", 0))
         self.probe.load_state_dict(state_dict.get("probe"))
-        absorbing = state_dict.get("absorbing_value")
-        if absorbing is not None:
-            with torch.no_grad():
-                self.reward_offset.absorbing_value.copy_(torch.as_tensor(absorbing))
-        cap = state_dict.get("step_reward_cap")
-        if cap is not None:
-            with torch.no_grad():
-                self.reward_offset.step_reward_cap.copy_(torch.as_tensor(cap))
+        for name in ("absorbing_value", "step_reward_cap"):  # older checkpoints held copies
+            if state_dict.get(name) is not None:
+                with torch.no_grad():
+                    getattr(self.reward_offset, name).copy_(torch.as_tensor(state_dict[name]))
         self.history = [tuple(h) for h in state_dict.get("history", [])]
         gen = state_dict.get("generator")
         if gen is not None:
             self.generator.set_state(gen)
         if offset is not None:
-            with torch.no_grad():
-                self.reward_offset.offset.copy_(offset)
+            self.target.load(offset)

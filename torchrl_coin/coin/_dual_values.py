@@ -3,14 +3,15 @@ states (``S_eta``) and the converged trigger's probe measurements."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_coin.coin.combinators import OneShotTrigger, _Composite
+from torchrl_coin.coin.convergence import ConvergedTrigger
+from torchrl_coin.coin.triggers import Trigger
 from torchrl_coin.coin.value_drop import iteration_value_drop, terminal_charge
 
-__all__ = ["ValueReadout"]
+__all__ = ["ValueReadout", "find_converged"]
 
 
 class ValueReadout:
@@ -42,11 +43,9 @@ class ValueReadout:
         return self.probe.recent_td_error(self.loss_module, self.reward_offset, self.keys.td_error)
 
     def _measure_convergence(self) -> None:
-        trig = self._convergence_trigger()
-        every = int(getattr(trig, "check_every", 1000))
         if self.frames < self._next_check or self.updates == 0:
             return
-        self._next_check = self.frames + every
+        self._next_check = self.frames + self._check_every
         self.trigger.observe_convergence(
             updates=self.updates,
             probe_value=self.probe_value(),
@@ -59,8 +58,7 @@ class ValueReadout:
         """The value drop an iteration from offset ``before`` adding ``bonus`` asks of the
         converged trigger: ``bonus / (1 - gamma)``, or with its ``value_drop="horizon"``
         what the terminal value in force implies over the mean episode length so far."""
-        trig = self._convergence_trigger()
-        if getattr(trig, "value_drop", "closed-form") != "horizon":
+        if self._value_drop != "horizon":
             return bonus / (1.0 - self.gamma)
         length = self.frames / self.episodes if self.episodes else float(self.frames)
         return iteration_value_drop(
@@ -115,14 +113,26 @@ class ValueReadout:
             return None
         return float(q_values.max(-1).values.abs().mean())
 
-    def _convergence_trigger(self) -> Any:
-        stack = [self.trigger]
-        while stack:
-            t = stack.pop(0)
-            if type(t).__name__ == "ConvergedTrigger":
-                return t
-            stack.extend(getattr(t, "triggers", []) or [])
-            inner = getattr(t, "trigger", None)
-            if inner is not None:
-                stack.append(inner)
-        return None
+
+def find_converged(trigger: Trigger) -> ConvergedTrigger | None:
+    """The :class:`~torchrl_coin.ConvergedTrigger` in ``trigger`` (itself, or inside
+    :class:`~torchrl_coin.coin.AllOf` / :class:`~torchrl_coin.coin.AnyOf` /
+    :class:`~torchrl_coin.coin.OneShotTrigger`, depth first); ``None`` if there is none.
+
+    Examples:
+        >>> from torchrl_coin.coin import AllOf, ScheduleTrigger
+        >>> from torchrl_coin.coin.convergence import ConvergedTrigger
+        >>> inner = ConvergedTrigger(check_every=50)
+        >>> find_converged(AllOf(ScheduleTrigger(3), inner)) is inner
+        True
+    """
+    stack = [trigger]
+    while stack:
+        t = stack.pop(0)
+        if isinstance(t, ConvergedTrigger):
+            return t
+        if isinstance(t, _Composite):
+            stack.extend(t.triggers)
+        elif isinstance(t, OneShotTrigger):
+            stack.append(t.trigger)
+    return None

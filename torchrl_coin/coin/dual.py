@@ -20,8 +20,9 @@ from torchrl_coin.coin._checks import (
 )
 from torchrl_coin.coin._dual_signals import BatchSignals
 from torchrl_coin.coin._dual_state import DualState
-from torchrl_coin.coin._dual_values import ValueReadout
+from torchrl_coin.coin._dual_values import ValueReadout, find_converged
 from torchrl_coin.coin.bonus import BonusRule, ScaledBonus, StartBonus, make_bonus_rule
+from torchrl_coin.coin.convergence import ConvergedTrigger
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
 from torchrl_coin.coin.keys import COINKeys
@@ -298,7 +299,15 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         )
         self.keys = keys if keys is not None else COINKeys()
         self._next_subkeys = self.keys.next_subkeys()
-        self.coin = COINIteration(trig, rule, OffsetTarget(reward_offset))
+        # every write of the offset buffer goes through this one target
+        self.target = OffsetTarget(reward_offset)
+        self.coin = COINIteration(trig, rule, self.target)
+        # the converged trigger inside ``trig`` (if any) sets how often it is measured,
+        # how many recent transitions it reads and what an iteration's drop is
+        settings = find_converged(trig) or ConvergedTrigger()
+        self._check_every = settings.check_every
+        self._recent = settings.recent
+        self._value_drop = settings.value_drop
         self.generator = torch.Generator().manual_seed(int(seed))
         self.frames = 0
         self.episodes = 0
@@ -308,8 +317,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         self._pending_sample: TensorDictBase | None = None
         self.probe = ValueProbe(num_probe)  # the converged trigger's measurements
         self._next_check = 0
-        with torch.no_grad():
-            reward_offset.offset.fill_(initial_offset)
+        self.target.set(initial_offset)
 
     @classmethod
     def from_loss(
@@ -383,12 +391,14 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
     @property
     def offset(self) -> float:
         """The current cumulative offset ``B``."""
-        return float(self.reward_offset.offset)
+        return self.target.value
 
     # ------------------------------------------------------------- iteration
     @property
     def offset_limit(self) -> float | None:
         """The largest offset the guard allows now (``None``: no limit)."""
+        if self.guard.max_offset is None and self.guard.max_offset_ratio is None:
+            return None  # no limit, and no read of the reward scale
         return self.guard.limit(self.reward_scale)
 
     @property
@@ -418,8 +428,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         limit = self.offset_limit
         if limit is not None:
             b0 = min(b0, limit)
-        with torch.no_grad():
-            self.reward_offset.offset.fill_(b0)
+        self.target.set(b0)
         self.scale.start_offset_value = float(b0)
         return b0
 
@@ -432,9 +441,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         if not self.initialised:
             self._initialise()
             return None
-        mark = getattr(self.reward_offset, "mark_charge_base", None)
-        if mark is not None:  # iterations may begin from this offset
-            mark()
+        self.reward_offset.mark_charge_base()  # iterations may begin from this offset
         if self.trigger.uses_convergence:
             self._measure_convergence()
         limit = self.offset_limit
@@ -445,8 +452,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         if bonus is None:
             return None
         if limit is not None and self.offset > limit:
-            with torch.no_grad():
-                self.reward_offset.offset.fill_(limit)
+            self.target.set(limit)
             bonus = limit - before
             self.coin.last_bonus = bonus
         self.trigger.observe_bonus(self._iteration_drop(before, bonus))

@@ -15,6 +15,7 @@ Q-values of visited states.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from typing import Any
 
@@ -34,7 +35,22 @@ class Target:
 
 
 class OffsetTarget(Target):
-    """Dual-COIN: raises a :class:`~torchrl_coin.RewardOffset`'s offset by ``b``."""
+    """Dual-COIN: raises a :class:`~torchrl_coin.RewardOffset`'s offset by ``b``.
+
+    The one writer of the offset buffer for :class:`~torchrl_coin.DualCOIN`: a bonus
+    (:meth:`apply`), a start or a limit (:meth:`set`) and a checkpoint (:meth:`load`)
+    all go through it. It keeps the offset's value on the host (:attr:`value`), read back
+    from the buffer only when the buffer changed since (its in-place version counter
+    says so: someone else wrote it, or a bonus was added on the device), so asking for
+    the offset costs no host read while it stays.
+
+    Examples:
+        >>> from torchrl_coin import RewardOffset
+        >>> target = OffsetTarget(RewardOffset())
+        >>> target.set(0.5); target.apply(0.25)
+        >>> target.value, target.reward_offset.offset
+        (0.75, tensor(0.7500))
+    """
 
     def __init__(self, reward_offset: Any) -> None:
         offset = getattr(reward_offset, "offset", None)
@@ -44,9 +60,38 @@ class OffsetTarget(Target):
                 f"`.offset`), got {type(reward_offset).__name__}."
             )
         self.reward_offset = reward_offset
+        self._known: tuple[torch.Tensor, int, float] | None = None  # (buffer, version, value)
 
+    @property
+    def value(self) -> float:
+        """The offset ``B`` as a float (a host read only when the buffer changed)."""
+        buf = self.reward_offset.offset
+        known = self._known
+        if known is None or known[0] is not buf or known[1] != buf._version:
+            known = (buf, buf._version, float(buf))
+            self._known = known
+        return known[2]
+
+    @torch.no_grad()
     def apply(self, bonus: float) -> None:
         self.reward_offset.offset.add_(bonus)
+
+    @torch.no_grad()
+    def set(self, value: float) -> None:
+        """Sets the offset to ``value`` (a start offset, a limit)."""
+        buf = self.reward_offset.offset
+        buf.fill_(value)
+        # what fill_ stored (value rounded to float32), known without reading it back
+        if buf.dtype == torch.float32:
+            stored = struct.unpack("f", struct.pack("f", float(value)))[0]
+            self._known = (buf, buf._version, stored)
+        else:
+            self._known = None
+
+    @torch.no_grad()
+    def load(self, value: torch.Tensor) -> None:
+        """Sets the offset from a checkpoint's 0-d tensor."""
+        self.reward_offset.offset.copy_(value)
 
 
 class QTableTarget(Target):

@@ -9,7 +9,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 
-__all__ = ["ValueProbe"]
+__all__ = ["ValueProbe", "module_device"]
 
 
 class ValueProbe:
@@ -77,7 +77,9 @@ class ValueProbe:
         """Mean ``|TD error|`` of the window's transitions under the current offset.
 
         With a ``loss_module`` the loss runs on them without gradients (their rewards
-        shifted by ``reward_offset`` first); without one, the kept TD-error means stand in.
+        shifted by ``reward_offset`` first, where the window is kept: on the collector's
+        device, as a replay buffer's sample is shifted on the storage's; then the batch
+        goes to the loss's device); without one, the kept TD-error means stand in.
         """
         if loss_module is None:
             return sum(self._td) / len(self._td) if self._td else None
@@ -85,6 +87,9 @@ class ValueProbe:
             return None
         batch = torch.cat(self._recent, 0) if len(self._recent) > 1 else self._recent[0].clone()
         batch = reward_offset(batch)
+        device = module_device(loss_module)
+        if device is not None and batch.device != device:
+            batch = batch.to(device)
         with torch.no_grad():
             loss_module(batch)
         td = batch.get(td_error_key, None)
@@ -92,9 +97,46 @@ class ValueProbe:
             return None
         return float(td.detach().clamp_min(0).sqrt().mean())
 
-    def state_dict(self) -> dict[str, Any] | None:
-        """The probe set (the window refills from the next batches after a resume)."""
-        return None if self.states is None else self.states.to_dict()
+    def state_dict(self) -> dict[str, Any]:
+        """The probe set, the window of recent transitions and the kept TD-error means:
+        a resumed run measures what the uninterrupted one would."""
+        return {
+            "states": None if self.states is None else self.states.to_dict(),
+            "recent": [td.to_dict() for td in self._recent],
+            "td": list(self._td),
+        }
 
     def load_state_dict(self, state: dict[str, Any] | None) -> None:
-        self.states = None if state is None else TensorDict.from_dict(state)
+        """Restores :meth:`state_dict` (a checkpoint that held only the probe set, or
+        nothing, loads with an empty window that refills from the next batches)."""
+        if state is None or "states" not in state:  # the probe set alone, or none
+            state = {"states": state}
+        recent = [
+            TensorDict.from_dict(td, batch_size=[len(next(iter(_leaves(td))))])
+            for td in state.get("recent", [])
+        ]
+        states = state["states"]
+        self.states = None if states is None else TensorDict.from_dict(states)
+        self._recent = recent
+        self._recent_frames = sum(td.numel() for td in recent)
+        self._td = [float(x) for x in state.get("td", [])]
+
+
+def _leaves(tree: dict[str, Any]):
+    """The tensors of a nested ``to_dict()`` dict, depth first."""
+    for value in tree.values():
+        if isinstance(value, dict):
+            yield from _leaves(value)
+        else:
+            yield value
+
+
+def module_device(module: Any) -> torch.device | None:
+    """The device of a module's first parameter or buffer (``None``: it has none)."""
+    if not isinstance(module, torch.nn.Module):
+        return None
+    for tensor in module.parameters():
+        return tensor.device
+    for tensor in module.buffers():
+        return tensor.device
+    return None
