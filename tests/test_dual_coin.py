@@ -496,3 +496,27 @@ def test_max_offset_ratio_guard_follows_the_reward_scale():
     )
     restored.load_state_dict(coin.state_dict())
     assert restored.offset_limit == 2.0
+
+
+@pytest.mark.parametrize("trigger", ["dispersion", "one-shot"])
+def test_a_start_sized_bonus_without_a_scaled_start_is_refused(trigger):
+    """bonus_rule="start" is a share of the start offset, which only a scaled start sets:
+    with initial_fraction=None every bonus would be None and the run would never iterate."""
+    from torchrl_coin.coin import ScheduleTrigger
+
+    for trig in (trigger, ScheduleTrigger(2)):
+        offset = RewardOffset()
+        with pytest.raises(ValueError, match="initial_fraction=1.0"):
+            DualCOIN(offset, None, None, gamma=0.9, trigger=trig, initial_fraction=None)
+        assert float(offset.offset) == 0.0  # refused before anything was set
+    # with a scaled start, or with a bonus that needs none, it builds
+    DualCOIN(RewardOffset(), None, None, gamma=0.9, trigger="dispersion")
+    DualCOIN(
+        RewardOffset(),
+        None,
+        None,
+        gamma=0.9,
+        trigger="dispersion",
+        bonus_rule=0.5,
+        initial_fraction=None,
+    )

@@ -21,7 +21,13 @@ from torchrl_coin.coin._checks import (
 from torchrl_coin.coin._dual_signals import BatchSignals
 from torchrl_coin.coin._dual_state import DualState
 from torchrl_coin.coin._dual_values import ValueReadout, find_converged
-from torchrl_coin.coin.bonus import BonusRule, ScaledBonus, StartBonus, make_bonus_rule
+from torchrl_coin.coin.bonus import (
+    BonusRule,
+    CappedBonus,
+    ScaledBonus,
+    StartBonus,
+    make_bonus_rule,
+)
 from torchrl_coin.coin.convergence import ConvergedTrigger
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
@@ -258,6 +264,15 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             fraction=bonus_fraction,
             basis=scale_basis,
         )
+        base_rule = rule.rule if isinstance(rule, CappedBonus) else rule
+        if isinstance(base_rule, StartBonus) and initial_fraction is None:
+            raise ValueError(
+                "DualCOIN: bonus_rule='start' sizes each bonus by the start offset that a "
+                "scaled start sets, and initial_fraction=None asks for no scaled start, so "
+                "no iteration could ever add anything. Pass initial_fraction=1.0 (the "
+                "default), or a bonus_rule that does not need a start (a number, 'scaled', "
+                "'paper' or 'reference')."
+            )
         self.scale_basis = scale_basis
         self.scale.value_scale(self.gamma, scale_basis)  # checks the basis
         if start_basis not in START_BASES:
@@ -295,7 +310,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             self.guard.max_offset_ratio is not None
             or initial_fraction is not None
             or trig.uses_convergence
-            or isinstance(getattr(rule, "rule", rule), (ScaledBonus, StartBonus))
+            or isinstance(base_rule, (ScaledBonus, StartBonus))
         )
         self.keys = keys if keys is not None else COINKeys()
         self._next_subkeys = self.keys.next_subkeys()
