@@ -23,18 +23,24 @@ def transitions(rewards, terminated) -> TensorDict:
     )
 
 
-def controller(offset: RewardOffset, gamma: float) -> DualCOIN:
-    """``DualCOIN.from_loss`` on a tiny Q-network's ``DQNLoss``, ``offset`` in its buffer."""
+def dqn_loss(gamma: float, in_features: int = 3, hidden: int = 8):
+    """TorchRL's ``DQNLoss`` (with a target network) on a tiny two-action Q-network."""
     from torchrl.modules import MLP, QValueActor
     from torchrl.objectives import DQNLoss
 
     qnet = QValueActor(
-        MLP(in_features=3, out_features=2, num_cells=[8]),
+        MLP(in_features=in_features, out_features=2, num_cells=[hidden]),
         in_keys=["observation"],
         spec=OneHot(2),
     )
     loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
     loss.make_value_estimator(gamma=gamma)
+    return loss
+
+
+def controller(offset: RewardOffset, gamma: float) -> DualCOIN:
+    """``DualCOIN.from_loss`` on a tiny Q-network's ``DQNLoss``, ``offset`` in its buffer."""
+    loss = dqn_loss(gamma)
     rb = ReplayBuffer(storage=LazyTensorStorage(100), transform=offset)
     return DualCOIN.from_loss(loss, rb, bonus_rule=0.5, trigger="one-shot", initial_fraction=None)
 

@@ -10,10 +10,9 @@ import sys
 
 import pytest
 import torch
+from _offset_batches import dqn_loss
 from tensordict import TensorDict
-from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
-from torchrl.modules import MLP, QValueActor
-from torchrl.objectives import DQNLoss
+from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from torchrl_coin import DualCOIN, RewardOffset
 
@@ -44,11 +43,7 @@ def _frames(n: int, g: torch.Generator) -> TensorDict:
 
 
 def _parts():
-    qnet = QValueActor(
-        MLP(in_features=4, out_features=2, num_cells=[16]), in_keys=["observation"], spec=OneHot(2)
-    )
-    loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
-    loss.make_value_estimator(gamma=GAMMA)
+    loss = dqn_loss(GAMMA, in_features=4, hidden=16)
     offset = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=GAMMA)
     rb = ReplayBuffer(storage=LazyTensorStorage(2_000), batch_size=32, transform=offset)
     coin = DualCOIN.from_loss(loss, rb, trigger_options=dict(TRIGGER))

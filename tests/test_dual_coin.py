@@ -506,7 +506,7 @@ def test_a_start_sized_bonus_without_a_scaled_start_is_refused(trigger):
 
     for trig in (trigger, ScheduleTrigger(2)):
         offset = RewardOffset()
-        with pytest.raises(ValueError, match="initial_fraction=1.0"):
+        with pytest.raises(ValueError, match=r"initial_fraction=1\.0"):
             DualCOIN(offset, None, None, gamma=0.9, trigger=trig, initial_fraction=None)
         assert float(offset.offset) == 0.0  # refused before anything was set
     # with a scaled start, or with a bonus that needs none, it builds

@@ -119,7 +119,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             ``B0 = max |r|``: every shifted reward of a task with non-negative rewards
             is at most 0, so a network that starts near 0 is optimistic. Defaults to
             ``1.0``; ``None``: no scaled start (the offset stays at ``initial_offset``
-            until an iteration).
+            until an iteration; ``bonus_rule="start"`` then has no start to size its
+            bonus by and is refused).
         scale_basis (str, optional): ``"reward"`` (``V_max = max |r| / (1 - gamma)``) or
             ``"return"`` (``min(max |G|, V_max)``) for the scaled start and bonus
             (:class:`~torchrl_coin.coin.RewardScale`). Defaults to ``"return"``.
@@ -132,7 +133,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             under the terminal-consistent offset); ``"median"`` by the median
             non-terminal reward of the first 10,000 steps (``B0 = initial_fraction *
             median r``, the initial offset where it is 0 or less: the typical step,
-            not the rarest). Defaults to ``"median"``; ``None``: by ``scale_basis``.
+            not the rarest; with ``RewardOffset(cap="median")`` the transform's median
+            of the rewards written to the buffer, so a run keeps one). Defaults to ``"median"``; ``None``: by ``scale_basis``.
         start_floor (float, optional): the scaled start offset is at least this, also
             where nothing scales it (the initial offset is then raised to it)
             (e.g. ``eps_b``: a per-step cost large enough for a greedy agent that
