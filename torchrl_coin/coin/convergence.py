@@ -92,6 +92,8 @@ class ConvergedTrigger(Trigger):
     """
 
     uses_convergence = True
+    #: the measured TD errors are the loss's own (bootstrapped from its target network)
+    bootstrap = "target"
 
     def __init__(
         self,

@@ -21,8 +21,15 @@ from torchrl_coin.coin._checks import (
 )
 from torchrl_coin.coin._dual_signals import BatchSignals
 from torchrl_coin.coin._dual_state import DualState
-from torchrl_coin.coin._dual_values import ValueReadout
-from torchrl_coin.coin.bonus import BonusRule, ScaledBonus, StartBonus, make_bonus_rule
+from torchrl_coin.coin._dual_values import ValueReadout, find_converged
+from torchrl_coin.coin.bonus import (
+    BonusRule,
+    CappedBonus,
+    ScaledBonus,
+    StartBonus,
+    make_bonus_rule,
+)
+from torchrl_coin.coin.convergence import ConvergedTrigger
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
 from torchrl_coin.coin.keys import COINKeys
@@ -114,7 +121,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             ``B0 = max |r|``: every shifted reward of a task with non-negative rewards
             is at most 0, so a network that starts near 0 is optimistic. Defaults to
             ``1.0``; ``None``: no scaled start (the offset stays at ``initial_offset``
-            until an iteration).
+            until an iteration; ``bonus_rule="start"`` then has no start to size its
+            bonus by and is refused).
         scale_basis (str, optional): ``"reward"`` (``V_max = max |r| / (1 - gamma)``) or
             ``"return"`` (``min(max |G|, V_max)``) for the scaled start and bonus
             (:class:`~torchrl_coin.coin.RewardScale`). Defaults to ``"return"``.
@@ -127,7 +135,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             under the terminal-consistent offset); ``"median"`` by the median
             non-terminal reward of the first 10,000 steps (``B0 = initial_fraction *
             median r``, the initial offset where it is 0 or less: the typical step,
-            not the rarest). Defaults to ``"median"``; ``None``: by ``scale_basis``.
+            not the rarest; with ``RewardOffset(cap="median")`` the transform's median
+            of the rewards written to the buffer, so a run keeps one). Defaults to ``"median"``; ``None``: by ``scale_basis``.
         start_floor (float, optional): the scaled start offset is at least this, also
             where nothing scales it (the initial offset is then raised to it)
             (e.g. ``eps_b``: a per-step cost large enough for a greedy agent that
@@ -243,8 +252,13 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
                 trigger, trigger_options, dispersion_threshold, window, min_episodes_between
             ),
         )
-        # the median start keeps a sample of per-step rewards (the first MEDIAN_SAMPLE)
-        self.scale = RewardScale(sample_size=MEDIAN_SAMPLE if start_basis == "median" else 0)
+        # the median start reads the median of the first MEDIAN_SAMPLE per-step rewards:
+        # the RewardOffset's (written to the buffer) where it keeps one, else its own
+        shares_median = start_basis == "median" and reward_offset.cap == "median"
+        self.scale = RewardScale(
+            sample_size=MEDIAN_SAMPLE if start_basis == "median" and not shares_median else 0,
+            median=reward_offset.median_step_reward if shares_median else None,
+        )
         rule = make_bonus_rule(
             bonus_rule,
             gamma=self.gamma,
@@ -254,6 +268,15 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             fraction=bonus_fraction,
             basis=scale_basis,
         )
+        base_rule = rule.rule if isinstance(rule, CappedBonus) else rule
+        if isinstance(base_rule, StartBonus) and initial_fraction is None:
+            raise ValueError(
+                "DualCOIN: bonus_rule='start' sizes each bonus by the start offset that a "
+                "scaled start sets, and initial_fraction=None asks for no scaled start, so "
+                "no iteration could ever add anything. Pass initial_fraction=1.0 (the "
+                "default), or a bonus_rule that does not need a start (a number, 'scaled', "
+                "'paper' or 'reference')."
+            )
         self.scale_basis = scale_basis
         self.scale.value_scale(self.gamma, scale_basis)  # checks the basis
         if start_basis not in START_BASES:
@@ -291,11 +314,20 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             self.guard.max_offset_ratio is not None
             or initial_fraction is not None
             or trig.uses_convergence
-            or isinstance(getattr(rule, "rule", rule), (ScaledBonus, StartBonus))
+            or isinstance(base_rule, (ScaledBonus, StartBonus))
         )
         self.keys = keys if keys is not None else COINKeys()
         self._next_subkeys = self.keys.next_subkeys()
-        self.coin = COINIteration(trig, rule, OffsetTarget(reward_offset))
+        # every write of the offset buffer goes through this one target
+        self.target = OffsetTarget(reward_offset)
+        self.coin = COINIteration(trig, rule, self.target)
+        # the converged trigger inside ``trig`` (if any) sets how often it is measured,
+        # how many recent transitions it reads and what an iteration's drop is
+        settings = find_converged(trig) or ConvergedTrigger()
+        self._check_every = settings.check_every
+        self._recent = settings.recent
+        self._value_drop = settings.value_drop
+        self._bootstrap = settings.bootstrap
         self.generator = torch.Generator().manual_seed(int(seed))
         self.frames = 0
         self.episodes = 0
@@ -307,8 +339,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         self.optimism = OptimismGap()  # the probe set's optimism gap since the last iteration
         self._iteration_hooks: list[Callable[[float], Any]] = []
         self._next_check = 0
-        with torch.no_grad():
-            reward_offset.offset.fill_(initial_offset)
+        self.target.set(initial_offset)
 
     @classmethod
     def from_loss(
@@ -382,12 +413,14 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
     @property
     def offset(self) -> float:
         """The current cumulative offset ``B``."""
-        return float(self.reward_offset.offset)
+        return self.target.value
 
     # ------------------------------------------------------------- iteration
     @property
     def offset_limit(self) -> float | None:
         """The largest offset the guard allows now (``None``: no limit)."""
+        if self.guard.max_offset is None and self.guard.max_offset_ratio is None:
+            return None  # no limit, and no read of the reward scale
         return self.guard.limit(self.reward_scale)
 
     @property
@@ -417,8 +450,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         limit = self.offset_limit
         if limit is not None:
             b0 = min(b0, limit)
-        with torch.no_grad():
-            self.reward_offset.offset.fill_(b0)
+        self.target.set(b0)
         self.scale.start_offset_value = float(b0)
         return b0
 
@@ -431,9 +463,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         if not self.initialised:
             self._initialise()
             return None
-        mark = getattr(self.reward_offset, "mark_charge_base", None)
-        if mark is not None:  # iterations may begin from this offset
-            mark()
+        self.reward_offset.mark_charge_base()  # iterations may begin from this offset
         if self.trigger.uses_convergence:
             self._measure_convergence()
         limit = self.offset_limit
@@ -444,8 +474,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         if bonus is None:
             return None
         if limit is not None and self.offset > limit:
-            with torch.no_grad():
-                self.reward_offset.offset.fill_(limit)
+            self.target.set(limit)
             bonus = limit - before
             self.coin.last_bonus = bonus
         self.trigger.observe_bonus(self._iteration_drop(before, bonus))

@@ -112,6 +112,9 @@ class GreedyTDTrigger(Trigger):
     """
 
     uses_convergence = True
+    #: an iteration asks for the closed-form value drop ``b / (1 - gamma)`` (the controller
+    #: reports it; this trigger does not gate on it)
+    value_drop = "closed-form"
 
     def __init__(
         self,
