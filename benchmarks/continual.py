@@ -88,12 +88,16 @@ TASKS: dict[str, dict[str, Any]] = {
 COMMON: dict[str, Any] = dict(gamma=0.99, lr=1e-3, tau=0.005, num_threads=1, optimism_every=250)
 
 # ---------------------------------------------------------------- arms
-# loss: "dqn" (TorchRL's DQNLoss), "all-action" (AllActionDQNLoss, untaken actions held at
-# the target network), "snapshot" (SnapshotAnchorDQNLoss, held at a snapshot taken at each
-# COIN iteration). offset: RewardOffset keyword arguments (gamma added). coin: None (a
-# constant offset) or DualCOIN keyword arguments with the trigger as
-# {"class": ..., "args": {...}} from torchrl_coin.coin, or "never" (no iterations: the
-# controller runs, measures and never fires).
+# loss: "dqn" (TorchRL's DQNLoss), "all-action" (AllActionDQNLoss: untaken actions held at
+# the target network), "snapshot" (SnapshotAnchorDQNLoss: held at a snapshot frozen at each
+# COIN iteration), "snapshot-released" (the same, the snapshot released towards the online
+# network at the target network's rate; before the first snapshot it anchors at the target
+# network, as "all-action"). offset: RewardOffset keyword arguments (gamma added). coin: None
+# (a constant offset) or DualCOIN keyword arguments with the trigger as
+# {"class": ..., "args": {...}} from torchrl_coin.coin, or "never" (the controller runs and
+# measures, and never fires). at_iteration: what the loss does at each iteration:
+# "snapshot" (take the snapshot) or "shift" (take it, then move every value to the
+# iteration's fixed point at once: SnapshotAnchorDQNLoss.shift_at_iteration).
 _COIN: dict[str, Any] = dict(
     trigger={"class": "GreedyTDTrigger", "args": {"threshold": 0.05, "patience": 3}},
     bonus_rule="paper",
@@ -103,25 +107,31 @@ _COIN: dict[str, Any] = dict(
     start_floor=None,
     scale_basis="reward",
 )
+_NEVER = {**_COIN, "trigger": "never"}
+_SCHEDULE = {
+    **_COIN,
+    "trigger": {"class": "ScheduleTrigger", "args": {"every": 3000, "unit": "steps"}},
+}
+_CLOSED = dict(terminal="closed-form")
 _ABSORBING = dict(terminal="absorbing")
+_SHIFT = dict(loss="snapshot-released", offset=_CLOSED, at_iteration="shift")
 ARMS: dict[str, dict[str, Any]] = {
-    # the candidate: Definition 5 on fresh greedy behaviour, the paper's dual bonus, a
-    # learned absorbing terminal value, untaken actions held at the target network
-    "coin": dict(loss="all-action", offset=_ABSORBING, coin=_COIN),
-    "no-iterations": dict(loss="all-action", offset=_ABSORBING, coin={**_COIN, "trigger": "never"}),
-    "schedule": dict(
-        loss="all-action",
-        offset=_ABSORBING,
-        coin={
-            **_COIN,
-            "trigger": {"class": "ScheduleTrigger", "args": {"every": 3000, "unit": "steps"}},
-        },
-    ),
-    "reward-shift": dict(loss="all-action", offset=dict(offset=0.5), coin=None),
-    "coin-closed": dict(loss="all-action", offset=dict(terminal="closed-form"), coin=_COIN),
-    "coin-snapshot": dict(loss="snapshot", offset=_ABSORBING, coin=_COIN),
-    "coin-dqn": dict(loss="dqn", offset=_ABSORBING, coin=_COIN),
-    "no-iterations-dqn": dict(loss="dqn", offset=_ABSORBING, coin={**_COIN, "trigger": "never"}),
+    # the proposed continual configuration: Definition 5 on the online network's residual
+    # along fresh greedy behaviour, the paper's dual bonus, the closed-form terminal value;
+    # at each iteration every value is moved to the new fixed point at once (Lemma 2) and
+    # the untaken actions are held at the pre-iteration snapshot, released at the target
+    # network's rate
+    "coin": dict(**_SHIFT, coin=_COIN),
+    "no-iterations": dict(**_SHIFT, coin=_NEVER),
+    "schedule": dict(**_SHIFT, coin=_SCHEDULE),
+    "reward-shift": dict(loss="snapshot-released", offset=dict(offset=0.5), coin=None),
+    # other mechanisms with the same trigger and bonus: untaken actions held at the target
+    # network (a learned absorbing terminal value, no shift); held at a frozen snapshot
+    "coin-target-anchor": dict(loss="all-action", offset=_ABSORBING, coin=_COIN),
+    "coin-snapshot": dict(loss="snapshot", offset=_CLOSED, coin=_COIN, at_iteration="snapshot"),
+    # TorchRL's DQNLoss with the paper's dual iteration (no anchor, no shift), and its baselines
+    "coin-dqn": dict(loss="dqn", offset=_CLOSED, coin=_COIN),
+    "no-iterations-dqn": dict(loss="dqn", offset=_CLOSED, coin=_NEVER),
     "reward-shift-dqn": dict(loss="dqn", offset=dict(offset=0.5), coin=None),
 }
 
@@ -178,7 +188,7 @@ def _make_env(task: dict[str, Any], seed: int, *, evaluation: bool = False) -> A
     return env
 
 
-def _make_loss(kind: str, qnet: Any, spec: Any) -> Any:
+def _make_loss(kind: str, qnet: Any, spec: Any, tau: float) -> Any:
     from torchrl.objectives import DQNLoss
 
     from torchrl_coin.objectives import AllActionDQNLoss, SnapshotAnchorDQNLoss
@@ -189,6 +199,8 @@ def _make_loss(kind: str, qnet: Any, spec: Any) -> Any:
         return AllActionDQNLoss(qnet, action_space=spec, delay_value=True)
     if kind == "snapshot":
         return SnapshotAnchorDQNLoss(qnet, action_space=spec, delay_value=True)
+    if kind == "snapshot-released":
+        return SnapshotAnchorDQNLoss(qnet, action_space=spec, delay_value=True, release=tau)
     raise KeyError(f"continual: unknown loss {kind!r}; use dqn, all-action or snapshot")
 
 
@@ -238,7 +250,7 @@ def run_one(
         batch_size=task["batch_size"],
         transform=offset,
     )
-    loss = _make_loss(spec["loss"], qnet, env.action_spec)
+    loss = _make_loss(spec["loss"], qnet, env.action_spec, task["tau"])
     loss.make_value_estimator(gamma=gamma)
     updater = SoftUpdate(loss, tau=task["tau"])
     optim = torch.optim.Adam(loss.parameters(), lr=task["lr"])
@@ -249,8 +261,13 @@ def run_one(
         coin = DualCOIN(
             offset, qnet, rb, gamma=gamma, horizon=task["max_steps"], loss_module=loss, **ckw
         )
-        if spec["loss"] == "snapshot":
+        at_iteration = spec.get("at_iteration")
+        if at_iteration == "snapshot":
             coin.register_iteration_hook(lambda bonus: loss.take_snapshot())
+        elif at_iteration == "shift":
+            coin.register_iteration_hook(loss.shift_at_iteration)
+        elif at_iteration is not None:
+            raise KeyError(f"continual: unknown at_iteration {at_iteration!r}")
 
     # the harness's optimism probe: a fixed set of visited states, re-marked at each iteration
     gap = OptimismGap()
@@ -384,7 +401,9 @@ def run_one(
         episodes=episodes,
         optimism=optimism,
         optimism_marks=marks,
-        switch_update=None if switch_at is None else max(0, switch_at - task["learning_starts"] + 1),
+        switch_update=None
+        if switch_at is None
+        else max(0, switch_at - task["learning_starts"] + 1),
         new_pairs_per_1000=new_pairs,
         pairs_seen=len(pairs),
         coin_metrics=coin.metrics() if coin is not None else {},
@@ -458,7 +477,7 @@ def optimism_window(run: dict, lo: int, hi: int) -> tuple[float, float]:
 #: which comparisons the summary makes: each candidate against the baselines of its loss
 COMPARISONS: dict[str, list[str]] = {
     "coin": ["no-iterations", "reward-shift", "schedule"],
-    "coin-closed": ["no-iterations", "reward-shift"],
+    "coin-target-anchor": ["no-iterations", "reward-shift"],
     "coin-snapshot": ["no-iterations", "reward-shift"],
     "schedule": ["no-iterations"],
     "coin-dqn": ["no-iterations-dqn", "reward-shift-dqn"],
