@@ -128,6 +128,10 @@ ARMS: dict[str, dict[str, Any]] = {
     # other mechanisms with the same trigger and bonus: untaken actions held at the target
     # network (a learned absorbing terminal value, no shift); held at a frozen snapshot
     "coin-target-anchor": dict(loss="all-action", offset=_ABSORBING, coin=_COIN),
+    # the shift with a frozen snapshot that does not hold the action greedy now
+    "coin-free-greedy": dict(
+        loss="snapshot-free-greedy", offset=_CLOSED, coin=_COIN, at_iteration="shift"
+    ),
     "coin-snapshot": dict(loss="snapshot", offset=_CLOSED, coin=_COIN, at_iteration="snapshot"),
     # TorchRL's DQNLoss with the paper's dual iteration (no anchor, no shift), and its baselines
     "coin-dqn": dict(loss="dqn", offset=_CLOSED, coin=_COIN),
@@ -199,6 +203,8 @@ def _make_loss(kind: str, qnet: Any, spec: Any, tau: float) -> Any:
         return AllActionDQNLoss(qnet, action_space=spec, delay_value=True)
     if kind == "snapshot":
         return SnapshotAnchorDQNLoss(qnet, action_space=spec, delay_value=True)
+    if kind == "snapshot-free-greedy":
+        return SnapshotAnchorDQNLoss(qnet, action_space=spec, delay_value=True, free_greedy=True)
     if kind == "snapshot-released":
         return SnapshotAnchorDQNLoss(qnet, action_space=spec, delay_value=True, release=tau)
     raise KeyError(f"continual: unknown loss {kind!r}; use dqn, all-action or snapshot")

@@ -290,3 +290,22 @@ def test_dual_coin_with_greedy_td_iterates_marks_optimism_and_calls_hooks():
     assert state["optimism"]["unit"] == pytest.approx(0.2 / (1 - 0.9))
     with pytest.raises(ValueError, match="callable"):
         coin.register_iteration_hook(3)
+
+
+def test_snapshot_free_greedy_does_not_hold_the_action_greedy_now():
+    loss = SnapshotAnchorDQNLoss(_actor(), action_space="one-hot", free_greedy=True)
+    loss.make_value_estimator(gamma=0.9)
+    loss.take_snapshot()
+    _train(loss, steps=10)
+    batch = _batch(8)
+    with torch.no_grad():
+        with loss.snapshot_params.to_module(loss.value_network):
+            q_snap = loss.value_network(batch.clone())["action_value"]
+        with loss.value_network_params.to_module(loss.value_network):
+            q = loss.value_network(batch.clone())["action_value"]
+        greedy = torch.nn.functional.one_hot(q.argmax(-1), 2).float()
+        held = (1.0 - batch["action"].float()) * (1.0 - greedy)
+        expected = (((q - q_snap) ** 2) * held).sum(-1).mean()
+        assert float(loss.other_actions_loss(batch)) == pytest.approx(float(expected), rel=1e-5)
+    with pytest.raises(ValueError, match="free_greedy"):
+        SnapshotAnchorDQNLoss(_actor(), action_space="one-hot", free_greedy=1)

@@ -38,8 +38,9 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictParams
 from torch import nn
+from torchrl.objectives.utils import distance_loss
 
-from torchrl_coin.objectives.all_action import AllActionDQNLoss
+from torchrl_coin.objectives.all_action import AllActionDQNLoss, other_actions_mask
 
 
 def loss_gamma(loss_module: Any) -> float:
@@ -120,6 +121,9 @@ class SnapshotAnchorDQNLoss(AllActionDQNLoss):
         other_actions_weight (float, optional): ``w`` above. Defaults to ``1.0``.
         release (float, optional): the snapshot's soft update towards the online
             network per forward call, in ``[0, 1]``. Defaults to ``0.0`` (frozen).
+        free_greedy (bool, optional): the action that is greedy now at a sampled state is
+            not held (only the other untaken ones are), so an action that became greedy
+            through its optimism is learned from its own transitions. Defaults to ``False``.
         **kwargs: the other ``DQNLoss`` keywords.
 
     Examples:
@@ -152,6 +156,7 @@ class SnapshotAnchorDQNLoss(AllActionDQNLoss):
         *,
         other_actions_weight: float = 1.0,
         release: float = 0.0,
+        free_greedy: bool = False,
         **kwargs: Any,
     ) -> None:
         r = release
@@ -163,6 +168,11 @@ class SnapshotAnchorDQNLoss(AllActionDQNLoss):
             raise ValueError(f"SnapshotAnchorDQNLoss: release must be in [0, 1], got {release!r}.")
         super().__init__(value_network, other_actions_weight=other_actions_weight, **kwargs)
         self.release = float(r)
+        if not isinstance(free_greedy, bool):
+            raise ValueError(
+                f"SnapshotAnchorDQNLoss: free_greedy must be a bool, got {free_greedy!r}."
+            )
+        self.free_greedy = free_greedy
         if any(torch.nn.parameter.is_lazy(p) for p in self.value_network_params.values(True, True)):
             raise ValueError(
                 "SnapshotAnchorDQNLoss: the value network has uninitialised (lazy) layers; "
@@ -207,11 +217,17 @@ class SnapshotAnchorDQNLoss(AllActionDQNLoss):
             self.snapshot_params.to_module(self.value_network, preserve_module_state=False),
         ):
             self.value_network(anchor)
-        per_sample = self._other_actions_per_sample(
-            online.get(keys.action_value),
-            anchor.get(keys.action_value),
-            tensordict.get(keys.action),
-        )
+        q = online.get(keys.action_value)
+        action = tensordict.get(keys.action)
+        if self.free_greedy:
+            # the action the greedy policy takes now is learned, not held: once an optimistic
+            # action becomes greedy it is tried and corrected as a Q-table entry would be
+            mask = other_actions_mask(action, q, self.action_space)
+            greedy = torch.zeros_like(mask).scatter_(-1, q.detach().argmax(-1, keepdim=True), 1.0)
+            dist = distance_loss(q, anchor.get(keys.action_value), self.loss_function)
+            per_sample = (dist * mask * (1.0 - greedy)).sum(-1)
+        else:
+            per_sample = self._other_actions_per_sample(q, anchor.get(keys.action_value), action)
         if self.release > 0 and torch.is_grad_enabled():  # training steps only
             with torch.no_grad():
                 self.snapshot_params.data.lerp_(self.value_network_params.data, self.release)
