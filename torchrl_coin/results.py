@@ -25,11 +25,20 @@ __all__ = [
 ]
 
 
+def _file_mode() -> int:
+    """The mode ``open()`` gives a new file: ``0o666`` less the process's umask."""
+    umask = os.umask(0)  # reading the umask means setting it; put it straight back
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 def atomic_write(
     path: str | os.PathLike, write: Callable[[IO[Any]], None], *, binary: bool = False
 ) -> Path:
     """Calls ``write(fh)`` on a temporary file next to ``path``, fsyncs it and renames it over
-    ``path``: readers (and a run killed mid-write) never see a half-written file."""
+    ``path``: readers (and a run killed mid-write) never see a half-written file. The file
+    gets the mode any file the user writes gets (``0o666`` less the umask, e.g. ``0o644``),
+    not the private ``0o600`` of a temporary file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -38,6 +47,7 @@ def atomic_write(
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, _file_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
