@@ -17,7 +17,10 @@ make_results.main()
 
 project = "torchrl-coin"
 author = "torchrl-coin developers"
+copyright = f"2026, {author}"
+# the package's version (torchrl_coin/_version.py), the one place it is written
 release = torchrl_coin.__version__
+version = ".".join(release.split(".")[:2])
 extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
@@ -47,7 +50,7 @@ exclude_patterns = [
 ]
 html_theme = "furo"
 html_static_path = []
-html_title = "torchrl-coin"
+html_title = f"{project} {release}"  # the version on every page
 
 # The build is offline: each project's inventory is a small local file listing the objects
 # these docs link to (docs/_inventories/make_inventories.py writes them); the links point

@@ -15,6 +15,7 @@ The public surface:
 """
 
 from torchrl_coin import envs
+from torchrl_coin._version import __version__
 from torchrl_coin.coin import (
     AllOf,
     AnyOf,
@@ -28,8 +29,6 @@ from torchrl_coin.coin import (
 from torchrl_coin.exploration import BoltzmannModule, CountBonus, UCBModule, optimistic_q_table
 from torchrl_coin.tabular import QTable, TabularCOIN, q_learning_update
 from torchrl_coin.transforms import OptimisticRewardNormalization, RewardOffset
-
-__version__ = "0.1.0"
 
 __all__ = [
     "AllOf",

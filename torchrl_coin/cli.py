@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from torchrl_coin._cli_train import add_plot, add_train
+from torchrl_coin._version import __version__
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -74,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="torchrl-coin",
         description="COIN exploration for TorchRL: train agents, run the paper's benchmarks, plot.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     add_train(sub)
     add_plot(sub)
