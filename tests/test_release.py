@@ -48,3 +48,46 @@ def test_installed_metadata_has_the_package_version():
     except importlib.metadata.PackageNotFoundError:
         pytest.skip("torchrl-coin is not installed (only on the path)")
     assert installed == __version__
+
+
+def test_changelog_has_an_unreleased_section_and_this_version_dated():
+    text = (ROOT / "CHANGELOG.md").read_text()
+    headings = re.findall(r"^## \[([^\]]+)\](.*)$", text, flags=re.MULTILINE)
+    assert headings[0] == ("Unreleased", "")  # Keep a Changelog: the next release's notes first
+    released = dict(headings[1:])
+    assert re.fullmatch(r" - \d{4}-\d{2}-\d{2}", released[__version__]), released
+    assert "keepachangelog.com/en/1.1.0" in text
+
+
+def citation() -> dict:
+    yaml = pytest.importorskip("yaml", reason="pyyaml is in the test extra")
+    return yaml.safe_load((ROOT / "CITATION.cff").read_text())
+
+
+def test_citation_file_cites_this_version_and_the_paper():
+    cff = citation()
+    required = {"cff-version", "message", "title", "authors"}  # CFF 1.2.0's required keys
+    assert required <= set(cff), required - set(cff)
+    assert cff["cff-version"] == "1.2.0"
+    assert cff["type"] == "software"
+    assert cff["version"] == __version__
+    assert cff["license"] == pyproject()["project"]["license"] == "MIT"
+    changelog = (ROOT / "CHANGELOG.md").read_text()
+    assert f"## [{__version__}] - {cff['date-released']}" in changelog  # the same release date
+    paper = cff["preferred-citation"]
+    assert {"type", "title", "authors"} <= set(paper)
+    assert all({"family-names", "given-names"} <= set(a) for a in paper["authors"])
+    assert paper["url"] == pyproject()["project"]["urls"]["Paper"]
+
+
+def test_readme_bibtex_is_the_citation_files_paper():
+    paper = citation()["preferred-citation"]
+    readme = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```bibtex\n(.*?)```", readme, flags=re.DOTALL)
+    assert len(blocks) == 1, "README.md: expected one bibtex block (the Citing section)"
+    bib = blocks[0]
+    assert f"title   = {{{paper['title']}}}" in bib
+    names = " and ".join(f"{a['family-names']}, {a['given-names']}" for a in paper["authors"])
+    assert f"author  = {{{names}}}" in bib
+    assert f"doi     = {{{paper['doi']}}}" in bib
+    assert f"year    = {{{paper['year']}}}" in bib
