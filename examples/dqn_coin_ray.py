@@ -1,8 +1,12 @@
 """Dual-COIN with Ray-based distributed collection (TorchRL's ``RayCollector``).
 
     pip install -e ".[ray]"        # from a clone of the repository
-    python examples/dqn_coin_ray.py --total-steps 20000 --workers 2
-    python examples/dqn_coin_ray.py --verbose   # also the workers' own output
+    python examples/dqn_coin_ray.py               # 5,000 env steps, 3 to 5 minutes
+    python examples/dqn_coin_ray.py --total-steps 20000 --workers 2   # 15 to 20 minutes
+    python examples/dqn_coin_ray.py --verbose     # also the workers' own output
+
+(times on two CPU cores, where the workers and the learner share the cores; Ray's start
+takes about 20 s of them.)
 
 Collector actors step copies of the env (on this machine or a Ray cluster); the
 learner keeps the replay buffer, the ``RewardOffset`` and the ``DualCOIN``
@@ -15,6 +19,8 @@ from __future__ import annotations
 
 import argparse
 import functools
+import importlib.util
+import sys
 
 import torch
 from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -47,9 +53,9 @@ def run(
     gamma = 0.99
     offset = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=gamma)
     buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=32, transform=offset)
-    coin = DualCOIN(offset, qnet, buffer, gamma=gamma, horizon=500, **coin_kwargs)
     loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
     loss.make_value_estimator(gamma=gamma)
+    coin = DualCOIN.from_loss(loss, buffer, horizon=500, **coin_kwargs)  # gamma from the loss
     target_update = SoftUpdate(loss, tau=0.005)
     optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
 
@@ -73,6 +79,7 @@ def run(
                 value.backward()
                 optim.step()
                 target_update.step()
+                coin.observe_loss(sample)  # updates and TD errors: the trigger's signals
             coin.step()
             collector.update_policy_weights_()  # workers act with the new greedy policy
     finally:
@@ -82,12 +89,19 @@ def run(
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--total-steps", type=int, default=20_000, help="env steps (default 20000)")
+    parser.add_argument(
+        "--total-steps",
+        type=int,
+        default=5_000,
+        help="env steps (default 5000: 3 to 5 minutes on two CPU cores)",
+    )
     parser.add_argument("--workers", type=int, default=2, help="Ray collector actors (default 2)")
     parser.add_argument(
         "--verbose", action="store_true", help="show the workers' output on this terminal"
     )
     args = parser.parse_args(argv)
+    if importlib.util.find_spec("ray") is None:
+        sys.exit(f'{parser.prog}: Ray is not installed; pip install "torchrl-coin[ray]"')
     ray_init_config = None
     if (
         not args.verbose
