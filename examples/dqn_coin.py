@@ -5,7 +5,9 @@ exploration (a reward offset raised at COIN iterations, with annealed epsilon-gr
 acting by default, greedy with ``--acting greedy``) or with annealed epsilon-greedy
 alone, and writes a CSV of episode returns and a PNG learning curve into ``--out``.
 
-    python examples/dqn_coin.py --total-steps 50000 --out results
+    python examples/dqn_coin.py --total-steps 50000 --out results   # the default: about 3 minutes
+
+(on two CPU cores: one gradient step per env step).
 
 Everything is plain TorchRL: ``GymEnv`` + ``StepCounter`` + ``RewardSum``, an MLP
 ``QValueActor``, a ``Collector``, ``ReplayBuffer(LazyTensorStorage,

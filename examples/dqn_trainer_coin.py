@@ -1,6 +1,9 @@
 """Dual-COIN on TorchRL's ``DQNTrainer``: one ``register`` call.
 
-    python examples/dqn_trainer_coin.py --total-steps 20000
+    python examples/dqn_trainer_coin.py                       # 5,000 env steps, 2 to 3 minutes
+    python examples/dqn_trainer_coin.py --total-steps 20000   # 10 to 15 minutes
+
+(times on two CPU cores: one gradient step per env step, on a 256x256 MLP.)
 
 ``DualCOIN.register(trainer)`` hooks the controller into the trainer
 (``batch_process``: observe collected batches; ``post_steps``: maybe a COIN
@@ -68,7 +71,12 @@ def build(total_steps: int, seed: int = 0, progress: bool = True, **coin_kwargs)
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--total-steps", type=int, default=20_000, help="env steps (default 20000)")
+    parser.add_argument(
+        "--total-steps",
+        type=int,
+        default=5_000,
+        help="env steps (default 5000: 2 to 3 minutes on two CPU cores)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     args = parser.parse_args(argv)
     trainer, coin = build(args.total_steps, args.seed)
