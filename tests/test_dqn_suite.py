@@ -331,6 +331,10 @@ def test_runs_from_before_the_loss_axis_count_for_the_loss_they_recorded(tmp_pat
         plan_sweep(tmp_path, ["Acrobot-v1"], ["egreedy"], [0], losses=["dqn"])
 
 
+@pytest.mark.skipif(
+    not (RESULTS / "dqn_suite").is_dir(),
+    reason="the committed results are in the repository, not in the source distribution",
+)
 def test_committed_suite_runs_map_onto_the_grid_without_a_rerun():
     folder = RESULTS / "dqn_suite"
     plan = plan_sweep(folder, list(ENVS), list(STRATEGIES), [0, 1, 2, 3, 4])
