@@ -34,6 +34,8 @@ def test_every_option_has_help():
 
 def test_bad_panels_is_one_line_and_writes_nothing(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
+    # outside the checkout, as an installed (not editable) package finds no harness there
+    monkeypatch.setattr(cli, "find_benchmarks", lambda start=None: ROOT / "benchmarks")
     assert cli.main(["bridge", "--panels", "bogus"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "bogus" in err and "h15_det" in err
