@@ -322,7 +322,7 @@ def run_one(
         with torch.no_grad():
             td = qnet(td)
         if bridge:
-            pair = (int(td["state"]), int(td["action"].argmax()))
+            pair = state_action(td)
             if pair not in pairs:
                 pairs.add(pair)
                 window_new += 1
@@ -423,6 +423,13 @@ def run_one(
     )
     result["reached_new_optimum" if task_name == "nonstationary" else "reached_optimum"] = reached
     return result
+
+
+def state_action(td: Any) -> tuple[int, int]:
+    """The (state, action) pair of a bridge step, for integer or one-hot actions."""
+    action = td["action"]
+    a = int(action.argmax()) if action.ndim and action.shape[-1] > 1 else int(action.reshape(()))
+    return int(td["state"]), a
 
 
 def run_path(out: Path, task: str, arm: str, seed: int) -> Path:

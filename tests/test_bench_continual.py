@@ -85,6 +85,16 @@ def test_nonstationary_run_writes_its_endpoints(tmp_path, bench):
     assert "| nonstationary | schedule | 1 |" in text
 
 
+def test_state_action_pairs_for_integer_and_one_hot_actions(bench):
+    import torch
+    from tensordict import TensorDict
+
+    td = TensorDict({"state": torch.tensor(5), "action": torch.tensor(3)}, [])
+    assert bench.state_action(td) == (5, 3)
+    td = TensorDict({"state": torch.tensor(5), "action": torch.tensor([0, 0, 1, 0])}, [])
+    assert bench.state_action(td) == (5, 2)
+
+
 def test_unknown_arm_is_refused(tmp_path):
     r = subprocess.run(
         [sys.executable, str(PATH), "--task", "bridge11", "--arm", "nope", "--seed", "0"]
