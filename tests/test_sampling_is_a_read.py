@@ -178,3 +178,23 @@ def test_dual_coin_reads_the_transform_median_and_keeps_none_of_its_own():
     coin.observe_loss()
     coin.step()
     assert coin.offset == pytest.approx(max(offset.median_step_reward(), 0.5))
+
+
+def test_the_median_sample_stops_at_its_size_and_writes_then_skip_it():
+    from torchrl_coin.transforms._step_cap import CAP_SAMPLE
+
+    t = RewardOffset(0.5, terminal="capped", cap="median", gamma=0.9)
+    first = torch.arange(CAP_SAMPLE, dtype=torch.float32) % 7  # median 3
+    for chunk in first.split(1000):
+        t.observe_rewards(chunk, terminated=torch.zeros_like(chunk, dtype=torch.bool))
+    assert int(t.cap_sample_count) == CAP_SAMPLE and float(t.step_reward_cap) == 3.0
+    later = torch.full((5000,), 100.0)  # after the sample is full nothing moves the cap
+    for chunk in later.split(500):
+        t.observe_rewards(chunk, terminated=torch.zeros_like(chunk, dtype=torch.bool))
+    assert t._cap_full and float(t.step_reward_cap) == 3.0
+    # a loaded transform reads whether its sample is full once, at its next write
+    u = RewardOffset(0.5, terminal="capped", cap="median", gamma=0.9)
+    u.load_state_dict(t.state_dict())
+    assert not u._cap_full
+    u.observe_rewards(torch.ones(3), terminated=torch.zeros(3, dtype=torch.bool))
+    assert u._cap_full and float(u.step_reward_cap) == 3.0

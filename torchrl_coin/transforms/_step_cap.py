@@ -107,6 +107,16 @@ class StepRewardCap:
         if cap == "median":  # the first CAP_SAMPLE non-terminal rewards and how many are kept
             self.register_buffer("cap_sample", torch.zeros(CAP_SAMPLE, dtype=torch.float32))
             self.register_buffer("cap_sample_count", torch.tensor(0, dtype=torch.long))
+        self._reset_fill_state()
+
+    def _reset_fill_state(self) -> None:
+        """Host-side bookkeeping of the median sample (no device read per write): the
+        rewards written so far bound how many it holds, so whether it is full is read
+        only once that bound reaches :data:`CAP_SAMPLE`, then every tenth of it more, until
+        it is (a handful of reads per run); a full sample's median no longer changes."""
+        self._cap_full = False
+        self._cap_written = 0
+        self._cap_next_check = CAP_SAMPLE
 
     @torch.no_grad()
     def _observe_step_rewards(
@@ -125,11 +135,17 @@ class StepRewardCap:
             top = per_step.masked_fill(~keep, -torch.inf).max().to(cap.device, cap.dtype)
             cap.copy_(torch.maximum(cap, top))
             return
+        if self._cap_full:
+            return
         sample, count = self.cap_sample, self.cap_sample_count
         sample_extend(sample, count, per_step.to(sample.device), keep.to(sample.device))
         median = sample_median(sample, count).to(cap.dtype)
-        # an empty sample keeps the cap (0); a full one gives the same median again
+        # an empty sample keeps the cap (0)
         cap.copy_(torch.where(torch.isnan(median), cap, median.clamp_min(0.0)))
+        self._cap_written += int(per_step.numel())
+        if self._cap_written >= self._cap_next_check:
+            self._cap_full = bool(count >= CAP_SAMPLE)
+            self._cap_next_check = self._cap_written + CAP_SAMPLE // 10
 
     def median_step_reward(self) -> float | None:
         """``cap="median"``: the median of the non-terminal rewards written so far (the
@@ -193,6 +209,8 @@ class StepRewardCap:
         for name in names:
             state_dict.setdefault(prefix + name, torch.zeros_like(getattr(self, name)))
         self._charge_marked = False  # read the loaded B_s again at the next mark
+        self._reset_fill_state()  # whether the loaded sample is full is read at the next write
+        self._cap_next_check = 0
         if self.iteration_charge:  # no start marked: no extra charge
             state_dict.setdefault(
                 prefix + "charge_base", torch.full_like(self.charge_base, math.nan)

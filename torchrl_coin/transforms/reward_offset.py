@@ -487,7 +487,8 @@ class RewardOffset(StepRewardCap, Transform):
 
         The replay buffer calls it when data is written (``extend`` / ``add``), an env
         step when a step is taken; sampling never does. Masked tensor ops on the data's
-        device only: no host read.
+        device only: no host read, but for a handful per run that tell when the median
+        sample has filled (after which writes no longer touch it).
 
         Examples:
             >>> import torch
