@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from coinbench.survival import kaplan_meier, logrank, paired_share_diff_ci
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -97,8 +98,8 @@ def test_state_action_pairs_for_integer_and_one_hot_actions(bench):
 
 def test_unknown_arm_is_refused(tmp_path):
     r = subprocess.run(
-        [sys.executable, str(PATH), "--task", "bridge11", "--arm", "nope", "--seed", "0"]
-        + ["--out", str(tmp_path)],
+        [sys.executable, str(PATH), "--task", "bridge11", "--arm", "nope"]
+        + ["--seed", "0", "--out", str(tmp_path)],
         capture_output=True,
         text=True,
         cwd=ROOT,
