@@ -97,9 +97,9 @@ def test_state_action_pairs_for_integer_and_one_hot_actions(bench):
 
 
 def test_unknown_arm_is_refused(tmp_path):
+    cmd = [sys.executable, str(PATH), "--task", "bridge11", "--arm", "nope", "--seed", "0"]
     r = subprocess.run(
-        [sys.executable, str(PATH), "--task", "bridge11", "--arm", "nope"]
-        + ["--seed", "0", "--out", str(tmp_path)],
+        [*cmd, "--out", str(tmp_path)],
         capture_output=True,
         text=True,
         cwd=ROOT,
