@@ -234,7 +234,7 @@ def dqn_suite() -> str:
 def bridge() -> str:
     text = csv_table(
         RESULTS / "bridge" / "claims.csv",
-        "``torchrl-coin bridge`` (``benchmarks/bridge.py``); command, machine and setup in "
+        "``python benchmarks/bridge.py``; command, machine and setup in "
         "``benchmarks/results/bridge/README.md``. Criteria were fixed before the first run.",
     )
     return text + "".join(
@@ -318,7 +318,7 @@ def main() -> None:
         "coin_confirm": coin_confirm(),
         "table1": csv_table(
             RESULTS / "table1" / "table1.csv",
-            "``torchrl-coin table1``; see ``benchmarks/results/table1/README.md``.",
+            "``python benchmarks/table1.py``; see ``benchmarks/results/table1/README.md``.",
         ),
     }
     for name, text in pages.items():
