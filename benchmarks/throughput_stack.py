@@ -20,7 +20,9 @@ zero (as ``train_dqn`` runs):
 * ``plain+fused, FastDQNLoss`` / ``PolyakUpdate`` / ``grad=None``: ``plain+fused`` with
   one piece of the fast stack, what each piece buys on its own;
 * ``plain+fused+compile`` (``--compile``): the same update function under
-  ``torch.compile`` (TorchRL's sota DQN pattern; compile time is not counted).
+  ``torch.compile`` (TorchRL's sota DQN pattern; compile time is not counted);
+* ``DQNLoss+fused+PolyakUpdate+grad=None`` (and ``+compile``): TorchRL's ``DQNLoss`` with
+  the fast stack's other pieces, the recipe's stack once the shortcut loss is gone.
 
 Usage::
 
@@ -78,10 +80,15 @@ def _fast_stack_classes():
     """``(FastDQNLoss, PolyakUpdate)`` where this checkout still has them, else ``None``."""
     try:
         from torchrl_coin.training._fast_loss import FastDQNLoss
-        from torchrl_coin.training.target_update import PolyakUpdate
     except ImportError:
         return None
-    return FastDQNLoss, PolyakUpdate
+    return FastDQNLoss, _polyak()
+
+
+def _polyak():
+    from torchrl_coin.training import PolyakUpdate
+
+    return PolyakUpdate
 
 
 #: stack -> (loss, Adam options, how gradients are cleared, target update, compiled)
@@ -94,6 +101,14 @@ STACKS = {
     "plain+fused, PolyakUpdate": ("dqn", {"fused": True}, "zero_grad", "polyak", False),
     "plain+fused, grad=None": ("dqn", {"fused": True}, "none", "soft", False),
     "plain+fused+compile": ("dqn", {"fused": True}, "zero_grad", "soft", True),
+    "DQNLoss+fused+PolyakUpdate+grad=None": ("dqn", {"fused": True}, "none", "polyak", False),
+    "DQNLoss+fused+PolyakUpdate+grad=None+compile": (
+        "dqn",
+        {"fused": True},
+        "none",
+        "polyak",
+        True,
+    ),
 }
 #: the stacks that use only public TorchRL and torch means
 PUBLIC = ("plain", "plain+foreach", "plain+fused", "plain+fused+compile")
@@ -105,11 +120,10 @@ def make_update(stack: str, hidden: tuple[int, ...]):
 
     loss_kind, adam, clear, target, compiled = STACKS[stack]
     actor, spec = _actor(hidden)
-    fast = _fast_stack_classes()
-    loss_cls = fast[0] if loss_kind == "fast" else DQNLoss
+    loss_cls = _fast_stack_classes()[0] if loss_kind == "fast" else DQNLoss
     loss = loss_cls(actor, action_space=spec, delay_value=True)
     loss.make_value_estimator(gamma=0.99)
-    updater = fast[1](loss, tau=0.005) if target == "polyak" else SoftUpdate(loss, tau=0.005)
+    updater = _polyak()(loss, tau=0.005) if target == "polyak" else SoftUpdate(loss, tau=0.005)
     optim = torch.optim.Adam(loss.parameters(), lr=1e-3, **adam)
     params = [p for g in optim.param_groups for p in g["params"]]
 
@@ -170,7 +184,7 @@ def main(argv=None) -> int:
     stacks = [
         s
         for s, parts in STACKS.items()
-        if (have_fast or s in PUBLIC) and (args.compile or not parts[4])
+        if (have_fast or parts[0] != "fast") and (args.compile or not parts[4])
     ]
     rows = []
     with flush_denormals(True):
@@ -202,7 +216,7 @@ def main(argv=None) -> int:
                         }
                     )
                     print(
-                        f"{'x'.join(map(str, hidden)):>8} b{n:<3} {s:<26} "
+                        f"{'x'.join(map(str, hidden)):>8} b{n:<3} {s:<44} "
                         f"{med[s]:8.0f} updates/s  ({med[s] / best_public:.2f}x best public)"
                     )
     write_result(
