@@ -177,7 +177,6 @@ def bench_pieces(args) -> dict:
     from torchrl_coin.training import PolyakUpdate, make_env, make_q_network
     from torchrl_coin.training._fast import FAST_COLLECTOR_KWARGS as _FAST_COLLECTOR_KWARGS
     from torchrl_coin.training._fast import (
-        FastDQNLoss,
         LeafwiseTensorStorage,
         lean_greedy_policy,
         skip_private_key_filter,
@@ -195,7 +194,7 @@ def bench_pieces(args) -> dict:
         env = make_env(args.env, 0, **_env_kwargs(fast))
         qnet = make_q_network(env)
         offset = RewardOffset(0.1, terminal_correction=True, gamma=0.99)
-        loss = (FastDQNLoss if fast else DQNLoss)(qnet, action_space=env.action_spec)
+        loss = DQNLoss(qnet, action_space=env.action_spec)
         loss.make_value_estimator(gamma=0.99)
         optim = torch.optim.Adam(loss.parameters(), lr=1e-3, fused=fast)
         coll = Collector(

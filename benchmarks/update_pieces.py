@@ -1,9 +1,10 @@
-"""Three pieces of the suite's update, each timed against an alternative (2026-12-15).
+"""Two pieces of the suite's update, each timed against an alternative.
 
-* ``target_pass``: ``FastAllActionDQNLoss.forward`` as it is (two target-network calls,
-  on ``s'`` and on ``s``) against the same loss with one call on both batches stacked
-  (tried on 2026-12-15, not kept), on one batch with CartPole-v1 shapes (the
-  suite's 2x256 ReLU MLP, batch 32, weight 0.3);
+(Its committed output, ``benchmarks/results/throughput/update_pieces_cartpole.*``, also
+timed a third piece, the target passes of the all-action shortcut loss the recipe had at
+that commit; the recipe now runs TorchRL's own ``DQNLoss`` forward, see
+``benchmarks/throughput_stack.py``.)
+
 * ``zero_grad``: ``Optimizer.zero_grad(set_to_none=True)`` against setting each
   parameter's ``grad`` to ``None`` (what the fast loop does now);
 * ``adam``: ``Adam(fused=True).step()`` against calling the fused kernel it ends in
@@ -29,41 +30,12 @@ import sys
 import warnings
 
 import torch
-from tensordict import TensorDict
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from throughput import machine, write_result
 from throughput_floor import _mlp, _timed
 
 warnings.filterwarnings("ignore", category=UserWarning)
-
-
-def _losses():
-    from torchrl.data import Categorical
-    from torchrl.modules import MLP, QValueActor
-
-    from torchrl_coin.training._fast import FastAllActionDQNLoss
-
-    class StackedTargetCall(FastAllActionDQNLoss):
-        """The tried form: one target call on ``s'`` and ``s`` stacked."""
-
-        def _target_values(self, target, next_obs, obs):
-            both = target(torch.cat([next_obs, obs]))
-            n = next_obs.shape[0]
-            return both[:n], both[n:]
-
-    spec = Categorical(2)
-    actor = QValueActor(
-        MLP(in_features=4, out_features=2, num_cells=[256, 256], activation_class=torch.nn.ReLU),
-        in_keys=["observation"],
-        spec=spec,
-    )
-    kwargs = dict(action_space=spec, delay_value=True, other_actions_weight=0.3)
-    merged = StackedTargetCall(actor, **kwargs)
-    separate = FastAllActionDQNLoss(actor, **kwargs)
-    for loss in (merged, separate):
-        loss.make_value_estimator(gamma=0.99)
-    return merged, separate
 
 
 class _AdamSide:
@@ -132,23 +104,6 @@ def _adam_pair() -> tuple[_AdamSide, _AdamSide]:
     return _AdamSide(direct=False), _AdamSide(direct=True)
 
 
-def _batch(n: int = 32) -> TensorDict:
-    g = torch.Generator().manual_seed(0)
-    return TensorDict(
-        {
-            "observation": torch.randn(n, 4, generator=g),
-            "action": torch.randint(0, 2, (n,), generator=g),
-            "next": {
-                "observation": torch.randn(n, 4, generator=g),
-                "reward": torch.ones(n, 1),
-                "done": torch.zeros(n, 1, dtype=torch.bool),
-                "terminated": torch.zeros(n, 1, dtype=torch.bool),
-            },
-        },
-        batch_size=[n],
-    )
-
-
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--repeats", type=int, default=7)
@@ -158,11 +113,7 @@ def main(argv=None) -> None:
     torch.set_num_threads(1)
     from torchrl_coin.training import flush_denormals
 
-    merged, separate = _losses()
-    batch = _batch()
-    out_m, out_s = merged(batch.clone()), separate(batch.clone())
-    same = bool(torch.equal(out_m["loss"], out_s["loss"]))
-    params = list(merged.parameters())
+    params = list(_mlp(4, 2).parameters())
     optim = torch.optim.Adam(params, lr=1e-3, fused=True)
 
     def fill_grads():
@@ -183,8 +134,6 @@ def main(argv=None) -> None:
     adam_a, adam_b = _adam_pair()
 
     pieces = {
-        "loss forward, target s' and s in one call (tried)": lambda: merged(batch),
-        "loss forward, two target calls (kept)": lambda: separate(batch),
         "grads filled + Optimizer.zero_grad(set_to_none=True) (before)": with_zero_grad,
         "grads filled + p.grad = None per parameter (now)": with_none,
         "Adam(fused=True).step() (kept)": adam_a.step,
@@ -202,7 +151,6 @@ def main(argv=None) -> None:
     out = {
         "median_us": med,
         "runs_us": times,
-        "same_loss_value": same,
         "same_parameters_after_50_adam_steps": same_adam,
         "repeats": args.repeats,
         "iters": args.iters,

@@ -14,7 +14,6 @@ from torchrl.objectives import DQNLoss
 from torchrl_coin.checkpoint import load_checkpoint, save_checkpoint
 from torchrl_coin.objectives import AllActionDQNLoss, other_actions_mask
 from torchrl_coin.training import DQNConfig, train_dqn
-from torchrl_coin.training._fast import FastAllActionDQNLoss
 
 
 def make_actor(spec, seed=0):
@@ -116,38 +115,13 @@ def test_untaken_actions_move_towards_the_target_and_the_taken_one_towards_y():
     assert after < before
 
 
-@pytest.mark.parametrize("spec", [OneHot(3), Categorical(3)], ids=["one-hot", "categorical"])
-@pytest.mark.parametrize("variant", ["plain", "double-n-step-per"])
-def test_fast_variant_matches_the_general_loss(spec, variant):
-    """Same loss and gradients (to rounding: the shortcut runs Q(s) once for both terms),
-    also with double DQN, n-step transitions and prioritized weights."""
-    extras = variant != "plain"
-    batch = make_batch(spec, weights=extras)
-    if extras:
-        batch.set("steps_to_next_obs", torch.tensor([1, 2, 3, 3, 1, 2, 3, 3]).unsqueeze(-1))
-    kw = {"action_space": spec, "other_actions_weight": 0.7, "double_dqn": extras}
-    slow = AllActionDQNLoss(make_actor(spec), **kw)
-    fast = FastAllActionDQNLoss(make_actor(spec), **kw)
-    for m in (slow, fast):
-        m.make_value_estimator(gamma=0.9)
-    perturb_target(slow)
-    fast.load_state_dict(slow.state_dict())
-    assert fast.fast_path_available
-    b1, b2 = batch.clone(), batch.clone()
-    (o1, g1), (o2, g2) = grads(slow, b1), grads(fast, b2)
-    torch.testing.assert_close(o1["loss"], o2["loss"])
-    torch.testing.assert_close(o1["loss_other_actions"], o2["loss_other_actions"])
-    for a, b in zip(g1, g2):
-        torch.testing.assert_close(a, b)
-
-
 def test_prioritized_weights_weigh_both_terms():
     spec = OneHot(3)
     batch = make_batch(spec, weights=True)
-    loss = FastAllActionDQNLoss(make_actor(spec), action_space=spec)
+    loss = AllActionDQNLoss(make_actor(spec), action_space=spec)
     loss.make_value_estimator(gamma=0.9)
     perturb_target(loss)
-    out = loss(batch.clone())  # falls back to the general path (weights present)
+    out = loss(batch.clone())
     plain = batch.clone().exclude("priority_weight")
     with loss.value_network_params.to_module(loss.value_network):
         q = loss.value_network(plain.select("observation").clone())["action_value"]

@@ -8,7 +8,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
-from torchrl.data import Categorical, LazyTensorStorage, OneHot, ReplayBuffer
+from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
 from torchrl.envs import MultiStepTransform
 from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
@@ -81,30 +81,64 @@ def test_private_key_filter_switch_exists_on_the_collector():
         collector.shutdown()
 
 
-def test_parameter_to_buffer_replaces_a_module_parameter():
-    lin = torch.nn.Linear(2, 3)
-    weight = torch.zeros(3, 2)
-    assert "weight" in lin._parameters, (
-        "torch.nn.Module no longer keeps its parameters in _parameters"
-    )
-    assert _compat.parameter_to_buffer(lin, "weight", weight)
-    assert lin.weight is weight and "weight" not in dict(lin.named_parameters())
-    assert "weight" not in lin.state_dict()  # non-persistent
-    assert not _compat.parameter_to_buffer(lin, "nope", weight)
+def _dqn_loss(spec=None):
+    spec = spec or OneHot(2)
+    actor = QValueActor(MLP(in_features=1, out_features=2, num_cells=[4]), in_keys=["x"], spec=spec)
+    loss = DQNLoss(actor, action_space=spec, delay_value=True)
+    loss.make_value_estimator(gamma=0.9)
+    return loss
 
 
-@pytest.mark.parametrize("spec", [OneHot(3), Categorical(3)], ids=["one-hot", "categorical"])
-def test_default_action_value_picks_the_chosen_actions_value(spec):
-    actor = QValueActor(
-        MLP(in_features=2, out_features=3, num_cells=[4]), in_keys=["observation"], spec=spec
+def test_reduce_loss_is_the_loss_modules_own_reduction():
+    loss = _dqn_loss()
+    assert callable(getattr(loss, "_reduce_loss", None)), (
+        "TorchRL's LossModule no longer has _reduce_loss: update torchrl_coin._compat.reduce_loss"
     )
-    qmod = actor.module[1]
-    fn = _compat.default_action_value(qmod)
-    assert callable(fn), "QValueModule no longer has _default_action_value"
-    values = torch.tensor([[1.0, 5.0, 2.0]])
-    action = qmod.action_func_mapping[qmod.action_space](values)
-    chosen = qmod.action_value_func_mapping.get(qmod.action_space, fn)(values, action)
-    assert chosen.reshape(-1).tolist() == [5.0]
+    per_sample = torch.tensor([1.0, 2.0, 6.0])
+    td = TensorDict({}, batch_size=[3])
+    assert float(_compat.reduce_loss(loss, per_sample, td, None)) == pytest.approx(3.0), (
+        "LossModule._reduce_loss no longer reduces with the loss's reduction ('mean')"
+    )
+    weights = torch.tensor([1.0, 1.0, 2.0])
+    # the importance-weighted mean sum(w * l) / sum(w)
+    assert float(_compat.reduce_loss(loss, per_sample, td, weights)) == pytest.approx(15.0 / 4), (
+        "LossModule._reduce_loss(weights=...) no longer takes the weighted mean"
+    )
+
+
+def test_soft_update_pairs_are_the_sources_and_targets_in_order():
+    loss = _dqn_loss()
+    updater = SoftUpdate(loss, tau=0.1)
+    assert hasattr(updater, "_sources") and hasattr(updater, "_targets"), (
+        "TorchRL's SoftUpdate no longer keeps its tensors at _sources / _targets: update "
+        "torchrl_coin._compat.soft_update_pairs"
+    )
+    src, dst = _compat.soft_update_pairs(updater)
+    online = list(loss.value_network_params.values(True, True))
+    target = list(loss.target_value_network_params.values(True, True))
+    assert len(src) == len(dst) == len(online) == 4
+    assert all(any(s is o for o in online) for s in src), "sources are not the online tensors"
+    assert all(any(d is t for t in target) for d in dst), "targets are not the target tensors"
+    # in matching order: the same shapes, pair by pair
+    assert [s.shape for s in src] == [d.shape for d in dst]
+
+
+def test_storage_internals_of_the_leafwise_storage():
+    storage = LazyTensorStorage(4)
+    assert _compat.storage_data(storage) is None
+    storage.set(torch.arange(2), _frames(2))
+    data = _compat.storage_data(storage)
+    assert isinstance(data, TensorDict) and data.shape == (4,), (
+        "LazyTensorStorage no longer keeps its data as one tensordict at _storage"
+    )
+    assert not _compat.storage_filters_keys(storage), (
+        "LazyTensorStorage no longer has _storage_keys None without a key filter"
+    )
+    before = len(storage)
+    _compat.storage_bookkeeping(storage, torch.arange(2, 4), _frames(2), set_cursor=True)
+    assert len(storage) == before + 2, (
+        "LazyTensorStorage._get_new_len no longer records the filled length"
+    )
 
 
 @pytest.mark.parametrize(
@@ -115,29 +149,12 @@ def test_default_action_value_picks_the_chosen_actions_value(spec):
             ("_set_last_cursor", "_get_new_len", "_bump_mutation_revision"),
             "LeafwiseTensorStorage.set",
         ),
-        (DQNLoss, ("_reduce_loss",), "FastDQNLoss.forward"),
-        (SoftUpdate, ("_sources", "_targets"), "PolyakUpdate.step"),
     ],
-    ids=["storage", "loss", "target-update"],
+    ids=["storage"],
 )
 def test_internals_the_fast_subclasses_inherit_still_exist(owner, names, user):
     missing = [n for n in names if not hasattr(owner, n)]
     assert not missing, f"TorchRL's {owner.__name__} lost {missing}, which {user} uses"
-
-
-def test_storage_and_loss_instance_internals_still_exist():
-    storage = LazyTensorStorage(4)
-    storage.set(torch.arange(2), _frames(2))
-    assert isinstance(storage._storage, TensorDict) and storage._storage_keys is None, (
-        "LazyTensorStorage no longer keeps its data at _storage / its key filter at _storage_keys"
-    )
-    spec = OneHot(2)
-    actor = QValueActor(MLP(in_features=1, out_features=2, num_cells=[4]), in_keys=["x"], spec=spec)
-    loss = DQNLoss(actor, action_space=spec, delay_value=True)
-    loss.make_value_estimator(gamma=0.9)
-    assert hasattr(loss._value_estimator, "gamma"), (
-        "DQNLoss no longer keeps its value estimator at _value_estimator (FastDQNLoss reads it)"
-    )
 
 
 def test_built_value_estimator_is_none_until_made_and_holds_gamma():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import warnings
 
 import pytest
@@ -10,11 +9,11 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Categorical, LazyTensorStorage, OneHot, ReplayBuffer
 from torchrl.modules import MLP, QValueActor
-from torchrl.objectives import DQNLoss, ValueEstimators
+from torchrl.objectives import DQNLoss, SoftUpdate
 
 from torchrl_coin import RewardOffset, ScheduleTrigger
+from torchrl_coin._compat import storage_data
 from torchrl_coin.training import DQNConfig, PolyakUpdate, train_dqn
-from torchrl_coin.training._fast import FastDQNLoss
 from torchrl_coin.training.buffer import minibatches, stored_keys
 
 warnings.filterwarnings("ignore", message="No target network updater")
@@ -51,113 +50,71 @@ def _batch(spec, n=32, obs_dim=4, seed=1):
     )
 
 
-def _pair(spec, gamma=0.97, double_dqn=False):
-    actor = _actor(spec)
-    kw = {"action_space": spec, "delay_value": True, "double_dqn": double_dqn}
-    plain = DQNLoss(copy.deepcopy(actor), **kw)
-    fast = FastDQNLoss(copy.deepcopy(actor), **kw)
-    for loss in (plain, fast):
-        loss.make_value_estimator(gamma=gamma)
-    # make target != online, identically in both, so a mix-up would show
-    for loss in (plain, fast):
-        torch.manual_seed(3)
-        with torch.no_grad():
-            for p in loss.value_network_params.values(True, True):
-                p.add_(0.1 * torch.randn_like(p))
-    return plain, fast
-
-
-def _grads(loss):
-    return [p.grad.clone() for p in loss.value_network_params.values(True, True)]
-
-
-def _with_extras(batch, n_step: bool, weights: bool):
-    """Adds what MultiStepTransform (steps_to_next_obs) and a prioritized buffer
-    (priority_weight) put in a sampled batch."""
-    n = batch.shape[0]
-    g = torch.Generator().manual_seed(7)
-    if n_step:
-        batch.set("steps_to_next_obs", torch.randint(1, 4, (n, 1), generator=g))
-    if weights:
-        batch.set("priority_weight", torch.rand(n, generator=g) + 0.1)
-    return batch
-
-
-@pytest.mark.parametrize("spec", [OneHot(3), Categorical(3)], ids=["one-hot", "categorical"])
-@pytest.mark.parametrize(
-    "double_dqn,n_step,weights",
-    [
-        (False, False, False),
-        (True, False, False),
-        (False, True, False),
-        (False, False, True),
-        (True, True, True),
-    ],
-    ids=["plain", "double", "n-step", "per-weights", "all"],
-)
-def test_fast_loss_matches_dqn_loss(spec, double_dqn, n_step, weights):
-    """Bit-identical to DQNLoss: loss, gradients and td_error, also with double DQN,
-    n-step transitions and prioritized-replay weights."""
-    plain, fast = _pair(spec, double_dqn=double_dqn)
-    assert fast.fast_path_available
-    batch_p = _with_extras(_batch(spec), n_step, weights)
-    batch_f = _with_extras(_batch(spec), n_step, weights)
-    out_p, out_f = plain(batch_p), fast(batch_f)
-    assert out_f["loss"].item() > 0
-    torch.testing.assert_close(out_f["loss"], out_p["loss"], rtol=0, atol=0)
-    torch.testing.assert_close(batch_f["td_error"], batch_p["td_error"], rtol=0, atol=0)
-    assert batch_f["td_error"].shape == (32, 1)
-    out_p["loss"].backward()
-    out_f["loss"].backward()
-    for gp, gf in zip(_grads(plain), _grads(fast)):
-        assert gf.abs().sum() > 0
-        torch.testing.assert_close(gf, gp, rtol=0, atol=0)
-    # target parameters got no gradient in either
-    for p in fast.target_value_network_params.values(True, True):
-        assert p.grad is None
-
-
-def test_fast_loss_follows_target_updates_and_state_dict():
-    spec = OneHot(2)
-    plain, fast = _pair(spec)
-    up_p, up_f = PolyakUpdate(plain, tau=0.3), PolyakUpdate(fast, tau=0.3)
-    up_p.step()
-    up_f.step()
-    batch = _batch(spec)
-    torch.testing.assert_close(fast(batch.clone())["loss"], plain(batch.clone())["loss"])
-    # load_state_dict writes the target parameters in place: the shortcut sees it
-    fast.load_state_dict(plain.state_dict())
-    torch.testing.assert_close(fast(batch.clone())["loss"], plain(batch.clone())["loss"])
+def _loss(spec, gamma=0.97):
+    loss = DQNLoss(_actor(spec), action_space=spec, delay_value=True)
+    loss.make_value_estimator(gamma=gamma)
+    # make target != online, so a mix-up would show
+    torch.manual_seed(3)
     with torch.no_grad():
-        fast.target_value_network_params.apply(lambda t: t.zero_())
-    b = batch.clone()
-    fast(b)
-    # zero target net => target is the reward
-    online = fast.value_network(b.clone())["action_value"]
-    pred = (online * b["action"]).sum(-1, keepdim=True)
-    torch.testing.assert_close(b["td_error"], (pred - b["next", "reward"]).pow(2))
+        for p in loss.value_network_params.values(True, True):
+            p.add_(0.1 * torch.randn_like(p))
+    return loss
 
 
-def test_fast_loss_falls_back_when_not_plain():
+def _targets(loss):
+    return [t.clone() for t in loss.target_value_network_params.values(True, True)]
+
+
+def test_polyak_update_is_soft_update_tensor_for_tensor():
     spec = OneHot(2)
-    loss = FastDQNLoss(_actor(spec), action_space=spec, delay_value=False)
-    loss.make_value_estimator(gamma=0.9)
-    assert not loss.fast_path_available  # no target network: DQNLoss.forward
-    loss = FastDQNLoss(_actor(spec), action_space=spec, delay_value=True)
-    loss.make_value_estimator(ValueEstimators.TD1, gamma=0.9)
-    assert not loss.fast_path_available  # another estimator
-    batch = _batch(spec)
-    plain = DQNLoss(copy.deepcopy(loss.value_network), action_space=spec, delay_value=True)
-    plain.make_value_estimator(ValueEstimators.TD1, gamma=0.9)
-    plain.load_state_dict(loss.state_dict())
-    torch.testing.assert_close(
-        loss(batch.clone())["loss"], plain(batch.clone())["loss"], rtol=0, atol=0
-    )
+    a, b = _loss(spec), _loss(spec)
+    soft, polyak = SoftUpdate(a, tau=0.3), PolyakUpdate(b, tau=0.3)
+    for _ in range(3):
+        soft.step()
+        polyak.step()
+        for x, y in zip(_targets(a), _targets(b)):
+            torch.testing.assert_close(x, y, rtol=0, atol=0)
+    assert polyak.state_dict() == soft.state_dict()
+
+
+def test_polyak_update_follows_the_loss_through_to_and_load_state_dict():
+    spec = OneHot(2)
+    loss = _loss(spec)
+    update = PolyakUpdate(loss, tau=0.5)
+    loss.to(torch.float64)  # new tensors: an update holding the old ones would miss them
+    with torch.no_grad():
+        loss.target_value_network_params.apply(lambda t: t.zero_())
+    update.step()
+    for src, dst in zip(
+        loss.value_network_params.values(True, True),
+        loss.target_value_network_params.values(True, True),
+    ):
+        assert dst.dtype == torch.float64
+        torch.testing.assert_close(dst, 0.5 * src.detach())
+    other = _loss(spec, gamma=0.5).to(torch.float64)
+    loss.load_state_dict(other.state_dict())
+    update.step()
+    assert all(t.abs().sum() > 0 for t in _targets(loss))
+
+
+@pytest.mark.parametrize("tau", [0.0, 1.5, True, "0.1"])
+def test_polyak_update_rejects_a_bad_tau(tau):
+    with pytest.raises(ValueError, match="tau must be a number in"):
+        PolyakUpdate(_loss(OneHot(2)), tau=tau)
+
+
+def test_polyak_update_refuses_targets_in_a_graph():
+    loss = _loss(OneHot(2))
+    update = PolyakUpdate(loss, tau=0.1)
+    target = next(iter(loss.target_value_network_params.values(True, True)))
+    target.requires_grad_(True)
+    with pytest.raises(RuntimeError, match="part of a graph"):
+        update.step()
 
 
 def test_stored_keys_and_split_minibatches_feed_the_loss():
     spec = OneHot(2)
-    _, fast = _pair(spec)
+    fast = _loss(spec)
     offset = RewardOffset(0.5, terminal_correction=True, gamma=0.97)
     keys = stored_keys(fast, offset)
     assert set(keys) == {
@@ -222,7 +179,7 @@ def test_leafwise_storage_matches_lazy_tensor_storage():
         assert torch.equal(idx_p, idx_f)
         assert len(plain) == len(fast)
         n = len(plain)
-        assert (plain.storage._storage[:n] == fast.storage._storage[:n]).all()
+        assert (storage_data(plain.storage)[:n] == storage_data(fast.storage)[:n]).all()
     idx = torch.randint(10, (16,))
     assert (plain.storage[idx] == fast.storage[idx]).all()
     # a batch with other keys goes through the parent: same outcome either way
@@ -235,7 +192,7 @@ def test_leafwise_storage_matches_lazy_tensor_storage():
         except Exception as err:
             outcomes.append(type(err))
     assert outcomes[0] == outcomes[1]
-    assert (plain.storage._storage == fast.storage._storage).all()
+    assert (storage_data(plain.storage) == storage_data(fast.storage)).all()
     # a state_dict round trip replaces the stored tensordict: writes still land in it
     fresh = ReplayBuffer(storage=LeafwiseTensorStorage(10))
     fresh.extend(data[:3])
@@ -243,7 +200,7 @@ def test_leafwise_storage_matches_lazy_tensor_storage():
     fresh.extend(data[:1])
     fast.extend(data[:1])
     assert len(fresh) == len(fast) == 10
-    assert (fresh.storage._storage == fast.storage._storage).all()
+    assert (storage_data(fresh.storage) == storage_data(fast.storage)).all()
 
 
 @pytest.mark.parametrize("spec", [OneHot(3), Categorical(3)], ids=["one-hot", "categorical"])

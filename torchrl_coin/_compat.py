@@ -17,12 +17,15 @@ from torchrl.trainers import TrainerHookBase
 __all__ = [
     "TrainerHookBase",
     "built_value_estimator",
-    "default_action_value",
     "disable_private_key_filter",
     "multistep_window",
-    "parameter_to_buffer",
+    "reduce_loss",
     "set_multistep_window",
     "set_writer_cursor",
+    "soft_update_pairs",
+    "storage_bookkeeping",
+    "storage_data",
+    "storage_filters_keys",
     "writer_cursor",
 ]
 
@@ -68,21 +71,40 @@ def disable_private_key_filter(collector) -> bool:
     return True
 
 
-def parameter_to_buffer(owner: torch.nn.Module, name: str, tensor: torch.Tensor) -> bool:
-    """Replaces the parameter ``name`` of ``owner`` (not its children) by a non-persistent
-    buffer holding ``tensor``; ``False`` (nothing changed) if ``owner`` has no such parameter.
-
-    ``torch.nn.Module`` keeps its own parameters in ``_parameters``; torch offers no public
-    call that removes one.
-    """
-    if name not in owner._parameters:
-        return False
-    del owner._parameters[name]
-    owner.register_buffer(name, tensor, persistent=False)
-    return True
+def reduce_loss(loss_module, loss: torch.Tensor, tensordict, weights) -> torch.Tensor:
+    """A TorchRL loss module's own reduction of a per-sample loss (its ``reduction``, the
+    input's loss mask, the given importance ``weights``), as its ``forward`` reduces."""
+    return loss_module._reduce_loss(loss, tensordict=tensordict, weights=weights)
 
 
-def default_action_value(qvalue_module) -> Any:
-    """The function a ``QValueModule`` uses to pick the chosen action's value when its
-    action space has no entry of its own in ``action_value_func_mapping``."""
-    return qvalue_module._default_action_value
+def soft_update_pairs(updater) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """``(sources, targets)``: the tensors a ``SoftUpdate`` moves each target toward, in
+    matching order, read afresh on every call (so they are the loss's tensors after a
+    ``.to(device)``). Only the pairs ``SoftUpdate.init_`` kept (distinct tensors)."""
+    sources, targets = updater._sources, updater._targets
+    src, dst = [], []
+    for key in sources.keys(True, True):
+        key = (key,) if isinstance(key, str) else key
+        src.append(sources.get(key))
+        dst.append(targets.get(("target_" + key[0], *key[1:])))
+    return src, dst
+
+
+def storage_data(storage) -> Any:
+    """The tensordict a ``LazyTensorStorage`` holds (``None`` before the first write)."""
+    return storage._storage if storage.initialized else None
+
+
+def storage_filters_keys(storage) -> bool:
+    """Whether a ``LazyTensorStorage`` keeps only some keys of what it stores (its
+    ``storage_keys``)."""
+    return storage._storage_keys is not None
+
+
+def storage_bookkeeping(storage, cursor: torch.Tensor, data, *, set_cursor: bool) -> None:
+    """What ``LazyTensorStorage.set`` records besides the data: the last cursor and the
+    filled length (with ``set_cursor``), and the mutation counter."""
+    if set_cursor:
+        storage._set_last_cursor(cursor)
+        storage._get_new_len(data, cursor)
+    storage._bump_mutation_revision()

@@ -32,6 +32,8 @@ from torch import nn
 from torchrl.objectives import DQNLoss
 from torchrl.objectives.utils import distance_loss
 
+from torchrl_coin._compat import reduce_loss
+
 __all__ = ["AllActionDQNLoss", "other_actions_mask"]
 
 
@@ -146,9 +148,7 @@ class AllActionDQNLoss(DQNLoss):
             target.get(keys.action_value),
             tensordict.get(keys.action),
         )
-        return self._reduce_loss(
-            per_sample, tensordict=tensordict, weights=self._prioritized_weights(tensordict)
-        )
+        return reduce_loss(self, per_sample, tensordict, self._prioritized_weights(tensordict))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         out = super().forward(tensordict)

@@ -1,8 +1,7 @@
 """Fast paths for the DQN loop: the same TorchRL parts with less per-call overhead.
 
-The losses are in :mod:`~torchrl_coin.training._fast_loss` (:class:`FastDQNLoss`,
-:class:`FastAllActionDQNLoss`); this module has the storage, the acting module and the
-loop's options.
+The learner is TorchRL's own (``DQNLoss``, a ``SoftUpdate``, ``torch.optim.Adam``); this
+module has the storage, the acting module and the loop's options.
 
 :class:`LeafwiseTensorStorage` is ``LazyTensorStorage`` with a shortcut for the
 two calls a replay buffer makes on every step: ``set`` of a contiguous run of
@@ -28,24 +27,41 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torchrl.data import LazyTensorStorage
+from torchrl.modules.tensordict_module.actors import QValueModule
 
-from torchrl_coin._compat import disable_private_key_filter
-from torchrl_coin.training._fast_loss import (
-    FastAllActionDQNLoss,
-    FastDQNLoss,
-    plain_qvalue_parts,
+from torchrl_coin._compat import (
+    disable_private_key_filter,
+    storage_bookkeeping,
+    storage_data,
+    storage_filters_keys,
 )
 
 __all__ = [
     "FAST_COLLECTOR_KWARGS",
-    "FastAllActionDQNLoss",
-    "FastDQNLoss",
     "LeafwiseTensorStorage",
     "adam_kwargs",
     "import_pandas_once",
     "lean_greedy_policy",
+    "plain_qvalue_parts",
     "skip_private_key_filter",
 ]
+
+
+def plain_qvalue_parts(net) -> tuple | None:
+    """``(body, qvalue_module)`` of a plain ``QValueActor`` (MLP + QValueModule), else ``None``."""
+    modules = list(getattr(net, "module", []))
+    if len(modules) != 2:
+        return None
+    body, qmod = modules
+    if type(body) is not TensorDictModule or type(qmod) is not QValueModule:
+        return None
+    if qmod.action_mask_key is not None or qmod.action_space not in ("one_hot", "categorical"):
+        return None
+    if len(body.in_keys) != 1 or list(body.out_keys) != [qmod.action_value_key]:
+        return None
+    if list(qmod.in_keys) != [qmod.action_value_key]:
+        return None
+    return body, qmod
 
 
 class _GreedyAction(torch.nn.Module):
@@ -113,7 +129,7 @@ class LeafwiseTensorStorage(LazyTensorStorage):
 
     def _leaf_pairs(self, data: TensorDictBase) -> tuple | None:
         """The stored leaves matching ``data``'s leaves, or ``None`` if the structure differs."""
-        stored = self._storage
+        stored = storage_data(self)
         if self._leaf_keys is None or self._leaves_of is not stored:
             self._leaves_of = stored  # re-read after a load_state_dict / re-init
             if not isinstance(stored, TensorDictBase) or stored.batch_dims != 1:
@@ -143,7 +159,7 @@ class LeafwiseTensorStorage(LazyTensorStorage):
             and cursor.numel() > 0
             and type(data) is TensorDict
             and data.batch_dims == 1
-            and self._storage_keys is None
+            and not storage_filters_keys(self)
         ):
             n = cursor.numel()
             start = int(cursor[0])
@@ -161,17 +177,14 @@ class LeafwiseTensorStorage(LazyTensorStorage):
                     and s.dtype == d.dtype
                     for s, d in zip(srcs, leaves)
                 ):
-                    if set_cursor:
-                        self._set_last_cursor(cursor)
-                        self._get_new_len(data, cursor)
                     for s, d in zip(srcs, leaves):
                         d[start : start + n].copy_(s)
-                    self._bump_mutation_revision()
+                    storage_bookkeeping(self, cursor, data, set_cursor=set_cursor)
                     return
         return super().set(cursor, data, set_cursor=set_cursor)
 
     def get(self, index):
-        stored = self._storage
+        stored = storage_data(self)
         if (
             self.initialized
             and isinstance(index, torch.Tensor)

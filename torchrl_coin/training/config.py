@@ -7,15 +7,27 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import torch
+
 from torchrl_coin.coin.scale import SCALE_BASES, START_BASES
 from torchrl_coin.coin.triggers import TRIGGER_NAMES, Trigger
 from torchrl_coin.training.strategies import STRATEGIES, get_strategy, strategy_names
 from torchrl_coin.transforms.reward_offset import ABSORBING_CLOCKS, CAP_STATISTICS, TERMINAL_MODES
 
-__all__ = ["LOSSES", "STRATEGIES", "DQNConfig", "config_dict", "resolved_loss"]
+__all__ = [
+    "COMPILE_MODES",
+    "LOSSES",
+    "STRATEGIES",
+    "DQNConfig",
+    "config_dict",
+    "resolve_device",
+    "resolved_loss",
+]
 
 #: the losses a run can train with (``"auto"``: the strategy's default)
 LOSSES = ("auto", "dqn", "all-action")
+#: ``torch.compile``'s modes
+COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
 
 
 @dataclass
@@ -155,15 +167,27 @@ class DQNConfig:
     """Episodes per greedy evaluation (separate env, seeded per evaluation)."""
     num_threads: int = 1
     """torch threads (1 is fastest for small MLPs and lets two runs share 2 cores)."""
+    device: str = "cpu"
+    """Where the Q-network, the loss and the optimizer live and learn: ``"cpu"``,
+    ``"cuda"``, ``"cuda:0"``, ... or ``"auto"`` (``"cuda"`` where available, else
+    ``"cpu"``). The env, the collector's output and the replay buffer stay on the CPU; each
+    minibatch is moved to the device (TorchRL's sota DQN layout)."""
+    compile: bool = False
+    """``torch.compile`` the update step (loss, backward, Adam, target update), as
+    TorchRL's sota DQN recipe does. Needs a C++ compiler on the CPU; the first updates
+    pay the compilation (seconds)."""
+    compile_mode: str | None = field(default=None, metadata={"choices": COMPILE_MODES})
+    """``torch.compile``'s ``mode`` with ``compile`` (``None``: torch's default)."""
     fast: bool = True
-    """Fast paths with the same algorithm (see ``benchmarks/results/throughput``): the
-    :class:`~torchrl_coin.training._fast.FastDQNLoss` shortcut of ``DQNLoss``, fused
-    Adam, float subnormals flushed to zero during the run
-    (:mod:`~torchrl_coin.training.denormals`), integer action encoding, a lean greedy
-    acting module, only the keys the loss reads kept in the replay buffer, stored through
-    :class:`~torchrl_coin.training._fast.LeafwiseTensorStorage`, the updates of one
-    collected batch drawn in one ``rb.sample`` call, collector bookkeeping off.
-    ``False`` runs the plain TorchRL pipeline (same targets, unfused Adam)."""
+    """Fast paths with the same algorithm (see ``benchmarks/results/throughput``): fused
+    Adam, gradients cleared by setting them to ``None``, the target update in one foreach
+    call (:class:`~torchrl_coin.training.PolyakUpdate`), float subnormals flushed to zero
+    during the run (:mod:`~torchrl_coin.training.denormals`), integer action encoding, a
+    lean greedy acting module, only the keys the loss reads kept in the replay buffer,
+    stored through :class:`~torchrl_coin.training._fast.LeafwiseTensorStorage`, the updates
+    of one collected batch drawn in one ``rb.sample`` call, collector bookkeeping off. The
+    loss is TorchRL's ``DQNLoss`` either way. ``False`` runs the plain TorchRL pipeline
+    (same targets, unfused Adam, ``SoftUpdate``)."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form tags written to the result (not read by the loop)."""
 
@@ -278,6 +302,19 @@ class DQNConfig:
             raise ValueError(
                 f"DQNConfig: unknown scale_basis {self.scale_basis!r}; use one of {SCALE_BASES}."
             )
+        resolve_device(self.device)
+        if not isinstance(self.compile, bool):
+            raise ValueError(f"DQNConfig: compile must be a bool, got {self.compile!r}.")
+        if self.compile_mode is not None and self.compile_mode not in COMPILE_MODES:
+            raise ValueError(
+                f"DQNConfig: unknown compile_mode {self.compile_mode!r}; use one of "
+                f"{COMPILE_MODES} or None (torch's default)."
+            )
+        if self.compile_mode is not None and not self.compile:
+            raise ValueError(
+                f"DQNConfig: compile_mode={self.compile_mode!r} is torch.compile's mode; it "
+                "needs compile=True (--compile)."
+            )
         if not isinstance(self.trigger_options, dict):
             raise ValueError(
                 f"DQNConfig: trigger_options must be a dict, got {self.trigger_options!r}."
@@ -316,6 +353,27 @@ def _check_number(
         raise ValueError(f"DQNConfig: {name} must be a finite number {where}, got {value!r}.")
 
 
+def resolve_device(device: str) -> torch.device:
+    """The ``torch.device`` of a config's ``device`` (``"auto"``: CUDA where available);
+    a clear error for a string torch cannot read.
+
+    Examples:
+        >>> resolve_device("cpu"), resolve_device("cuda:1")
+        (device(type='cpu'), device(type='cuda', index=1))
+    """
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if isinstance(device, torch.device):
+        return device
+    try:
+        return torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(
+            f"DQNConfig: device must be a torch device such as 'cpu', 'cuda' or 'cuda:0' "
+            f"(or 'auto'), got {device!r}."
+        ) from None
+
+
 def resolved_loss(config: DQNConfig) -> str:
     """The loss a config trains with: ``"dqn"`` or ``"all-action"`` (``"auto"`` resolved)."""
     if config.loss == "auto":
@@ -325,7 +383,13 @@ def resolved_loss(config: DQNConfig) -> str:
 
 # DQNConfig fields added after checkpoints were first written, with the behaviour that
 # runs without the field had (what a checkpoint lacking the field was trained with)
-ADDED_SETTINGS: dict[str, Any] = {"loss": "dqn", "other_actions_weight": 1.0}
+ADDED_SETTINGS: dict[str, Any] = {
+    "loss": "dqn",
+    "other_actions_weight": 1.0,
+    "device": "cpu",
+    "compile": False,
+    "compile_mode": None,
+}
 
 
 def config_dict(config: DQNConfig) -> dict[str, Any]:

@@ -33,7 +33,7 @@ from torchrl_coin.training._fast import (
 )
 from torchrl_coin.training._pipeline import build_pipeline
 from torchrl_coin.training.buffer import minibatches, reset_multistep_windows
-from torchrl_coin.training.config import DQNConfig, config_dict
+from torchrl_coin.training.config import DQNConfig, config_dict, resolve_device
 from torchrl_coin.training.denormals import flush_denormals
 from torchrl_coin.training.gym_envs import recorder_of, restore_reset_rng
 from torchrl_coin.training.result import RunResult
@@ -96,6 +96,17 @@ def train_dqn(
         (True, True)
     """
     config.validate()
+    device = resolve_device(config.device)
+    if device.type == "meta":
+        raise ValueError(
+            "train_dqn: device='meta' holds no data, so nothing can be trained on it; use "
+            "'cpu' or 'cuda' (build_pipeline places the parts on 'meta' for inspection)."
+        )
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(
+            f"train_dqn: device={config.device!r}, but torch.cuda.is_available() is False "
+            "(no GPU, or a CPU-only torch build); use device='cpu' (--device cpu) or 'auto'."
+        )
     # fast path: flush float subnormals for the run (Adam's decaying moments otherwise
     # slow its step down 3-4x; see torchrl_coin.training.denormals); the plain path
     # leaves the thread's mode as the caller set it
@@ -138,7 +149,7 @@ def _train(
     torch.set_num_threads(config.num_threads)
     torch.manual_seed(config.seed)
     p = build_pipeline(config)
-    env, rb, loss, coin, norm = p.env, p.rb, p.loss, p.coin, p.norm
+    env, rb, coin, norm = p.env, p.rb, p.coin, p.norm
     parts = p.parts()
     run_log = RunLog(logger, log_every=log_every, controller=coin) if logger is not None else None
 
@@ -175,7 +186,10 @@ def _train(
     saved_finished = frames >= config.total_steps
     remaining = config.total_steps - frames
     collector = None
+    on_cpu = p.device.type == "cpu"
     if remaining > 0:
+        # the policy acts on its device; the env and the collected batches stay on the CPU
+        placement = {} if on_cpu else {"policy_device": p.device, "storing_device": "cpu"}
         collector = Collector(
             env,
             p.policy,
@@ -183,6 +197,7 @@ def _train(
             total_frames=remaining,
             auto_register_policy_transforms=False,
             exploration_type=ExplorationType.RANDOM,
+            **placement,
             **(FAST_COLLECTOR_KWARGS if config.fast else {}),
         )
         if config.fast:
@@ -194,7 +209,7 @@ def _train(
             {
                 "coin": coin,
                 "offset": p.offset,
-                "loss": loss,
+                "loss": p.loss,
                 "replay_buffer": rb,
                 "policy": p.policy,
                 "frames": frames,
@@ -230,9 +245,7 @@ def _train(
         }
         save_checkpoint(checkpoint_path, state)
 
-    optim, updater, grads_of, explore, evaluator = (
-        p.optim, p.updater, p.grads_of, p.explore, p.evaluator
-    )  # fmt: skip
+    update, explore, evaluator = p.update, p.explore, p.evaluator
     next_checkpoint = (frames // checkpoint_every + 1) * checkpoint_every
     next_eval = (frames // config.eval_every + 1) * config.eval_every if evaluator else None
     eval_time = 0.0
@@ -264,17 +277,11 @@ def _train(
             for sample in minibatches(
                 rb, num_updates, config.batch_size, config.fast, split=not config.prioritized
             ):
-                loss_td = loss(sample)
-                if grads_of is None:
-                    optim.zero_grad(set_to_none=True)
-                else:  # what zero_grad(set_to_none=True) does, without its wrappers
-                    for param in grads_of:
-                        param.grad = None
-                loss_td["loss"].backward()
-                optim.step()
-                updater.step()
+                if not on_cpu:  # the buffer is on the CPU, the learner on its device
+                    sample = sample.to(p.device, non_blocking=True)
+                loss_td = update(sample)  # writes the TD errors into sample
                 if config.prioritized:
-                    rb.update_tensordict_priority(sample)
+                    rb.update_tensordict_priority(sample if on_cpu else sample.to("cpu"))
                 if coin is not None:
                     coin.observe_loss(sample)
                 if run_log is not None:

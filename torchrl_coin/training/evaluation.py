@@ -16,9 +16,15 @@ __all__ = ["GreedyEvaluator"]
 class GreedyEvaluator:
     """Greedy episodes on a separate env; evaluation ``i`` seeds it with ``seed + 10_000 + i``."""
 
-    def __init__(self, config: DQNConfig, qnet: QValueActor) -> None:
+    def __init__(
+        self, config: DQNConfig, qnet: QValueActor, device: torch.device | str = "cpu"
+    ) -> None:
         self.config = config
-        self.env = make_env(config.env_id, config.seed + 10_000, **_env_kwargs(config.fast))
+        # the env hands its observations to the policy on the policy's device
+        kwargs = _env_kwargs(config.fast)
+        if torch.device(device).type != "cpu":
+            kwargs["device"] = torch.device(device)
+        self.env = make_env(config.env_id, config.seed + 10_000, **kwargs)
         self.policy = (lean_greedy_policy(qnet) if config.fast else None) or qnet
         limit = env_horizon(config.env_id)
         self.max_steps = limit if limit is not None else 10_000

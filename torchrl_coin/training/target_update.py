@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import torch
-from torchrl.objectives import DQNLoss, SoftUpdate
+from torchrl.objectives import LossModule, SoftUpdate
+
+from torchrl_coin._compat import soft_update_pairs
 
 __all__ = ["PolyakUpdate"]
 
@@ -11,13 +13,15 @@ __all__ = ["PolyakUpdate"]
 class PolyakUpdate(SoftUpdate):
     """``SoftUpdate(loss, tau=tau)`` whose ``step`` updates every target at once.
 
-    ``target <- target + tau * (source - target)`` for all target parameters in one
-    ``torch._foreach_lerp_`` call, instead of ``SoftUpdate.step``'s loop over the
-    tensordict leaves (0.28 ms -> 0.015 ms per update for a 2x256 MLP on 2 CPU cores,
-    ``benchmarks/update_pieces.py``). Construction, checks and ``state_dict`` are
-    ``SoftUpdate``'s. The result is the same tensor for tensor: the lerp weight is
-    rounded to the parameters' float32 either way (checked bit for bit on 6,000-step
-    CartPole runs, and in ``tests/test_training_fast.py``).
+    ``target <- target + (1 - eps) * (source - target)`` (``eps = 1 - tau``, as
+    ``SoftUpdate`` computes it) for all target parameters in one foreach ``lerp_``,
+    instead of ``SoftUpdate.step``'s walk over the loss's parameter tensordicts
+    (1.12-1.35x the updates/s of a whole DQN update with fused Adam on 2 CPU cores,
+    ``benchmarks/results/throughput/stack_cartpole.txt``). Construction, ``init_``'s checks,
+    ``state_dict`` and the check that no target is part of a graph are ``SoftUpdate``'s;
+    the pairs of tensors are read on every step, so the update follows the loss through
+    ``.to(device)`` and ``load_state_dict``. The result is the same as ``SoftUpdate``'s
+    tensor for tensor (``tests/test_training_fast.py``).
 
     Examples:
         >>> import torch
@@ -39,23 +43,18 @@ class PolyakUpdate(SoftUpdate):
         True
     """
 
-    def __init__(self, loss_module: DQNLoss, *, tau: float) -> None:
-        if not (0.0 < tau <= 1.0):
-            raise ValueError(f"PolyakUpdate: tau must be in (0, 1], got {tau!r}.")
+    def __init__(self, loss_module: LossModule, *, tau: float) -> None:
+        if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (0.0 < tau <= 1.0):
+            raise ValueError(f"PolyakUpdate: tau must be a number in (0, 1], got {tau!r}.")
         super().__init__(loss_module, tau=tau)
-        self.tau = float(tau)
-        self._pairs: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None
-
-    def _collect_pairs(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-        src, dst = [], []
-        for key in self._sources.keys(True, True):
-            key = (key,) if isinstance(key, str) else key
-            src.append(self._sources.get(key).data)
-            dst.append(self._targets.get(("target_" + key[0], *key[1:])).data)
-        return src, dst
 
     def step(self) -> None:
-        if self._pairs is None:
-            self._pairs = self._collect_pairs()
-        src, dst = self._pairs
-        torch._foreach_lerp_(dst, src, self.tau)
+        if not self.initialized:
+            raise RuntimeError(
+                "PolyakUpdate must be initialized (PolyakUpdate.init_()) before calling step()"
+            )
+        src, dst = soft_update_pairs(self)
+        if any(t.requires_grad for t in dst):
+            raise RuntimeError("PolyakUpdate: a target parameter is part of a graph.")
+        with torch.no_grad():
+            torch._foreach_lerp_(dst, src, 1 - self.eps)
