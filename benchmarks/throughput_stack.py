@@ -21,8 +21,10 @@ zero (as ``train_dqn`` runs):
   one piece of the fast stack, what each piece buys on its own;
 * ``plain+fused+compile`` (``--compile``): the same update function under
   ``torch.compile`` (TorchRL's sota DQN pattern; compile time is not counted);
-* ``DQNLoss+fused+PolyakUpdate+grad=None`` (and ``+compile``): TorchRL's ``DQNLoss`` with
-  the fast stack's other pieces, the recipe's stack once the shortcut loss is gone.
+* ``DQNLoss+fused+PolyakUpdate`` (and ``+compile``): the recipe's stack since the
+  shortcut loss is gone (``DQNConfig(fast=True)``, and ``compile=True``);
+  ``DQNLoss+fused+PolyakUpdate+grad=None`` (and ``+compile``): the same with the fast
+  stack's gradient clearing.
 
 Usage::
 
@@ -101,6 +103,8 @@ STACKS = {
     "plain+fused, PolyakUpdate": ("dqn", {"fused": True}, "zero_grad", "polyak", False),
     "plain+fused, grad=None": ("dqn", {"fused": True}, "none", "soft", False),
     "plain+fused+compile": ("dqn", {"fused": True}, "zero_grad", "soft", True),
+    "DQNLoss+fused+PolyakUpdate": ("dqn", {"fused": True}, "zero_grad", "polyak", False),
+    "DQNLoss+fused+PolyakUpdate+compile": ("dqn", {"fused": True}, "zero_grad", "polyak", True),
     "DQNLoss+fused+PolyakUpdate+grad=None": ("dqn", {"fused": True}, "none", "polyak", False),
     "DQNLoss+fused+PolyakUpdate+grad=None+compile": (
         "dqn",

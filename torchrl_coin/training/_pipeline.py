@@ -75,26 +75,19 @@ def make_update(
     optim: torch.optim.Optimizer,
     updater: SoftUpdate,
     *,
-    clear_by_none: bool = False,
     compile: bool = False,
     compile_mode: str | None = None,
 ) -> Callable[[TensorDictBase], TensorDictBase]:
     """One gradient step on a sampled batch: the loss (it writes the TD errors into the
     batch), backward, the optimizer's step, the target update; returns the loss's output.
 
-    ``clear_by_none``: clear the gradients by setting each to ``None`` (what
-    ``zero_grad(set_to_none=True)`` does, without its wrappers). ``compile``: the step
+    ``compile``: the step
     under ``torch.compile(mode=compile_mode)``, as TorchRL's sota DQN recipe compiles it.
     """
 
     def update(sample: TensorDictBase) -> TensorDictBase:
         loss_td = loss(sample)
-        if clear_by_none:
-            for group in optim.param_groups:
-                for param in group["params"]:
-                    param.grad = None
-        else:
-            optim.zero_grad(set_to_none=True)
+        optim.zero_grad(set_to_none=True)
         loss_td["loss"].backward()
         optim.step()
         updater.step()
@@ -142,7 +135,6 @@ def build_pipeline(config: DQNConfig) -> Pipeline:
         loss,
         optim,
         updater,
-        clear_by_none=config.fast,
         compile=config.compile,
         compile_mode=config.compile_mode,
     )

@@ -180,8 +180,7 @@ class DQNConfig:
     """``torch.compile``'s ``mode`` with ``compile`` (``None``: torch's default)."""
     fast: bool = True
     """Fast paths with the same algorithm (see ``benchmarks/results/throughput``): fused
-    Adam, gradients cleared by setting them to ``None``, the target update in one foreach
-    call (:class:`~torchrl_coin.training.PolyakUpdate`), float subnormals flushed to zero
+    Adam, the target update in one foreach call (:class:`~torchrl_coin.training.PolyakUpdate`), float subnormals flushed to zero
     during the run (:mod:`~torchrl_coin.training.denormals`), integer action encoding, a
     lean greedy acting module, only the keys the loss reads kept in the replay buffer,
     stored through :class:`~torchrl_coin.training._fast.LeafwiseTensorStorage`, the updates
