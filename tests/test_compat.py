@@ -106,21 +106,21 @@ def test_reduce_loss_is_the_loss_modules_own_reduction():
     )
 
 
-def test_soft_update_pairs_are_the_sources_and_targets_in_order():
+def test_soft_update_keys_name_the_loss_tensors_it_moves():
     loss = _dqn_loss()
     updater = SoftUpdate(loss, tau=0.1)
-    assert hasattr(updater, "_sources") and hasattr(updater, "_targets"), (
-        "TorchRL's SoftUpdate no longer keeps its tensors at _sources / _targets: update "
-        "torchrl_coin._compat.soft_update_pairs"
+    assert hasattr(updater, "_sources"), (
+        "TorchRL's SoftUpdate no longer keeps its source tensors at _sources: update "
+        "torchrl_coin._compat.soft_update_keys"
     )
-    src, dst = _compat.soft_update_pairs(updater)
+    keys = _compat.soft_update_keys(updater)
     online = list(loss.value_network_params.values(True, True))
     target = list(loss.target_value_network_params.values(True, True))
-    assert len(src) == len(dst) == len(online) == 4
-    assert all(any(s is o for o in online) for s in src), "sources are not the online tensors"
-    assert all(any(d is t for t in target) for d in dst), "targets are not the target tensors"
-    # in matching order: the same shapes, pair by pair
-    assert [s.shape for s in src] == [d.shape for d in dst]
+    assert len(keys) == len(online) == 4
+    for src, dst, key in keys:
+        assert (src, dst) == ("value_network_params", "target_value_network_params")
+        assert any(getattr(loss, src).get(key) is t for t in online)
+        assert any(getattr(loss, dst).get(key) is t for t in target)
 
 
 def test_storage_internals_of_the_leafwise_storage():

@@ -56,9 +56,11 @@ def test_the_loss_and_its_target_update_follow_to_device():
     assert devices == {"meta"}, f"the loss left tensors on {devices}"
     assert p.loss.value_estimator.gamma.device.type == "meta"
     assert isinstance(p.updater, PolyakUpdate)
-    p.updater.step()  # pairs read afresh: the meta tensors, no CPU copy left behind
-    moved = {t.device.type for t in p.loss.target_value_network_params.values(True, True)}
-    assert moved == {"meta"}
+    p.updater.step()  # moves the loss's meta tensors, no CPU copy left behind
+    src, dst = p.updater._current_pairs()
+    targets = list(p.loss.target_value_network_params.values(True, True))
+    assert len(dst) == len(targets) and all(any(d is t for t in targets) for d in dst)
+    assert {t.device.type for t in [*src, *dst]} == {"meta"}
 
 
 @pytest.mark.parametrize("device", ["gpu", "cuda:x", "", "cpu0"])

@@ -77,11 +77,20 @@ def test_polyak_update_is_soft_update_tensor_for_tensor():
     assert polyak.state_dict() == soft.state_dict()
 
 
-def test_polyak_update_follows_the_loss_through_to_and_load_state_dict():
+@pytest.mark.parametrize("new_tensors", [False, True], ids=["converted-in-place", "replaced"])
+def test_polyak_update_follows_the_loss_through_to_and_load_state_dict(new_tensors):
     spec = OneHot(2)
     loss = _loss(spec)
     update = PolyakUpdate(loss, tau=0.5)
-    loss.to(torch.float64)  # new tensors: an update holding the old ones would miss them
+    update.step()  # the update has met the loss's tensors once
+    # .to() converts tensors in place where it can; "replaced": new tensors, as a move
+    # to another kind of device does, which an update holding the old ones would miss
+    before = torch.__future__.get_overwrite_module_params_on_conversion()
+    torch.__future__.set_overwrite_module_params_on_conversion(new_tensors)
+    try:
+        loss.to(torch.float64)
+    finally:
+        torch.__future__.set_overwrite_module_params_on_conversion(before)
     with torch.no_grad():
         loss.target_value_network_params.apply(lambda t: t.zero_())
     update.step()

@@ -22,7 +22,7 @@ __all__ = [
     "reduce_loss",
     "set_multistep_window",
     "set_writer_cursor",
-    "soft_update_pairs",
+    "soft_update_keys",
     "storage_bookkeeping",
     "storage_data",
     "storage_filters_keys",
@@ -77,17 +77,16 @@ def reduce_loss(loss_module, loss: torch.Tensor, tensordict, weights) -> torch.T
     return loss_module._reduce_loss(loss, tensordict=tensordict, weights=weights)
 
 
-def soft_update_pairs(updater) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-    """``(sources, targets)``: the tensors a ``SoftUpdate`` moves each target toward, in
-    matching order, read afresh on every call (so they are the loss's tensors after a
-    ``.to(device)``). Only the pairs ``SoftUpdate.init_`` kept (distinct tensors)."""
-    sources, targets = updater._sources, updater._targets
-    src, dst = [], []
-    for key in sources.keys(True, True):
-        key = (key,) if isinstance(key, str) else key
-        src.append(sources.get(key))
-        dst.append(targets.get(("target_" + key[0], *key[1:])))
-    return src, dst
+def soft_update_keys(updater) -> list[tuple[str, str, tuple[str, ...]]]:
+    """``(source, target, key)`` for every pair of tensors a ``SoftUpdate`` moves: the
+    loss's attribute names of the source and the target parameters (e.g.
+    ``"value_network_params"``, ``"target_value_network_params"``) and the key of the
+    tensor in both. Only the pairs ``SoftUpdate.init_`` kept (distinct tensors)."""
+    out = []
+    for key in updater._sources.keys(True, True):
+        key = (key,) if isinstance(key, str) else tuple(key)
+        out.append((key[0], "target_" + key[0], key[1:]))
+    return out
 
 
 def storage_data(storage) -> Any:

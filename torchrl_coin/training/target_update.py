@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torchrl.objectives import LossModule, SoftUpdate
 
-from torchrl_coin._compat import soft_update_pairs
+from torchrl_coin._compat import soft_update_keys
 
 __all__ = ["PolyakUpdate"]
 
@@ -18,10 +18,11 @@ class PolyakUpdate(SoftUpdate):
     instead of ``SoftUpdate.step``'s walk over the loss's parameter tensordicts
     (1.12-1.35x the updates/s of a whole DQN update with fused Adam on 2 CPU cores,
     ``benchmarks/results/throughput/stack_cartpole.txt``). Construction, ``init_``'s checks,
-    ``state_dict`` and the check that no target is part of a graph are ``SoftUpdate``'s;
-    the pairs of tensors are read on every step, so the update follows the loss through
-    ``.to(device)`` and ``load_state_dict``. The result is the same as ``SoftUpdate``'s
-    tensor for tensor (``tests/test_training_fast.py``).
+    ``state_dict`` and the check that no target is part of a graph are ``SoftUpdate``'s.
+    The tensors are the loss's own: kept between steps, and read again from the loss
+    whenever the loss holds other tensors than those (after a ``.to(device)`` that
+    replaced them), so the update follows the loss wherever it goes. The result is the
+    same as ``SoftUpdate``'s tensor for tensor (``tests/test_training_fast.py``).
 
     Examples:
         >>> import torch
@@ -47,13 +48,33 @@ class PolyakUpdate(SoftUpdate):
         if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (0.0 < tau <= 1.0):
             raise ValueError(f"PolyakUpdate: tau must be a number in (0, 1], got {tau!r}.")
         super().__init__(loss_module, tau=tau)
+        self._keys = soft_update_keys(self)
+        self._pairs: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None
+
+    def _loss_tensor(self, name: str, key: tuple[str, ...]) -> torch.Tensor:
+        return getattr(self.loss_module, name).get(key)
+
+    def _current_pairs(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """``(sources, targets)`` as the loss holds them now."""
+        src_name, dst_name, key = self._keys[0]
+        pairs = self._pairs
+        if (
+            pairs is None
+            or pairs[0][0] is not self._loss_tensor(src_name, key)
+            or pairs[1][0] is not self._loss_tensor(dst_name, key)
+        ):
+            pairs = self._pairs = (
+                [self._loss_tensor(s, k) for s, _, k in self._keys],
+                [self._loss_tensor(d, k) for _, d, k in self._keys],
+            )
+        return pairs
 
     def step(self) -> None:
         if not self.initialized:
             raise RuntimeError(
                 "PolyakUpdate must be initialized (PolyakUpdate.init_()) before calling step()"
             )
-        src, dst = soft_update_pairs(self)
+        src, dst = self._current_pairs()
         if any(t.requires_grad for t in dst):
             raise RuntimeError("PolyakUpdate: a target parameter is part of a graph.")
         with torch.no_grad():
