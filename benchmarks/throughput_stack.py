@@ -181,6 +181,9 @@ def main(argv=None) -> int:
     p.add_argument("--json", default=None, help="write the result here")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
+    # every compiled stack compiles the same update function for other objects; past
+    # dynamo's recompile limit (8) it would silently run eagerly
+    torch._dynamo.config.recompile_limit = 64
     from torchrl_coin.training import flush_denormals
 
     hiddens = [tuple(h) for h in (args.hidden or [[256, 256]])]
