@@ -9,9 +9,9 @@ zero (as ``train_dqn`` runs):
 
 * ``fast-stack``: the shortcut loss ``FastDQNLoss``, ``Adam(fused=True)``, gradients
   cleared by setting each ``p.grad = None``, and ``PolyakUpdate`` (one
-  ``torch._foreach_lerp_`` over the target parameters), when the script finds them
-  (``torchrl_coin.training._fast_loss``; gone once the recipe runs on TorchRL's own
-  stack: run this script at an older commit to time it);
+  ``torch._foreach_lerp_`` over the target parameters), where the tree has
+  ``torchrl_coin.training._fast_loss`` (commit 07c1c7e and older: run the script from an
+  export of such a tree; the recipe now trains with TorchRL's ``DQNLoss``);
 * ``plain``: TorchRL's ``DQNLoss``, ``torch.optim.Adam()`` (torch's default
   implementation for CPU tensors), ``zero_grad(set_to_none=True)``, TorchRL's
   ``SoftUpdate``;
@@ -20,7 +20,8 @@ zero (as ``train_dqn`` runs):
 * ``plain+fused, FastDQNLoss`` / ``PolyakUpdate`` / ``grad=None``: ``plain+fused`` with
   one piece of the fast stack, what each piece buys on its own;
 * ``plain+fused+compile`` (``--compile``): the same update function under
-  ``torch.compile`` (TorchRL's sota DQN pattern; compile time is not counted);
+  ``torch.compile`` (TorchRL's sota DQN pattern; compile time is not counted; dynamo's
+  recompile limit raised, so that every compiled stack is compiled, none run eagerly);
 * ``DQNLoss+fused+PolyakUpdate`` (and ``+compile``): the recipe's stack since the
   shortcut loss is gone (``DQNConfig(fast=True)``, and ``compile=True``);
   ``DQNLoss+fused+PolyakUpdate+grad=None`` (and ``+compile``): the same with the fast
@@ -29,7 +30,7 @@ zero (as ``train_dqn`` runs):
 Usage::
 
     python benchmarks/throughput_stack.py --hidden 64 64 --hidden 256 256 --batch 32 64 \\
-        --repeats 5 --iters 1000 --compile --json out.json
+        --repeats 5 --iters 400 --compile --json out.json
 """
 
 from __future__ import annotations
