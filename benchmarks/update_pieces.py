@@ -6,9 +6,9 @@ that commit; the recipe now runs TorchRL's own ``DQNLoss`` forward, see
 ``benchmarks/throughput_stack.py``.)
 
 * ``zero_grad``: ``Optimizer.zero_grad(set_to_none=True)`` against setting each
-  parameter's ``grad`` to ``None`` (what the fast loop did until it measured under 10% of a whole update at the
-  recipe's 2x256, ``benchmarks/results/throughput/stack_cartpole.txt``; it clears them with
-  ``zero_grad`` again);
+  parameter's ``grad`` to ``None`` (what the fast loop did until it measured under 10% of
+  a whole update at the recipe's 2x256, ``benchmarks/results/throughput/stack_cartpole.txt``;
+  the loop clears them with ``zero_grad`` again);
 * ``adam``: ``Adam(fused=True).step()`` against calling the fused kernel it ends in
   (``torch._fused_adam_`` on the optimizer's own state lists, after the step-count
   increment ``Adam`` does), i.e. what the optimizer's Python wrappers cost. The two
