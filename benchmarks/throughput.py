@@ -14,6 +14,7 @@ In one process, same seed and update ratio, interleaved repeats:
 Usage::
 
     python benchmarks/throughput.py --steps 6000 --repeats 3 --json out.json
+    python benchmarks/throughput.py --coin recommended --clock cpu --json out.json
     python benchmarks/throughput.py --pieces --json pieces.json
     python benchmarks/throughput.py --strategy-pieces --json strategy_pieces.json
 """
@@ -60,20 +61,37 @@ _MEASURED_COIN = dict(
 )
 
 
+#: ``--coin recommended``: the package's defaults (``DQNConfig()``'s strategy, offset and
+#: controller: epsilon-greedy acting plus the optimistic offset), nothing pinned
+COIN_CONFIGS = {
+    "committed": ("dual-coin", _MEASURED_COIN),
+    "recommended": ("dual-coin-egreedy", {}),
+}
+
+
 def run_loop(
-    env_id: str, strategy: str, steps: int, seed: int, fpb: int, fast: bool, loss: str = "dqn"
+    env_id: str,
+    strategy: str,
+    steps: int,
+    seed: int,
+    fpb: int,
+    fast: bool,
+    loss: str = "dqn",
+    coin: str = "committed",
 ) -> dict:
     from torchrl_coin.training import DQNConfig, train_dqn
 
+    name, pinned = COIN_CONFIGS[coin]
+    is_coin = strategy == "dual-coin"
     cfg = DQNConfig(
         env_id=env_id,
-        strategy=strategy,
+        strategy=name if is_coin else strategy,
         total_steps=steps,
         seed=seed,
         frames_per_batch=fpb,
         fast=fast,
         loss=loss,
-        **_MEASURED_COIN,
+        **(pinned if is_coin or coin == "committed" else {}),
     )
     marks: list[tuple[int, float, float]] = []
     res = train_dqn(
@@ -124,7 +142,9 @@ def bench_strategies(args) -> dict:
         order = sides if rep % 2 == 0 else sides[::-1]
         for strategy in order:
             if strategy == "plain":  # the plain TorchRL pipeline, dual-COIN, fpb=1
-                r = loop(args.env, "dual-coin", args.steps, args.seed, 1, False, args.loss)
+                r = loop(
+                    args.env, "dual-coin", args.steps, args.seed, 1, False, args.loss, args.coin
+                )
             else:
                 r = loop(
                     args.env,
@@ -134,6 +154,7 @@ def bench_strategies(args) -> dict:
                     args.frames_per_batch,
                     True,
                     args.loss,
+                    args.coin,
                 )
             runs[strategy].append(r)
             print(
@@ -154,6 +175,8 @@ def bench_strategies(args) -> dict:
         "frames_per_batch": args.frames_per_batch,
         "fresh_process": args.fresh_process,
         "loss": args.loss,
+        "coin": args.coin,
+        "coin_strategy": COIN_CONFIGS[args.coin][0],
         "metric": key,
         "median_steps_per_s": med,
         ratio_name: med["dual-coin"] / med[other],
@@ -394,6 +417,14 @@ def main(argv=None) -> None:
         "--fresh-process",
         action="store_true",
         help="each whole-loop run in its own spawned process (no state left by the previous run)",
+    )
+    p.add_argument(
+        "--coin",
+        choices=sorted(COIN_CONFIGS),
+        default="committed",
+        help="the COIN side: 'committed' (greedy dual-COIN with the settings of the committed "
+        "results) or 'recommended' (the package's defaults: epsilon-greedy acting plus the "
+        "optimistic offset, DQNConfig's strategy 'dual-coin-egreedy')",
     )
     p.add_argument("--pieces", action="store_true", help="time the pieces instead")
     p.add_argument(
