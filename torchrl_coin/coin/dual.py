@@ -396,6 +396,112 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             **kwargs,
         )
 
+    @classmethod
+    def paper(
+        cls,
+        loss_module: Any,
+        replay_buffer: Any,
+        reward_offset: RewardOffset | None = None,
+        *,
+        horizon: int,
+        **overrides: Any,
+    ) -> DualCOIN:
+        """The paper's dual-COIN (Section 5), built from a TorchRL loss as :meth:`from_loss`.
+
+        COIN iterations happen when the returns of recent episodes are stable (footnote 5:
+        ``trigger="dispersion"``, :class:`~torchrl_coin.coin.DispersionTrigger`'s defaults);
+        each adds ``b_dual`` (``bonus_rule="paper"``, with ``T = horizon``); the offset
+        starts at ``eps_b`` (``initial_fraction=None``: no scaled start). Pair it with
+        ``RewardOffset(terminal="plain")`` in the replay buffer for the paper's ``r - B``,
+        and act greedily.
+
+        Args:
+            loss_module: the TorchRL loss (``DQNLoss``), with its value estimator made.
+            replay_buffer: the replay buffer, with a :class:`~torchrl_coin.RewardOffset`
+                among its transforms (or pass ``reward_offset``).
+            reward_offset (RewardOffset, optional): the offset transform, if not the buffer's.
+
+        Keyword Args:
+            horizon (int): the horizon ``T`` of ``b_dual`` (the env's time limit).
+            **overrides: other constructor arguments; they replace the preset's.
+
+        Examples:
+            >>> from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
+            >>> from torchrl.modules import MLP, QValueActor
+            >>> from torchrl.objectives import DQNLoss
+            >>> from torchrl_coin import DualCOIN, RewardOffset
+            >>> qnet = QValueActor(MLP(in_features=4, out_features=2, num_cells=[8]),
+            ...                    in_keys=["observation"], spec=OneHot(2))
+            >>> loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
+            >>> loss.make_value_estimator(gamma=0.99)
+            >>> rb = ReplayBuffer(storage=LazyTensorStorage(1000),
+            ...                   transform=RewardOffset(terminal="plain"))
+            >>> coin = DualCOIN.paper(loss, rb, horizon=500)
+            >>> coin
+            DualCOIN(offset=0.1000, iterations=0, trigger=DispersionTrigger, bonus_rule=DualBonus)
+        """
+        settings: dict[str, Any] = {
+            "trigger": "dispersion",
+            "bonus_rule": "paper",
+            "horizon": horizon,
+            "initial_fraction": None,
+            "start_basis": None,
+            "start_floor": None,
+        }
+        return cls.from_loss(loss_module, replay_buffer, reward_offset, **{**settings, **overrides})
+
+    @classmethod
+    def reference(
+        cls,
+        loss_module: Any,
+        replay_buffer: Any,
+        reward_offset: RewardOffset | None = None,
+        **overrides: Any,
+    ) -> DualCOIN:
+        """The authors' reference code's effective behaviour, built as :meth:`from_loss`.
+
+        At most one COIN iteration (``trigger="one-shot"``: the dispersion trigger, once),
+        of the reference code's bonus ``0.1 * (max Q - min Q) * (1 - gamma) + eps_b``
+        (``bonus_rule="reference"``), from an offset that starts at ``eps_b``
+        (``initial_fraction=None``, ``start_basis=None``, ``start_floor=None``;
+        ``scale_basis="reward"``). The reference code shifts every reward alike
+        (``RewardOffset(terminal="plain")``), acts greedily and regresses every action
+        (:class:`~torchrl_coin.objectives.AllActionDQNLoss`); ``docs/reference_code.rst``
+        says what differs.
+
+        Args:
+            loss_module: the TorchRL loss, with its value estimator made.
+            replay_buffer: the replay buffer, with a :class:`~torchrl_coin.RewardOffset`
+                among its transforms (or pass ``reward_offset``).
+            reward_offset (RewardOffset, optional): the offset transform, if not the buffer's.
+
+        Keyword Args:
+            **overrides: other constructor arguments; they replace the preset's.
+
+        Examples:
+            >>> from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
+            >>> from torchrl.modules import MLP, QValueActor
+            >>> from torchrl.objectives import DQNLoss
+            >>> from torchrl_coin import DualCOIN, RewardOffset
+            >>> qnet = QValueActor(MLP(in_features=4, out_features=2, num_cells=[8]),
+            ...                    in_keys=["observation"], spec=OneHot(2))
+            >>> loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
+            >>> loss.make_value_estimator(gamma=0.99)
+            >>> rb = ReplayBuffer(storage=LazyTensorStorage(1000),
+            ...                   transform=RewardOffset(terminal="plain"))
+            >>> DualCOIN.reference(loss, rb)
+            DualCOIN(offset=0.1000, iterations=0, trigger=OneShotTrigger, bonus_rule=ReferenceBonus)
+        """
+        settings: dict[str, Any] = {
+            "trigger": "one-shot",
+            "bonus_rule": "reference",
+            "initial_fraction": None,
+            "scale_basis": "reward",
+            "start_basis": None,
+            "start_floor": None,
+        }
+        return cls.from_loss(loss_module, replay_buffer, reward_offset, **{**settings, **overrides})
+
     # ------------------------------------------------------------ properties
     @property
     def trigger(self) -> Trigger:
