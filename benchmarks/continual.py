@@ -225,6 +225,7 @@ def run_one(
 
     from torchrl_coin import DualCOIN, RewardOffset
     from torchrl_coin.coin import OptimismGap
+    from torchrl_coin.experimental import AbsorbingRewardOffset
 
     task = {**COMMON, **TASKS[task_name]}
     if total_steps is not None:  # smaller budgets for tests
@@ -245,12 +246,14 @@ def run_one(
         spec=env.action_spec,
     )
     gamma = task["gamma"]
-    okw = dict(spec["offset"])
-    if okw.get("terminal", "plain") != "plain":
+    okw = {"terminal": "plain", **spec["offset"]}  # an arm without a terminal mode: plain
+    if okw["terminal"] != "plain":
         okw["gamma"] = gamma
-    if okw.get("terminal") == "absorbing":
+    if okw["terminal"] == "absorbing":
         okw["absorbing_tau"] = task["tau"]  # the target network's lag
-    offset = RewardOffset(**okw)
+        offset = AbsorbingRewardOffset(**okw)
+    else:
+        offset = RewardOffset(**okw)
     rb = ReplayBuffer(
         storage=LazyTensorStorage(task["buffer_size"]),
         batch_size=task["batch_size"],

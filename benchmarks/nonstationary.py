@@ -287,6 +287,7 @@ def run_one(
     from torchrl_coin import DualCOIN, RewardOffset
     from torchrl_coin.coin import OffsetGuard
     from torchrl_coin.envs import BridgeEnv, StepSwitchBridgeEnv
+    from torchrl_coin.experimental import AbsorbingRewardOffset
 
     s = settings
     torch.set_num_threads(s["num_threads"])
@@ -321,13 +322,22 @@ def run_one(
     offset = None
     if kind == "coin":
         okw = dict(spec.get("offset", {}))
-        if okw.get("terminal_correction") or okw.get("terminal", "plain") != "plain":
+        # a strategy's offset as it is written: plain unless it names a terminal mode, the
+        # capped value with the largest per-step reward and no floor unless it names them
+        if okw.pop("terminal_correction", False):
+            okw["terminal"] = "closed-form"
+        okw.setdefault("terminal", "plain")
+        if okw["terminal"] == "capped":
+            okw.setdefault("cap", "largest")
+            okw.setdefault("ending_floor", False)
+        if okw["terminal"] != "plain":
             okw.setdefault("gamma", s["gamma"])
-        if okw.get("terminal") == "absorbing":
+        experimental = okw["terminal"] == "absorbing" or okw.get("iteration_charge", False)
+        if okw["terminal"] == "absorbing":
             okw.setdefault("absorbing_tau", s["tau"])  # the target network's lag
-        offset = RewardOffset(0.0, **okw)
+        offset = (AbsorbingRewardOffset if experimental else RewardOffset)(0.0, **okw)
     elif spec.get("shift"):
-        offset = RewardOffset(float(spec["shift"]))
+        offset = RewardOffset(float(spec["shift"]), terminal="plain")
     rb = ReplayBuffer(
         storage=LazyTensorStorage(s["buffer_size"]),
         batch_size=s["batch_size"],

@@ -194,7 +194,7 @@ def bench_pieces(args) -> dict:
         # each side as train_dqn builds it (fast: integer actions, no StepCounter, lean policy)
         env = make_env(args.env, 0, **_env_kwargs(fast))
         qnet = make_q_network(env)
-        offset = RewardOffset(0.1, terminal_correction=True, gamma=0.99)
+        offset = RewardOffset(0.1, terminal="closed-form", gamma=0.99)
         loss = (FastDQNLoss if fast else DQNLoss)(qnet, action_space=env.action_spec)
         loss.make_value_estimator(gamma=0.99)
         optim = torch.optim.Adam(loss.parameters(), lr=1e-3, fused=fast)

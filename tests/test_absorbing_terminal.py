@@ -1,4 +1,5 @@
-"""RewardOffset's terminal modes: the learned absorbing value, its lag and Lemma 2 at convergence."""
+"""The experimental learned absorbing terminal value (``AbsorbingRewardOffset``): its lag and
+Lemma 2 at convergence; the public ``RewardOffset`` refuses it."""
 
 import pytest
 import torch
@@ -7,26 +8,27 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from torchrl_coin import RewardOffset
+from torchrl_coin.experimental import AbsorbingRewardOffset
 
 GAMMA = 0.9
 
 
 def test_absorbing_update_is_the_self_loop_backup_with_target_lag():
     # one update: V_target <- (1 - tau) V_target + tau * (-B + gamma * V_target)
-    off = RewardOffset(2.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1)
+    off = AbsorbingRewardOffset(2.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1)
     v = 0.0
     for _ in range(7):
         v = (1 - 0.1) * v + 0.1 * (-2.0 + GAMMA * v)
         off.update_absorbing(1)
         assert float(off.absorbing_value) == pytest.approx(v, rel=1e-5)
     # k updates at once: the closed form equals k single steps
-    other = RewardOffset(2.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1)
+    other = AbsorbingRewardOffset(2.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1)
     other.update_absorbing(7)
     assert float(other.absorbing_value) == pytest.approx(float(off.absorbing_value), rel=1e-5)
 
 
 def test_absorbing_value_converges_to_the_closed_form_and_lags_a_raised_offset():
-    off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.05)
+    off = AbsorbingRewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.05)
     closed = RewardOffset(1.0, terminal="closed-form", gamma=GAMMA)
     off.update_absorbing(100_000)
     assert float(off.absorbing_value) == pytest.approx(-1.0 / (1 - GAMMA), rel=1e-5)
@@ -43,9 +45,10 @@ def test_absorbing_value_converges_to_the_closed_form_and_lags_a_raised_offset()
 
 def test_terminal_modes_on_one_batch():
     batch = transitions([1.0, 1.0], [False, True])
-    plain = RewardOffset(0.5, gamma=GAMMA)(batch.clone())["next", "reward"].squeeze(-1)
+    plain = RewardOffset(0.5, terminal="plain", gamma=GAMMA)(batch.clone())
+    plain = plain["next", "reward"].squeeze(-1)
     closed = RewardOffset(0.5, terminal="closed-form", gamma=GAMMA)(batch.clone())
-    absorbing = RewardOffset(0.5, terminal="absorbing", gamma=GAMMA)(batch.clone())
+    absorbing = AbsorbingRewardOffset(0.5, terminal="absorbing", gamma=GAMMA)(batch.clone())
     torch.testing.assert_close(plain, torch.tensor([0.5, 0.5]))
     torch.testing.assert_close(
         closed["next", "reward"].squeeze(-1), torch.tensor([0.5, 0.5 - GAMMA * 0.5 / (1 - GAMMA)])
@@ -55,7 +58,7 @@ def test_terminal_modes_on_one_batch():
 
 
 def test_absorbing_n_step_bootstrap_is_discounted_by_gamma_to_the_k():
-    off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.5)
+    off = AbsorbingRewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.5)
     off.update_absorbing(3)
     v = float(off.absorbing_value)
     batch = transitions([2.0], [True])
@@ -71,7 +74,7 @@ def test_lemma2_holds_at_convergence_with_the_absorbing_value():
     # state 0: action 0 ends the episode with reward 1; action 1 goes to state 1 with 0
     # state 1: action 0 ends with reward 3; action 1 stays with reward 0
     B = 2.0
-    off = RewardOffset(B, terminal="absorbing", gamma=GAMMA, absorbing_tau=1.0)
+    off = AbsorbingRewardOffset(B, terminal="absorbing", gamma=GAMMA, absorbing_tau=1.0)
     off.update_absorbing(10_000)
 
     def q_iteration(shift):
@@ -94,12 +97,12 @@ def test_lemma2_holds_at_convergence_with_the_absorbing_value():
     raw = q_iteration(lambda r, term: r)
     absorbing = q_iteration(shifted(off))
     torch.testing.assert_close(absorbing, raw - B / (1 - GAMMA), rtol=1e-4, atol=1e-4)
-    plain = q_iteration(shifted(RewardOffset(B)))
+    plain = q_iteration(shifted(RewardOffset(B, terminal="plain")))
     assert raw[0].argmax() == 1 and plain[0].argmax() == 0  # plain: ending early pays
 
 
 def test_absorbing_in_a_replay_buffer_keeps_storage_raw():
-    off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA)
+    off = AbsorbingRewardOffset(1.0, terminal="absorbing", gamma=GAMMA)
     rb = ReplayBuffer(storage=LazyTensorStorage(10), batch_size=2, transform=off)
     rb.extend(transitions([1.0, 2.0], [False, True]))
     rb.sample()
@@ -113,17 +116,19 @@ def test_absorbing_in_a_replay_buffer_keeps_storage_raw():
 def test_bad_terminal_arguments():
     with pytest.raises(ValueError, match="terminal must be one of"):
         RewardOffset(terminal="sometimes", gamma=GAMMA)
-    with pytest.raises(ValueError, match="needs the discount factor"):
-        RewardOffset(terminal="absorbing")
+    with pytest.raises(ValueError, match="pass gamma="):
+        AbsorbingRewardOffset(terminal="absorbing")
     with pytest.raises(ValueError, match="absorbing_tau"):
-        RewardOffset(terminal="absorbing", gamma=GAMMA, absorbing_tau=0.0)
-    with pytest.raises(ValueError, match="pass only terminal"):
-        RewardOffset(terminal_correction=True, terminal="absorbing", gamma=GAMMA)
-    assert RewardOffset(terminal_correction=True, gamma=GAMMA).terminal == "closed-form"
+        AbsorbingRewardOffset(terminal="absorbing", gamma=GAMMA, absorbing_tau=0.0)
+    with pytest.raises(ValueError, match="spelled terminal='closed-form'"):
+        RewardOffset(terminal_correction=True, gamma=GAMMA)
+    with pytest.raises(ValueError, match="spelled terminal='closed-form'"):
+        AbsorbingRewardOffset(terminal_correction=True, terminal="absorbing", gamma=GAMMA)
+    assert RewardOffset(terminal="closed-form", gamma=GAMMA).terminal == "closed-form"
 
 
 def test_absorbing_refuses_the_env_path():
-    off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA)
+    off = AbsorbingRewardOffset(1.0, terminal="absorbing", gamma=GAMMA)
     with pytest.raises(ValueError, match="replay buffer"):
         off._call(TensorDict({"reward": torch.ones(1), "terminated": torch.ones(1, dtype=bool)}))
 
@@ -134,7 +139,7 @@ def test_terminal_clock_advances_the_absorbing_value_once_per_sampled_terminal()
     keeps a network's start value); the default clock counts learner updates."""
 
     def make(clock):
-        off = RewardOffset(
+        off = AbsorbingRewardOffset(
             1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1, absorbing_clock=clock
         )
         return controller(off, GAMMA), off
@@ -145,7 +150,7 @@ def test_terminal_clock_advances_the_absorbing_value_once_per_sampled_terminal()
     coin.observe_loss(quiet)
     assert float(off.absorbing_value) == 0.0  # no terminal transition sampled
     coin.observe_loss(batch)
-    ref = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1)
+    ref = AbsorbingRewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1)
     ref.update_absorbing(2)
     assert float(off.absorbing_value) == pytest.approx(float(ref.absorbing_value), rel=1e-6)
     with pytest.raises(ValueError, match="observe_loss\\(sample\\)"):
@@ -154,14 +159,28 @@ def test_terminal_clock_advances_the_absorbing_value_once_per_sampled_terminal()
     per_update.observe_loss(quiet)
     assert float(off_u.absorbing_value) < 0.0  # one update, whatever the batch holds
     with pytest.raises(ValueError, match="absorbing_clock"):
-        RewardOffset(1.0, terminal="closed-form", gamma=GAMMA, absorbing_clock="terminals")
+        AbsorbingRewardOffset(1.0, terminal="closed-form", gamma=GAMMA, absorbing_clock="terminals")
     with pytest.raises(ValueError, match="absorbing_clock"):
-        RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_clock="episodes")
+        AbsorbingRewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_clock="episodes")
     # "batches": one update per sampled batch that holds a terminal transition, however many
     batches, off_b = make("batches")
     batches.observe_loss(quiet)
     assert float(off_b.absorbing_value) == 0.0
     batches.observe_loss(batch)  # two terminal transitions: one update
-    one = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1)
+    one = AbsorbingRewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.1)
     one.update_absorbing(1)
     assert float(off_b.absorbing_value) == pytest.approx(float(one.absorbing_value), rel=1e-6)
+
+
+def test_the_public_offset_sends_experimental_options_to_the_experimental_class():
+    with pytest.raises(ValueError, match=r"experimental\.AbsorbingRewardOffset"):
+        RewardOffset(terminal="absorbing", gamma=GAMMA)
+    # the experimental options build the experimental transform, with the same behaviour
+    off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.5)
+    assert type(off) is AbsorbingRewardOffset and off.absorbing_tau == 0.5
+    off.update_absorbing(1)
+    assert float(off.absorbing_value) == pytest.approx(-0.5)
+    capped = RewardOffset(terminal="capped", gamma=GAMMA, absorbing_tau=0.005)
+    assert type(capped) is AbsorbingRewardOffset
+    assert (capped.cap, capped.ending_floor, capped.iteration_charge) == ("median", True, False)
+    assert "absorbing_tau" not in __import__("inspect").signature(RewardOffset).parameters

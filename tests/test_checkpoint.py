@@ -12,7 +12,7 @@ from torchrl_coin.checkpoint import CheckpointError, load_checkpoint, save_check
 
 def test_dual_coin_state_survives_a_checkpoint(tmp_path):
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,
@@ -27,7 +27,7 @@ def test_dual_coin_state_survives_a_checkpoint(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["run.ckpt"]  # no temporary file left
     state = load_checkpoint(path)
     other = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,

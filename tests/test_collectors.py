@@ -43,7 +43,7 @@ def test_coin_sees_every_episode_of_the_collector(multi):
     else:
         collector = Collector(make_env(), policy=None, **kwargs)
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.99,

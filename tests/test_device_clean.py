@@ -121,8 +121,10 @@ def test_no_host_read_on_the_sample_path_and_two_per_observe():
 def test_the_counter_sees_a_read_in_the_package():
     reads: list = []
     with _host_reads(reads):
-        RewardOffset(0.5).median_step_reward()  # no read: not a median cap
-        RewardOffset(0.5, terminal="capped", cap="median", gamma=GAMMA).median_step_reward()
+        RewardOffset(0.5, terminal="plain").median_step_reward()  # no read: not a median cap
+        RewardOffset(
+            0.5, terminal="capped", cap="median", gamma=GAMMA, ending_floor=False
+        ).median_step_reward()
     assert reads == ["__float__"]
 
 

@@ -56,7 +56,7 @@ def filled_buffer(states):
 def test_b_dual_from_known_network_equals_formula():
     states = torch.tensor([[1.0, 0.0], [0.0, 1.0], [2.0, -1.0], [0.5, 0.5]])
     qnet, rb = linear_qnet(), filled_buffer(states)
-    offset = RewardOffset()
+    offset = RewardOffset(terminal="plain")
     gamma, horizon, eps_b = 0.9, 20, 0.1
     coin = DualCOIN(
         offset,
@@ -83,7 +83,7 @@ def test_b_dual_from_known_network_equals_formula():
 def test_reference_rule_from_known_network():
     states = torch.tensor([[1.0, 0.0], [0.0, 1.0], [2.0, -1.0]])
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         linear_qnet(),
         filled_buffer(states),
         gamma=0.99,
@@ -99,7 +99,7 @@ def test_reference_rule_from_known_network():
 
 
 def test_empty_buffer_and_nan_values_never_change_the_offset():
-    offset = RewardOffset()
+    offset = RewardOffset(terminal="plain")
     rb = ReplayBuffer(storage=LazyTensorStorage(10))
     coin = DualCOIN(
         offset,
@@ -145,7 +145,7 @@ def test_observe_vectorised_batch_counts_every_episode_end():
     rets = torch.tensor([[0.0, 7.0, 0.0, 9.0], [0.0, 0.0, 8.0, 0.0]])
     batch = episode_batch(rets.reshape(-1), done=done.reshape(-1), shape=(2, 4))
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,
@@ -163,7 +163,7 @@ def test_observe_vectorised_batch_counts_every_episode_end():
 
 def test_dispersion_trigger_end_to_end_on_batches():
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,
@@ -184,7 +184,7 @@ def test_td_error_trigger_reads_loss_output():
     states = torch.randn(16, 2)
     trig = TDErrorTrigger(0.5, window=2, relative=True)
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         linear_qnet(),
         filled_buffer(states),
         gamma=0.9,
@@ -205,7 +205,7 @@ def test_td_error_trigger_reads_loss_output():
 
 def test_max_offset_guard_cuts_the_last_bonus_and_stops():
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,
@@ -234,7 +234,7 @@ def test_state_dict_resumes_exactly():
 
     def make():
         return DualCOIN(
-            RewardOffset(terminal_correction=True, gamma=0.9),
+            RewardOffset(terminal="closed-form", gamma=0.9),
             linear_qnet(),
             filled_buffer(states),
             gamma=0.9,
@@ -269,7 +269,7 @@ def test_state_dict_resumes_exactly():
 
 def test_metrics_are_floats_for_loggers():
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,
@@ -297,7 +297,7 @@ def test_metrics_are_floats_for_loggers():
 
 
 def test_initial_offset_never_overwrites_an_explicit_offset():
-    off = RewardOffset(0.7)
+    off = RewardOffset(0.7, terminal="plain")
     with pytest.raises(ValueError, match="overwrite the RewardOffset's offset"):
         DualCOIN(
             off,
@@ -314,7 +314,7 @@ def test_initial_offset_never_overwrites_an_explicit_offset():
         off, None, None, gamma=0.9, bonus_rule=0.5, trigger="one-shot", initial_fraction=None
     )  # None keeps the user's offset
     assert float(off.offset) == pytest.approx(0.7)
-    fresh = RewardOffset()
+    fresh = RewardOffset(terminal="plain")
     DualCOIN(
         fresh,
         None,
@@ -327,7 +327,7 @@ def test_initial_offset_never_overwrites_an_explicit_offset():
     )
     assert float(fresh.offset) == pytest.approx(0.3)
     DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,
@@ -356,7 +356,9 @@ def test_bad_arguments(kwargs, match):
     )
     base.update(kwargs)
     with pytest.raises(ValueError, match=match):
-        DualCOIN(RewardOffset(), linear_qnet(), filled_buffer(torch.randn(3, 2)), **base)
+        DualCOIN(
+            RewardOffset(terminal="plain"), linear_qnet(), filled_buffer(torch.randn(3, 2)), **base
+        )
 
 
 def test_non_discrete_action_spec_is_rejected():
@@ -364,7 +366,7 @@ def test_non_discrete_action_spec_is_rejected():
     net.spec = Bounded(-1.0, 1.0, shape=(1,))
     with pytest.raises(ValueError, match="discrete"):
         DualCOIN(
-            RewardOffset(),
+            RewardOffset(terminal="plain"),
             net,
             filled_buffer(torch.randn(3, 2)),
             gamma=0.9,
@@ -375,7 +377,7 @@ def test_non_discrete_action_spec_is_rejected():
         )
     ok = QValueActor(torch.nn.Linear(2, 3), in_keys=["observation"], spec=Categorical(3))
     DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         ok,
         filled_buffer(torch.randn(3, 2)),
         gamma=0.9,
@@ -389,7 +391,7 @@ def test_non_discrete_action_spec_is_rejected():
 def test_gamma_mismatch_with_offset_is_rejected():
     with pytest.raises(ValueError, match="differs"):
         DualCOIN(
-            RewardOffset(terminal_correction=True, gamma=0.5),
+            RewardOffset(terminal="closed-form", gamma=0.5),
             None,
             None,
             gamma=0.9,
@@ -403,7 +405,7 @@ def test_gamma_mismatch_with_offset_is_rejected():
 @pytest.mark.parametrize("missing", ["episode_reward", "done", "reward"])
 def test_missing_keys_are_named(missing):
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,
@@ -421,7 +423,7 @@ def test_missing_keys_are_named(missing):
 
 def test_missing_terminated_with_terminal_correction():
     coin = DualCOIN(
-        RewardOffset(terminal_correction=True, gamma=0.9),
+        RewardOffset(terminal="closed-form", gamma=0.9),
         None,
         None,
         gamma=0.9,
@@ -438,7 +440,7 @@ def test_missing_terminated_with_terminal_correction():
 
 def test_nan_reward_raises_naming_the_frame_and_keeps_state():
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,
@@ -461,7 +463,7 @@ def test_nan_reward_raises_naming_the_frame_and_keeps_state():
 
 def test_max_offset_ratio_guard_follows_the_reward_scale():
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,
@@ -484,7 +486,7 @@ def test_max_offset_ratio_guard_follows_the_reward_scale():
     assert bonuses[-1] is None
     assert sum(b for b in bonuses if b is not None) == pytest.approx(2.0 - 0.1, abs=1e-6)
     restored = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,
@@ -505,14 +507,14 @@ def test_a_start_sized_bonus_without_a_scaled_start_is_refused(trigger):
     from torchrl_coin.coin import ScheduleTrigger
 
     for trig in (trigger, ScheduleTrigger(2)):
-        offset = RewardOffset()
+        offset = RewardOffset(terminal="plain")
         with pytest.raises(ValueError, match=r"initial_fraction=1\.0"):
             DualCOIN(offset, None, None, gamma=0.9, trigger=trig, initial_fraction=None)
         assert float(offset.offset) == 0.0  # refused before anything was set
     # with a scaled start, or with a bonus that needs none, it builds
-    DualCOIN(RewardOffset(), None, None, gamma=0.9, trigger="dispersion")
+    DualCOIN(RewardOffset(terminal="plain"), None, None, gamma=0.9, trigger="dispersion")
     DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,

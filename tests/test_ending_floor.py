@@ -1,4 +1,4 @@
-"""The capped value's ending floor: ``RewardOffset(terminal="capped", ending_floor=True)``.
+"""The capped value's ending floor: ``RewardOffset(terminal="capped", ending_floor=True, cap="largest")``.
 
 ``V_T = -min(B / (1 - gamma), max(min(B, c) / (1 - gamma), m))``, ``m`` the largest terminal
 reward seen (at least 0). On a task whose steps pay nothing (the paper's bridge) the capped
@@ -40,7 +40,7 @@ def _floor(offset: float = 0.5, **kwargs) -> RewardOffset:
 def test_bridge_goals_are_charged_the_largest_ending_found():
     """Steps pay 0 (c = 0): without the floor a goal is worth r_T - B; with it the
     absorbing state costs m, the largest terminal reward so far, once it has been seen."""
-    plain_cap = RewardOffset(0.5, terminal="capped", gamma=GAMMA)
+    plain_cap = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="largest", ending_floor=False)
     floored = _floor()
     # falls only: m stays 0, the capped value is the plain offset
     assert _shift(floored, [0.0, -10.0], [False, True]).tolist() == pytest.approx([-0.5, -10.5])
@@ -95,7 +95,9 @@ def test_state_dict_round_trip_and_state_dicts_from_before_the_floor():
     restored = _floor(0.0)
     restored.load_state_dict(t.state_dict())
     assert float(restored.ending_reward_max) == 12.0 and float(restored.offset) == 0.5
-    old = RewardOffset(0.5, terminal="capped", gamma=GAMMA).state_dict()  # no floor entry
+    old = RewardOffset(
+        0.5, terminal="capped", gamma=GAMMA, cap="largest", ending_floor=False
+    ).state_dict()  # no floor entry
     fresh = _floor(0.0)
     fresh.load_state_dict(old)
     assert float(fresh.ending_reward_max) == 0.0 and float(fresh.offset) == 0.5
@@ -108,7 +110,7 @@ def test_bad_arguments_say_what_to_fix():
     with pytest.raises(ValueError, match="terminal='capped'"):
         RewardOffset(0.5, terminal="closed-form", gamma=GAMMA, ending_floor=True)
     with pytest.raises(TypeError, match="bool"):
-        RewardOffset(0.5, terminal="capped", gamma=GAMMA, ending_floor="yes")
+        RewardOffset(0.5, terminal="capped", gamma=GAMMA, ending_floor="yes", cap="largest")
     with pytest.raises(ValueError, match="bool"):
         DQNConfig(terminal="capped", terminal_ending_floor=1).validate()
 

@@ -75,7 +75,9 @@ def test_sample_time_offset_equals_retroactive_rewrite(terminal_correction):
     loss.make_value_estimator(gamma=gamma)
 
     offset = RewardOffset(
-        0.1, terminal_correction=terminal_correction, gamma=gamma if terminal_correction else None
+        0.1,
+        terminal="closed-form" if terminal_correction else "plain",
+        gamma=gamma if terminal_correction else None,
     )
     rb = ReplayBuffer(storage=LazyTensorStorage(1000), transform=offset)
     ref = RetroactiveBuffer(gamma if terminal_correction else None)

@@ -29,7 +29,7 @@ def batch(n=4, done=False, ret=1.0, reward_dim=1):
 
 def test_episode_that_never_ends_counts_frames_and_never_fires():
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.99,
@@ -49,7 +49,7 @@ def test_episode_that_never_ends_counts_frames_and_never_fires():
 
 def test_vector_rewards_are_rejected_with_a_clear_message():
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.99,
@@ -65,12 +65,12 @@ def test_vector_rewards_are_rejected_with_a_clear_message():
 
 def test_reward_offset_shifts_vector_rewards_componentwise():
     td = batch(reward_dim=3)
-    out = RewardOffset(0.5)(td)["next", "reward"]
+    out = RewardOffset(0.5, terminal="plain")(td)["next", "reward"]
     assert torch.equal(out, torch.full((4, 3), 0.5))
 
 
 def test_offset_follows_the_batch_device():
-    t = RewardOffset(0.25)
+    t = RewardOffset(0.25, terminal="plain")
     reward = torch.ones(3, 1, device="meta")
     out = t.shift(reward)
     assert out.device.type == "meta" and t.offset.device.type == "cpu"
@@ -78,7 +78,7 @@ def test_offset_follows_the_batch_device():
 
 def test_infinite_reward_is_rejected_before_any_state_change():
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.99,
@@ -96,7 +96,7 @@ def test_infinite_reward_is_rejected_before_any_state_change():
 
 def test_non_finite_episode_return_is_skipped_with_a_warning():
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.99,
@@ -131,7 +131,7 @@ def test_reward_offset_property(rewards, terminated, offset, gamma, correction):
     r = torch.tensor(rewards, dtype=torch.float64).unsqueeze(-1)
     term = torch.tensor(terminated[:n]).unsqueeze(-1)
     td = TensorDict({"next": {"reward": r.clone(), "terminated": term}}, batch_size=[n])
-    t = RewardOffset(offset, terminal_correction=correction, gamma=gamma)
+    t = RewardOffset(offset, terminal="closed-form" if correction else "plain", gamma=gamma)
     out = t(td)["next", "reward"]
     b = float(t.offset)  # the float32 buffer's value
     extra = gamma * b / (1 - gamma) if correction else 0.0

@@ -1,5 +1,5 @@
-"""RewardOffset(terminal="capped", iteration_charge=True): the start keeps the capped value's
-charge, every raise of the offset past the start is charged as the closed form charges it
+"""The experimental ``AbsorbingRewardOffset(terminal="capped", iteration_charge=True)``: the
+start keeps the capped value's charge, every raise of the offset past the start is charged as the closed form charges it
 (so an iteration's shift of the targets is the closed form's, Lemma 2)."""
 
 import math
@@ -9,12 +9,15 @@ import torch
 
 from torchrl_coin import DualCOIN, RewardOffset
 from torchrl_coin.coin.value_drop import iteration_value_drop, terminal_charge
+from torchrl_coin.experimental import AbsorbingRewardOffset
 
 GAMMA = 0.9
 
 
 def _offset(**kw):
-    return RewardOffset(0.5, terminal="capped", cap="median", ending_floor=True, gamma=GAMMA, **kw)
+    return AbsorbingRewardOffset(
+        0.5, terminal="capped", cap="median", ending_floor=True, gamma=GAMMA, **kw
+    )
 
 
 def _shift(t, offset):
@@ -78,9 +81,9 @@ def test_the_start_is_marked_once_and_kept_in_the_state_dict():
 
 def test_bad_iteration_charge():
     with pytest.raises(TypeError, match="iteration_charge must be a bool"):
-        RewardOffset(terminal="capped", gamma=GAMMA, iteration_charge=1)
+        AbsorbingRewardOffset(terminal="capped", gamma=GAMMA, iteration_charge=1)
     with pytest.raises(ValueError, match="use terminal='capped'"):
-        RewardOffset(terminal="closed-form", gamma=GAMMA, iteration_charge=True)
+        AbsorbingRewardOffset(terminal="closed-form", gamma=GAMMA, iteration_charge=True)
 
 
 def test_dual_coin_marks_the_offset_its_iterations_start_from():

@@ -39,7 +39,7 @@ def test_continuing_task_values_shift_by_b_over_one_minus_gamma():
     R = torch.randn(S, A, S, generator=gen, dtype=torch.float64)
     no_terminal = torch.zeros(S, dtype=torch.bool)
     Q = q_iteration(P, R, no_terminal, gamma)
-    Rb = shifted_rewards(R, no_terminal, RewardOffset(b)).double()
+    Rb = shifted_rewards(R, no_terminal, RewardOffset(b, terminal="plain")).double()
     Qb = q_iteration(P, Rb, no_terminal, gamma)
     torch.testing.assert_close(Qb, Q - b / (1 - gamma), rtol=0, atol=1e-5)
     assert torch.equal(Qb.argmax(-1), Q.argmax(-1))
@@ -67,7 +67,7 @@ def test_terminal_correction_keeps_the_exact_shift_and_the_policy():
     gamma, b = 0.9, 0.5
     Q = q_iteration(P, R, terminal, gamma)
     assert Q[0].argmax() == 1
-    offset = RewardOffset(b, terminal_correction=True, gamma=gamma)
+    offset = RewardOffset(b, terminal="closed-form", gamma=gamma)
     Qb = q_iteration(P, shifted_rewards(R, terminal, offset).double(), terminal, gamma)
     torch.testing.assert_close(Qb[0], Q[0] - b / (1 - gamma), rtol=0, atol=1e-6)
     assert Qb[0].argmax() == 1
@@ -77,7 +77,9 @@ def test_plain_offset_changes_the_greedy_policy_on_episodic_task():
     P, R, terminal = episodic_mdp()
     gamma, b = 0.9, 0.5
     Q = q_iteration(P, R, terminal, gamma)
-    Qb = q_iteration(P, shifted_rewards(R, terminal, RewardOffset(b)).double(), terminal, gamma)
+    Qb = q_iteration(
+        P, shifted_rewards(R, terminal, RewardOffset(b, terminal="plain")).double(), terminal, gamma
+    )
     assert Q[0].argmax() == 1 and Qb[0].argmax() == 0
     shift = Q[0] - Qb[0]
     assert not torch.allclose(shift, torch.full_like(shift, b / (1 - gamma)))
@@ -90,7 +92,7 @@ def test_sampled_q_learning_converges_to_shifted_values():
     P = torch.rand(S, A, S, generator=gen, dtype=torch.float64)
     P /= P.sum(-1, keepdim=True)
     R = torch.randn(S, A, S, generator=gen, dtype=torch.float64)
-    offset = RewardOffset(b)
+    offset = RewardOffset(b, terminal="plain")
     Q = torch.zeros(S, A, dtype=torch.float64)
     visits = torch.zeros(S, A, dtype=torch.float64)
     no_terminal = torch.zeros(S, dtype=torch.bool)

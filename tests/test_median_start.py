@@ -54,7 +54,8 @@ def _coin(terminal: str = "capped", **kwargs) -> DualCOIN:
     )
     loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
     loss.make_value_estimator(gamma=GAMMA)
-    offset = RewardOffset(terminal=terminal, gamma=GAMMA)
+    extra = {"cap": "largest", "ending_floor": False} if terminal == "capped" else {}
+    offset = RewardOffset(terminal=terminal, gamma=GAMMA, **extra)
     rb = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=4, transform=offset)
     kwargs.setdefault("bonus_rule", "start")
     kwargs.setdefault("start_floor", None)  # the mechanisms without the default's floor
@@ -207,8 +208,8 @@ def test_median_cap_is_the_plain_offset_where_the_typical_step_pays_nothing():
     """A lander-like stream: the largest per-step reward (100, the touch-down) makes the
     capped value the closed form, the median (below 0) the plain offset; a pole-like
     stream (+1 per step) gives c = 1 with either."""
-    largest = RewardOffset(0.5, terminal="capped", gamma=GAMMA)
-    median = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median")
+    largest = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="largest", ending_floor=False)
+    median = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median", ending_floor=False)
     for t in (largest, median):
         _shift(t, *LANDER)
     assert float(largest.step_reward_cap) == pytest.approx(100.0)
@@ -216,7 +217,7 @@ def test_median_cap_is_the_plain_offset_where_the_typical_step_pays_nothing():
     crash = ([-100.0], [True])
     assert _shift(largest, *crash).item() == pytest.approx(-100.5 - GAMMA * 0.5 / (1 - GAMMA))
     assert _shift(median, *crash).item() == pytest.approx(-100.5)  # plain: V_T = 0
-    pole = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median")
+    pole = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median", ending_floor=False)
     _shift(pole, *POLE)
     assert float(pole.step_reward_cap) == pytest.approx(1.0)
     fall = _shift(pole, [1.0], [True]).item()
@@ -226,14 +227,14 @@ def test_median_cap_is_the_plain_offset_where_the_typical_step_pays_nothing():
 def test_median_cap_fills_its_sample_then_stays():
     from torchrl_coin.transforms._step_cap import CAP_SAMPLE
 
-    t = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median")
+    t = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median", ending_floor=False)
     ones = torch.ones(CAP_SAMPLE, 1)
     t.observe_rewards(ones, terminated=torch.zeros(CAP_SAMPLE, 1, dtype=torch.bool))
     assert int(t.cap_sample_count) == CAP_SAMPLE and float(t.step_reward_cap) == 1.0
     t.observe_rewards(torch.full((5, 1), 9.0), terminated=torch.zeros(5, 1, dtype=torch.bool))
     assert float(t.step_reward_cap) == 1.0  # full: later steps do not move it
     # an n-step reward counts as its mean discounted per-step reward
-    n = RewardOffset(0.0, terminal="capped", gamma=GAMMA, cap="median")
+    n = RewardOffset(0.0, terminal="capped", gamma=GAMMA, cap="median", ending_floor=False)
     batch = _batch([2.0 * (1 + GAMMA)], [False])
     batch["steps_to_next_obs"] = torch.tensor([[2]])
     n.inv(batch)
@@ -241,13 +242,13 @@ def test_median_cap_fills_its_sample_then_stays():
 
 
 def test_median_cap_state_dict_round_trip_and_old_state_dicts():
-    t = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median")
+    t = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median", ending_floor=False)
     _shift(t, *POLE)
-    restored = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median")
+    restored = RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="median", ending_floor=False)
     restored.load_state_dict(t.state_dict())
     assert int(restored.cap_sample_count) == 5 and float(restored.step_reward_cap) == 1.0
     old = {"offset": torch.tensor(0.5)}  # written before the cap and its sample existed
-    fresh = RewardOffset(0.0, terminal="capped", gamma=GAMMA, cap="median")
+    fresh = RewardOffset(0.0, terminal="capped", gamma=GAMMA, cap="median", ending_floor=False)
     fresh.load_state_dict(old)
     assert float(fresh.offset) == 0.5 and int(fresh.cap_sample_count) == 0
     assert "cap" in repr(t)
@@ -257,7 +258,7 @@ def test_median_cap_bad_arguments():
     with pytest.raises(ValueError, match="terminal='capped'"):
         RewardOffset(0.5, terminal="closed-form", gamma=GAMMA, cap="median")
     with pytest.raises(ValueError, match="cap must be one of"):
-        RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="mean")
+        RewardOffset(0.5, terminal="capped", gamma=GAMMA, cap="mean", ending_floor=False)
     DQNConfig(terminal="closed-form").validate()  # the median cap is read only when capped
     with pytest.raises(ValueError, match="terminal_cap"):
         DQNConfig(terminal="capped", terminal_cap="mean").validate()

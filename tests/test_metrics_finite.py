@@ -38,7 +38,7 @@ def make_coin(trigger):
     rb = ReplayBuffer(storage=LazyTensorStorage(64), batch_size=4)
     rb.extend(episodes([0.0] * 8))
     return DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         qnet,
         rb,
         gamma=0.9,

@@ -212,7 +212,7 @@ class TestOptimisticNormTemplate:
 
         norm = make_norm()
         norm.observe(torch.tensor([2.0]))
-        t = Compose(RewardOffset(1.0), norm)  # (r - 1) / 2 + gamma - 1
+        t = Compose(RewardOffset(1.0, terminal="plain"), norm)  # (r - 1) / 2 + gamma - 1
         out = t(envs.transitions([1.0, 5.0]))
         torch.testing.assert_close(
             out["next", "reward"].squeeze(-1), torch.tensor([0.0, 2.0]) + (GAMMA - 1)

@@ -342,7 +342,7 @@ def test_dqn_loop_with_dual_coin_updates_priorities_from_td_errors():
     loss.make_value_estimator(gamma=GAMMA)
     updater = SoftUpdate(loss, eps=0.95)
     optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
-    offset = RewardOffset(terminal_correction=True, gamma=GAMMA)
+    offset = RewardOffset(terminal="closed-form", gamma=GAMMA)
     sampler = TorchPrioritizedSampler(2000, alpha=0.6, beta=0.4)
     rb = TensorDictReplayBuffer(
         storage=LazyTensorStorage(2000),

@@ -39,14 +39,14 @@ def transitions(n=6, terminated_at=(2,)):
 
 
 def test_plain_offset_subtracts_b():
-    t = RewardOffset(0.25)
+    t = RewardOffset(0.25, terminal="plain")
     out = t(transitions())
     assert torch.equal(out["next", "reward"].squeeze(-1), torch.arange(6.0) - 0.25)
 
 
 def test_terminal_correction_formula():
     gamma, b = 0.9, 0.5
-    t = RewardOffset(b, terminal_correction=True, gamma=gamma)
+    t = RewardOffset(b, terminal="closed-form", gamma=gamma)
     out = t(transitions(terminated_at=(1, 4)))["next", "reward"].squeeze(-1)
     expected = torch.arange(6.0) - b
     expected[[1, 4]] -= gamma * b / (1 - gamma)
@@ -57,13 +57,13 @@ def test_truncation_gets_no_correction():
     td = transitions(terminated_at=())
     td["next", "truncated"][3] = True
     td["next", "done"][3] = True
-    t = RewardOffset(1.0, terminal_correction=True, gamma=0.99)
+    t = RewardOffset(1.0, terminal="closed-form", gamma=0.99)
     out = t(td)["next", "reward"].squeeze(-1)
     torch.testing.assert_close(out, torch.arange(6.0) - 1.0)
 
 
 def test_replay_buffer_path_keeps_storage_raw():
-    t = RewardOffset(0.5, terminal_correction=True, gamma=0.9)
+    t = RewardOffset(0.5, terminal="closed-form", gamma=0.9)
     rb = ReplayBuffer(storage=LazyTensorStorage(10), batch_size=6, transform=t)
     data = transitions()
     rb.extend(data)
@@ -87,7 +87,7 @@ def test_env_path_and_buffer_path_agree():
     env = TransformedEnv(base, StepCounter())
     env.append_transform(RewardSum())
     shifted_env = TransformedEnv(GymEnv("CartPole-v1"), StepCounter())
-    shifted_env.append_transform(RewardOffset(0.3, terminal_correction=True, gamma=0.99))
+    shifted_env.append_transform(RewardOffset(0.3, terminal="closed-form", gamma=0.99))
     env.set_seed(1)
     shifted_env.set_seed(1)
     torch.manual_seed(0)
@@ -104,14 +104,14 @@ def test_env_path_and_buffer_path_agree():
         env_rewards.append(step_shift["next", "reward"].clone())
     batch = torch.stack(raw_steps)
     assert batch["next", "terminated"].any()  # the comparison covers a terminal step
-    rb_out = RewardOffset(0.3, terminal_correction=True, gamma=0.99)(batch.clone())
+    rb_out = RewardOffset(0.3, terminal="closed-form", gamma=0.99)(batch.clone())
     torch.testing.assert_close(rb_out["next", "reward"], torch.stack(env_rewards))
 
 
 def test_env_specs_and_bounded_spec_shift():
-    env = TransformedEnv(GymEnv("CartPole-v1"), RewardOffset(0.5))
+    env = TransformedEnv(GymEnv("CartPole-v1"), RewardOffset(0.5, terminal="plain"))
     check_env_specs(env)
-    t = RewardOffset(0.5, terminal_correction=True, gamma=0.5)
+    t = RewardOffset(0.5, terminal="closed-form", gamma=0.5)
     spec = t._shift_spec(Bounded(low=-1.0, high=1.0, shape=(1,)))
     assert float(spec.space.low) == pytest.approx(-1.0 - 0.5 - 0.5)
     assert float(spec.space.high) == pytest.approx(0.5)
@@ -119,10 +119,10 @@ def test_env_specs_and_bounded_spec_shift():
 
 
 def test_offset_is_a_buffer_in_state_dict_and_moves():
-    t = RewardOffset(0.2)
+    t = RewardOffset(0.2, terminal="plain")
     assert "offset" in t.state_dict()
     t.offset.add_(0.3)
-    t2 = RewardOffset()
+    t2 = RewardOffset(terminal="plain")
     t2.load_state_dict(t.state_dict())
     assert float(t2.offset) == pytest.approx(0.5)
     assert t.to(torch.float64).offset.dtype == torch.float64
@@ -130,7 +130,7 @@ def test_offset_is_a_buffer_in_state_dict_and_moves():
 
 
 def test_offset_on_other_dtype_and_device_follows_reward():
-    t = RewardOffset(1.0)
+    t = RewardOffset(1.0, terminal="plain")
     td = transitions()
     td["next", "reward"] = td["next", "reward"].double()
     assert t(td)["next", "reward"].dtype == torch.float64
@@ -139,7 +139,10 @@ def test_offset_on_other_dtype_and_device_follows_reward():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(terminal_correction=True), "gamma"),
+        (dict(terminal_correction=True), "terminal='closed-form'"),
+        (dict(terminal="absorbing", gamma=0.9), "experimental"),
+        (dict(terminal="plain", cap="median"), "cap"),
+        (dict(terminal="closed-form", ending_floor=True), "ending_floor"),
         (dict(gamma=1.0), "gamma"),
         (dict(gamma=-0.1), "gamma"),
         (dict(offset=float("nan")), "finite"),
@@ -151,12 +154,12 @@ def test_bad_arguments(kwargs, match):
 
 
 def test_missing_keys_are_named():
-    t = RewardOffset(1.0, terminal_correction=True, gamma=0.9)
+    t = RewardOffset(1.0, terminal="closed-form", gamma=0.9)
     td = transitions()
     del td["next", "terminated"]
     with pytest.raises(KeyError, match="terminated"):
         t(td)
-    t2 = RewardOffset(1.0, in_keys=["cost"])
+    t2 = RewardOffset(1.0, in_keys=["cost"], terminal="plain")
     with pytest.raises(KeyError, match="cost"):
         t2(transitions())
 
@@ -176,7 +179,7 @@ def expected_shift(reward, terminated, b=B, terminal=True):
 
 
 def make_offset(out_keys=None):
-    return RewardOffset(B, terminal_correction=True, gamma=GAMMA, out_keys=out_keys)
+    return RewardOffset(B, terminal="closed-form", gamma=GAMMA, out_keys=out_keys)
 
 
 def make_offset_new_key():
@@ -248,14 +251,14 @@ class TestRewardOffsetTemplate:
         )
         # a key given with its "next" prefix means the same entry
         data = envs.transitions([1.0, 2.0])
-        RewardOffset(B, in_keys=[("next", "reward")])(data)
+        RewardOffset(B, in_keys=[("next", "reward")], terminal="plain")(data)
         torch.testing.assert_close(data["next", "reward"].squeeze(-1), torch.tensor([0.5, 1.5]))
 
     def test_transform_compose(self):
         from torchrl.envs import Compose, RewardScaling
 
         t = Compose(
-            RewardOffset(1.0),
+            RewardOffset(1.0, terminal="plain"),
             RewardScaling(loc=0.0, scale=2.0, in_keys=[("next", "reward")]),
         )
         out = t(envs.transitions([1.0, 3.0, -1.0]))
@@ -286,10 +289,10 @@ class TestRewardOffsetTemplate:
         double = TensorDictModule(
             lambda r: 2 * r, in_keys=[("next", "reward")], out_keys=[("next", "doubled")]
         )
-        model = TensorDictSequential(RewardOffset(1.0), double)
+        model = TensorDictSequential(RewardOffset(1.0, terminal="plain"), double)
         out = model(envs.transitions([1.0, 4.0]))
         torch.testing.assert_close(out["next", "doubled"].squeeze(-1), torch.tensor([0.0, 6.0]))
-        model = torch.nn.Sequential(RewardOffset(1.0), torch.nn.Identity())
+        model = torch.nn.Sequential(RewardOffset(1.0, terminal="plain"), torch.nn.Identity())
         out = model(envs.transitions([1.0, 4.0]))
         torch.testing.assert_close(out["next", "reward"].squeeze(-1), torch.tensor([0.0, 3.0]))
 
@@ -324,7 +327,7 @@ class TestRewardOffsetSpecs:
     @pytest.mark.parametrize("b", [0.5, -0.5])
     @pytest.mark.parametrize("composite", [False, True])
     def test_bounded_bounds_shift(self, b, composite):
-        t = RewardOffset(b, terminal_correction=True, gamma=GAMMA)
+        t = RewardOffset(b, terminal="closed-form", gamma=GAMMA)
         leaf = Bounded(low=-1.0, high=2.0, shape=(1,))
         spec = Composite(reward=leaf) if composite else leaf
         out = t.transform_reward_spec(spec)
@@ -359,13 +362,15 @@ class TestRewardOffsetSpecs:
 
     def test_nested_key(self):
         spec = Composite(agent=Composite(reward=Bounded(low=0.0, high=1.0, shape=(1,))))
-        out = RewardOffset(1.0, in_keys=[("agent", "reward")]).transform_reward_spec(spec)
+        out = RewardOffset(
+            1.0, in_keys=[("agent", "reward")], terminal="plain"
+        ).transform_reward_spec(spec)
         assert float(out["agent", "reward"].space.low) == pytest.approx(-1.0)
 
     def test_missing_key_in_composite_is_named(self):
         spec = Composite(reward=Unbounded(shape=(1,)))
         with pytest.raises(KeyError, match="cost"):
-            RewardOffset(1.0, in_keys=["cost"]).transform_reward_spec(spec)
+            RewardOffset(1.0, in_keys=["cost"], terminal="plain").transform_reward_spec(spec)
 
     def test_env_rewards_stay_inside_the_bounded_spec(self):
         _, out = envs.paired_rollouts(make_offset(), steps=60, bounded=True)
@@ -382,3 +387,42 @@ class TestRewardOffsetSpecs:
         low = float(env.full_reward_spec["reward"].space.low)
         assert low == pytest.approx(envs.REWARD_LOW - 2.0 - GAMMA * 2.0 / (1 - GAMMA))
         check_env_specs(env)
+
+
+def test_the_default_is_the_recommended_capped_value_and_needs_no_gamma_to_build():
+    t = RewardOffset()
+    assert (t.terminal, t.cap, t.ending_floor, t.gamma) == ("capped", "median", True, None)
+    assert float(t.offset) == 0.0
+    plain = RewardOffset(0.5, terminal="plain")  # the constant shift, one argument away
+    assert (plain.cap, plain.ending_floor) == ("largest", False)
+    shifted = plain(transitions())["next", "reward"].reshape(-1)
+    torch.testing.assert_close(shifted, torch.arange(6.0) - 0.5)  # rewards 0..5
+
+
+def test_a_terminal_value_without_gamma_raises_naming_the_fix():
+    t = RewardOffset(1.0, terminal="closed-form")
+    with pytest.raises(ValueError, match="pass gamma="):
+        t(transitions())  # a terminal transition at index 2
+    quiet = t(transitions(terminated_at=()))["next", "reward"].reshape(-1)
+    torch.testing.assert_close(quiet, torch.arange(6.0) - 1.0)  # no terminal: no gamma needed
+    with pytest.raises(ValueError, match="pass gamma="):
+        t.transform_reward_spec(Bounded(low=-1.0, high=1.0, shape=(1,)))
+    t.gamma = 0.9  # what DualCOIN does for an offset without one
+    torch.testing.assert_close(
+        t(transitions())["next", "reward"].reshape(-1)[2], torch.tensor(-8.0)
+    )
+    with pytest.raises(ValueError, match="gamma must be in"):
+        t.gamma = 1.0
+
+
+def test_dual_coin_gives_the_offset_its_gamma_only_once_every_argument_passed():
+    from torchrl_coin import DualCOIN
+
+    t = RewardOffset()
+    with pytest.raises(ValueError, match="num_states"):
+        DualCOIN(t, None, None, gamma=0.9, bonus_rule=0.5, trigger="one-shot", num_states=0)
+    assert t.gamma is None
+    DualCOIN(t, None, None, gamma=0.9, bonus_rule=0.5, trigger="one-shot", initial_fraction=None)
+    assert t.gamma == 0.9
+    with pytest.raises(ValueError, match="differs from the RewardOffset's"):
+        DualCOIN(t, None, None, gamma=0.8, bonus_rule=0.5, trigger="one-shot")

@@ -13,6 +13,7 @@ from torchrl.objectives import DQNLoss
 
 from torchrl_coin import ConvergedTrigger, DualCOIN, RewardOffset
 from torchrl_coin.coin import RewardScale, ScaledBonus, ScheduleTrigger, make_trigger
+from torchrl_coin.experimental import AbsorbingRewardOffset
 from torchrl_coin.training import DQNConfig
 
 GAMMA = 0.9
@@ -145,7 +146,7 @@ def _parts(gamma=GAMMA):
     )
     loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
     loss.make_value_estimator(gamma=gamma)
-    off = RewardOffset(terminal="absorbing", gamma=GAMMA)
+    off = AbsorbingRewardOffset(terminal="absorbing", gamma=GAMMA)
     rb = ReplayBuffer(storage=LazyTensorStorage(1000), batch_size=8, transform=off)
     return qnet, loss, off, rb
 
@@ -203,7 +204,7 @@ def test_dual_coin_scaled_start_offset_waits_for_learning():
     fresh = DualCOIN.from_loss(
         loss,
         rb,
-        reward_offset=RewardOffset(terminal="absorbing", gamma=GAMMA),
+        reward_offset=AbsorbingRewardOffset(terminal="absorbing", gamma=GAMMA),
         bonus_rule="scaled",
         initial_fraction=2.0,
         trigger="one-shot",
@@ -228,7 +229,7 @@ def test_dual_coin_gamma_from_the_loss_and_mismatch_errors():
         )  # the offset says 0.9, the loss 0.95
     with pytest.raises(ValueError, match="value estimator gamma"):
         DualCOIN(
-            RewardOffset(),
+            RewardOffset(terminal="plain"),
             qnet,
             rb,
             gamma=0.9,
@@ -241,7 +242,7 @@ def test_dual_coin_gamma_from_the_loss_and_mismatch_errors():
         DualCOIN.from_loss(
             loss,
             rb,
-            reward_offset=RewardOffset(),
+            reward_offset=RewardOffset(terminal="plain"),
             gamma=0.9,
             trigger="one-shot",
             initial_fraction=None,
@@ -252,7 +253,7 @@ def test_dual_coin_gamma_from_the_loss_and_mismatch_errors():
 def test_dual_coin_trigger_options_beside_an_object_raise():
     with pytest.raises(ValueError, match="options are its own"):
         DualCOIN(
-            RewardOffset(),
+            RewardOffset(terminal="plain"),
             None,
             None,
             gamma=GAMMA,
@@ -263,7 +264,7 @@ def test_dual_coin_trigger_options_beside_an_object_raise():
         )
     with pytest.raises(ValueError, match="trigger_options"):
         DualCOIN(
-            RewardOffset(),
+            RewardOffset(terminal="plain"),
             *_parts()[:1],
             _parts()[3],
             gamma=GAMMA,
@@ -276,7 +277,7 @@ def test_dual_coin_trigger_options_beside_an_object_raise():
 
 def test_dual_coin_horizon_only_for_the_rules_that_read_it():
     DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=GAMMA,
@@ -345,7 +346,7 @@ def test_nonterminal_start_makes_every_nonterminal_shifted_reward_at_most_zero()
     sparse = DualCOIN.from_loss(
         loss,
         rb,
-        reward_offset=RewardOffset(terminal="absorbing", gamma=GAMMA),
+        reward_offset=AbsorbingRewardOffset(terminal="absorbing", gamma=GAMMA),
         bonus_rule="scaled",
         initial_fraction=1.0,
         start_basis="nonterminal",
@@ -363,7 +364,7 @@ def test_nonterminal_start_makes_every_nonterminal_shifted_reward_at_most_zero()
         DualCOIN.from_loss(
             loss,
             rb,
-            reward_offset=RewardOffset(),
+            reward_offset=RewardOffset(terminal="plain"),
             start_basis="terminal",
             trigger="one-shot",
             initial_fraction=None,
@@ -439,7 +440,7 @@ def test_bound_start_puts_every_true_value_at_or_below_zero():
         DualCOIN.from_loss(
             loss,
             rb,
-            reward_offset=RewardOffset(),
+            reward_offset=RewardOffset(terminal="plain"),
             start_basis="bounds",
             trigger="one-shot",
             initial_fraction=None,
@@ -462,7 +463,7 @@ def test_start_floor_keeps_the_scaled_start_at_or_above_it():
         DualCOIN.from_loss(
             loss,
             rb,
-            reward_offset=RewardOffset(),
+            reward_offset=RewardOffset(terminal="plain"),
             start_floor=-1.0,
             trigger="one-shot",
             initial_fraction=None,

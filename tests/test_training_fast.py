@@ -158,7 +158,7 @@ def test_fast_loss_falls_back_when_not_plain():
 def test_stored_keys_and_split_minibatches_feed_the_loss():
     spec = OneHot(2)
     _, fast = _pair(spec)
-    offset = RewardOffset(0.5, terminal_correction=True, gamma=0.97)
+    offset = RewardOffset(0.5, terminal="closed-form", gamma=0.97)
     keys = stored_keys(fast, offset)
     assert set(keys) == {
         "observation",

@@ -164,7 +164,7 @@ def test_defaults_are_the_confirmed_candidate():
     assert coin.initial_fraction == 1.0 and not coin.initialised  # B0 once learning begins
     assert coin.start_basis == "median" and coin.start_floor == 0.5
     old = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         torch.nn.Identity(),
         object(),
         gamma=0.99,
@@ -201,7 +201,7 @@ def test_a_registered_strategy_is_trained_by_name(monkeypatch):
     @register_strategy("constant-offset", default_loss="all-action")
     def constant_offset(config, env):
         built.append(config.seed)
-        return StrategyParts(offset=RewardOffset(0.25, gamma=config.gamma))
+        return StrategyParts(offset=RewardOffset(0.25, gamma=config.gamma, terminal="plain"))
 
     cfg = DQNConfig(strategy="constant-offset", total_steps=200, learning_starts=100, hidden=(8,))
     res = train_dqn(cfg)

@@ -37,7 +37,7 @@ def test_closed_form_drop_is_b_over_one_minus_gamma_for_every_length(length):
 
 @pytest.mark.parametrize("length", [1, 4, 30])
 def test_plain_drop_is_the_mean_of_b_per_discounted_step_left(length):
-    off = RewardOffset()
+    off = RewardOffset(terminal="plain")
     assert terminal_charge(off, 3.0) == 0.0
     got = iteration_value_drop(0.5, 0.99, length, 0.0, 0.0)
     assert got == pytest.approx(_brute_drop(0.5, 0.99, length, 0.0))

@@ -45,7 +45,9 @@ def trajectory(T=12, terminal_at=(5,), truncated_at=(11,)):
 @pytest.mark.parametrize("terminal_correction", [False, True])
 def test_n_step_offset_equals_discounted_sum_of_one_step_offsets(terminal_correction):
     n, B = 3, 0.7
-    offset = RewardOffset(B, terminal_correction=terminal_correction, gamma=GAMMA)
+    offset = RewardOffset(
+        B, terminal="closed-form" if terminal_correction else "plain", gamma=GAMMA
+    )
     rb = ReplayBuffer(
         storage=LazyTensorStorage(100),
         transform=Compose(MultiStepTransform(n_steps=n, gamma=GAMMA), offset),
@@ -54,7 +56,9 @@ def test_n_step_offset_equals_discounted_sum_of_one_step_offsets(terminal_correc
     rb.extend(traj)
     rb.extend(trajectory())  # flushes the n-step window of the first one
     data = offset(rb.storage[torch.arange(len(rb))].clone())
-    one_step = RewardOffset(B, terminal_correction=terminal_correction, gamma=GAMMA)(traj.clone())
+    one_step = RewardOffset(
+        B, terminal="closed-form" if terminal_correction else "plain", gamma=GAMMA
+    )(traj.clone())
     r1 = one_step["next", "reward"].squeeze(-1)
     done = traj["next", "done"].squeeze(-1)
     checked = 0
@@ -76,7 +80,7 @@ def test_n_step_needs_gamma():
     td = trajectory()
     td["steps_to_next_obs"] = torch.full((td.shape[0],), 2)
     with pytest.raises(ValueError, match="gamma"):
-        RewardOffset(0.5)(td)
+        RewardOffset(0.5, terminal="plain")(td)
 
 
 def make_qnet():
@@ -89,7 +93,7 @@ def test_double_dqn_targets_use_the_shifted_reward():
     qnet = make_qnet()
     loss = DQNLoss(qnet, action_space="one-hot", delay_value=True, double_dqn=True)
     loss.make_value_estimator(gamma=GAMMA)
-    offset = RewardOffset(0.0, terminal_correction=True, gamma=GAMMA)
+    offset = RewardOffset(0.0, terminal="closed-form", gamma=GAMMA)
     rb = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=12, transform=offset)
     rb.extend(trajectory())
     batch = rb.storage[torch.arange(12)]
@@ -127,7 +131,7 @@ def test_prioritized_replay_with_coin():
     qnet = make_qnet()
     loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
     loss.make_value_estimator(gamma=GAMMA)
-    offset = RewardOffset(terminal_correction=True, gamma=GAMMA)
+    offset = RewardOffset(terminal="closed-form", gamma=GAMMA)
     rb = TensorDictPrioritizedReplayBuffer(
         alpha=0.6, beta=0.4, storage=LazyTensorStorage(100), batch_size=8, transform=offset
     )
@@ -168,7 +172,7 @@ def test_distributional_networks_are_rejected():
     )
     with pytest.raises(ValueError, match="DQNLoss"):
         DualCOIN(
-            RewardOffset(),
+            RewardOffset(terminal="plain"),
             net,
             ReplayBuffer(storage=LazyTensorStorage(10)),
             gamma=0.9,

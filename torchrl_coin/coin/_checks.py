@@ -107,7 +107,8 @@ def _trigger_options(
 
 def _check_gammas(gamma: float, reward_offset: RewardOffset, loss_module: Any) -> float:
     """The controller's discount, checked against the offset's and the loss's: Lemma 2
-    holds only when the three agree."""
+    holds only when the three agree (an offset without ``gamma`` gets the controller's:
+    :class:`~torchrl_coin.DualCOIN` sets it once every argument has passed)."""
     gamma = check_gamma("DualCOIN", gamma)
     if reward_offset.gamma is not None and not math.isclose(
         reward_offset.gamma, gamma, rel_tol=1e-6

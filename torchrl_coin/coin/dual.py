@@ -184,7 +184,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_coin import DualCOIN, RewardOffset
-        >>> offset = RewardOffset()
+        >>> offset = RewardOffset(terminal="plain")
         >>> coin = DualCOIN(offset, None, None, gamma=0.99, horizon=500, bonus_rule=0.5,
         ...                 trigger="one-shot", window=2, min_episodes_between=2,
         ...                 initial_fraction=None)
@@ -297,6 +297,8 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             )
         initial_offset = _resolve_initial_offset(reward_offset, initial_offset, eps_b)
 
+        if reward_offset.gamma is None:  # its terminal value needs the loss's discount
+            reward_offset.gamma = self.gamma
         self.reward_offset = reward_offset
         self.value_network = value_network
         self.replay_buffer = replay_buffer

@@ -30,7 +30,7 @@ def terminal_charge(reward_offset: Any, offset: float) -> float:
         >>> from torchrl_coin import RewardOffset
         >>> round(terminal_charge(RewardOffset(terminal="closed-form", gamma=0.9), 1.0), 6)
         10.0
-        >>> terminal_charge(RewardOffset(), 1.0)
+        >>> terminal_charge(RewardOffset(terminal="plain"), 1.0)
         0.0
     """
     mode = getattr(reward_offset, "terminal", "plain")

@@ -9,9 +9,17 @@ from torchrl_coin.transforms._step_cap import CAP_STATISTICS
 
 #: how a terminal transition is valued: ``"plain"`` (the paper's ``r - B``, terminal value
 #: 0), ``"closed-form"`` (the converged absorbing value ``-B / (1 - gamma)`` at once),
-#: ``"absorbing"`` (a learned absorbing value that lags behind the offset) and ``"capped"``
-#: (the closed form with the absorbing state charged at most the task's per-step reward)
+#: ``"absorbing"`` (a learned absorbing value that lags behind the offset; experimental)
+#: and ``"capped"`` (the closed form with the absorbing state charged at most the task's
+#: per-step reward)
 TERMINAL_MODES = ("plain", "closed-form", "absorbing", "capped")
+
+#: the terminal modes of :class:`~torchrl_coin.RewardOffset`; ``"absorbing"`` is
+#: :class:`~torchrl_coin.experimental.AbsorbingRewardOffset`'s
+PUBLIC_TERMINAL_MODES = ("plain", "closed-form", "capped")
+
+#: the keyword arguments that only the experimental transform takes
+EXPERIMENTAL_OPTIONS = frozenset({"absorbing_tau", "absorbing_clock", "iteration_charge"})
 
 #: what advances the learned absorbing value: every learner update, or every terminal
 #: transition the learner samples (see :meth:`RewardOffset.update_absorbing`)
@@ -19,6 +27,8 @@ ABSORBING_CLOCKS = ("updates", "terminals", "batches")
 
 
 def _capped_only(name: str, value: Any, terminal: str, what: str) -> None:
+    if value is None:  # the mode's default
+        return
     if not isinstance(value, bool):
         raise TypeError(f"RewardOffset: {name} must be a bool, got {value!r}.")
     if value and terminal != "capped":
@@ -31,18 +41,19 @@ def _capped_only(name: str, value: Any, terminal: str, what: str) -> None:
 def check_offset_options(
     offset: float,
     *,
-    terminal_correction: bool,
-    terminal: str | None,
+    terminal: str,
+    modes: tuple[str, ...],
     gamma: float | None,
     absorbing_tau: Any,
     absorbing_clock: str,
-    cap: str,
+    cap: str | None,
     ending_floor: Any,
     iteration_charge: Any,
 ) -> tuple[str, float]:
-    """Validates the options of a :class:`~torchrl_coin.RewardOffset`.
+    """Validates the options of a :class:`~torchrl_coin.RewardOffset` (``modes``: the
+    terminal modes its class offers).
 
-    Returns the resolved terminal mode and the absorbing value's soft-update rate; raises
+    Returns the resolved ``cap`` and the absorbing value's soft-update rate; raises
     ``ValueError`` / ``TypeError`` naming the option to fix. Nothing is built before every
     option passes, so a bad option leaves no half-made transform behind.
     """
@@ -50,21 +61,17 @@ def check_offset_options(
         raise ValueError(f"RewardOffset: offset must be a finite number, got {offset!r}.")
     if gamma is not None and not (0.0 <= float(gamma) < 1.0):
         raise ValueError(f"RewardOffset: gamma must be in [0, 1), got {gamma!r}.")
-    if terminal is None:
-        terminal = "closed-form" if terminal_correction else "plain"
-    elif terminal_correction and terminal != "closed-form":
+    if terminal not in modes:
+        if terminal in TERMINAL_MODES:
+            raise ValueError(
+                f"RewardOffset: terminal={terminal!r} is experimental; build "
+                "torchrl_coin.experimental.AbsorbingRewardOffset(terminal=...) instead."
+            )
+        raise ValueError(f"RewardOffset: terminal must be one of {modes}, got {terminal!r}.")
+    if terminal == "absorbing" and gamma is None:
         raise ValueError(
-            f"RewardOffset: terminal_correction=True is terminal='closed-form', but "
-            f"terminal={terminal!r} was passed too; pass only terminal=..."
-        )
-    if terminal not in TERMINAL_MODES:
-        raise ValueError(
-            f"RewardOffset: terminal must be one of {TERMINAL_MODES}, got {terminal!r}."
-        )
-    if terminal != "plain" and gamma is None:
-        raise ValueError(
-            f"RewardOffset(terminal={terminal!r}) needs the discount factor; "
-            "pass gamma=<your loss's gamma>."
+            "RewardOffset(terminal='absorbing') trains its terminal value on the loss's "
+            "discount; pass gamma=<your loss's gamma>."
         )
     tau = float(absorbing_tau) if isinstance(absorbing_tau, (int, float)) else math.nan
     if isinstance(absorbing_tau, bool) or not (0.0 < tau <= 1.0):
@@ -82,9 +89,9 @@ def check_offset_options(
             f"RewardOffset: absorbing_clock={absorbing_clock!r} paces the learned absorbing "
             f"value, which terminal={terminal!r} does not have; use terminal='absorbing'."
         )
-    if cap not in CAP_STATISTICS:
+    if cap is not None and cap not in CAP_STATISTICS:
         raise ValueError(f"RewardOffset: cap must be one of {CAP_STATISTICS}, got {cap!r}.")
-    if cap != "largest" and terminal != "capped":
+    if cap not in (None, "largest") and terminal != "capped":
         raise ValueError(
             f"RewardOffset: cap={cap!r} is the per-step reward of terminal='capped'; "
             f"terminal={terminal!r} has none."
@@ -93,4 +100,4 @@ def check_offset_options(
     _capped_only(
         "iteration_charge", iteration_charge, terminal, "adds to the capped value's charge"
     )
-    return terminal, tau
+    return (cap or ("median" if terminal == "capped" else "largest")), tau

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import weakref
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -14,7 +15,13 @@ from torchrl.envs import EnvBase
 from torchrl.envs.transforms import Compose, Transform
 
 from torchrl_coin.transforms._keys import _as_tuple, transform_reward_spec
-from torchrl_coin.transforms._options import ABSORBING_CLOCKS, TERMINAL_MODES, check_offset_options
+from torchrl_coin.transforms._options import (
+    ABSORBING_CLOCKS,
+    EXPERIMENTAL_OPTIONS,
+    PUBLIC_TERMINAL_MODES,
+    TERMINAL_MODES,
+    check_offset_options,
+)
 from torchrl_coin.transforms._step_cap import CAP_STATISTICS, StepRewardCap
 
 __all__ = ["ABSORBING_CLOCKS", "CAP_STATISTICS", "TERMINAL_MODES", "RewardOffset"]
@@ -28,30 +35,28 @@ class RewardOffset(StepRewardCap, Transform):
     as entering an absorbing state that keeps receiving ``-B``, whose value ``V_T`` the
     terminal transition bootstraps from: ``r' = r - B + terminated * gamma * V_T``.
 
-    * ``"plain"`` (default): ``V_T = 0``, the paper's ``r - B``. Ending an episode early
-      pays once ``B`` exceeds the rewards.
-    * ``"closed-form"`` (``terminal_correction=True``): ``V_T = -B / (1 - gamma)``, the
-      converged absorbing value, so that every converged Q-value shifts by exactly
-      ``B / (1 - gamma)`` and the greedy policy is unchanged (Lemma 2 carried to
-      episodic tasks). While values are still learned it makes terminal transitions look
-      worse than anything else.
-    * ``"absorbing"``: ``V_T`` is the learned :attr:`absorbing_value`, trained on its own
-      self-loop target ``-B + gamma * V_T`` with the target network's lag
-      (:meth:`update_absorbing`; ``absorbing_clock`` says what advances it). It converges
-      to the closed form but lags behind a raised offset as the other values do. Replay
-      buffer only.
-    * ``"capped"``: ``V_T = -min(B, c) / (1 - gamma)`` with ``c`` the largest (or, with
-      ``cap="median"``, the median) non-terminal reward seen, at least 0
-      (:attr:`step_reward_cap`): the closed form where the offset is within what a step
-      of the task pays (dense rewards), the plain offset where no step pays (sparse goals,
-      per-step costs). ``ending_floor=True`` charges the absorbing state at least the
-      largest terminal reward seen, so that a greedy agent does not stop at the first
-      goal it finds.
+    * ``"capped"`` (default): ``V_T = -min(B, c) / (1 - gamma)`` with ``c`` the median
+      (``cap="median"``, default) or the largest (``cap="largest"``) non-terminal reward
+      seen, at least 0 (:attr:`step_reward_cap`): the closed form where the offset is
+      within what a typical step of the task pays (dense rewards), the plain offset where
+      no step pays (sparse goals, per-step costs). ``ending_floor=True`` (default) charges
+      the absorbing state at least the largest terminal reward seen, at most the closed
+      form, so that a greedy agent does not stop at the first goal it finds.
+    * ``"closed-form"``: ``V_T = -B / (1 - gamma)``, the converged absorbing value, so
+      that every converged Q-value shifts by exactly ``B / (1 - gamma)`` and the greedy
+      policy is unchanged (Lemma 2 carried to episodic tasks). While values are still
+      learned it makes terminal transitions look worse than anything else.
+    * ``"plain"``: ``V_T = 0``, the paper's ``r - B``; with a constant offset, the reward
+      shift baseline. Ending an episode early pays once ``B`` exceeds the rewards.
 
-    What each mode does to learning, where it fails and the measurements behind it are
-    in the docs' page "The reward offset, replay buffers and terminal states".
+    What each mode does to learning and where it fails are in the docs' page "The reward
+    offset, replay buffers and terminal states"; a learned absorbing value is
+    :class:`torchrl_coin.experimental.AbsorbingRewardOffset`. Truncation (a time limit)
+    is not termination and gets no terminal value.
 
-    Truncation (a time limit) is not termination and gets no terminal value.
+    The terminal value needs the loss's discount ``gamma``, and only on terminal
+    transitions: :class:`~torchrl_coin.DualCOIN` (:meth:`~torchrl_coin.DualCOIN.from_loss`)
+    sets it where it is ``None``; a terminal transition shifted before that raises.
 
     The same object works in two places:
 
@@ -79,31 +84,17 @@ class RewardOffset(StepRewardCap, Transform):
         offset (float or torch.Tensor, optional): the starting offset ``B``. Defaults to ``0.0``.
 
     Keyword Args:
-        terminal_correction (bool, optional): the same as ``terminal="closed-form"``.
-            Defaults to ``False``.
-        terminal (str, optional): ``"plain"``, ``"closed-form"``, ``"absorbing"`` or
-            ``"capped"`` (see above). Defaults to ``"plain"`` (or ``"closed-form"`` with
-            ``terminal_correction=True``).
-        gamma (float, optional): discount factor of the loss, in ``[0, 1)``. Required
-            by every terminal mode but ``"plain"`` and by n-step rewards.
-        absorbing_tau (float, optional): soft-update rate of the absorbing value's
-            target, in ``(0, 1]``: use the target network's (TorchRL's ``SoftUpdate``
-            default, ``eps=0.995``, is ``tau = 0.005``). Defaults to ``0.005``.
-        absorbing_clock (str, optional): what advances the learned absorbing value:
-            ``"updates"`` (one step per learner update), ``"terminals"`` (one per
-            terminal transition sampled) or ``"batches"`` (one per sampled batch with a
-            terminal transition; see above). Defaults to ``"updates"``.
-        cap (str, optional): ``terminal="capped"``'s per-step reward ``c``: the largest
-            non-terminal reward seen (``"largest"``) or the median of the first 10,000
-            (``"median"``). Defaults to ``"largest"``.
+        terminal (str, optional): ``"capped"``, ``"closed-form"`` or ``"plain"`` (see
+            above). Defaults to ``"capped"``.
+        gamma (float, optional): discount factor of the loss, in ``[0, 1)``: the terminal
+            value of every mode but ``"plain"`` and n-step rewards need it. Defaults to
+            ``None`` (set by :class:`~torchrl_coin.DualCOIN`).
+        cap (str, optional): ``terminal="capped"``'s per-step reward ``c``: the median of
+            the first 10,000 non-terminal rewards (``"median"``) or the largest seen
+            (``"largest"``). Defaults to ``"median"``.
         ending_floor (bool, optional): ``terminal="capped"`` only: the absorbing state's
             charge is at least the largest terminal reward seen (see above). Defaults to
-            ``False``.
-        iteration_charge (bool, optional): ``terminal="capped"`` only: every raise of
-            the offset past its start is charged to the absorbing state as the closed form
-            charges it: ``V_T = -min(B / (1 - gamma), charge(B) + (B - B_s) / (1 - gamma))``,
-            ``B_s`` the offset when :meth:`mark_charge_base` was first called (DualCOIN
-            calls it when its iterations may begin). Defaults to ``False``.
+            ``True`` with ``terminal="capped"``.
         in_keys (sequence of NestedKey, optional): reward keys, as seen inside an env step.
             Defaults to ``["reward"]``. In a replay buffer the same keys are read under
             ``"next"``; keys that already start with ``"next"`` are used as given.
@@ -120,48 +111,87 @@ class RewardOffset(StepRewardCap, Transform):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_coin import RewardOffset
-        >>> t = RewardOffset(0.5, terminal_correction=True, gamma=0.9)
         >>> batch = TensorDict(
         ...     {"next": {"reward": torch.ones(3, 1),
         ...               "terminated": torch.tensor([[False], [True], [False]])}},
         ...     batch_size=[3],
         ... )
-        >>> t(batch)["next", "reward"].squeeze(-1)
+        >>> shift = RewardOffset(0.5, terminal="plain")  # the reward-shift baseline
+        >>> shift(batch.clone())["next", "reward"].squeeze(-1)
+        tensor([0.5000, 0.5000, 0.5000])
+        >>> t = RewardOffset(0.5, terminal="closed-form", gamma=0.9)
+        >>> t(batch.clone())["next", "reward"].squeeze(-1)  # 1 - 0.5 - 0.9 * 0.5 / 0.1
         tensor([ 0.5000, -4.0000,  0.5000])
         >>> t.offset.add_(0.5)
         tensor(1.)
         >>> t.state_dict()["offset"]
         tensor(1.)
-        >>> a = RewardOffset(1.0, terminal="absorbing", gamma=0.9, absorbing_tau=0.5)
-        >>> a.update_absorbing(1)  # V <- V + tau * (-B - (1 - gamma) V) from V = 0
-        >>> a.absorbing_value, a.shift(torch.ones(1), terminated=torch.tensor([True]))
-        (tensor(-0.5000), tensor([-0.4500]))
-        >>> a.update_absorbing(1000); round(float(a.absorbing_value), 4)  # -B / (1 - gamma)
-        -10.0
+        >>> RewardOffset()  # the recommended terminal value; DualCOIN sets gamma
+        RewardOffset(offset=0.0000, terminal='capped', gamma=None, cap='median', ending_floor=True, keys=['reward'])
     """
+
+    #: the terminal modes this class offers
+    terminal_modes: tuple[str, ...] = PUBLIC_TERMINAL_MODES
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> RewardOffset:
+        if "terminal_correction" in kwargs:
+            raise ValueError(
+                "RewardOffset: terminal_correction=True is spelled terminal='closed-form' "
+                "(and False terminal='plain')."
+            )
+        if cls is RewardOffset and EXPERIMENTAL_OPTIONS & kwargs.keys():
+            # the experimental options build the experimental transform
+            from torchrl_coin.experimental import AbsorbingRewardOffset
+
+            cls = AbsorbingRewardOffset
+        return super().__new__(cls)
 
     def __init__(
         self,
         offset: float | torch.Tensor = 0.0,
         *,
-        terminal_correction: bool = False,
-        terminal: str | None = None,
+        terminal: str = "capped",
         gamma: float | None = None,
-        absorbing_tau: float = 0.005,
-        absorbing_clock: str = "updates",
-        cap: str = "largest",
-        ending_floor: bool = False,
-        iteration_charge: bool = False,
+        cap: str | None = None,
+        ending_floor: bool | None = None,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
         terminated_key: NestedKey = "terminated",
         steps_key: NestedKey = "steps_to_next_obs",
     ) -> None:
-        offset_value = float(offset.item() if isinstance(offset, torch.Tensor) else offset)
-        terminal, tau = check_offset_options(
-            offset_value,
-            terminal_correction=terminal_correction,
+        self._build(
+            offset,
             terminal=terminal,
+            gamma=gamma,
+            cap=cap,
+            ending_floor=ending_floor,
+            in_keys=in_keys,
+            out_keys=out_keys,
+            terminated_key=terminated_key,
+            steps_key=steps_key,
+        )
+
+    def _build(
+        self,
+        offset: float | torch.Tensor,
+        *,
+        terminal: str,
+        gamma: float | None,
+        cap: str | None,
+        ending_floor: bool | None,
+        in_keys: Sequence[NestedKey] | None,
+        out_keys: Sequence[NestedKey] | None,
+        terminated_key: NestedKey,
+        steps_key: NestedKey,
+        absorbing_tau: float = 0.005,
+        absorbing_clock: str = "updates",
+        iteration_charge: bool = False,
+    ) -> None:
+        offset_value = float(offset.item() if isinstance(offset, torch.Tensor) else offset)
+        cap, tau = check_offset_options(
+            offset_value,
+            terminal=terminal,
+            modes=type(self).terminal_modes,
             gamma=gamma,
             absorbing_tau=absorbing_tau,
             absorbing_clock=absorbing_clock,
@@ -169,13 +199,17 @@ class RewardOffset(StepRewardCap, Transform):
             ending_floor=ending_floor,
             iteration_charge=iteration_charge,
         )
+        if ending_floor is None:
+            ending_floor = terminal == "capped"
         if in_keys is None:
             in_keys = ["reward"]
         if out_keys is None:
             out_keys = list(in_keys)
         super().__init__(in_keys=in_keys, out_keys=out_keys)
+        # (key, state tensors, (B, V_T)) of the last device the constants were asked on
+        self._constants_cache: tuple[Any, ...] | None = None
         self.terminal = terminal
-        self.gamma = None if gamma is None else float(gamma)
+        self.gamma = gamma
         self.absorbing_tau = tau
         self.absorbing_clock = absorbing_clock
         self.terminated_key = terminated_key
@@ -185,8 +219,21 @@ class RewardOffset(StepRewardCap, Transform):
         # untrained network's values start
         self.register_buffer("absorbing_value", torch.tensor(0.0, dtype=torch.float32))
         self._init_cap(cap, ending_floor, iteration_charge)
-        # (key, state tensors, (B, V_T)) of the last device the constants were asked on
-        self._constants_cache: tuple[Any, ...] | None = None
+
+    @property
+    def gamma(self) -> float | None:
+        """The loss's discount factor (``None``: not set yet; :class:`~torchrl_coin.DualCOIN`
+        sets it)."""
+        return self._gamma
+
+    @gamma.setter
+    def gamma(self, value: float | None) -> None:
+        if value is not None:
+            value = float(value)
+            if not 0.0 <= value < 1.0:
+                raise ValueError(f"RewardOffset: gamma must be in [0, 1), got {value!r}.")
+        self._gamma = value
+        self._constants_cache = None  # the terminal value depends on it
 
     # ------------------------------------------------------------------ math
     @property
@@ -197,8 +244,8 @@ class RewardOffset(StepRewardCap, Transform):
     @property
     def terminal_factor(self) -> float:
         """Extra multiple of the offset paid on a terminal transition in the closed form:
-        ``gamma / (1 - gamma)`` (``0`` in the other modes)."""
-        if self.terminal != "closed-form":
+        ``gamma / (1 - gamma)`` (``0`` in the other modes, and while ``gamma`` is unset)."""
+        if self.terminal != "closed-form" or self.gamma is None:
             return 0.0
         return self.gamma / (1.0 - self.gamma)
 
@@ -208,6 +255,11 @@ class RewardOffset(StepRewardCap, Transform):
         ``-min(B, c) / (1 - gamma)`` (capped, ``c`` the :attr:`step_reward_cap`)."""
         if self.terminal == "absorbing":
             return self.absorbing_value
+        if self.terminal != "plain" and self.gamma is None:
+            raise ValueError(
+                f"RewardOffset(terminal={self.terminal!r}): the terminal value needs the "
+                "loss's discount factor; pass gamma=<the loss's gamma>."
+            )
         if self.terminal == "capped":
             return -self.capped_charge(self.offset)
         if self.terminal == "closed-form":
@@ -260,25 +312,39 @@ class RewardOffset(StepRewardCap, Transform):
             base = offset
             gk = None
         else:
-            if self.gamma is None:
-                raise ValueError(
-                    "RewardOffset: the batch holds n-step rewards ('steps_to_next_obs' is set, "
-                    "e.g. by MultiStepTransform); pass gamma=<the loss's gamma> so that the "
-                    "offset of a k-step reward is B (1 - gamma^k) / (1 - gamma)."
-                )
             gk = self._discount_k(reward, steps)
             base = offset * (1 - gk) / (1 - self.gamma)
         if self.terminal == "plain":
             return reward - base
         terminated = self._flags(reward, terminated)
+        if self.gamma is None:  # no terminal value yet: refused on terminal transitions
+            self._check_no_terminal(terminated)
+            return reward - base
         if self.terminal == "closed-form":  # r - B - terminated * gamma^k B / (1 - gamma)
             extra = offset * self.terminal_factor if gk is None else offset * gk / (1 - self.gamma)
             return reward - torch.where(terminated, base + extra, base)
         bootstrap = (self.gamma if gk is None else gk) * v_abs
         return reward - base + torch.where(terminated, bootstrap, torch.zeros_like(reward))
 
+    def _check_no_terminal(self, terminated: torch.Tensor) -> None:
+        """Without ``gamma`` a terminal transition has no value to bootstrap from: raises
+        if ``terminated`` flags one (a host read, only while ``gamma`` is unset)."""
+        if bool(terminated.any()):
+            raise ValueError(
+                f"RewardOffset(terminal={self.terminal!r}): a terminal transition's shifted "
+                "reward needs the loss's discount factor, and gamma is not set; pass "
+                "gamma=<the loss's gamma>, or build the controller first "
+                "(DualCOIN.from_loss(loss, replay_buffer) sets it)."
+            )
+
     def _discount_k(self, reward: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
         """``gamma^k`` for the n-step rewards ``reward`` that sum ``steps`` real steps."""
+        if self.gamma is None:
+            raise ValueError(
+                "RewardOffset: the batch holds n-step rewards ('steps_to_next_obs' is set, "
+                "e.g. by MultiStepTransform); pass gamma=<the loss's gamma> so that the "
+                "offset of a k-step reward is B (1 - gamma^k) / (1 - gamma)."
+            )
         return torch.full_like(reward, self.gamma) ** steps.reshape(reward.shape).to(reward.dtype)
 
     def _flags(self, reward: torch.Tensor, terminated: torch.Tensor | None) -> torch.Tensor:
@@ -331,7 +397,10 @@ class RewardOffset(StepRewardCap, Transform):
     def _compute_constants(
         self, device: torch.device, dtype: torch.dtype
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        v_abs = self.terminal_value().to(device=device, dtype=dtype)
+        if self.gamma is None and self.terminal != "plain":  # not read: see shift
+            v_abs = torch.zeros((), device=device, dtype=dtype)
+        else:
+            v_abs = self.terminal_value().to(device=device, dtype=dtype)
         return self.offset.to(device=device, dtype=dtype), v_abs
 
     def _load_from_state_dict(
@@ -538,6 +607,12 @@ class RewardOffset(StepRewardCap, Transform):
         if isinstance(spec, Unbounded):
             return spec.clone()
         if isinstance(spec, Bounded):
+            if self.gamma is None and self.terminal != "plain":
+                raise ValueError(
+                    f"RewardOffset(terminal={self.terminal!r}): the bounds of a Bounded reward "
+                    "spec include the terminal value, which needs the loss's discount; pass "
+                    "gamma=<the loss's gamma>."
+                )
             b = float(self.offset)
             # a terminal value lies between 0 and -B / (1 - gamma) in every mode but plain
             f = 0.0 if self.terminal == "plain" else self.gamma / (1.0 - self.gamma)
@@ -553,6 +628,10 @@ class RewardOffset(StepRewardCap, Transform):
 
     def __repr__(self) -> str:
         extra = f", gamma={self.gamma}" if self.terminal_correction else ""
+        if self.absorbing_tau != 0.005 and self.terminal == "absorbing":
+            extra += f", absorbing_tau={self.absorbing_tau}"
+        if self.absorbing_clock != "updates":
+            extra += f", absorbing_clock={self.absorbing_clock!r}"
         if self.cap != "largest":
             extra += f", cap={self.cap!r}"
         if self.ending_floor:
@@ -563,3 +642,13 @@ class RewardOffset(StepRewardCap, Transform):
             f"{self.__class__.__name__}(offset={float(self.offset):.4f}, "
             f"terminal={self.terminal!r}{extra}, keys={self.in_keys})"
         )
+
+
+def init_signature(cls: type) -> inspect.Signature:
+    """The signature of ``cls(...)`` as its ``__init__`` spells it (``__new__`` takes any
+    arguments, to pick the class)."""
+    params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+    return inspect.Signature(params, return_annotation=cls.__name__)
+
+
+RewardOffset.__signature__ = init_signature(RewardOffset)  # type: ignore[attr-defined]
