@@ -6,8 +6,9 @@ import pickle
 import pytest
 import torch
 
-from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger
+from torchrl_coin import DualCOIN, RewardOffset
 from torchrl_coin.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from torchrl_coin.coin import ScheduleTrigger
 
 
 def test_dual_coin_state_survives_a_checkpoint(tmp_path):

@@ -10,8 +10,8 @@ from tensordict.nn import TensorDictModule
 from torchrl.data import Bounded, Categorical, LazyTensorStorage, OneHot, ReplayBuffer
 from torchrl.modules import QValueActor
 
-from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger, TDErrorTrigger
-from torchrl_coin.coin import OffsetGuard
+from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import OffsetGuard, ScheduleTrigger, TDErrorTrigger
 
 
 def episode_batch(returns, done=None, shape=None):

@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
 
-from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger
+from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import ScheduleTrigger
 
 
 def batch(n=4, done=False, ret=1.0, reward_dim=1):

@@ -10,7 +10,8 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
 from torchrl.modules import QValueActor
 
-from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger, TDErrorTrigger
+from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import ScheduleTrigger, TDErrorTrigger
 
 
 def episodes(returns):

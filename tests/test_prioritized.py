@@ -12,7 +12,8 @@ from torchrl.envs import RewardSum, TransformedEnv
 from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
 
-from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger, replay
+from torchrl_coin import DualCOIN, RewardOffset, replay
+from torchrl_coin.coin import ScheduleTrigger
 from torchrl_coin.envs import BridgeEnv
 from torchrl_coin.replay._torch_prioritized import TorchPrioritizedSampler
 

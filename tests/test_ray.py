@@ -22,7 +22,7 @@ def local_ray():
 def test_dual_coin_with_ray_collector(local_ray):
     from dqn_coin_ray import run
 
-    from torchrl_coin import ScheduleTrigger
+    from torchrl_coin.coin import ScheduleTrigger
 
     # the learner's updates reach the controller: once learning begins the start offset is
     # set from the data (CartPole's median reward, 1, above the 0.5 floor; eps_b = 0.1

@@ -11,8 +11,14 @@ from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
 from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss
 
-from torchrl_coin import ConvergedTrigger, DualCOIN, RewardOffset
-from torchrl_coin.coin import RewardScale, ScaledBonus, ScheduleTrigger, make_trigger
+from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import (
+    ConvergedTrigger,
+    RewardScale,
+    ScaledBonus,
+    ScheduleTrigger,
+    make_trigger,
+)
 from torchrl_coin.experimental import AbsorbingRewardOffset
 from torchrl_coin.training import DQNConfig
 

@@ -15,7 +15,7 @@ import pytest
 import torch
 from torchrl.checkpoint import Checkpoint
 
-from torchrl_coin import ScheduleTrigger
+from torchrl_coin.coin import ScheduleTrigger
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from torchrl_coin import ScheduleTrigger
+from torchrl_coin.coin import ScheduleTrigger
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 

@@ -12,7 +12,8 @@ from torchrl.data import Categorical, LazyTensorStorage, OneHot, ReplayBuffer
 from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss, ValueEstimators
 
-from torchrl_coin import RewardOffset, ScheduleTrigger
+from torchrl_coin import RewardOffset
+from torchrl_coin.coin import ScheduleTrigger
 from torchrl_coin.training import DQNConfig, PolyakUpdate, train_dqn
 from torchrl_coin.training._fast import FastDQNLoss
 from torchrl_coin.training.buffer import minibatches, stored_keys

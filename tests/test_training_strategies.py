@@ -146,8 +146,8 @@ def test_defaults_are_the_confirmed_candidate():
     from torchrl.modules import MLP, EGreedyModule, QValueActor
     from torchrl.objectives import DQNLoss
 
-    from torchrl_coin import ConvergedTrigger, DualCOIN, OneShotTrigger, RewardOffset
-    from torchrl_coin.coin import ReferenceBonus, StartBonus
+    from torchrl_coin import DualCOIN, RewardOffset
+    from torchrl_coin.coin import ConvergedTrigger, OneShotTrigger, ReferenceBonus, StartBonus
     from torchrl_coin.training import DQNConfig, make_env
     from torchrl_coin.training.config import config_dict, resolved_loss
     from torchrl_coin.training.strategies import get_strategy, terminal_mode

@@ -9,7 +9,8 @@ from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
 from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss
 
-from torchrl_coin import ConvergedTrigger, DualCOIN, RewardOffset
+from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import ConvergedTrigger
 from torchrl_coin.coin.value_drop import iteration_value_drop, terminal_charge
 
 GAMMA = 0.9

@@ -13,7 +13,8 @@ from torchrl.envs import Compose, MultiStepTransform
 from torchrl.modules import MLP, DistributionalQValueActor, QValueActor
 from torchrl.objectives import DQNLoss
 
-from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger
+from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import ScheduleTrigger
 
 GAMMA = 0.9
 

@@ -24,7 +24,8 @@ from torchrl.envs import Compose, GymEnv, RewardSum, StepCounter, TransformedEnv
 from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
 
-from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger
+from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import ScheduleTrigger
 
 GAMMA = 0.99
 
@@ -48,7 +49,7 @@ def make_env(seed: int):
 # on the task's scale (``B0`` = the median per-step reward, at least 0.5; 1 on
 # CartPole, so every shifted step pays at most 0 and a network that starts near 0
 # is optimistic), and a COIN iteration happens when the values have converged
-# (:class:`~torchrl_coin.ConvergedTrigger`; :doc:`/defaults` says why). This
+# (:class:`~torchrl_coin.coin.ConvergedTrigger`; :doc:`/defaults` says why). This
 # loop acts greedily, as the paper's agent does, so that the offset alone
 # explores; the package's default acting adds TorchRL's ``EGreedyModule`` after
 # the Q-value actor (:doc:`/quickstart`).

@@ -143,7 +143,7 @@ class ValueReadout:
 
 def find_converged(trigger: Trigger) -> ConvergedTrigger | GreedyTDTrigger | None:
     """The trigger that takes the controller's convergence measurements
-    (:class:`~torchrl_coin.ConvergedTrigger` or :class:`~torchrl_coin.coin.GreedyTDTrigger`)
+    (:class:`~torchrl_coin.coin.ConvergedTrigger` or :class:`~torchrl_coin.coin.GreedyTDTrigger`)
     in ``trigger`` (itself, or inside
     :class:`~torchrl_coin.coin.AllOf` / :class:`~torchrl_coin.coin.AnyOf` /
     :class:`~torchrl_coin.coin.OneShotTrigger`, depth first); ``None`` if there is none.

@@ -148,7 +148,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             ``"converged"`` (see "Defaults"; it needs ``value_network`` and
             ``replay_buffer``, as :meth:`from_loss` gives them).
         trigger_options (dict, optional): keyword arguments of the named trigger (e.g.
-            ``{"threshold": 0.1}`` for :class:`~torchrl_coin.ConvergedTrigger`); a trigger
+            ``{"threshold": 0.1}`` for :class:`~torchrl_coin.coin.ConvergedTrigger`); a trigger
             object takes none.
         loss_module (optional): the TorchRL loss (``DQNLoss``); its gamma is checked
             against ``gamma`` and the converged trigger runs it (without gradients) on

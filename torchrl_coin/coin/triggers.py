@@ -382,7 +382,7 @@ def make_trigger(trigger: str | Trigger, **options: Any) -> Trigger:
         return trigger
     if trigger == "dispersion":
         return DispersionTrigger(**options)
-    if trigger in ("one-shot", "oneshot", "reference"):
+    if trigger == "one-shot":
         from torchrl_coin.coin.combinators import OneShotTrigger
 
         return OneShotTrigger(DispersionTrigger(**options))
