@@ -46,146 +46,72 @@ __all__ = ["DualCOIN"]
 class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
     r"""Dual-COIN controller: decides COIN iterations and raises a reward offset.
 
-    Dual-COIN (paper, Section 5) makes values optimistic again by lowering the
-    reward: the learner sees ``r - B`` through a :class:`~torchrl_coin.RewardOffset`
-    placed in the replay buffer, and each COIN iteration raises ``B`` by a bonus
-    ``b``. By Lemma 2 every Q-value drops by ``b / (1 - gamma)``, so actions that
-    the greedy policy has not tried recently look optimistic.
+    Dual-COIN (paper, Section 5) makes values optimistic again by lowering the reward:
+    the learner sees ``r - B`` through a :class:`~torchrl_coin.RewardOffset` in the replay
+    buffer, and each COIN iteration raises ``B`` by a bonus ``b``. By Lemma 2 every
+    Q-value drops by ``b / (1 - gamma)``, so actions the greedy policy has not tried
+    recently look optimistic. An iteration has three parts: a **trigger** (when, a
+    :class:`~torchrl_coin.coin.Trigger`), a **bonus rule** (how much, a
+    :class:`~torchrl_coin.coin.BonusRule`) and the **target**, the offset.
 
-    The three parts of an iteration are pluggable:
-
-    * **trigger** (when): ``"dispersion"`` (footnote 5: the returns of the last
-      ``window`` episodes are stable, ``std / (|mean| + 1e-5) < dispersion_threshold``,
-      with at least ``min_episodes_between`` episodes since the last iteration),
-      ``"one-shot"`` (the same, at most once: the reference code's effective
-      behaviour) or any :class:`~torchrl_coin.coin.Trigger` object
-      (:class:`~torchrl_coin.coin.TDErrorTrigger`, :class:`~torchrl_coin.coin.ScheduleTrigger`,
-      :class:`~torchrl_coin.coin.AllOf`, ...);
-    * **bonus rule** (how much): ``"paper"``,
-      ``b_dual = (1 - gamma) / (1 - gamma^T) * max_{s in S_eta}(max_a Q - min_a Q) + eps_b``
-      with ``S_eta`` a uniform sample of ``num_states`` states from the replay buffer
-      and ``T = horizon``; ``"reference"``, the authors' code,
-      ``0.1 * (max Q - min Q) * (1 - gamma) + eps_b`` over all Q-values of that sample;
-      a number (constant bonus); or a :class:`~torchrl_coin.coin.BonusRule`;
-    * **target** (where): the ``reward_offset``'s buffer ``offset``.
-
-    Use it in a hand-written loop::
-
-        for batch in collector:
-            coin.observe(batch)            # episode returns, env steps
-            replay_buffer.extend(batch)
-            for _ in range(updates):
-                sample = replay_buffer.sample()   # RewardOffset applies r - B here
-                loss = loss_module(sample)
-                coin.observe_loss(sample)  # counts the update (the default trigger waits for them)
-                ...
-            coin.step()                    # maybe a COIN iteration
-
-    or on a TorchRL :class:`~torchrl.trainers.Trainer` with :meth:`register`.
+    Build it with :meth:`from_loss` (the recommended configuration), :meth:`paper` (the
+    paper's dual-COIN) or :meth:`reference` (the authors' code's behaviour). In a
+    hand-written loop call :meth:`observe` on each collected batch, :meth:`observe_loss`
+    after each update and :meth:`step` once per batch; on a TorchRL
+    :class:`~torchrl.trainers.Trainer`, :meth:`register` it. :doc:`/defaults` says what
+    the defaults do and why.
 
     Args:
-        reward_offset (RewardOffset): the offset transform of the replay buffer.
+        reward_offset (RewardOffset): the offset transform of the replay buffer (its
+            ``gamma`` is set to the controller's where it has none).
         value_network: the Q-value network (e.g. a ``QValueActor``) that writes
-            ``action_value``; used in ``no_grad`` on states from the replay buffer.
-        replay_buffer: the replay buffer holding visited states (``S_eta``); may be
-            ``None`` when the bonus rule reads no Q-values (a constant bonus).
+            ``action_value``; run in ``no_grad`` on states from the replay buffer.
+        replay_buffer: the replay buffer of visited states (``S_eta``); may be ``None``
+            when neither the bonus rule nor the trigger reads Q-values.
 
     Keyword Args:
         gamma (float): discount factor of the loss, in ``[0, 1)``.
-        horizon (int, optional): the horizon ``T`` of ``b_dual`` (the env's time limit);
-            only ``bonus_rule="paper"`` reads it.
-        eps_b (float, optional): ``eps_b`` of the bonus rules. Defaults to ``0.1``.
-        dispersion_threshold (float, optional): the dispersion triggers' threshold
-            (:class:`~torchrl_coin.coin.DispersionTrigger`'s default ``0.05``).
-        window (int, optional): the dispersion triggers' window, at least 2 (default 10).
-        min_episodes_between (int, optional): the dispersion triggers' spacing (default 10).
-            These three are shortcuts for ``trigger_options``; with a trigger object or
-            another named trigger they raise.
-        bonus_rule (str, float or BonusRule, optional): ``"paper"``, ``"reference"``,
-            ``"vanilla"``, ``"scaled"`` (:class:`~torchrl_coin.coin.ScaledBonus`),
-            ``"start"`` (``bonus_fraction`` times the start offset,
-            :class:`~torchrl_coin.coin.StartBonus`), a number or a rule. Defaults to
-            ``"start"`` (see "Defaults" below).
-        bonus_fraction (float, optional): ``"scaled"``'s value drop per iteration, in
-            value scales (``"start"``'s bonus, in start offsets). Defaults to ``0.5``.
-        initial_offset (float, optional): the offset set at construction. ``None``
-            (default) keeps an offset already set on the ``RewardOffset``, else means
-            ``eps_b`` (the reference code starts its cumulative bonus there). An
-            explicit value that would overwrite a non-zero offset raises.
-        initial_fraction (float, optional): a start offset on the task's scale: once
-            learning has begun (the first :meth:`observe_loss`) and a non-zero reward
-            has been seen, ``B0 / (1 - gamma)`` is set to this many value scales,
-            replacing the initial offset (which holds until then: on a sparse task
-            nothing gives the scale before the first reward, and a greedy agent with
-            no offset there repeats itself). ``1.0`` with ``scale_basis="reward"`` is
-            ``B0 = max |r|``: every shifted reward of a task with non-negative rewards
-            is at most 0, so a network that starts near 0 is optimistic. Defaults to
-            ``1.0``; ``None``: no scaled start (the offset stays at ``initial_offset``
-            until an iteration; ``bonus_rule="start"`` then has no start to size its
-            bonus by and is refused).
-        scale_basis (str, optional): ``"reward"`` (``V_max = max |r| / (1 - gamma)``) or
-            ``"return"`` (``min(max |G|, V_max)``) for the scaled start and bonus
-            (:class:`~torchrl_coin.coin.RewardScale`). Defaults to ``"return"``.
-        start_basis (str, optional): ``"nonterminal"`` sizes the scaled start by the
-            largest *non-terminal* reward instead (``B0 = initial_fraction * max r`` over
-            non-terminal steps); ``"bound"`` by the return bound that tells per-step
-            rewards from terminal ones, ``B0 = initial_fraction * (max(0, r_nt) + (1 -
-            gamma) * max(0, r_T))`` (:meth:`RewardScale.optimism_bound`; with 1, the
-            smallest offset that makes a network starting at 0 optimistic everywhere
-            under the terminal-consistent offset); ``"median"`` by the median
-            non-terminal reward of the first 10,000 steps (``B0 = initial_fraction *
-            median r``, the initial offset where it is 0 or less: the typical step,
-            not the rarest; with ``RewardOffset(cap="median")`` the transform's median
-            of the rewards written to the buffer, so a run keeps one). Defaults to ``"median"``; ``None``: by ``scale_basis``.
-        start_floor (float, optional): the scaled start offset is at least this, also
-            where nothing scales it (the initial offset is then raised to it)
-            (e.g. ``eps_b``: a per-step cost large enough for a greedy agent that
-            repeats an action to lower that action's value below its alternatives
-            within a few backups, where a tight bound gives 0.01). Defaults to ``0.5``
-            (reward shift's constant); ``None``: no floor.
-        trigger (str or Trigger, optional): ``"one-shot"``, ``"dispersion"``,
-            ``"converged"``, ``"converged-once"`` or a trigger object. Defaults to
-            ``"converged"`` (see "Defaults"; it needs ``value_network`` and
-            ``replay_buffer``, as :meth:`from_loss` gives them).
-        trigger_options (dict, optional): keyword arguments of the named trigger (e.g.
-            ``{"threshold": 0.1}`` for :class:`~torchrl_coin.coin.ConvergedTrigger`); a trigger
-            object takes none.
-        loss_module (optional): the TorchRL loss (``DQNLoss``); its gamma is checked
-            against ``gamma`` and the converged trigger runs it (without gradients) on
-            the latest transitions to measure their TD errors. :meth:`from_loss` sets it.
+        horizon (int, optional): the horizon ``T`` of ``b_dual`` (``bonus_rule="paper"``).
+        eps_b (float, optional): ``eps_b`` of the bonus rules and the initial offset.
+            Defaults to ``0.1``.
+        dispersion_threshold, window, min_episodes_between (optional): shortcuts for
+            the dispersion triggers' ``trigger_options``.
+        bonus_rule (str, float or BonusRule, optional): ``"start"`` (default:
+            ``bonus_fraction`` of the start offset), ``"paper"`` (``b_dual``),
+            ``"reference"``, ``"scaled"``, ``"vanilla"``, a number or a rule
+            (:func:`~torchrl_coin.coin.make_bonus_rule`).
+        bonus_fraction (float, optional): the share of ``"start"`` / ``"scaled"``.
+            Defaults to ``0.5``.
+        initial_offset (float, optional): the offset at construction; ``None`` (default)
+            keeps an offset already set on the ``RewardOffset``, else ``eps_b``.
+        initial_fraction (float, optional): once learning has begun and a non-zero reward
+            was seen, the offset is set to this many value scales (the scaled start).
+            Defaults to ``1.0``; ``None``: no scaled start.
+        scale_basis (str, optional): ``"return"`` (default) or ``"reward"``: the value
+            scale of the scaled start and bonus (:class:`~torchrl_coin.coin.RewardScale`).
+        start_basis (str, optional): what sizes the scaled start: ``"median"`` (default:
+            the median non-terminal reward of the first 10,000 steps), ``"nonterminal"``,
+            ``"bound"``, or ``None`` (``scale_basis``).
+        start_floor (float, optional): the least start offset. Defaults to ``0.5``;
+            ``None``: no floor.
+        trigger (str or Trigger, optional): ``"converged"`` (default), ``"converged-once"``,
+            ``"dispersion"``, ``"one-shot"`` or a trigger object.
+        trigger_options (dict, optional): keyword arguments of the named trigger.
+        loss_module (optional): the TorchRL loss; its gamma is checked and the converged
+            trigger runs it (without gradients) on the latest transitions.
         num_states (int, optional): size of the ``S_eta`` sample. Defaults to ``1024``.
-        num_probe (int, optional): size of the converged trigger's fixed probe set.
+        num_probe (int, optional): size of the converged trigger's probe set.
             Defaults to ``256``.
-        guard (OffsetGuard, optional): limits on the offset (absolute, or relative to
-            ``max |r|``). Defaults to none.
-        keys (COINKeys, optional): where the signals are read; TorchRL's defaults
-            (``("next", "episode_reward")``, ``("next", "done")``, ``("next", "reward")``,
-            ``("next", "terminated")``, ``"td_error"``, ``"action_value"``).
-        seed (int, optional): seed of the controller's own generator for state
-            sampling (kept in ``state_dict``). Defaults to ``0``.
-
-    Defaults (the fourteenth screen's ``coin-ending-egreedy``, adopted by the six-domain
-    rule of ``benchmarks/results/coin_confirm/``, both committed before their runs): the
-    offset starts at the median per-step reward of the first 10,000 steps, at least 0.5
-    (``start_basis="median"``, ``start_floor=0.5``), each iteration adds half of that start
-    (``bonus_rule="start"``), and iterations wait for learning and convergence
-    (``trigger="converged"``); used with ``RewardOffset(terminal="capped", cap="median",
-    ending_floor=True, gamma=...)`` in the replay buffer, TorchRL's ``DQNLoss`` and an
-    annealed :class:`~torchrl.modules.EGreedyModule` after the Q-value actor
-    (``docs/defaults.rst`` has the numbers). Greedy acting, the paper's, is the same
-    controller without the ``EGreedyModule``. The reference code's behaviour is
-    ``trigger="one-shot", bonus_rule="reference", initial_fraction=None,
-    scale_basis="reward", start_basis=None, start_floor=None``.
-    ``trigger="dispersion"`` (continual, on stable returns) keeps raising the offset also
-    when the agent is stuck or has solved the task: add a guard
-    (``guard=OffsetGuard(max_offset_ratio=1.0)``).
+        guard (OffsetGuard, optional): limits on the offset. Defaults to none.
+        keys (COINKeys, optional): where the signals are read (TorchRL's keys by default).
+        seed (int, optional): seed of the controller's state sampling. Defaults to ``0``.
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_coin import DualCOIN, RewardOffset
         >>> offset = RewardOffset(terminal="plain")
-        >>> coin = DualCOIN(offset, None, None, gamma=0.99, horizon=500, bonus_rule=0.5,
+        >>> coin = DualCOIN(offset, None, None, gamma=0.99, bonus_rule=0.5,
         ...                 trigger="one-shot", window=2, min_episodes_between=2,
         ...                 initial_fraction=None)
         >>> round(float(offset.offset), 4)  # starts at eps_b

@@ -67,14 +67,8 @@ class TorchPrioritizedSampler(PrioritizedState, Sampler):
     items with each block's sum and minimum refreshed on every write, so a
     sample of ``B`` items costs ``O(N / block + B * block)`` and an update of
     ``k`` items ``O(k * block)``, instead of the ``O(N)`` of a cumulative sum over
-    the whole buffer. Measured on this project's machine (2 shared CPU cores, no
-    GPU, torch 2.13 CPU, one torch thread, while other jobs ran; best of 8 to 10
-    blocks of 100 to 200 calls): with a full 100k-item buffer and a batch of 32,
-    about 0.2 to 0.3 ms of CPU time per :meth:`sample` (0.3 to 0.4 ms wall clock),
-    and as much per :meth:`update_priority` of 32 items or per :meth:`mark_update`.
-    That is mostly torch's per-operation overhead (some 25 small operations); a
-    whole-buffer cumulative sum costs about the same at 100k items but 2.6 to 12 ms
-    at 1M, where this sampler stays near 0.3 ms.
+    the whole buffer. The constant is torch's per-operation overhead (some 25 small
+    operations per call), so the cost stays about flat as the buffer grows.
 
     Args:
         max_capacity (int): capacity of the storage (its total number of items).
