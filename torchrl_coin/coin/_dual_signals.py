@@ -7,12 +7,13 @@ import warnings
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_coin.coin._dual_attributes import DualAttributes
 from torchrl_coin.coin.keys import KEY_HINTS
 
 __all__ = ["BatchSignals"]
 
 
-class BatchSignals:
+class BatchSignals(DualAttributes):
     """The controller's inputs: env steps, rewards, episode returns (:meth:`observe`) and
     learner updates with their TD errors (:meth:`observe_loss`).
 

@@ -7,10 +7,12 @@ from typing import Any
 
 import torch
 
+from torchrl_coin.coin._dual_attributes import DualAttributes
+
 __all__ = ["DualState"]
 
 
-class DualState:
+class DualState(DualAttributes):
     """:meth:`metrics` and :meth:`log` for loggers; :meth:`state_dict` and
     :meth:`load_state_dict` for checkpoints (TorchRL's ``Trainer`` saves them through
     ``register_module``).

@@ -6,6 +6,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_coin.coin._dual_attributes import DualAttributes
 from torchrl_coin.coin.combinators import OneShotTrigger, _Composite
 from torchrl_coin.coin.convergence import ConvergedTrigger
 from torchrl_coin.coin.greedy_td import GreedyTDTrigger, online_bootstrap
@@ -15,7 +16,7 @@ from torchrl_coin.coin.value_drop import iteration_value_drop, terminal_charge
 __all__ = ["ValueReadout", "find_converged"]
 
 
-class ValueReadout:
+class ValueReadout(DualAttributes):
     """Q-values of stored states for the bonus rules, and the probe value and recent TD
     error for the converged trigger.
 
