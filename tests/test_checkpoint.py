@@ -6,13 +6,14 @@ import pickle
 import pytest
 import torch
 
-from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger
+from torchrl_coin import DualCOIN, RewardOffset
 from torchrl_coin.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from torchrl_coin.coin import ScheduleTrigger
 
 
 def test_dual_coin_state_survives_a_checkpoint(tmp_path):
     coin = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,
@@ -27,7 +28,7 @@ def test_dual_coin_state_survives_a_checkpoint(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["run.ckpt"]  # no temporary file left
     state = load_checkpoint(path)
     other = DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         None,
         None,
         gamma=0.9,

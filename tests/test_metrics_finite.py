@@ -10,7 +10,8 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
 from torchrl.modules import QValueActor
 
-from torchrl_coin import DualCOIN, RewardOffset, ScheduleTrigger, TDErrorTrigger
+from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import ScheduleTrigger, TDErrorTrigger
 
 
 def episodes(returns):
@@ -38,7 +39,7 @@ def make_coin(trigger):
     rb = ReplayBuffer(storage=LazyTensorStorage(64), batch_size=4)
     rb.extend(episodes([0.0] * 8))
     return DualCOIN(
-        RewardOffset(),
+        RewardOffset(terminal="plain"),
         qnet,
         rb,
         gamma=0.9,

@@ -11,8 +11,9 @@ from torchrl.data import Categorical, LazyTensorStorage, OneHot, ReplayBuffer
 from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
 
-from torchrl_coin import RewardOffset, ScheduleTrigger
+from torchrl_coin import RewardOffset
 from torchrl_coin._compat import storage_data
+from torchrl_coin.coin import ScheduleTrigger
 from torchrl_coin.training import DQNConfig, PolyakUpdate, train_dqn
 from torchrl_coin.training.buffer import minibatches, stored_keys
 
@@ -124,7 +125,7 @@ def test_polyak_update_refuses_targets_in_a_graph():
 def test_stored_keys_and_split_minibatches_feed_the_loss():
     spec = OneHot(2)
     fast = _loss(spec)
-    offset = RewardOffset(0.5, terminal_correction=True, gamma=0.97)
+    offset = RewardOffset(0.5, terminal="closed-form", gamma=0.97)
     keys = stored_keys(fast, offset)
     assert set(keys) == {
         "observation",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_coin.coin._dual_attributes import DualAttributes
 from torchrl_coin.coin.combinators import OneShotTrigger, _Composite
 from torchrl_coin.coin.convergence import ConvergedTrigger
 from torchrl_coin.coin.greedy_td import GreedyTDTrigger, online_bootstrap
@@ -15,7 +16,7 @@ from torchrl_coin.coin.value_drop import iteration_value_drop, terminal_charge
 __all__ = ["ValueReadout", "find_converged"]
 
 
-class ValueReadout:
+class ValueReadout(DualAttributes):
     """Q-values of stored states for the bonus rules, and the probe value and recent TD
     error for the converged trigger.
 
@@ -143,7 +144,7 @@ class ValueReadout:
 
 def find_converged(trigger: Trigger) -> ConvergedTrigger | GreedyTDTrigger | None:
     """The trigger that takes the controller's convergence measurements
-    (:class:`~torchrl_coin.ConvergedTrigger` or :class:`~torchrl_coin.coin.GreedyTDTrigger`)
+    (:class:`~torchrl_coin.coin.ConvergedTrigger` or :class:`~torchrl_coin.coin.GreedyTDTrigger`)
     in ``trigger`` (itself, or inside
     :class:`~torchrl_coin.coin.AllOf` / :class:`~torchrl_coin.coin.AnyOf` /
     :class:`~torchrl_coin.coin.OneShotTrigger`, depth first); ``None`` if there is none.
