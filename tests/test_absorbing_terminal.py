@@ -172,15 +172,15 @@ def test_terminal_clock_advances_the_absorbing_value_once_per_sampled_terminal()
     assert float(off_b.absorbing_value) == pytest.approx(float(one.absorbing_value), rel=1e-6)
 
 
-def test_the_public_offset_sends_experimental_options_to_the_experimental_class():
+def test_the_public_offset_refuses_the_experimental_options_naming_their_class():
     with pytest.raises(ValueError, match=r"experimental\.AbsorbingRewardOffset"):
         RewardOffset(terminal="absorbing", gamma=GAMMA)
-    # the experimental options build the experimental transform, with the same behaviour
-    off = RewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.5)
-    assert type(off) is AbsorbingRewardOffset and off.absorbing_tau == 0.5
+    with pytest.raises(ValueError, match=r"absorbing_tau.*AbsorbingRewardOffset"):
+        RewardOffset(1.0, terminal="capped", gamma=GAMMA, absorbing_tau=0.5)
+    with pytest.raises(ValueError, match=r"iteration_charge"):
+        RewardOffset(terminal="capped", gamma=GAMMA, iteration_charge=True)
+    assert "absorbing_tau" not in __import__("inspect").signature(RewardOffset).parameters
+    # the experimental class takes them, with the same behaviour as before
+    off = AbsorbingRewardOffset(1.0, terminal="absorbing", gamma=GAMMA, absorbing_tau=0.5)
     off.update_absorbing(1)
     assert float(off.absorbing_value) == pytest.approx(-0.5)
-    capped = RewardOffset(terminal="capped", gamma=GAMMA, absorbing_tau=0.005)
-    assert type(capped) is AbsorbingRewardOffset
-    assert (capped.cap, capped.ending_floor, capped.iteration_charge) == ("median", True, False)
-    assert "absorbing_tau" not in __import__("inspect").signature(RewardOffset).parameters

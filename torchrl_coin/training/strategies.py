@@ -30,6 +30,7 @@ from torchrl.modules import EGreedyModule
 from torchrl_coin.coin.dual import DualCOIN
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.triggers import Trigger
+from torchrl_coin.experimental.reward_offset import AbsorbingRewardOffset
 from torchrl_coin.exploration.boltzmann import BoltzmannModule
 from torchrl_coin.transforms.optimistic_norm import OptimisticRewardNormalization
 from torchrl_coin.transforms.reward_offset import RewardOffset
@@ -161,20 +162,29 @@ def trigger_options(config: DQNConfig) -> dict[str, Any]:
     return options
 
 
+def make_offset(offset: float, config: DQNConfig, terminal: str) -> RewardOffset:
+    """The run's :class:`~torchrl_coin.RewardOffset` for a terminal mode: the capped value
+    with the config's cap and ending floor; the experimental
+    :class:`~torchrl_coin.experimental.AbsorbingRewardOffset` where the config asks for a
+    learned absorbing value or the iteration charge. Always with gamma (n-step rewards
+    need it whatever the terminal mode)."""
+    capped = terminal == "capped"
+    kwargs: dict[str, Any] = {"terminal": terminal, "gamma": config.gamma}
+    if capped:
+        kwargs.update(cap=config.terminal_cap, ending_floor=config.terminal_ending_floor)
+    charge = capped and config.terminal_iteration_charge
+    if terminal == "absorbing" or charge:
+        if terminal == "absorbing":
+            kwargs.update(absorbing_tau=config.tau, absorbing_clock=config.absorbing_clock)
+        return AbsorbingRewardOffset(offset, iteration_charge=charge, **kwargs)
+    return RewardOffset(offset, **kwargs)
+
+
 @register_strategy("dual-coin")
 def dual_coin(config: DQNConfig, env: EnvBase) -> StrategyParts:
     """Greedy acting; :class:`~torchrl_coin.DualCOIN` lowers the rewards' offset."""
     # gamma always: n-step rewards need it whatever the terminal mode
-    offset = RewardOffset(
-        0.0,
-        terminal=terminal_mode(config),
-        gamma=config.gamma,
-        absorbing_tau=config.tau,
-        absorbing_clock=config.absorbing_clock,
-        cap=config.terminal_cap if terminal_mode(config) == "capped" else "largest",
-        ending_floor=config.terminal_ending_floor and terminal_mode(config) == "capped",
-        iteration_charge=config.terminal_iteration_charge and terminal_mode(config) == "capped",
-    )
+    offset = make_offset(0.0, config, terminal_mode(config))
 
     def controller(qnet, replay_buffer, loss, horizon) -> DualCOIN:
         return DualCOIN(
@@ -211,12 +221,7 @@ def egreedy(config: DQNConfig, env: EnvBase) -> StrategyParts:
 @register_strategy("reward-shift")
 def reward_shift(config: DQNConfig, env: EnvBase) -> StrategyParts:
     """A constant offset ``shift`` (Sun et al. 2022) with annealed epsilon-greedy."""
-    offset = RewardOffset(
-        config.shift,
-        terminal=config.terminal or "plain",
-        gamma=config.gamma,  # n-step rewards need it too
-        absorbing_tau=config.tau,
-    )
+    offset = make_offset(config.shift, config, config.terminal or "plain")
     return StrategyParts(offset=offset, explore=_egreedy(config, env))
 
 

@@ -140,10 +140,11 @@ class RewardOffset(StepRewardCap, Transform):
                 "(and False terminal='plain')."
             )
         if cls is RewardOffset and EXPERIMENTAL_OPTIONS & kwargs.keys():
-            # the experimental options build the experimental transform
-            from torchrl_coin.experimental import AbsorbingRewardOffset
-
-            cls = AbsorbingRewardOffset
+            names = ", ".join(sorted(EXPERIMENTAL_OPTIONS & kwargs.keys()))
+            raise ValueError(
+                f"RewardOffset: {names} belong to the experimental terminal values; build "
+                "torchrl_coin.experimental.AbsorbingRewardOffset(...) with them instead."
+            )
         return super().__new__(cls)
 
     def __init__(
