@@ -127,7 +127,7 @@ class DQNConfig:
     (``bonus_fraction`` value scales), ``"paper"``, ``"reference"`` (the authors' code),
     ``"vanilla"`` or a constant."""
     trigger: str | Trigger = field(default="converged", metadata={"choices": TRIGGER_NAMES})
-    """``"converged"`` (default: :class:`~torchrl_coin.ConvergedTrigger`), ``"one-shot"``
+    """``"converged"`` (default: :class:`~torchrl_coin.coin.ConvergedTrigger`), ``"one-shot"``
     (the authors' code's effective behaviour), ``"dispersion"``, another named trigger or a
     Trigger object."""
     eps_b: float = 0.1
