@@ -261,6 +261,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         "resumed_exact": result.resumed_exact,
         "checkpoint": str(ckpt) if ckpt is not None else None,
     }
+    note = coin_note(config.strategy, result.iterations, result.final_offset)
+    if note is not None:
+        summary["coin_note"] = note
     write_json(run_dir / SUMMARY, summary)
     try:
         from torchrl_coin.training.plots import RunCurve, plot_runs
@@ -279,7 +282,28 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"offset {result.final_offset:.3f}, {result.steps_per_second:.0f} steps/s "
         f"-> {run_dir}/"
     )
+    if note is not None:
+        print(f"{name}: note: {note}")
     return EXIT_OK
+
+
+def coin_note(strategy: str, iterations: int, offset: float) -> str | None:
+    """What a run's summary says when its COIN controller never iterated (``None`` for a
+    strategy without a controller, or a run with iterations).
+
+    Examples:
+        >>> coin_note("dual-coin-egreedy", 0, 1.0)[:44]
+        'no COIN iteration happened: the offset stayed'
+        >>> coin_note("egreedy", 0, 0.0) is None, coin_note("dual-coin", 2, 1.5) is None
+        (True, True)
+    """
+    if not strategy.startswith("dual-coin") or iterations > 0:
+        return None
+    return (
+        f"no COIN iteration happened: the offset stayed at its start (B = {offset:.3f}), so "
+        "this run measured the optimistic start, not continual optimism (the trigger waits "
+        "for learning and settled TD errors; docs/defaults.rst)"
+    )
 
 
 # ------------------------------------------------------------------------- plot
