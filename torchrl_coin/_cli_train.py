@@ -292,7 +292,7 @@ def coin_note(strategy: str, iterations: int, offset: float) -> str | None:
     strategy without a controller, or a run with iterations).
 
     Examples:
-        >>> coin_note("dual-coin-egreedy", 0, 1.0)[:44]
+        >>> coin_note("dual-coin-egreedy", 0, 1.0)[:45]
         'no COIN iteration happened: the offset stayed'
         >>> coin_note("egreedy", 0, 0.0) is None, coin_note("dual-coin", 2, 1.5) is None
         (True, True)
