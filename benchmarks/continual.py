@@ -585,6 +585,28 @@ def summarize(runs: list[dict]) -> str:
                     f"| {task} | {cand} | {base} | {len(seeds)} | {est:+.2f} [{lo:+.2f}, {hi:+.2f}] | "
                     f"{chi2:.2f}, {p:.3f} |"
                 )
+    lines += [
+        "",
+        "When the trigger fired: per seed, the env step of the first iteration and the greedy "
+        "evaluations before it (every 1,500 steps), the last of which says what the agent "
+        "had converged to.",
+        "",
+        "| task | arm | seed | first iteration (step) | greedy evaluations before it |",
+        "|---|---|---|---|---|",
+    ]
+    for (task, arm), by_seed in sorted(groups.items()):
+        if ARMS.get(arm, {}).get("coin") is None or arm.startswith("no-iterations"):
+            continue
+        for seed in sorted(by_seed):
+            r = by_seed[seed]
+            its = r["coin_iterations"]
+            first = its[0][0] if its else None
+            before = [e[1] for e in r["evals"] if first is not None and e[0] <= first]
+            lines.append(
+                f"| {task} | {arm} | {seed} | {first if first is not None else '-'} | "
+                + (" ".join(f"{v:g}" for v in before) or "-")
+                + " |"
+            )
     return "\n".join(lines) + "\n"
 
 
