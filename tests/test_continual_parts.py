@@ -309,3 +309,29 @@ def test_snapshot_free_greedy_does_not_hold_the_action_greedy_now():
         assert float(loss.other_actions_loss(batch)) == pytest.approx(float(expected), rel=1e-5)
     with pytest.raises(ValueError, match="free_greedy"):
         SnapshotAnchorDQNLoss(_actor(), action_space="one-hot", free_greedy=1)
+
+
+def test_shift_at_iteration_snapshots_then_moves_online_and_target_values():
+    loss = SnapshotAnchorDQNLoss(_actor(), action_space="one-hot")
+    loss.make_value_estimator(gamma=0.9)
+    batch = _batch(5)
+
+    def q(params):
+        with torch.no_grad(), params.to_module(loss.value_network):
+            return loss.value_network(batch.clone())["action_value"]
+
+    online, target = q(loss.value_network_params), q(loss.target_value_network_params)
+    loss.shift_at_iteration(0.3)  # -0.3 / (1 - 0.9) = -3 on every value
+    assert loss.has_snapshot
+    assert torch.allclose(q(loss.snapshot_params), online)  # taken before the shift
+    assert torch.allclose(q(loss.value_network_params), online - 3.0, atol=1e-5)
+    assert torch.allclose(q(loss.target_value_network_params), target - 3.0, atol=1e-5)
+
+
+def test_shift_values_needs_an_output_bias():
+    from torchrl_coin.objectives import shift_values
+
+    net = QValueActor(torch.nn.Linear(3, 2, bias=False), in_keys=["observation"], spec=OneHot(2))
+    loss = DQNLoss(net, action_space="one-hot", delay_value=True)
+    with pytest.raises(ValueError, match=r"output nn\.Linear with a bias"):
+        shift_values(loss, -1.0)

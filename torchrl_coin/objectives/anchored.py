@@ -42,6 +42,8 @@ from torchrl.objectives.utils import distance_loss
 
 from torchrl_coin.objectives.all_action import AllActionDQNLoss, other_actions_mask
 
+__all__ = ["SnapshotAnchorDQNLoss", "output_bias_key", "shift_values"]
+
 
 def loss_gamma(loss_module: Any) -> float:
     """The discount of the loss's value estimator (``make_value_estimator`` must have run)."""
@@ -54,9 +56,6 @@ def loss_gamma(loss_module: Any) -> float:
             "loss.make_value_estimator(gamma=...) first."
         )
     return gamma
-
-
-__all__ = ["SnapshotAnchorDQNLoss", "output_bias_key", "shift_values"]
 
 
 def output_bias_key(loss_module: Any) -> tuple[str, ...]:
