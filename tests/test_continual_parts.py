@@ -335,3 +335,45 @@ def test_shift_values_needs_an_output_bias():
     loss = DQNLoss(net, action_space="one-hot", delay_value=True)
     with pytest.raises(ValueError, match=r"output nn\.Linear with a bias"):
         shift_values(loss, -1.0)
+
+
+def test_greedy_td_does_not_fire_on_an_untrained_agent():
+    """An untrained greedy agent repeats itself: here it walks to the +30 goal in every
+    episode (returns with no dispersion at all), but the Bellman residual of its untrained
+    network along those transitions is not small on the reward's scale."""
+    from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
+
+    from torchrl_coin.envs import BridgeEnv
+
+    torch.manual_seed(1)
+    env = TransformedEnv(BridgeEnv(7, seed=0), Compose(StepCounter(25), RewardSum()))
+    qnet = QValueActor(
+        MLP(in_features=env.base_env.num_cells, out_features=4, num_cells=[16]),
+        in_keys=["observation"],
+        spec=env.action_spec,
+    )
+    rb = ReplayBuffer(storage=LazyTensorStorage(2000), batch_size=16, transform=RewardOffset())
+    loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
+    loss.make_value_estimator(gamma=0.99)
+    trigger = GreedyTDTrigger(threshold=0.05, patience=3, min_updates=0, check_every=100)
+    coin = DualCOIN.from_loss(
+        loss, rb, trigger=trigger, bonus_rule="paper", horizon=25, initial_fraction=None,
+        start_basis=None, start_floor=None,
+    )  # fmt: skip
+    td = env.reset()
+    returns = []
+    for _ in range(1500):  # updates are counted, the network is never trained
+        with torch.no_grad():
+            td = qnet(td)
+        td, nxt = env.step_and_maybe_reset(td)
+        tr = td.select("observation", "action", "next", strict=False).unsqueeze(0)
+        rb.extend(tr)
+        coin.observe(tr)
+        coin.observe_loss(rb.sample())
+        if bool(td["next", "done"]):
+            returns.append(float(td["next", "episode_reward"]))
+        coin.step()
+        td = nxt
+    assert len(returns) > 300 and set(returns) == {30.0}
+    assert coin.iterations == 0
+    assert trigger.td_ratio > trigger.threshold and trigger.streak == 0
