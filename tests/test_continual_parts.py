@@ -206,9 +206,11 @@ def test_snapshot_before_the_first_snapshot_anchors_at_the_target_network():
 
 def test_snapshot_state_round_trip():
     loss = SnapshotAnchorDQNLoss(_actor(), action_space="one-hot")
+    loss.make_value_estimator(gamma=0.9)
     loss.take_snapshot()
     _train(loss, steps=3)
     other = SnapshotAnchorDQNLoss(_actor(1), action_space="one-hot")
+    other.make_value_estimator(gamma=0.9)
     assert not other.has_snapshot
     other.load_state_dict(loss.state_dict())
     assert other.has_snapshot

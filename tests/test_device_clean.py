@@ -11,6 +11,7 @@ import sys
 import pytest
 import torch
 from _offset_batches import dqn_loss
+from _versions import NEEDS_TENSORDICT_015
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
@@ -166,6 +167,7 @@ def _meta_reads_as_zero():
         torch.Tensor.item, torch.Tensor.__float__ = item, to_float
 
 
+@NEEDS_TENSORDICT_015
 def test_a_learner_on_another_device_runs_converged_measurements():
     g, loss, rb, coin = _learner_on("meta")
     with _meta_reads_as_zero():

@@ -11,6 +11,7 @@ import time
 
 import pytest
 import torch
+from _versions import NEEDS_TENSORDICT_015
 
 from torchrl_coin.cli import main
 from torchrl_coin.training import DQNConfig, PolyakUpdate, train_dqn
@@ -49,6 +50,7 @@ def test_learner_and_policy_on_the_device_env_and_buffer_on_the_cpu(strategy, lo
         assert p.offset.offset.device.type == "cpu"
 
 
+@NEEDS_TENSORDICT_015
 def test_the_loss_and_its_target_update_follow_to_device():
     p = build_pipeline(DQNConfig(hidden=(8,), strategy="egreedy"))
     p.loss.to("meta")

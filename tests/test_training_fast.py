@@ -6,6 +6,7 @@ import warnings
 
 import pytest
 import torch
+from _versions import NEEDS_TENSORDICT_015
 from tensordict import TensorDict
 from torchrl.data import Categorical, LazyTensorStorage, OneHot, ReplayBuffer
 from torchrl.modules import MLP, QValueActor
@@ -78,7 +79,11 @@ def test_polyak_update_is_soft_update_tensor_for_tensor():
     assert polyak.state_dict() == soft.state_dict()
 
 
-@pytest.mark.parametrize("new_tensors", [False, True], ids=["converted-in-place", "replaced"])
+@pytest.mark.parametrize(
+    "new_tensors",
+    [False, pytest.param(True, marks=NEEDS_TENSORDICT_015)],
+    ids=["converted-in-place", "replaced"],
+)
 def test_polyak_update_follows_the_loss_through_to_and_load_state_dict(new_tensors):
     spec = OneHot(2)
     loss = _loss(spec)
