@@ -36,11 +36,12 @@ import json
 import math
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from coinbench.provenance import code_commit
 
 # ---------------------------------------------------------------- tasks
 TASKS: dict[str, dict[str, Any]] = {
@@ -141,21 +142,7 @@ ARMS: dict[str, dict[str, Any]] = {
 
 
 def git_commit() -> dict[str, Any]:
-    root = Path(__file__).resolve().parent.parent
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--", "torchrl_coin", "benchmarks/continual.py"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return {"commit": None, "dirty": None}
-    return {"commit": head, "dirty": bool(dirty)}
+    return code_commit("torchrl_coin", "benchmarks/continual.py")
 
 
 def _build_trigger(spec: Any) -> Any:

@@ -32,11 +32,12 @@ import json
 import math
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from coinbench.provenance import code_commit
 
 # ---------------------------------------------------------------- settings
 # The same for every strategy (only the exploration and the offset differ).
@@ -240,21 +241,7 @@ DEFAULT_STRATEGIES = ["continual-coin", "one-shot-coin", "egreedy", "reward-shif
 
 
 def git_commit() -> dict[str, Any]:
-    root = Path(__file__).resolve().parent.parent
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--", "torchrl_coin", "benchmarks/nonstationary.py"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return {"commit": None, "dirty": None}
-    return {"commit": head, "dirty": bool(dirty)}
+    return code_commit("torchrl_coin", "benchmarks/nonstationary.py")
 
 
 def _build_trigger(spec: Any) -> Any:

@@ -128,6 +128,10 @@ class AllActionDQNLoss(DQNLoss):
         mask = other_actions_mask(action, q, self.action_space)
         return (distance_loss(q, q_target, self.loss_function) * mask).sum(-1)
 
+    def anchor_params(self) -> TensorDictBase:
+        """The parameters whose values hold the untaken actions: the target network's."""
+        return self.target_value_network_params
+
     def other_actions_loss(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The reduced second term (before the weight) for a sampled batch."""
         keys = self.tensor_keys
@@ -135,17 +139,15 @@ class AllActionDQNLoss(DQNLoss):
         online = obs.clone(False)
         with self.value_network_params.to_module(self.value_network, preserve_module_state=False):
             self.value_network(online)
-        target = obs.clone(False)
+        anchor = obs.clone(False)
         with (
             torch.no_grad(),
-            self.target_value_network_params.to_module(
-                self.value_network, preserve_module_state=False
-            ),
+            self.anchor_params().to_module(self.value_network, preserve_module_state=False),
         ):
-            self.value_network(target)
+            self.value_network(anchor)
         per_sample = self._other_actions_per_sample(
             online.get(keys.action_value),
-            target.get(keys.action_value),
+            anchor.get(keys.action_value),
             tensordict.get(keys.action),
         )
         return reduce_loss(self, per_sample, tensordict, self._prioritized_weights(tensordict))

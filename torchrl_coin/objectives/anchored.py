@@ -202,37 +202,27 @@ class SnapshotAnchorDQNLoss(AllActionDQNLoss):
         self.snapshot_params.data.update_(self.value_network_params.data)
         self._has_snapshot = True
 
-    def other_actions_loss(self, tensordict: TensorDictBase) -> torch.Tensor:
-        if not self._has_snapshot:
-            return super().other_actions_loss(tensordict)
-        keys = self.tensor_keys
-        obs = tensordict.select(*self.value_network_in_keys)
-        online = obs.clone(False)
-        with self.value_network_params.to_module(self.value_network, preserve_module_state=False):
-            self.value_network(online)
-        anchor = obs.clone(False)
-        with (
-            torch.no_grad(),
-            self.snapshot_params.to_module(self.value_network, preserve_module_state=False),
-        ):
-            self.value_network(anchor)
-        q = online.get(keys.action_value)
-        action = tensordict.get(keys.action)
+    def anchor_params(self) -> TensorDictBase:
+        """The snapshot's parameters once one was taken, the target network's before."""
+        return self.snapshot_params if self._has_snapshot else self.target_value_network_params
+
+    def _other_actions_per_sample(
+        self, q: torch.Tensor, q_anchor: torch.Tensor, action: torch.Tensor
+    ) -> torch.Tensor:
         if self.free_greedy:
             # the action the greedy policy takes now is learned, not held: once an optimistic
             # action becomes greedy it is tried and corrected as a Q-table entry would be
             mask = other_actions_mask(action, q, self.action_space)
             greedy = torch.zeros_like(mask).scatter_(-1, q.detach().argmax(-1, keepdim=True), 1.0)
-            dist = distance_loss(q, anchor.get(keys.action_value), self.loss_function)
-            per_sample = (dist * mask * (1.0 - greedy)).sum(-1)
+            per_sample = (
+                distance_loss(q, q_anchor, self.loss_function) * mask * (1.0 - greedy)
+            ).sum(-1)
         else:
-            per_sample = self._other_actions_per_sample(q, anchor.get(keys.action_value), action)
-        if self.release > 0 and torch.is_grad_enabled():  # training steps only
-            with torch.no_grad():
+            per_sample = super()._other_actions_per_sample(q, q_anchor, action)
+        if self._has_snapshot and self.release > 0 and torch.is_grad_enabled():
+            with torch.no_grad():  # training steps only
                 self.snapshot_params.data.lerp_(self.value_network_params.data, self.release)
-        return self._reduce_loss(
-            per_sample, tensordict=tensordict, weights=self._prioritized_weights(tensordict)
-        )
+        return per_sample
 
     def get_extra_state(self) -> dict[str, Any]:
         return {"has_snapshot": self._has_snapshot}
