@@ -487,6 +487,27 @@ COMPARISONS: dict[str, list[str]] = {
 }
 
 
+def escape_after_first_iteration(cand: dict, base: dict) -> tuple[bool, ...] | None:
+    """For a seed whose greedy evaluation was at +10 (the bridge's suboptimal goal) when
+    ``cand``'s first iteration fired: whether the next evaluation of each run is at +30,
+    and whether each is at +30 at the last evaluation before the switch (the end, on a
+    task without one). ``None`` for other seeds."""
+    if not cand["coin_iterations"]:
+        return None
+    first = cand["coin_iterations"][0][0]
+    end = cand.get("switch_at_step") or cand["settings"]["total_steps"]
+    before = [e[1] for e in cand["evals"] if e[0] <= first]
+    if not before or before[-1] != 10.0:
+        return None
+
+    def next_and_end(run: dict) -> tuple[bool, bool]:
+        after = [e[1] for e in run["evals"] if first < e[0] <= end]
+        return bool(after) and after[0] >= 29.0, bool(after) and after[-1] >= 29.0
+
+    (cn, ce), (bn, be) = next_and_end(cand), next_and_end(base)
+    return cn, bn, ce, be
+
+
 def _key(task: str) -> str:
     return "reached_new_optimum" if task == "nonstationary" else "reached_optimum"
 
@@ -571,6 +592,32 @@ def summarize(runs: list[dict]) -> str:
                 lines.append(
                     f"| {task} | {cand} | {base} | {len(seeds)} | {est:+.2f} [{lo:+.2f}, {hi:+.2f}] | "
                     f"{chi2:.2f}, {p:.3f} |"
+                )
+    lines += [
+        "",
+        "Paired at the first iteration: the seeds whose greedy policy was at the suboptimal "
+        "+10 goal when the candidate's first iteration fired (before it, the candidate and "
+        "its no-iterations baseline are the same run: same seed, same parts), the next "
+        "greedy evaluation of each and the last one before the switch.",
+        "",
+        "| task | candidate | baseline | seeds at +10 | next evaluation at +30: candidate, baseline | "
+        "at +30 at the switch: candidate, baseline |",
+        "|---|---|---|---|---|---|",
+    ]
+    for task in tasks:
+        for cand, bases in COMPARISONS.items():
+            for base in bases:
+                a, b = groups.get((task, cand)), groups.get((task, base))
+                if not a or not b or not base.startswith("no-iterations"):
+                    continue
+                rows = [escape_after_first_iteration(a[k], b[k]) for k in sorted(set(a) & set(b))]
+                rows = [r for r in rows if r is not None]
+                if not rows:
+                    continue
+                lines.append(
+                    f"| {task} | {cand} | {base} | {len(rows)} | "
+                    f"{sum(r[0] for r in rows)}, {sum(r[1] for r in rows)} | "
+                    f"{sum(r[2] for r in rows)}, {sum(r[3] for r in rows)} |"
                 )
     lines += [
         "",

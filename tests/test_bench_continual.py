@@ -105,3 +105,13 @@ def test_unknown_arm_is_refused(tmp_path):
         cwd=ROOT,
     )
     assert r.returncode != 0 and "unknown arm 'nope'" in r.stderr
+
+
+def test_escape_after_first_iteration_pairs_the_runs(bench):
+    evals = [[1500, 10.0], [3000, 10.0], [4500, 30.0], [6000, 30.0]]
+    cand = dict(coin_iterations=[[3000, 1.0, 1.1]], evals=evals, switch_at_step=6000)
+    base = dict(coin_iterations=[], evals=[[1500, 10.0], [3000, 10.0], [4500, 10.0], [6000, 30.0]])
+    assert bench.escape_after_first_iteration(cand, base) == (True, False, True, True)
+    at_30 = dict(cand, evals=[[1500, 30.0], [3000, 30.0], [4500, 0.0], [6000, 0.0]])
+    assert bench.escape_after_first_iteration(at_30, base) is None  # not at +10 then
+    assert bench.escape_after_first_iteration(dict(cand, coin_iterations=[]), base) is None
