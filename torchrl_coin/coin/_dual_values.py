@@ -65,7 +65,8 @@ class ValueReadout(DualAttributes):
             if states is None:
                 return None
             self.probe.set_states(states, getattr(self.value_network, "in_keys", None))
-        return self._forward_q(self.probe.states.clone())
+        probe_states = self.probe.states
+        return None if probe_states is None else self._forward_q(probe_states.clone())
 
     def _measure_optimism(self) -> None:
         """Measures the optimism gap of the probe set since the last iteration."""

@@ -62,10 +62,9 @@ def output_bias_key(loss_module: Any) -> tuple[str, ...]:
     """The key, in the loss's parameter tensordicts, of the value network's output bias
     (the bias of its last ``nn.Linear``); raises a ``ValueError`` if it has none."""
     net = getattr(loss_module, "value_network", None)
-    linears = (
-        [n for n, m in net.named_modules() if isinstance(m, nn.Linear)] if net is not None else []
-    )
-    if not linears or getattr(net.get_submodule(linears[-1]), "bias", None) is None:
+    modules = dict(net.named_modules()) if isinstance(net, nn.Module) else {}
+    linears = [n for n, m in modules.items() if isinstance(m, nn.Linear)]
+    if not linears or getattr(modules[linears[-1]], "bias", None) is None:
         raise ValueError(
             "shift_values: the value network has no output nn.Linear with a bias to shift "
             "(build the Q-network with an MLP or a Linear output layer with bias=True)."
