@@ -147,12 +147,11 @@ class DQNConfig:
     """``"dqn"``: TorchRL's ``DQNLoss`` (taken action only); ``"all-action"``:
     :class:`~torchrl_coin.objectives.AllActionDQNLoss` (the untaken actions regressed to
     the target network too, as the authors' code does); ``"auto"`` (default): ``"dqn"``
-    for every strategy (before 2026-12-17 and on 2026-12-18, ``"all-action"`` for
-    dual-COIN)."""
+    for every strategy (which loss each committed result used is in its README)."""
     other_actions_weight: float = 0.3
     """Weight of the untaken actions' term of the all-action loss (``0`` gives
     ``DQNLoss``'s gradient, ``1`` the authors' loss); not read by ``loss="dqn"``. Default
-    ``0.3``, chosen in ``benchmarks/coin_defaults.py`` (runs before 2026-12-14 used ``1``)."""
+    ``0.3`` (how it was chosen: ``benchmarks/results/coin_defaults/README.md``)."""
     double_dqn: bool = False
     """``DQNLoss(double_dqn=True)``: the online network picks the bootstrap action."""
     n_steps: int = 1
