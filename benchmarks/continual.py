@@ -138,6 +138,11 @@ ARMS: dict[str, dict[str, Any]] = {
     "coin-dqn": dict(loss="dqn", offset=_CLOSED, coin=_COIN),
     "no-iterations-dqn": dict(loss="dqn", offset=_CLOSED, coin=_NEVER),
     "reward-shift-dqn": dict(loss="dqn", offset=dict(offset=0.5), coin=None),
+    # DQNLoss with the paper's dual iteration and a terminal value that lags a raised offset
+    # as the values along a loop do (the learned absorbing value, the target network's
+    # rate), so that an iteration lowers endings and loops alike; and its baseline
+    "coin-dqn-absorbing": dict(loss="dqn", offset=_ABSORBING, coin=_COIN),
+    "no-iterations-dqn-absorbing": dict(loss="dqn", offset=_ABSORBING, coin=_NEVER),
 }
 
 
@@ -484,6 +489,7 @@ COMPARISONS: dict[str, list[str]] = {
     "coin-snapshot": ["no-iterations", "reward-shift"],
     "schedule": ["no-iterations"],
     "coin-dqn": ["no-iterations-dqn", "reward-shift-dqn"],
+    "coin-dqn-absorbing": ["no-iterations-dqn-absorbing", "reward-shift-dqn"],
 }
 
 
