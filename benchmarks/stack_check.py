@@ -57,7 +57,9 @@ def _commit_of(module_file: str) -> dict[str, Any]:
     return {"commit": head, "dirty": bool(dirty), "package_root": str(root)}
 
 
-def run_one(env_id: str, strategy: str, seed: int, total_steps: int | None = None) -> dict[str, Any]:
+def run_one(
+    env_id: str, strategy: str, seed: int, total_steps: int | None = None
+) -> dict[str, Any]:
     import torch
     import torchrl
 

@@ -115,3 +115,14 @@ def test_escape_after_first_iteration_pairs_the_runs(bench):
     at_30 = dict(cand, evals=[[1500, 30.0], [3000, 30.0], [4500, 0.0], [6000, 0.0]])
     assert bench.escape_after_first_iteration(at_30, base) is None  # not at +10 then
     assert bench.escape_after_first_iteration(dict(cand, coin_iterations=[]), base) is None
+
+
+@pytest.mark.slow
+def test_absorbing_arm_learns_its_terminal_value(tmp_path, bench):
+    # the lagging terminal value is advanced once per update towards -B / (1 - gamma)
+    run = bench.run_one("bridge11", "coin-dqn-absorbing", 0, code={}, total_steps=1500)
+    absorbing = run["coin_metrics"]["coin/absorbing_value"]
+    closed_form = -run["final_offset"] / (1 - run["settings"]["gamma"])
+    assert closed_form < absorbing < 0.0
+    assert bench.ARMS["no-iterations-dqn-absorbing"]["offset"] == {"terminal": "absorbing"}
+    assert "no-iterations-dqn-absorbing" in bench.COMPARISONS["coin-dqn-absorbing"]
