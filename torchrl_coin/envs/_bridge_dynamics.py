@@ -39,6 +39,16 @@ class _CopyState:
         "started",
     )
 
+    all_started: bool  # every copy has been reset at least once
+    block: torch.Tensor  # slip offsets drawn ahead, one row per copy
+    block_pos: int  # the next column of ``block``
+    cell: torch.Tensor
+    cell_off: torch.Tensor
+    changed: torch.Tensor
+    episodes: torch.Tensor
+    pair_off: torch.Tensor
+    started: torch.Tensor
+
 
 def build_tables(
     H: int, step_reward: float

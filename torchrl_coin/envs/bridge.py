@@ -202,7 +202,12 @@ class BridgeEnv(EnvBase):
             )
         if batch_size is None:
             bs = torch.Size([])
-        elif isinstance(batch_size, int) and not isinstance(batch_size, bool):
+        elif isinstance(batch_size, bool):
+            # torch.Size(True) raises this too, less clearly
+            raise TypeError(
+                f"BridgeEnv: batch_size must be an int or a sequence of ints, got {batch_size!r}."
+            )
+        elif isinstance(batch_size, int):
             bs = torch.Size([batch_size])
         else:
             bs = torch.Size(batch_size)
