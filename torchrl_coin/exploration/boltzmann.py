@@ -9,6 +9,7 @@ from tensordict.utils import NestedKey
 from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from torchrl_coin._typing import module_keys
 from torchrl_coin.exploration._common import (
     check_finite,
     check_positive_int,
@@ -103,6 +104,12 @@ class BoltzmannModule(TensorDictModuleBase):
         0.75
     """
 
+    # buffers
+    temperature_init: torch.Tensor
+    temperature_end: torch.Tensor
+    temperature: torch.Tensor
+    frames: torch.Tensor
+
     def __init__(
         self,
         spec: TensorSpec | None = None,
@@ -126,8 +133,8 @@ class BoltzmannModule(TensorDictModuleBase):
         )
         self.action_key = action_key
         self.action_value_key = action_value_key
-        self.in_keys = [action_value_key]
-        self.out_keys = [action_key]
+        self.in_keys = module_keys(action_value_key)
+        self.out_keys = module_keys(action_key)
         self._spec = resolve_action_spec("BoltzmannModule", spec, action_key)
         self.generator = generator
         self.register_buffer("temperature_init", torch.tensor(t0))

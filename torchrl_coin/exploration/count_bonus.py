@@ -7,6 +7,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
+from torchrl_coin._typing import module_keys
 from torchrl_coin.exploration._common import check_finite, check_positive_int
 
 __all__ = ["CountBonus"]
@@ -50,6 +51,11 @@ class CountBonus(TensorDictModuleBase):
         tensor([1.0000, 0.7071, 1.0000])
     """
 
+    # buffers
+    beta: torch.Tensor
+    counts: torch.Tensor
+    _row_off: torch.Tensor  # made on first use, on the states' device
+
     def __init__(
         self,
         num_states: int,
@@ -75,8 +81,8 @@ class CountBonus(TensorDictModuleBase):
         self.action_key = action_key
         self.reward_key = reward_key
         self.out_key = reward_key if out_key is None else out_key
-        self.in_keys = [state_key, action_key, reward_key]
-        self.out_keys = [self.out_key]
+        self.in_keys = module_keys(state_key, action_key, reward_key)
+        self.out_keys = module_keys(self.out_key)
         shape = (num_states, num_actions) if copies is None else (copies, num_states, num_actions)
         self.register_buffer("counts", torch.zeros(shape, dtype=torch.long))
 

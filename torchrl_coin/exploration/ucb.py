@@ -11,6 +11,7 @@ from tensordict.utils import NestedKey
 from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from torchrl_coin._typing import module_keys
 from torchrl_coin.exploration._common import (
     check_finite,
     check_positive_int,
@@ -110,6 +111,11 @@ class UCBModule(TensorDictModuleBase):
         (tensor([2, 1, 1]), tensor(4))
     """
 
+    # buffers
+    counts: torch.Tensor
+    total: torch.Tensor
+    _row_off: torch.Tensor  # made on first use, on the states' device
+
     def __init__(
         self,
         spec: TensorSpec | None,
@@ -134,8 +140,8 @@ class UCBModule(TensorDictModuleBase):
         self.state_key = state_key
         self.action_key = action_key
         self.action_value_key = action_value_key
-        self.in_keys = [action_value_key, state_key]
-        self.out_keys = [action_key]
+        self.in_keys = module_keys(action_value_key, state_key)
+        self.out_keys = module_keys(action_key)
         self._spec = resolve_action_spec("UCBModule", spec, action_key)
         shape = (num_states, num_actions) if copies is None else (copies, num_states, num_actions)
         self.register_buffer("counts", torch.zeros(shape, dtype=torch.long))

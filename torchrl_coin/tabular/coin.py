@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -117,6 +118,7 @@ class TabularCOIN:
         copies, num_states, _ = self.table.shape
         self.copies = copies
         self.num_states = num_states
+        periods: list[int | None]
         if every_n_episodes is not None and not isinstance(every_n_episodes, int):
             periods = list(every_n_episodes)
             if len(periods) != copies:
@@ -130,7 +132,7 @@ class TabularCOIN:
             COINIteration(
                 self._make_trigger(periods[i]),
                 VanillaBonus(self.eps_b),
-                QTableTarget(lambda i=i: self.table[i]),
+                QTableTarget(functools.partial(self._copy_table, i)),
             )
             for i in range(copies)
         ]
@@ -145,6 +147,8 @@ class TabularCOIN:
     def _make_trigger(self, every: int | None) -> Trigger:
         if every is not None:
             return ScheduleTrigger(every, unit="episodes")
+        # __init__ asks for exactly one of every_n_episodes and td_threshold
+        assert self.td_threshold is not None
         return TDErrorTrigger(
             self.td_threshold,
             window=self.td_window,
@@ -158,6 +162,7 @@ class TabularCOIN:
         """The Q-table as ``[copies, num_states, num_actions]``."""
         if self._module is not None:
             return self._module.batched_table
+        assert self._tensor is not None  # set when _module is not
         return self._tensor
 
     @property
@@ -231,6 +236,10 @@ class TabularCOIN:
         if self.uses_td_errors:
             self._episode_td[d] = 0.0
 
+    def _copy_table(self, i: int) -> torch.Tensor:
+        """Copy ``i``'s Q-table, ``[num_states, num_actions]`` (a view)."""
+        return self.table[i]
+
     def _q_values(self, i: int) -> torch.Tensor:
         q = self.table[i]
         return q if self.states == "all" else q[self.visited[i]]
@@ -248,7 +257,7 @@ class TabularCOIN:
             if not pending:
                 continue
             self._pending[i] = False
-            b = self.coins[i].step(lambda i=i: self._q_values(i))
+            b = self.coins[i].step(functools.partial(self._q_values, i))
             if b is not None:
                 out[i] = b
         return out

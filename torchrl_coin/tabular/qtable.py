@@ -7,6 +7,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
+from torchrl_coin._typing import module_keys
+
 __all__ = ["QTable"]
 
 
@@ -59,6 +61,8 @@ class QTable(TensorDictModuleBase):
                 [5., 1.]]))
     """
 
+    table: torch.Tensor  # buffer
+
     def __init__(
         self,
         num_states: int,
@@ -80,8 +84,8 @@ class QTable(TensorDictModuleBase):
         self.num_states = num_states
         self.num_actions = num_actions
         self.copies = copies
-        self.in_keys = [in_key]
-        self.out_keys = [out_key]
+        self.in_keys = module_keys(in_key)
+        self.out_keys = module_keys(out_key)
         shape = (num_states, num_actions) if copies is None else (copies, num_states, num_actions)
         self.register_buffer("table", torch.full(shape, init_value))
 
