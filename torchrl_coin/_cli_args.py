@@ -52,7 +52,10 @@ def field_docs(cls: type) -> dict[str, str]:
             source = textwrap.dedent(inspect.getsource(klass))
         except (OSError, TypeError):
             continue
-        body = ast.parse(source).body[0].body
+        tree = ast.parse(source).body[0]
+        if not isinstance(tree, ast.ClassDef):
+            continue
+        body = tree.body
         for node, after in itertools.pairwise(body):
             if (
                 isinstance(node, ast.AnnAssign)
@@ -145,7 +148,15 @@ def add_dataclass_arguments(
         if f.name in skip or not f.init:
             continue
         flags = [_flag(f.name), *aliases.get(f.name, ())]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            raise TypeError(
+                f"add_dataclass_arguments: field {f.name!r} of {cls.__name__} has no default; "
+                "every option needs one."
+            )
         kwargs: dict[str, Any] = {"dest": f.name, "default": argparse.SUPPRESS}
         help_text = docs.get(f.name, "")
         hint = hints[f.name]

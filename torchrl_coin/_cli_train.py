@@ -210,6 +210,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         return _fail(str(err))
     out = Path(args.out)
     name = run_name(config.env_id, config.strategy, config.seed)
+    run_dir: Path | None
+    ckpt: Path | None
     if args.resume:
         given = None if args.resume is True else Path(args.resume)
         if given is not None and given.is_file():

@@ -33,7 +33,7 @@ def _file_mode() -> int:
 
 
 def atomic_write(
-    path: str | os.PathLike, write: Callable[[IO[Any]], None], *, binary: bool = False
+    path: str | os.PathLike, write: Callable[[IO[Any]], object], *, binary: bool = False
 ) -> Path:
     """Calls ``write(fh)`` on a temporary file next to ``path``, fsyncs it and renames it over
     ``path``: readers (and a run killed mid-write) never see a half-written file. The file
@@ -43,7 +43,8 @@ def atomic_write(
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as fh:
+        fh: IO[Any] = os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")
+        with fh:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())

@@ -164,13 +164,15 @@ class LeafwiseTensorStorage(LazyTensorStorage):
             n = cursor.numel()
             start = int(cursor[0])
             leaves = self._leaf_pairs(data)
+            leaf_keys = self._leaf_keys  # set whenever leaves are
             if (
                 leaves is not None
+                and leaf_keys is not None
                 and int(cursor[-1]) == start + n - 1
                 and data.batch_size[0] == n
                 and start + n <= self.max_size
             ):
-                srcs = [data.get(k, None) for k in self._leaf_keys]
+                srcs = [data.get(k, None) for k in leaf_keys]
                 if all(
                     isinstance(s, torch.Tensor)
                     and s.shape[1:] == d.shape[1:]

@@ -80,8 +80,9 @@ def stored_keys(loss: DQNLoss, offset: RewardOffset | None, *, n_step: bool = Fa
     keys.add(("next", "terminated"))
     if n_step:  # MultiStepTransform's done_key and done_keys
         keys |= {("next", "done"), ("next", "truncated")}
-    for k in offset.in_keys if offset is not None else ():
-        keys.add(offset._transition_key(k))
+    if offset is not None:
+        for k in offset.in_keys:
+            keys.add(offset._transition_key(k))
     return sorted(keys, key=str)
 
 

@@ -141,9 +141,11 @@ def _train(
         raise ValueError(
             f"train_dqn: checkpoint_every must be an integer >= 1, got {checkpoint_every!r}."
         )
-    if resume and checkpoint_path is None:
-        raise ValueError("train_dqn: resume=True needs checkpoint_path.")
-    saved = load_resume_state(checkpoint_path, config) if resume else None
+    saved: dict[str, Any] | None = None
+    if resume:
+        if checkpoint_path is None:
+            raise ValueError("train_dqn: resume=True needs checkpoint_path.")
+        saved = load_resume_state(checkpoint_path, config)
     if config.fast:
         import_pandas_once()
     torch.set_num_threads(config.num_threads)
@@ -223,7 +225,7 @@ def _train(
             total=config.total_steps, initial=frames, desc=f"{config.env_id} {config.strategy}"
         )
 
-    def save(last_done: bool) -> None:
+    def save(path: str | os.PathLike, last_done: bool) -> None:
         recorder = recorder_of(env)
         env_rng = None
         if recorder is not None:
@@ -243,7 +245,7 @@ def _train(
             "env_rng": env_rng,
             "episode_boundary": bool(last_done),
         }
-        save_checkpoint(checkpoint_path, state)
+        save_checkpoint(path, state)
 
     update, explore, evaluator = p.update, p.explore, p.evaluator
     next_checkpoint = (frames // checkpoint_every + 1) * checkpoint_every
@@ -300,7 +302,7 @@ def _train(
             last_done = bool(done[-1])
             # no aligned episode end for a whole interval: a mid-episode checkpoint
             if last_done or frames >= next_checkpoint + checkpoint_every:
-                save(last_done)
+                save(checkpoint_path, last_done)
                 next_checkpoint = (frames // checkpoint_every + 1) * checkpoint_every
         if bar is not None:
             bar.update(n)
@@ -315,7 +317,7 @@ def _train(
     if collector is not None:
         collector.shutdown()
         if checkpoint_path is not None:
-            save(False)  # the finished run (resuming it trains nothing more)
+            save(checkpoint_path, False)  # the finished run (resuming it trains nothing more)
     if evaluator is not None:
         evaluator.close()
     if bar is not None:

@@ -30,9 +30,13 @@ def env_horizon(env_id: str) -> int | None:
     truncate at their own ``max_steps``, which is read from the env.
     """
     if is_minigrid(env_id):
+        from minigrid.minigrid_env import MiniGridEnv
+
         env = build_gym_env(env_id)
         try:
-            return int(env.unwrapped.max_steps)
+            unwrapped = env.unwrapped
+            assert isinstance(unwrapped, MiniGridEnv)  # every MiniGrid- id registers one
+            return int(unwrapped.max_steps)
         finally:
             env.close()
     try:
