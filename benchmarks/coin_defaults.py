@@ -42,28 +42,24 @@ SELECTION_SEEDS = frozenset(range(5))
 # the package's defaults never changes what a config (and its committed runs) means.
 CONFIGS: dict[str, dict[str, Any]] = {
     "one-shot/plain": dict(
-        trigger=("one-shot",), bonus_rule="reference", terminal_correction=False, loss="dqn"
+        trigger=("one-shot",), bonus_rule="reference", terminal="plain", loss="dqn"
     ),
     "one-shot/terminal": dict(
-        trigger=("one-shot",), bonus_rule="reference", terminal_correction=True, loss="dqn"
+        trigger=("one-shot",), bonus_rule="reference", terminal="closed-form", loss="dqn"
     ),
     "dispersion/plain": dict(
-        trigger=("dispersion",), bonus_rule="paper", terminal_correction=False, loss="dqn"
+        trigger=("dispersion",), bonus_rule="paper", terminal="plain", loss="dqn"
     ),
     "dispersion/terminal": dict(
-        trigger=("dispersion",), bonus_rule="paper", terminal_correction=True, loss="dqn"
+        trigger=("dispersion",), bonus_rule="paper", terminal="closed-form", loss="dqn"
     ),
-    "td-error/plain": dict(
-        trigger=("td-error",), bonus_rule="paper", terminal_correction=False, loss="dqn"
-    ),
+    "td-error/plain": dict(trigger=("td-error",), bonus_rule="paper", terminal="plain", loss="dqn"),
     "td-error/terminal": dict(
-        trigger=("td-error",), bonus_rule="paper", terminal_correction=True, loss="dqn"
+        trigger=("td-error",), bonus_rule="paper", terminal="closed-form", loss="dqn"
     ),
-    "schedule/plain": dict(
-        trigger=("schedule",), bonus_rule="paper", terminal_correction=False, loss="dqn"
-    ),
+    "schedule/plain": dict(trigger=("schedule",), bonus_rule="paper", terminal="plain", loss="dqn"),
     "schedule/terminal": dict(
-        trigger=("schedule",), bonus_rule="paper", terminal_correction=True, loss="dqn"
+        trigger=("schedule",), bonus_rule="paper", terminal="closed-form", loss="dqn"
     ),
     "egreedy": dict(strategy="egreedy", loss="dqn"),
     # the reward-scale guard (offset <= 1 x max |r|), added for the runaway seen with
@@ -71,14 +67,14 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "dispersion-capped/plain": dict(
         trigger=("dispersion",),
         bonus_rule="paper",
-        terminal_correction=False,
+        terminal="plain",
         max_offset_ratio=1.0,
         loss="dqn",
     ),
     "dispersion-capped/terminal": dict(
         trigger=("dispersion",),
         bonus_rule="paper",
-        terminal_correction=True,
+        terminal="closed-form",
         max_offset_ratio=1.0,
         loss="dqn",
     ),
@@ -90,21 +86,21 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "one-shot/plain/all-action": dict(
         trigger=("one-shot",),
         bonus_rule="reference",
-        terminal_correction=False,
+        terminal="plain",
         loss="all-action",
         other_actions_weight=1.0,
     ),
     "one-shot/terminal/all-action": dict(
         trigger=("one-shot",),
         bonus_rule="reference",
-        terminal_correction=True,
+        terminal="closed-form",
         loss="all-action",
         other_actions_weight=1.0,
     ),
     "dispersion-capped/plain/all-action": dict(
         trigger=("dispersion",),
         bonus_rule="paper",
-        terminal_correction=False,
+        terminal="plain",
         max_offset_ratio=1.0,
         loss="all-action",
         other_actions_weight=1.0,
@@ -112,7 +108,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "dispersion-capped/terminal/all-action": dict(
         trigger=("dispersion",),
         bonus_rule="paper",
-        terminal_correction=True,
+        terminal="closed-form",
         max_offset_ratio=1.0,
         loss="all-action",
         other_actions_weight=1.0,
@@ -129,14 +125,14 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "one-shot/terminal/all-action-w0.1": dict(
         trigger=("one-shot",),
         bonus_rule="reference",
-        terminal_correction=True,
+        terminal="closed-form",
         loss="all-action",
         other_actions_weight=0.1,
     ),
     "one-shot/terminal/all-action-w0.3": dict(
         trigger=("one-shot",),
         bonus_rule="reference",
-        terminal_correction=True,
+        terminal="closed-form",
         loss="all-action",
         other_actions_weight=0.3,
     ),
@@ -150,21 +146,21 @@ CONFIGS: dict[str, dict[str, Any]] = {
         trigger=("one-shot",),
         bonus_rule=0.0,
         eps_b=0.0,
-        terminal_correction=True,
+        terminal="closed-form",
         loss="all-action",
         other_actions_weight=0.3,
     ),
     "td-error/terminal/all-action-w0.3": dict(
         trigger=("td-error",),
         bonus_rule="paper",
-        terminal_correction=True,
+        terminal="closed-form",
         loss="all-action",
         other_actions_weight=0.3,
     ),
     "schedule/terminal/all-action-w0.3": dict(
         trigger=("schedule",),
         bonus_rule="paper",
-        terminal_correction=True,
+        terminal="closed-form",
         loss="all-action",
         other_actions_weight=0.3,
     ),
@@ -175,7 +171,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "dispersion-capped/terminal/all-action-w0.3": dict(
         trigger=("dispersion",),
         bonus_rule="paper",
-        terminal_correction=True,
+        terminal="closed-form",
         max_offset_ratio=1.0,
         loss="all-action",
         other_actions_weight=0.3,
@@ -183,7 +179,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "one-shot/plain/all-action-w0.3": dict(
         trigger=("one-shot",),
         bonus_rule="reference",
-        terminal_correction=False,
+        terminal="plain",
         loss="all-action",
         other_actions_weight=0.3,
     ),
@@ -194,7 +190,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "dispersion-capped/plain/all-action-w0.3": dict(
         trigger=("dispersion",),
         bonus_rule="paper",
-        terminal_correction=False,
+        terminal="plain",
         max_offset_ratio=1.0,
         loss="all-action",
         other_actions_weight=0.3,
@@ -202,14 +198,14 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "td-error/plain/all-action-w0.3": dict(
         trigger=("td-error",),
         bonus_rule="paper",
-        terminal_correction=False,
+        terminal="plain",
         loss="all-action",
         other_actions_weight=0.3,
     ),
     "schedule/plain/all-action-w0.3": dict(
         trigger=("schedule",),
         bonus_rule="paper",
-        terminal_correction=False,
+        terminal="plain",
         loss="all-action",
         other_actions_weight=0.3,
     ),
@@ -220,7 +216,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
         trigger=("one-shot",),
         bonus_rule=0.0,
         eps_b=0.0,
-        terminal_correction=True,
+        terminal="closed-form",
         loss="all-action",
         other_actions_weight=1.0,
     ),

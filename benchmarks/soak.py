@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         bonus_rule="paper",
         loss="dqn",
         initial_fraction=None,
-        terminal_correction=True,
+        terminal="closed-form",
     )
     resume = ckpt.is_file()
     pid = os.getpid()

@@ -57,7 +57,7 @@ def write_result(out: dict, path: str | None) -> None:
 #: the dual-COIN settings the committed throughput results ran with (the package's
 #: defaults then): one-shot, the reference bonus, the closed-form terminal, no scaled start
 _MEASURED_COIN = dict(
-    trigger="one-shot", bonus_rule="reference", initial_fraction=None, terminal_correction=True
+    trigger="one-shot", bonus_rule="reference", initial_fraction=None, terminal="closed-form"
 )
 
 

@@ -84,7 +84,7 @@ def run_ours(
         trigger="one-shot",
         bonus_rule="reference",
         initial_fraction=None,
-        terminal_correction=True,
+        terminal="closed-form",
         loss="all-action",
     )
     return train_dqn(cfg).steps_per_second

@@ -163,7 +163,7 @@ def test_generated_options_reach_the_config(monkeypatch):
     )  # fmt: skip
     assert code == 1  # interrupted
     cfg = seen["config"]
-    assert (cfg.total_steps, cfg.terminal_correction, cfg.fast) == (123, False, False)
+    assert (cfg.total_steps, cfg.terminal, cfg.fast) == (123, "plain", False)
     assert (cfg.window, cfg.min_episodes_between, cfg.bonus_rule) == (4, 4, 0.5)
     assert cfg.trigger_options == {"threshold": 0.2} and cfg.hidden == (8, 8)
     assert cfg.lr == DQNConfig().lr  # not given: the dataclass's default
@@ -234,3 +234,17 @@ def test_run_names_never_collide(tmp_path, monkeypatch):
     first.mkdir()
     second = _cli_train.fresh_run_dir(tmp_path, NAME)
     assert first.name == f"{NAME}__20261215-120000" and second.name.endswith("-2")
+
+
+@pytest.mark.parametrize(
+    ("flag", "now"),
+    [
+        ("--terminal-correction", "--terminal closed-form"),
+        ("--no-terminal-correction", "--terminal plain"),
+    ],
+)
+def test_removed_terminal_correction_flags_name_their_spelling(flag, now, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["train", flag, "--out", "/nonexistent/x"])
+    assert exit_.value.code == 2
+    assert f"{flag} was removed; use {now}" in capsys.readouterr().err

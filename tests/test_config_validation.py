@@ -51,3 +51,18 @@ def test_bad_value_is_refused_by_name(field, value):
 )
 def test_good_values_pass(fields):
     DQNConfig(**fields).validate()
+
+
+@pytest.mark.parametrize(
+    ("value", "spelled"),
+    [(True, "terminal='closed-form'"), (False, "terminal='plain'"), (None, "terminal=None")],
+)
+def test_removed_terminal_correction_names_its_spelling(value, spelled):
+    with pytest.raises(TypeError, match="terminal_correction was removed") as err:
+        DQNConfig(terminal_correction=value)
+    assert spelled in str(err.value)
+
+
+def test_removed_terminal_correction_with_another_value_names_both_spellings():
+    with pytest.raises(TypeError, match=r"terminal='closed-form'.*terminal='plain'"):
+        DQNConfig(seed=1, terminal_correction="yes")

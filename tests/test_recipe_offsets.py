@@ -10,7 +10,7 @@ from torchrl_coin.training import DQNConfig, train_dqn
 @pytest.mark.parametrize(
     "fields",
     [
-        {"strategy": "dual-coin", "terminal_correction": False},
+        {"strategy": "dual-coin", "terminal": "plain"},
         {"strategy": "reward-shift"},
     ],
     ids=["dual-coin-plain", "reward-shift"],

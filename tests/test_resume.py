@@ -137,6 +137,22 @@ def test_resume_refuses_other_settings_and_bad_files(tmp_path):
         train_dqn(cfg, checkpoint_path=bad, resume=True)
 
 
+def test_checkpoint_with_terminal_correction_resumes_as_its_terminal_mode(tmp_path):
+    from torchrl_coin.checkpoint import save_checkpoint
+    from torchrl_coin.training.state import load_resume_state
+
+    cfg = DQNConfig(total_steps=300, learning_starts=100, hidden=(8,), terminal="closed-form")
+    path = tmp_path / "run.ckpt"
+    train_dqn(cfg, checkpoint_path=path)
+    state = load_checkpoint(path)
+    # as a checkpoint from before terminal_correction was removed spelled the same run
+    state["config"] = {**state["config"], "terminal": None, "terminal_correction": True}
+    save_checkpoint(path, state)
+    assert load_resume_state(path, cfg)["frames"] == 300
+    with pytest.raises(CheckpointError, match="terminal: 'closed-form' in the checkpoint"):
+        load_resume_state(path, DQNConfig(total_steps=300, learning_starts=100, hidden=(8,)))
+
+
 @pytest.mark.slow
 def test_cli_resume_without_checkpoint_is_a_usage_error(tmp_path):
     proc = subprocess.run(

@@ -15,8 +15,8 @@ from _versions import NEEDS_TENSORDICT_015
 
 from torchrl_coin.cli import main
 from torchrl_coin.training import DQNConfig, PolyakUpdate, train_dqn
+from torchrl_coin.training._device import resolve_device
 from torchrl_coin.training._pipeline import build_pipeline
-from torchrl_coin.training.config import resolve_device
 
 
 def _tensors(module: torch.nn.Module) -> list[torch.Tensor]:

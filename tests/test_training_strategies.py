@@ -183,8 +183,8 @@ def test_defaults_are_the_confirmed_candidate():
     assert isinstance(parts.explore, EGreedyModule) and parts.controller is not None
     assert parts.offset.terminal == "capped" and parts.offset.cap == "median"
     assert parts.offset.ending_floor
-    assert terminal_mode(DQNConfig(terminal_correction=True)) == "closed-form"
-    assert terminal_mode(DQNConfig(terminal_correction=False)) == "plain"
+    assert terminal_mode(DQNConfig(terminal="closed-form")) == "closed-form"
+    assert terminal_mode(DQNConfig(terminal="plain")) == "plain"
     assert resolved_loss(cfg) == "dqn" and config_dict(cfg)["loss"] == "dqn"
     assert resolved_loss(DQNConfig(strategy="dual-coin")) == "dqn"
     assert resolved_loss(DQNConfig(strategy="egreedy", loss="all-action")) == "all-action"

@@ -53,6 +53,14 @@ OUT/<env>__<strategy>__<seed>, replacing what is there. --window also sets
 """
 
 
+class _RemovedFlag(argparse.Action):
+    """A removed option (hidden from ``--help``): a usage error naming the option that
+    replaced it (``const``)."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        parser.error(f"{option_string} was removed; use {self.const}")
+
+
 def _fail(message: str) -> int:
     print(f"torchrl-coin train: error: {message}", file=sys.stderr)
     return EXIT_USAGE
@@ -72,11 +80,18 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     add_dataclass_arguments(settings, DQNConfig, aliases=ALIASES, skip={"extra"})
     settings.add_argument(
         "--plain-offset",
-        dest="terminal_correction",
-        action="store_false",
+        dest="terminal",
+        action="store_const",
+        const="plain",
         default=argparse.SUPPRESS,
-        help="same as --no-terminal-correction: the paper's plain r - B",
+        help="same as --terminal plain: the paper's plain r - B",
     )
+    # the flags of DQNConfig's removed terminal_correction
+    for flag, now in (
+        ("--terminal-correction", "--terminal closed-form"),
+        ("--no-terminal-correction", "--terminal plain (or --plain-offset)"),
+    ):
+        settings.add_argument(flag, nargs=0, action=_RemovedFlag, const=now, help=argparse.SUPPRESS)
     out = p.add_argument_group("where the run writes")
     out.add_argument(
         "--out", default="results", help="folder of the run folders (default: results)"

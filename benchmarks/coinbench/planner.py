@@ -133,6 +133,10 @@ def _check_same_setup(meta_path: Path, settings: Mapping[str, Any]) -> None:
         ) from err
     want = _comparable(settings)
     stored = {**SETTINGS_BEFORE, **stored, "loss": recorded_loss(stored)}
+    if "terminal_correction" in stored:  # a run from before DQNConfig spelled it terminal
+        correction = stored.pop("terminal_correction")
+        if stored.get("terminal") is None and correction is not None:
+            stored["terminal"] = "closed-form" if correction else "plain"
     if want.get("loss") == "dqn":
         # DQNLoss never reads the all-action weight: runs of any weight are the same job
         want.pop("other_actions_weight", None)

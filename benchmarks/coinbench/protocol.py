@@ -201,10 +201,10 @@ STRATEGIES: dict[str, dict[str, Any]] = {
     "optimistic-norm": {"strategy": "optimistic-norm"},
     "reward-shift": {"strategy": "reward-shift"},
     "greedy": {"strategy": "greedy"},
-    "dual-coin": {"strategy": "dual-coin", "terminal_correction": True, **PREVIOUS_COIN_DEFAULTS},
+    "dual-coin": {"strategy": "dual-coin", "terminal": "closed-form", **PREVIOUS_COIN_DEFAULTS},
     "dual-coin-plain": {
         "strategy": "dual-coin",
-        "terminal_correction": False,
+        "terminal": "plain",
         **PREVIOUS_COIN_DEFAULTS,
     },
 }
@@ -226,7 +226,7 @@ VALUE_FAMILY: dict[str, dict[str, Any]] = {
     "egreedy-double-n3": {"strategy": "egreedy", "double_dqn": True, "n_steps": 3},
     "dual-coin-double-n3": {
         "strategy": "dual-coin",
-        "terminal_correction": True,
+        "terminal": "closed-form",
         **PREVIOUS_COIN_DEFAULTS,
         "double_dqn": True,
         "n_steps": 3,
@@ -234,7 +234,7 @@ VALUE_FAMILY: dict[str, dict[str, Any]] = {
     "egreedy-per": {"strategy": "egreedy", "prioritized": True},
     "dual-coin-per": {
         "strategy": "dual-coin",
-        "terminal_correction": True,
+        "terminal": "closed-form",
         **PREVIOUS_COIN_DEFAULTS,
         "prioritized": True,
     },

@@ -25,9 +25,10 @@ from tensordict.nn import TensorDictSequential
 from torchrl.objectives import DQNLoss, SoftUpdate
 
 from torchrl_coin.objectives.all_action import AllActionDQNLoss
+from torchrl_coin.training._device import resolve_device
 from torchrl_coin.training._fast import adam_kwargs, lean_greedy_policy
 from torchrl_coin.training.buffer import make_replay_buffer, stored_keys
-from torchrl_coin.training.config import DQNConfig, resolve_device, resolved_loss
+from torchrl_coin.training.config import DQNConfig, resolved_loss
 from torchrl_coin.training.envs import _env_kwargs, env_horizon, make_env, make_q_network
 from torchrl_coin.training.evaluation import GreedyEvaluator
 from torchrl_coin.training.state import RunParts

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from dataclasses import dataclass, field
-from typing import Any
-
-import torch
+from typing import Any, ClassVar
 
 from torchrl_coin.coin.scale import SCALE_BASES, START_BASES
 from torchrl_coin.coin.triggers import TRIGGER_NAMES, Trigger
+from torchrl_coin.training._device import resolve_device
+from torchrl_coin.training._settings_history import REMOVED_SETTINGS, removed_setting_error
 from torchrl_coin.training.strategies import STRATEGIES, get_strategy, strategy_names
 from torchrl_coin.transforms.reward_offset import ABSORBING_CLOCKS, CAP_STATISTICS, TERMINAL_MODES
 
@@ -76,14 +77,11 @@ class DQNConfig:
     shift: float = 0.5
     """Reward-shift baseline's constant offset (Sun et al. 2022, as the reference)."""
     # --- dual-COIN ---
-    terminal_correction: bool | None = None
-    """``True``: the closed-form terminal-consistent offset; ``False``: the paper's plain
-    ``r - B``; ``None`` (default): ``terminal="capped"``. Read only when ``terminal`` is
-    ``None``."""
     terminal: str | None = field(default=None, metadata={"choices": TERMINAL_MODES})
-    """Terminal mode of the offset: ``"plain"``, ``"closed-form"``, ``"absorbing"`` or ``"capped"``
-    (:class:`~torchrl_coin.RewardOffset`); ``None``: from ``terminal_correction`` (dual-COIN's
-    default: ``"capped"``). Also used by the reward-shift baseline (``None``: plain)."""
+    """Terminal mode of the offset: ``"plain"`` (the paper's ``r - B``), ``"closed-form"``
+    (the terminal-consistent offset), ``"absorbing"`` or ``"capped"``
+    (:class:`~torchrl_coin.RewardOffset`); ``None``: dual-COIN's default, ``"capped"``.
+    Also used by the reward-shift baseline (``None``: plain)."""
     terminal_cap: str = field(default="median", metadata={"choices": CAP_STATISTICS})
     """The capped terminal value's per-step reward ``c``: the median of the first 10,000
     non-terminal rewards (default) or the largest seen (:class:`~torchrl_coin.RewardOffset`'s
@@ -189,6 +187,17 @@ class DQNConfig:
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form tags written to the result (not read by the loop)."""
 
+    # the fields' signature (set below the class), not __new__'s (*args, **kwargs)
+    __signature__: ClassVar[inspect.Signature]
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> DQNConfig:
+        # a removed field: a clear error naming its spelling now, not the dataclass's
+        # "unexpected keyword argument"
+        for name in REMOVED_SETTINGS:
+            if name in kwargs:
+                raise removed_setting_error(name, kwargs[name])
+        return super().__new__(cls)
+
     def validate(self) -> None:
         if self.loss not in LOSSES:
             raise ValueError(f"DQNConfig: unknown loss {self.loss!r}; choose one of {LOSSES}.")
@@ -268,7 +277,7 @@ class DQNConfig:
         if self.terminal is not None and self.terminal not in TERMINAL_MODES:
             raise ValueError(
                 f"DQNConfig: unknown terminal {self.terminal!r}; use one of {TERMINAL_MODES} "
-                "or None (from terminal_correction)."
+                "or None (the strategy's default)."
             )
         if self.terminal_cap not in CAP_STATISTICS:
             raise ValueError(
@@ -330,6 +339,12 @@ class DQNConfig:
             raise ValueError(f"DQNConfig: {name}={value!r} {what}; it needs terminal={terminal!r}.")
 
 
+_init_signature = inspect.signature(DQNConfig.__init__)
+DQNConfig.__signature__ = _init_signature.replace(
+    parameters=list(_init_signature.parameters.values())[1:]  # without self
+)
+
+
 def _check_number(
     name: str,
     value: Any,
@@ -351,43 +366,11 @@ def _check_number(
         raise ValueError(f"DQNConfig: {name} must be a finite number {where}, got {value!r}.")
 
 
-def resolve_device(device: str) -> torch.device:
-    """The ``torch.device`` of a config's ``device`` (``"auto"``: CUDA where available);
-    a clear error for a string torch cannot read.
-
-    Examples:
-        >>> resolve_device("cpu"), resolve_device("cuda:1")
-        (device(type='cpu'), device(type='cuda', index=1))
-    """
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if isinstance(device, torch.device):
-        return device
-    try:
-        return torch.device(device)
-    except (RuntimeError, TypeError):
-        raise ValueError(
-            f"DQNConfig: device must be a torch device such as 'cpu', 'cuda' or 'cuda:0' "
-            f"(or 'auto'), got {device!r}."
-        ) from None
-
-
 def resolved_loss(config: DQNConfig) -> str:
     """The loss a config trains with: ``"dqn"`` or ``"all-action"`` (``"auto"`` resolved)."""
     if config.loss == "auto":
         return get_strategy(config.strategy).default_loss
     return config.loss
-
-
-# DQNConfig fields added after checkpoints were first written, with the behaviour that
-# runs without the field had (what a checkpoint lacking the field was trained with)
-ADDED_SETTINGS: dict[str, Any] = {
-    "loss": "dqn",
-    "other_actions_weight": 1.0,
-    "device": "cpu",
-    "compile": False,
-    "compile_mode": None,
-}
 
 
 def config_dict(config: DQNConfig) -> dict[str, Any]:

@@ -26,6 +26,7 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType
 
 from torchrl_coin.checkpoint import save_checkpoint
+from torchrl_coin.training._device import resolve_device
 from torchrl_coin.training._fast import (
     FAST_COLLECTOR_KWARGS,
     import_pandas_once,
@@ -33,7 +34,7 @@ from torchrl_coin.training._fast import (
 )
 from torchrl_coin.training._pipeline import build_pipeline
 from torchrl_coin.training.buffer import minibatches, reset_multistep_windows
-from torchrl_coin.training.config import DQNConfig, config_dict, resolve_device
+from torchrl_coin.training.config import DQNConfig, config_dict
 from torchrl_coin.training.denormals import flush_denormals
 from torchrl_coin.training.gym_envs import recorder_of, restore_reset_rng
 from torchrl_coin.training.result import RunResult

@@ -6,8 +6,9 @@ import os
 from typing import Any
 
 from torchrl_coin.checkpoint import CheckpointError, load_checkpoint
+from torchrl_coin.training._settings_history import upgrade_settings
 from torchrl_coin.training.buffer import load_replay_state, replay_state
-from torchrl_coin.training.config import ADDED_SETTINGS, DQNConfig, config_dict
+from torchrl_coin.training.config import DQNConfig, config_dict
 
 __all__ = ["RunParts", "load_resume_state"]
 
@@ -48,8 +49,8 @@ def load_resume_state(path: str | os.PathLike, config: DQNConfig) -> dict[str, A
     """Reads a checkpoint and checks that it belongs to a run of ``config``."""
     state = load_checkpoint(path)
     mine, theirs = config_dict(config), state.get("config", {})
-    # a setting added after the checkpoint was written: the run had its behaviour then
-    theirs = {**{k: v for k, v in ADDED_SETTINGS.items() if k not in theirs}, **theirs}
+    # settings added or renamed since the checkpoint was written, as the run had them then
+    theirs = upgrade_settings(theirs)
     diff = sorted(
         k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k) and k != "extra"
     )

@@ -141,13 +141,8 @@ def _egreedy(config: DQNConfig, env: EnvBase) -> EGreedyModule:
 
 
 def terminal_mode(config: DQNConfig) -> str:
-    """The offset's terminal mode: ``config.terminal``, else from ``terminal_correction``
-    (``True``: closed form, ``False``: plain, ``None``: capped)."""
-    if config.terminal is not None:
-        return config.terminal
-    if config.terminal_correction is None:
-        return "capped"
-    return "closed-form" if config.terminal_correction else "plain"
+    """The offset's terminal mode: ``config.terminal``, else ``"capped"``."""
+    return config.terminal if config.terminal is not None else "capped"
 
 
 def trigger_options(config: DQNConfig) -> dict[str, Any]:
