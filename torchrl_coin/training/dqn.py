@@ -26,6 +26,7 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType
 
 from torchrl_coin.checkpoint import save_checkpoint
+from torchrl_coin.training._device import resolve_device
 from torchrl_coin.training._fast import (
     FAST_COLLECTOR_KWARGS,
     import_pandas_once,
@@ -33,7 +34,7 @@ from torchrl_coin.training._fast import (
 )
 from torchrl_coin.training._pipeline import build_pipeline
 from torchrl_coin.training.buffer import minibatches, reset_multistep_windows
-from torchrl_coin.training.config import DQNConfig, config_dict, resolve_device
+from torchrl_coin.training.config import DQNConfig, config_dict
 from torchrl_coin.training.denormals import flush_denormals
 from torchrl_coin.training.gym_envs import recorder_of, restore_reset_rng
 from torchrl_coin.training.result import RunResult
@@ -141,9 +142,11 @@ def _train(
         raise ValueError(
             f"train_dqn: checkpoint_every must be an integer >= 1, got {checkpoint_every!r}."
         )
-    if resume and checkpoint_path is None:
-        raise ValueError("train_dqn: resume=True needs checkpoint_path.")
-    saved = load_resume_state(checkpoint_path, config) if resume else None
+    saved: dict[str, Any] | None = None
+    if resume:
+        if checkpoint_path is None:
+            raise ValueError("train_dqn: resume=True needs checkpoint_path.")
+        saved = load_resume_state(checkpoint_path, config)
     if config.fast:
         import_pandas_once()
     torch.set_num_threads(config.num_threads)
@@ -223,7 +226,7 @@ def _train(
             total=config.total_steps, initial=frames, desc=f"{config.env_id} {config.strategy}"
         )
 
-    def save(last_done: bool) -> None:
+    def save(path: str | os.PathLike, last_done: bool) -> None:
         recorder = recorder_of(env)
         env_rng = None
         if recorder is not None:
@@ -243,7 +246,7 @@ def _train(
             "env_rng": env_rng,
             "episode_boundary": bool(last_done),
         }
-        save_checkpoint(checkpoint_path, state)
+        save_checkpoint(path, state)
 
     update, explore, evaluator = p.update, p.explore, p.evaluator
     next_checkpoint = (frames // checkpoint_every + 1) * checkpoint_every
@@ -300,7 +303,7 @@ def _train(
             last_done = bool(done[-1])
             # no aligned episode end for a whole interval: a mid-episode checkpoint
             if last_done or frames >= next_checkpoint + checkpoint_every:
-                save(last_done)
+                save(checkpoint_path, last_done)
                 next_checkpoint = (frames // checkpoint_every + 1) * checkpoint_every
         if bar is not None:
             bar.update(n)
@@ -315,7 +318,7 @@ def _train(
     if collector is not None:
         collector.shutdown()
         if checkpoint_path is not None:
-            save(False)  # the finished run (resuming it trains nothing more)
+            save(checkpoint_path, False)  # the finished run (resuming it trains nothing more)
     if evaluator is not None:
         evaluator.close()
     if bar is not None:
