@@ -41,6 +41,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from coinbench.coin_spec import dual_coin_kwargs
 from coinbench.provenance import code_commit
 
 # ---------------------------------------------------------------- tasks
@@ -259,9 +260,10 @@ def run_one(
     if spec["coin"] is not None:
         ckw = dict(spec["coin"])
         ckw["trigger"] = _build_trigger(ckw["trigger"])
-        coin = DualCOIN(
-            offset, qnet, rb, gamma=gamma, horizon=task["max_steps"], loss_module=loss, **ckw
+        ckw = dual_coin_kwargs(
+            ckw, gamma=gamma, horizon=task["max_steps"], offset=float(offset.offset)
         )
+        coin = DualCOIN(offset, qnet, rb, gamma=gamma, loss_module=loss, **ckw)
         at_iteration = spec.get("at_iteration")
         if at_iteration == "snapshot":
             coin.register_iteration_hook(lambda bonus: loss.take_snapshot())

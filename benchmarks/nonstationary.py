@@ -37,6 +37,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from coinbench.coin_spec import dual_coin_kwargs
 from coinbench.provenance import code_commit
 
 # ---------------------------------------------------------------- settings
@@ -342,9 +343,10 @@ def run_one(
         guard = {k: ckw.pop(k) for k in ("max_offset", "max_offset_ratio") if k in ckw}
         if guard:
             ckw["guard"] = OffsetGuard(**guard)
-        coin = DualCOIN(
-            offset, qnet, rb, gamma=s["gamma"], horizon=s["max_steps"], loss_module=loss, **ckw
+        ckw = dual_coin_kwargs(
+            ckw, gamma=s["gamma"], horizon=s["max_steps"], offset=float(offset.offset)
         )
+        coin = DualCOIN(offset, qnet, rb, gamma=s["gamma"], loss_module=loss, **ckw)
 
     eval_env = TransformedEnv(
         BridgeEnv(s["H"], seed=seed + 10_000, **env_kw), StepCounter(s["max_steps"])

@@ -38,6 +38,7 @@ from torchrl.objectives import DQNLoss, SoftUpdate
 from tqdm import tqdm
 
 from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import make_bonus_rule, make_trigger
 from torchrl_coin.objectives import AllActionDQNLoss
 
 
@@ -161,22 +162,21 @@ def run(args: Args, progress: bool = True) -> dict:
     loss = loss_cls(qnet, action_space=env.action_spec, delay_value=True, **extra)
     loss.make_value_estimator(gamma=args.gamma)
     if offset is not None:
-        dispersion = (
-            {"dispersion_threshold": args.dispersion_threshold}
-            if args.trigger in ("one-shot", "dispersion")
-            else {}
-        )
+        trigger = args.trigger
+        if trigger in ("one-shot", "dispersion"):  # the dispersion triggers' threshold
+            trigger = make_trigger(trigger, threshold=args.dispersion_threshold)
+        rule = args.bonus_rule
+        if rule == "paper":  # b_dual needs the horizon T
+            rule = make_bonus_rule("paper", gamma=args.gamma, horizon=horizon)
         coin = DualCOIN(
             offset,
             qnet,
             buffer,
             gamma=args.gamma,
-            horizon=horizon,
-            bonus_rule=args.bonus_rule,
-            trigger=args.trigger,
+            bonus_rule=rule,
+            trigger=trigger,
             loss_module=loss,
             seed=args.seed,
-            **dispersion,
         )
     target_update = SoftUpdate(loss, tau=0.005)
     optim = torch.optim.Adam(loss.parameters(), lr=args.lr)

@@ -55,7 +55,7 @@ def run(
     buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=32, transform=offset)
     loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
     loss.make_value_estimator(gamma=gamma)
-    coin = DualCOIN.from_loss(loss, buffer, horizon=500, **coin_kwargs)  # gamma from the loss
+    coin = DualCOIN.from_loss(loss, buffer, **coin_kwargs)  # gamma from the loss
     target_update = SoftUpdate(loss, tau=0.005)
     optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
 

@@ -62,9 +62,7 @@ def build(total_steps: int, seed: int = 0, progress: bool = True, **coin_kwargs)
         save_trainer_interval=10**9,
         episode_reward_key="episode_reward",  # what RewardSum writes
     )
-    coin = DualCOIN(
-        offset, qnet, buffer, gamma=gamma, horizon=500, loss_module=loss, seed=seed, **coin_kwargs
-    )
+    coin = DualCOIN(offset, qnet, buffer, gamma=gamma, loss_module=loss, seed=seed, **coin_kwargs)
     coin.register(trainer)
     return trainer, coin
 

@@ -42,7 +42,7 @@ def controller(offset: RewardOffset, gamma: float) -> DualCOIN:
     """``DualCOIN.from_loss`` on a tiny Q-network's ``DQNLoss``, ``offset`` in its buffer."""
     loss = dqn_loss(gamma)
     rb = ReplayBuffer(storage=LazyTensorStorage(100), transform=offset)
-    return DualCOIN.from_loss(loss, rb, bonus_rule=0.5, trigger="one-shot", initial_fraction=None)
+    return DualCOIN.from_loss(loss, rb, bonus_rule=0.5, trigger="one-shot", start=None)
 
 
 def written(offset: RewardOffset, batch: TensorDict) -> TensorDict:

@@ -20,6 +20,7 @@ from torchrl.modules import MLP, EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
 
 from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import make_trigger
 from torchrl_coin.envs import BridgeEnv
 
 GAMMA = 0.99
@@ -43,7 +44,7 @@ def _build(seed: int = 0):
     buffer = ReplayBuffer(storage=LazyTensorStorage(5_000), batch_size=16, transform=offset)
     loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
     loss.make_value_estimator(gamma=GAMMA)
-    coin = DualCOIN.from_loss(loss, buffer, trigger_options=dict(TRIGGER))
+    coin = DualCOIN.from_loss(loss, buffer, trigger=make_trigger("converged", **dict(TRIGGER)))
     parts = {
         "env": env,
         "policy": TensorDictSequential(qnet, explore),
@@ -122,7 +123,7 @@ def test_a_resumed_run_continues_bit_for_bit():
     before: list = []
     _run(first, 300, before)
     state = _checkpoint(first)
-    checks_at_resume = first["coin"]._next_check
+    checks_at_resume = first["coin"].meter.next_check
     straight: list = []
     _run(first, 1_000, straight)
 
@@ -142,6 +143,6 @@ def test_a_resumed_run_continues_bit_for_bit():
     coin_a, coin_b = first["coin"], resumed["coin"]
     assert coin_a.metrics() == coin_b.metrics()
     # the converged trigger measured after the resume (every 50 frames), on both runs alike
-    assert coin_b._next_check > checks_at_resume
+    assert coin_b.meter.next_check > checks_at_resume
     assert coin_b.trigger.updates > 300
     assert coin_a.offset >= 0.5  # the median start (0.25 per step) floored at 0.5

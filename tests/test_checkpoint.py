@@ -17,10 +17,9 @@ def test_dual_coin_state_survives_a_checkpoint(tmp_path):
         None,
         None,
         gamma=0.9,
-        horizon=10,
         bonus_rule=0.3,
         trigger=ScheduleTrigger(2),
-        initial_fraction=None,
+        start=None,
     )
     coin.reward_offset.offset.fill_(1.7)
     coin.coin.iterations = 4
@@ -32,10 +31,9 @@ def test_dual_coin_state_survives_a_checkpoint(tmp_path):
         None,
         None,
         gamma=0.9,
-        horizon=10,
         bonus_rule=0.3,
         trigger=ScheduleTrigger(2),
-        initial_fraction=None,
+        start=None,
     )
     other.load_state_dict(state["coin"])
     assert other.offset == pytest.approx(1.7) and other.iterations == 4

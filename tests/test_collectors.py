@@ -6,6 +6,7 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import Compose, GymEnv, RewardSum, StepCounter, TransformedEnv
 
 from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import DispersionTrigger
 
 
 def make_env():
@@ -47,13 +48,9 @@ def test_coin_sees_every_episode_of_the_collector(multi):
         None,
         None,
         gamma=0.99,
-        horizon=500,
         bonus_rule=0.3,
-        trigger="dispersion",
-        window=5,
-        min_episodes_between=5,
-        dispersion_threshold=10.0,
-        initial_fraction=None,
+        trigger=DispersionTrigger(window=5, min_episodes_between=5, threshold=10.0),
+        start=None,
     )
     sums = EpisodeSums()
     try:

@@ -11,7 +11,7 @@ from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss
 
 from torchrl_coin import DualCOIN, RewardOffset
-from torchrl_coin.coin import GreedyTDTrigger, OptimismGap
+from torchrl_coin.coin import GreedyTDTrigger, OptimismGap, make_bonus_rule
 from torchrl_coin.coin.optimism import optimism_gap
 from torchrl_coin.objectives import SnapshotAnchorDQNLoss
 
@@ -275,9 +275,7 @@ def test_dual_coin_with_greedy_td_iterates_marks_optimism_and_calls_hooks():
     loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
     loss.make_value_estimator(gamma=0.9)
     trigger = GreedyTDTrigger(threshold=1e9, patience=1, min_updates=0, check_every=100)
-    coin = DualCOIN.from_loss(
-        loss, rb, trigger=trigger, bonus_rule=0.2, initial_fraction=None, start_basis=None
-    )
+    coin = DualCOIN.from_loss(loss, rb, trigger=trigger, bonus_rule=0.2, start=None)
     bonuses = []
     coin.register_iteration_hook(bonuses.append)
     _loop(coin, rb, loss, env, 450, qnet, torch.optim.Adam(loss.parameters(), lr=1e-3))
@@ -358,10 +356,8 @@ def test_greedy_td_does_not_fire_on_an_untrained_agent():
     loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
     loss.make_value_estimator(gamma=0.99)
     trigger = GreedyTDTrigger(threshold=0.05, patience=3, min_updates=0, check_every=100)
-    coin = DualCOIN.from_loss(
-        loss, rb, trigger=trigger, bonus_rule="paper", horizon=25, initial_fraction=None,
-        start_basis=None, start_floor=None,
-    )  # fmt: skip
+    rule = make_bonus_rule("paper", gamma=0.99, horizon=25)
+    coin = DualCOIN.from_loss(loss, rb, trigger=trigger, bonus_rule=rule, start=None)
     td = env.reset()
     returns = []
     for _ in range(1500):  # updates are counted, the network is never trained

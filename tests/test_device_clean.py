@@ -16,6 +16,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import make_trigger
 
 GAMMA = 0.99
 PACKAGE = os.sep + "torchrl_coin" + os.sep
@@ -47,7 +48,7 @@ def _parts():
     loss = dqn_loss(GAMMA, in_features=4, hidden=16)
     offset = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=GAMMA)
     rb = ReplayBuffer(storage=LazyTensorStorage(2_000), batch_size=32, transform=offset)
-    coin = DualCOIN.from_loss(loss, rb, trigger_options=dict(TRIGGER))
+    coin = DualCOIN.from_loss(loss, rb, trigger=make_trigger("converged", **dict(TRIGGER)))
     return loss, rb, coin
 
 

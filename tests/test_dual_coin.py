@@ -1,6 +1,7 @@
 """DualCOIN: observe/step, b_dual on a known network, bad statistics, resume, bad input."""
 
 import copy
+import inspect
 import math
 
 import pytest
@@ -11,7 +12,15 @@ from torchrl.data import Bounded, Categorical, LazyTensorStorage, OneHot, Replay
 from torchrl.modules import QValueActor
 
 from torchrl_coin import DualCOIN, RewardOffset
-from torchrl_coin.coin import OffsetGuard, ScheduleTrigger, TDErrorTrigger
+from torchrl_coin.coin import (
+    DispersionTrigger,
+    DualBonus,
+    OffsetGuard,
+    OneShotTrigger,
+    ReferenceBonus,
+    ScheduleTrigger,
+    TDErrorTrigger,
+)
 
 
 def episode_batch(returns, done=None, shape=None):
@@ -63,12 +72,10 @@ def test_b_dual_from_known_network_equals_formula():
         qnet,
         rb,
         gamma=gamma,
-        horizon=horizon,
-        eps_b=eps_b,
-        bonus_rule="paper",
+        bonus_rule=DualBonus(gamma, horizon, eps_b=eps_b),
         trigger=ScheduleTrigger(1),
         num_states=4096,
-        initial_fraction=None,
+        start=eps_b,
     )
     q = states @ torch.tensor([[1.0, 0.0], [0.0, 2.0], [-1.0, 1.0]]).T
     gap = (q.max(-1).values - q.min(-1).values).max()
@@ -87,11 +94,10 @@ def test_reference_rule_from_known_network():
         linear_qnet(),
         filled_buffer(states),
         gamma=0.99,
-        horizon=None,
         bonus_rule="reference",
         trigger=ScheduleTrigger(1),
         num_states=4096,
-        initial_fraction=None,
+        start=None,
     )
     q = states @ torch.tensor([[1.0, 0.0], [0.0, 2.0], [-1.0, 1.0]]).T
     coin.observe(episode_batch([1.0]))
@@ -106,10 +112,9 @@ def test_empty_buffer_and_nan_values_never_change_the_offset():
         linear_qnet(),
         rb,
         gamma=0.9,
-        horizon=10,
         trigger=ScheduleTrigger(1),
-        initial_fraction=None,
         bonus_rule="reference",
+        start=None,
     )
     coin.observe(episode_batch([1.0]))
     assert coin.step() is None  # empty replay buffer: no S_eta
@@ -128,10 +133,9 @@ def test_empty_buffer_and_nan_values_never_change_the_offset():
         nan_net,
         filled_buffer(torch.randn(5, 2)),
         gamma=0.9,
-        horizon=10,
         trigger=ScheduleTrigger(1),
-        initial_fraction=None,
         bonus_rule="reference",
+        start=None,
     )
     coin2.observe(episode_batch([1.0]))
     assert coin2.step() is None
@@ -149,12 +153,9 @@ def test_observe_vectorised_batch_counts_every_episode_end():
         None,
         None,
         gamma=0.9,
-        horizon=10,
         bonus_rule=0.5,
-        trigger="dispersion",
-        window=3,
-        min_episodes_between=3,
-        initial_fraction=None,
+        trigger=DispersionTrigger(window=3, min_episodes_between=3),
+        start=None,
     )
     coin.observe(batch)
     assert coin.episodes == 3 and coin.frames == 8
@@ -167,10 +168,9 @@ def test_dispersion_trigger_end_to_end_on_batches():
         None,
         None,
         gamma=0.9,
-        horizon=10,
         bonus_rule=0.5,
         trigger="one-shot",
-        initial_fraction=None,
+        start=None,
     )
     for _ in range(9):
         coin.observe(episode_batch([100.0]))
@@ -188,10 +188,9 @@ def test_td_error_trigger_reads_loss_output():
         linear_qnet(),
         filled_buffer(states),
         gamma=0.9,
-        horizon=10,
         bonus_rule=0.2,
         trigger=trig,
-        initial_fraction=None,
+        start=None,
     )
     sample = filled_buffer(states).sample(8)
     sample["td_error"] = torch.full((8, 1), 1e-4)  # DQNLoss writes squared TD errors
@@ -209,11 +208,10 @@ def test_max_offset_guard_cuts_the_last_bonus_and_stops():
         None,
         None,
         gamma=0.9,
-        horizon=10,
         bonus_rule=0.4,
         trigger=ScheduleTrigger(1),
         guard=OffsetGuard(max_offset=1.0),
-        initial_fraction=None,
+        start=None,
     )
     bonuses = []
     for _ in range(5):
@@ -238,13 +236,10 @@ def test_state_dict_resumes_exactly():
             linear_qnet(),
             filled_buffer(states),
             gamma=0.9,
-            horizon=10,
             num_states=8,
-            window=5,
-            min_episodes_between=5,
-            trigger="dispersion",
-            bonus_rule="paper",
-            initial_fraction=None,
+            trigger=DispersionTrigger(window=5, min_episodes_between=5),
+            bonus_rule=DualBonus(0.9, 10),
+            start=None,
         )
 
     a = make()
@@ -273,10 +268,9 @@ def test_metrics_are_floats_for_loggers():
         None,
         None,
         gamma=0.9,
-        horizon=10,
         bonus_rule=0.5,
         trigger="one-shot",
-        initial_fraction=None,
+        start=None,
     )
     m = coin.metrics()
     # before any iteration or return there is no last bonus and no dispersion: left out, not NaN
@@ -299,32 +293,14 @@ def test_metrics_are_floats_for_loggers():
 def test_initial_offset_never_overwrites_an_explicit_offset():
     off = RewardOffset(0.7, terminal="plain")
     with pytest.raises(ValueError, match="overwrite the RewardOffset's offset"):
-        DualCOIN(
-            off,
-            None,
-            None,
-            gamma=0.9,
-            bonus_rule=0.5,
-            initial_offset=0.0,
-            trigger="one-shot",
-            initial_fraction=None,
-        )
+        DualCOIN(off, None, None, gamma=0.9, bonus_rule=0.5, trigger="one-shot", start=0.0)
     assert float(off.offset) == pytest.approx(0.7)  # untouched by the failed construction
     DualCOIN(
-        off, None, None, gamma=0.9, bonus_rule=0.5, trigger="one-shot", initial_fraction=None
+        off, None, None, gamma=0.9, bonus_rule=0.5, trigger="one-shot", start=None
     )  # None keeps the user's offset
     assert float(off.offset) == pytest.approx(0.7)
     fresh = RewardOffset(terminal="plain")
-    DualCOIN(
-        fresh,
-        None,
-        None,
-        gamma=0.9,
-        bonus_rule=0.5,
-        initial_offset=0.3,
-        trigger="one-shot",
-        initial_fraction=None,
-    )
+    DualCOIN(fresh, None, None, gamma=0.9, bonus_rule=0.5, trigger="one-shot", start=0.3)
     assert float(fresh.offset) == pytest.approx(0.3)
     DualCOIN(
         RewardOffset(terminal="plain"),
@@ -333,32 +309,79 @@ def test_initial_offset_never_overwrites_an_explicit_offset():
         gamma=0.9,
         bonus_rule=0.5,
         trigger="one-shot",
-        initial_fraction=None,
+        start=None,
     )
 
 
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(gamma=1.0), "gamma"),
-        (dict(gamma=-0.5), "gamma"),
-        (dict(eps_b=-0.1), "eps_b"),
-        (dict(dispersion_threshold=-1.0), "threshold"),
-        (dict(window=1), "window"),
-        (dict(horizon=0), "horizon"),
-        (dict(bonus_rule="paper", horizon=None), "horizon"),
-        (dict(trigger="whenever"), "unknown trigger"),
+        (lambda: dict(gamma=1.0), "gamma"),
+        (lambda: dict(gamma=-0.5), "gamma"),
+        (lambda: dict(bonus_rule=ReferenceBonus(0.9, eps_b=-0.1)), "eps_b"),
+        (lambda: dict(trigger=DispersionTrigger(threshold=-1.0)), "threshold"),
+        (lambda: dict(trigger=DispersionTrigger(window=1)), "window"),
+        (lambda: dict(bonus_rule=DualBonus(0.9, horizon=0)), "horizon"),
+        (lambda: dict(bonus_rule="paper"), "horizon"),
+        (lambda: dict(trigger="whenever"), "unknown trigger"),
+        (lambda: dict(start="median"), "start must be"),
+        (lambda: dict(num_states=0), "num_states"),
     ],
 )
 def test_bad_arguments(kwargs, match):
-    base = dict(
-        gamma=0.9, horizon=10, trigger="one-shot", initial_fraction=None, bonus_rule="reference"
-    )
-    base.update(kwargs)
+    base = dict(gamma=0.9, trigger="one-shot", start=None, bonus_rule="reference")
     with pytest.raises(ValueError, match=match):
+        base.update(kwargs())  # the parts raise where they are built, and so does DualCOIN
         DualCOIN(
             RewardOffset(terminal="plain"), linear_qnet(), filled_buffer(torch.randn(3, 2)), **base
         )
+
+
+@pytest.mark.parametrize(
+    "removed, spelling",
+    [
+        ("horizon", "DualBonus"),
+        ("eps_b", "ReferenceBonus"),
+        ("dispersion_threshold", r"DispersionTrigger\(threshold="),
+        ("window", r"DispersionTrigger\(window="),
+        ("min_episodes_between", r"DispersionTrigger\(min_episodes_between="),
+        ("trigger_options", "trigger object"),
+        ("bonus_fraction", r"StartBonus\(fraction="),
+        ("initial_offset", "start=<the offset>"),
+        ("initial_fraction", r"ScaledStart\(fraction="),
+        ("scale_basis", r"ScaledStart\(scale_basis="),
+        ("start_basis", r"ScaledStart\(basis="),
+        ("start_floor", r"ScaledStart\(floor="),
+        ("num_probe", r"ConvergedTrigger\(num_probe="),
+    ],
+)
+def test_removed_keywords_raise_with_the_new_spelling(removed, spelling):
+    offset = RewardOffset(terminal="plain")
+    with pytest.raises(ValueError, match=rf"{removed}= was removed; .*{spelling}"):
+        DualCOIN(offset, None, None, gamma=0.9, bonus_rule=0.5, start=None, **{removed: 1})
+    assert float(offset.offset) == 0.0  # refused before anything was set
+    loss, rb = dqn_parts()
+    with pytest.raises(ValueError, match=rf"{removed}= was removed"):
+        DualCOIN.from_loss(loss, rb, **{removed: 1})
+    with pytest.raises(ValueError, match=rf"{removed}= was removed"):
+        DualCOIN.reference(loss, rb, **{removed: 1})
+
+
+def dqn_parts():
+    from torchrl.objectives import DQNLoss
+
+    loss = DQNLoss(linear_qnet(), action_space="one-hot", delay_value=True)
+    loss.make_value_estimator(gamma=0.9)
+    rb = filled_buffer(torch.randn(3, 2))
+    rb.append_transform(RewardOffset(terminal="plain"))
+    return loss, rb
+
+
+def test_constructor_takes_at_most_twelve_parameters():
+    params = inspect.signature(DualCOIN).parameters
+    assert len(params) <= 12, list(params)
+    assert all(p.kind is not inspect.Parameter.VAR_KEYWORD for p in params.values())
+    assert list(params)[:4] == ["reward_offset", "value_network", "replay_buffer", "gamma"]
 
 
 def test_non_discrete_action_spec_is_rejected():
@@ -370,10 +393,9 @@ def test_non_discrete_action_spec_is_rejected():
             net,
             filled_buffer(torch.randn(3, 2)),
             gamma=0.9,
-            horizon=10,
             trigger="one-shot",
-            initial_fraction=None,
             bonus_rule="reference",
+            start=None,
         )
     ok = QValueActor(torch.nn.Linear(2, 3), in_keys=["observation"], spec=Categorical(3))
     DualCOIN(
@@ -381,10 +403,9 @@ def test_non_discrete_action_spec_is_rejected():
         ok,
         filled_buffer(torch.randn(3, 2)),
         gamma=0.9,
-        horizon=10,
         trigger="one-shot",
-        initial_fraction=None,
         bonus_rule="reference",
+        start=None,
     )
 
 
@@ -395,10 +416,9 @@ def test_gamma_mismatch_with_offset_is_rejected():
             None,
             None,
             gamma=0.9,
-            horizon=10,
             bonus_rule=0.1,
             trigger="one-shot",
-            initial_fraction=None,
+            start=None,
         )
 
 
@@ -409,10 +429,9 @@ def test_missing_keys_are_named(missing):
         None,
         None,
         gamma=0.9,
-        horizon=10,
         bonus_rule=0.5,
         trigger="one-shot",
-        initial_fraction=None,
+        start=None,
     )
     batch = episode_batch([1.0])
     del batch["next", missing]
@@ -427,10 +446,9 @@ def test_missing_terminated_with_terminal_correction():
         None,
         None,
         gamma=0.9,
-        horizon=10,
         bonus_rule=0.5,
         trigger="one-shot",
-        initial_fraction=None,
+        start=None,
     )
     batch = episode_batch([1.0])
     del batch["next", "terminated"]
@@ -444,12 +462,9 @@ def test_nan_reward_raises_naming_the_frame_and_keeps_state():
         None,
         None,
         gamma=0.9,
-        horizon=10,
         bonus_rule=0.5,
-        window=2,
-        min_episodes_between=2,
-        trigger="one-shot",
-        initial_fraction=None,
+        trigger=OneShotTrigger(DispersionTrigger(window=2, min_episodes_between=2)),
+        start=None,
     )
     coin.observe(episode_batch([5.0, 5.0, 5.0], done=[False, False, False]))
     batch = episode_batch([5.0, 5.0])
@@ -457,7 +472,7 @@ def test_nan_reward_raises_naming_the_frame_and_keeps_state():
     before = copy.deepcopy(coin.state_dict())
     with pytest.raises(ValueError, match="frame 4"):
         coin.observe(batch)
-    assert coin.state_dict()["frames"] == before["frames"]
+    assert coin.state_dict()["signals"]["frames"] == before["signals"]["frames"]
     assert coin.trigger.state_dict() == before["coin"]["trigger"]
 
 
@@ -467,11 +482,10 @@ def test_max_offset_ratio_guard_follows_the_reward_scale():
         None,
         None,
         gamma=0.9,
-        horizon=10,
         bonus_rule=0.4,
         trigger=ScheduleTrigger(1),
         guard=OffsetGuard(max_offset_ratio=1.0),
-        initial_fraction=None,
+        start=None,
     )
     assert coin.offset_limit == 0.0  # no reward seen yet: nothing may be added
     batch = episode_batch([1.0])
@@ -490,11 +504,10 @@ def test_max_offset_ratio_guard_follows_the_reward_scale():
         None,
         None,
         gamma=0.9,
-        horizon=10,
         bonus_rule=0.4,
         trigger=ScheduleTrigger(1),
         guard=OffsetGuard(max_offset_ratio=1.0),
-        initial_fraction=None,
+        start=None,
     )
     restored.load_state_dict(coin.state_dict())
     assert restored.offset_limit == 2.0
@@ -503,13 +516,13 @@ def test_max_offset_ratio_guard_follows_the_reward_scale():
 @pytest.mark.parametrize("trigger", ["dispersion", "one-shot"])
 def test_a_start_sized_bonus_without_a_scaled_start_is_refused(trigger):
     """bonus_rule="start" is a share of the start offset, which only a scaled start sets:
-    with initial_fraction=None every bonus would be None and the run would never iterate."""
+    with start=None every bonus would be None and the run would never iterate."""
     from torchrl_coin.coin import ScheduleTrigger
 
     for trig in (trigger, ScheduleTrigger(2)):
         offset = RewardOffset(terminal="plain")
-        with pytest.raises(ValueError, match=r"initial_fraction=1\.0"):
-            DualCOIN(offset, None, None, gamma=0.9, trigger=trig, initial_fraction=None)
+        with pytest.raises(ValueError, match=r"start=ScaledStart\(\)"):
+            DualCOIN(offset, None, None, gamma=0.9, trigger=trig, start=None)
         assert float(offset.offset) == 0.0  # refused before anything was set
     # with a scaled start, or with a bonus that needs none, it builds
     DualCOIN(RewardOffset(terminal="plain"), None, None, gamma=0.9, trigger="dispersion")
@@ -520,5 +533,5 @@ def test_a_start_sized_bonus_without_a_scaled_start_is_refused(trigger):
         gamma=0.9,
         trigger="dispersion",
         bonus_rule=0.5,
-        initial_fraction=None,
+        start=None,
     )

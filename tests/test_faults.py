@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from tensordict import TensorDict
 
 from torchrl_coin import DualCOIN, RewardOffset
-from torchrl_coin.coin import ScheduleTrigger
+from torchrl_coin.coin import DispersionTrigger, ScheduleTrigger
 
 
 def batch(n=4, done=False, ret=1.0, reward_dim=1):
@@ -34,10 +34,9 @@ def test_episode_that_never_ends_counts_frames_and_never_fires():
         None,
         None,
         gamma=0.99,
-        horizon=None,
         bonus_rule=0.5,
         trigger="one-shot",
-        initial_fraction=None,
+        start=None,
     )
     for _ in range(50):
         coin.observe(batch(done=False))
@@ -54,10 +53,9 @@ def test_vector_rewards_are_rejected_with_a_clear_message():
         None,
         None,
         gamma=0.99,
-        horizon=10,
         bonus_rule=0.5,
         trigger="one-shot",
-        initial_fraction=None,
+        start=None,
     )
     with pytest.raises(ValueError, match="scalar per step"):
         coin.observe(batch(done=True, reward_dim=2))
@@ -83,10 +81,9 @@ def test_infinite_reward_is_rejected_before_any_state_change():
         None,
         None,
         gamma=0.99,
-        horizon=10,
         bonus_rule=0.5,
         trigger=ScheduleTrigger(1),
-        initial_fraction=None,
+        start=None,
     )
     bad = batch(done=True)
     bad["next", "reward"][2] = float("inf")
@@ -101,12 +98,9 @@ def test_non_finite_episode_return_is_skipped_with_a_warning():
         None,
         None,
         gamma=0.99,
-        horizon=10,
         bonus_rule=0.5,
-        trigger="dispersion",
-        window=2,
-        min_episodes_between=2,
-        initial_fraction=None,
+        trigger=DispersionTrigger(window=2, min_episodes_between=2),
+        start=None,
     )
     b = batch(done=True)
     b["next", "episode_reward"][0] = float("nan")

@@ -88,16 +88,7 @@ def test_bad_iteration_charge():
 
 def test_dual_coin_marks_the_offset_its_iterations_start_from():
     t = _offset(iteration_charge=True)
-    coin = DualCOIN(
-        t,
-        None,
-        None,
-        gamma=GAMMA,
-        trigger="one-shot",
-        bonus_rule=0.5,
-        initial_fraction=None,
-        initial_offset=0.5,
-    )
+    coin = DualCOIN(t, None, None, gamma=GAMMA, trigger="one-shot", bonus_rule=0.5, start=0.5)
     assert math.isnan(float(t.charge_base))
     coin.step()  # no iteration (nothing observed), but iterations may begin from here
     assert float(t.charge_base) == pytest.approx(0.5)

@@ -15,7 +15,7 @@ from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss
 
 from torchrl_coin import DualCOIN, RewardOffset
-from torchrl_coin.coin import RewardScale, ScheduleTrigger, StartBonus
+from torchrl_coin.coin import RewardScale, ScaledStart, ScheduleTrigger, StartBonus
 from torchrl_coin.coin.bonus import make_bonus_rule
 from torchrl_coin.coin.scale import MEDIAN_SAMPLE
 from torchrl_coin.training import DQNConfig
@@ -48,7 +48,9 @@ def _batch(rewards, terminated) -> TensorDict:
     )
 
 
-def _coin(terminal: str = "capped", **kwargs) -> DualCOIN:
+def _coin(
+    terminal: str = "capped", basis: str | None = "median", floor: float | None = None, **kwargs
+) -> DualCOIN:
     qnet = QValueActor(
         MLP(in_features=3, out_features=2, num_cells=[8]), in_keys=["observation"], spec=OneHot(2)
     )
@@ -58,8 +60,9 @@ def _coin(terminal: str = "capped", **kwargs) -> DualCOIN:
     offset = RewardOffset(terminal=terminal, gamma=GAMMA, **extra)
     rb = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=4, transform=offset)
     kwargs.setdefault("bonus_rule", "start")
-    kwargs.setdefault("start_floor", None)  # the mechanisms without the default's floor
-    return DualCOIN.from_loss(loss, rb, initial_fraction=1.0, **kwargs)
+    # the mechanisms without the default's floor
+    start = ScaledStart(fraction=1.0, basis=basis, floor=floor)
+    return DualCOIN.from_loss(loss, rb, start=start, **kwargs)
 
 
 def _start(coin: DualCOIN, stream) -> DualCOIN:
@@ -136,8 +139,8 @@ def test_start_bonus_is_a_share_of_the_start_offset():
     assert isinstance(
         make_bonus_rule("start", gamma=GAMMA, horizon=None, eps_b=0.1, scale=scale), StartBonus
     )
-    with pytest.raises(ValueError, match="RewardScale"):
-        make_bonus_rule("start", gamma=GAMMA, horizon=None, eps_b=0.1)
+    with pytest.raises(ValueError, match="RewardScale"):  # unbound: DualCOIN binds its own
+        make_bonus_rule("start", gamma=GAMMA, horizon=None, eps_b=0.1)(None)
     with pytest.raises(ValueError, match="fraction"):
         StartBonus(scale, fraction=-0.5)
 
@@ -148,14 +151,14 @@ def test_dual_coin_median_start_follows_the_typical_step():
     reward start gives). Lander-like: the median step pays below 0, so the offset stays at
     ``eps_b`` where the largest-reward start sets 100. Sparse goal: ``eps_b`` stays."""
     torch.manual_seed(0)
-    pole = _start(_coin(start_basis="median"), POLE)
+    pole = _start(_coin(basis="median"), POLE)
     assert pole.offset == pytest.approx(1.0) and pole.scale.start_offset_value == pytest.approx(1.0)
-    lander = _start(_coin(start_basis="median"), LANDER)
+    lander = _start(_coin(basis="median"), LANDER)
     assert lander.initialised and lander.offset == pytest.approx(0.1)
     assert lander.scale.start_offset_value == pytest.approx(0.1)
-    largest = _start(_coin(start_basis="nonterminal"), LANDER)
+    largest = _start(_coin(basis="nonterminal"), LANDER)
     assert largest.offset == pytest.approx(100.0)
-    goal = _start(_coin(start_basis="median"), GOAL)
+    goal = _start(_coin(basis="median"), GOAL)
     assert goal.offset == pytest.approx(0.1)
     # the capped terminal value of the lander: the closed form at B = 0.1 (c = 100 from
     # the touch-down), so the crash bootstraps from -B / (1 - gamma) = -10
@@ -167,7 +170,7 @@ def test_dual_coin_median_start_follows_the_typical_step():
 
 def test_dual_coin_start_bonus_adds_half_the_start_per_iteration():
     torch.manual_seed(0)
-    coin = _start(_coin(start_basis="median", trigger=ScheduleTrigger(1, unit="steps")), POLE)
+    coin = _start(_coin(basis="median", trigger=ScheduleTrigger(1, unit="steps")), POLE)
     assert coin.offset == pytest.approx(1.0)
     coin.observe(_batch(*POLE))
     assert coin.step() == pytest.approx(0.5)
@@ -177,10 +180,10 @@ def test_dual_coin_start_bonus_adds_half_the_start_per_iteration():
 
 def test_dual_coin_checkpoint_before_the_start_restores_the_same_start():
     torch.manual_seed(0)
-    coin = _coin(start_basis="median")
+    coin = _coin(basis="median")
     coin.observe(_batch(*POLE))
     state = coin.state_dict()
-    resumed = _coin(start_basis="median")
+    resumed = _coin(basis="median")
     resumed.load_state_dict(state)
     assert resumed.scale.nonterminal_sample == coin.scale.nonterminal_sample
     resumed.replay_buffer.extend(_batch(*POLE))
@@ -194,7 +197,7 @@ def test_config_accepts_the_median_start_and_the_start_bonus():
     with pytest.raises(ValueError, match="bonus_rule"):
         DQNConfig(bonus_rule="starts").validate()
     with pytest.raises(ValueError, match="median"):
-        _coin(start_basis="medians")
+        _coin(basis="medians")
 
 
 # ------------------------------------------------- the capped value's median cap
@@ -286,10 +289,10 @@ def test_start_floor_raises_the_initial_offset_where_nothing_scales_the_start():
     offset, unless a floor above it is given: then the start is the floor."""
     torch.manual_seed(0)
     for stream in (LANDER, GOAL):
-        coin = _start(_coin(start_basis="median", start_floor=0.5), stream)
+        coin = _start(_coin(basis="median", floor=0.5), stream)
         assert coin.offset == pytest.approx(0.5)
         assert coin.scale.start_offset_value == pytest.approx(0.5)
-    pole = _start(_coin(start_basis="median", start_floor=0.5), POLE)
+    pole = _start(_coin(basis="median", floor=0.5), POLE)
     assert pole.offset == pytest.approx(1.0)  # the median step's 1 is above the floor
-    low = _start(_coin(start_basis="median", start_floor=0.05), LANDER)
+    low = _start(_coin(basis="median", floor=0.05), LANDER)
     assert low.offset == pytest.approx(0.1)  # the initial eps_b is above the floor

@@ -43,11 +43,10 @@ def make_coin(trigger):
         qnet,
         rb,
         gamma=0.9,
-        horizon=20,
         trigger=trigger,
         num_states=8,
-        initial_fraction=None,
         bonus_rule="reference",
+        start=None,
     )
 
 

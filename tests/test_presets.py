@@ -10,7 +10,12 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from torchrl_coin import DualCOIN, RewardOffset
-from torchrl_coin.coin import DispersionTrigger, DualBonus, OneShotTrigger, ReferenceBonus
+from torchrl_coin.coin import (
+    DispersionTrigger,
+    DualBonus,
+    OneShotTrigger,
+    ReferenceBonus,
+)
 
 GAMMA = 0.9
 
@@ -71,8 +76,8 @@ def test_paper_preset_settings_and_a_run():
         10,
         10,
     )
-    assert isinstance(coin.bonus_rule, DualBonus) and coin.horizon == 50
-    assert coin.initial_fraction is None and coin.start_basis is None and coin.start_floor is None
+    assert isinstance(coin.bonus_rule, DualBonus) and coin.bonus_rule.horizon == 50
+    assert coin.start is None  # no scaled start
     assert coin.offset == pytest.approx(0.1)  # starts at eps_b, no scaled start
     bonuses = run(coin, 3)
     assert all(b is not None for b in bonuses)  # continual: every ten stable episodes
@@ -91,8 +96,7 @@ def test_reference_preset_settings_and_a_run():
     assert isinstance(coin.trigger, OneShotTrigger)
     assert isinstance(coin.trigger.trigger, DispersionTrigger)
     assert isinstance(coin.bonus_rule, ReferenceBonus)
-    assert coin.initial_fraction is None and coin.start_basis is None and coin.start_floor is None
-    assert coin.scale_basis == "reward"
+    assert coin.start is None  # no scaled start
     assert coin.offset == pytest.approx(0.1)
     bonuses = run(coin, 3)
     assert bonuses[0] is not None and bonuses[1:] == [None, None]  # at most one iteration
@@ -104,8 +108,8 @@ def test_reference_preset_settings_and_a_run():
 
 def test_presets_take_overrides():
     loss, rb = parts()
-    coin = DualCOIN.paper(loss, rb, horizon=50, eps_b=0.2, trigger_options={"window": 5})
-    assert coin.eps_b == 0.2 and coin.offset == pytest.approx(0.2)
+    coin = DualCOIN.paper(loss, rb, horizon=50, eps_b=0.2, trigger=DispersionTrigger(window=5))
+    assert coin.bonus_rule.eps_b == 0.2 and coin.offset == pytest.approx(0.2)
     assert coin.trigger.window == 5
     loss, rb = parts()
     coin = DualCOIN.reference(loss, rb, bonus_rule=0.5)

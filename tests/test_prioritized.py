@@ -357,10 +357,9 @@ def test_dqn_loop_with_dual_coin_updates_priorities_from_td_errors():
         qnet,
         rb,
         gamma=GAMMA,
-        horizon=20,
         trigger=ScheduleTrigger(160, unit="steps"),
-        initial_fraction=None,
         bonus_rule="reference",
+        start=None,
     )
     gen = torch.Generator().manual_seed(0)
     td = env.reset()

@@ -422,7 +422,7 @@ def test_dual_coin_gives_the_offset_its_gamma_only_once_every_argument_passed():
     with pytest.raises(ValueError, match="num_states"):
         DualCOIN(t, None, None, gamma=0.9, bonus_rule=0.5, trigger="one-shot", num_states=0)
     assert t.gamma is None
-    DualCOIN(t, None, None, gamma=0.9, bonus_rule=0.5, trigger="one-shot", initial_fraction=None)
+    DualCOIN(t, None, None, gamma=0.9, bonus_rule=0.5, trigger="one-shot", start=None)
     assert t.gamma == 0.9
     with pytest.raises(ValueError, match="differs from the RewardOffset's"):
         DualCOIN(t, None, None, gamma=0.8, bonus_rule=0.5, trigger="one-shot")

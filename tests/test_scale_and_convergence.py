@@ -16,6 +16,7 @@ from torchrl_coin.coin import (
     ConvergedTrigger,
     RewardScale,
     ScaledBonus,
+    ScaledStart,
     ScheduleTrigger,
     make_trigger,
 )
@@ -163,10 +164,9 @@ def test_dual_coin_converged_never_fires_before_learning():
     coin = DualCOIN.from_loss(
         loss,
         rb,
-        trigger="converged",
+        trigger=make_trigger("converged", **{"threshold": 1e9, "min_updates": 0, "check_every": 1}),
         bonus_rule=0.5,
-        trigger_options={"threshold": 1e9, "min_updates": 0, "check_every": 1},
-        initial_fraction=None,
+        start=None,
     )
     for _ in range(50):  # stable returns, no gradient step: an untrained agent
         batch = _batch([1.0] * 4, [False, False, False, True], [9.0] * 4)
@@ -181,9 +181,7 @@ def test_dual_coin_converged_never_fires_before_learning():
 
 def test_dual_coin_observe_loss_advances_the_absorbing_value():
     _qnet, loss, off, rb = _parts()
-    coin = DualCOIN.from_loss(
-        loss, rb, bonus_rule=0.5, initial_offset=1.0, trigger="one-shot", initial_fraction=None
-    )
+    coin = DualCOIN.from_loss(loss, rb, bonus_rule=0.5, trigger="one-shot", start=1.0)
     coin.observe_loss()
     assert coin.updates == 1
     assert float(off.absorbing_value) == pytest.approx(-1.0 * 0.005, rel=1e-4)
@@ -195,11 +193,8 @@ def test_dual_coin_scaled_start_offset_waits_for_learning():
         loss,
         rb,
         bonus_rule="scaled",
-        initial_fraction=2.0,
-        scale_basis="return",
-        start_basis=None,
-        start_floor=None,
         trigger="one-shot",
+        start=ScaledStart(fraction=2.0, basis=None, floor=None, scale_basis="return"),
     )
     assert coin.offset == pytest.approx(0.1)  # eps_b until the scale is known
     zeros = _batch([0.0] * 4, [False, False, False, True], [0.0] * 4)
@@ -212,8 +207,8 @@ def test_dual_coin_scaled_start_offset_waits_for_learning():
         rb,
         reward_offset=AbsorbingRewardOffset(terminal="absorbing", gamma=GAMMA),
         bonus_rule="scaled",
-        initial_fraction=2.0,
         trigger="one-shot",
+        start=ScaledStart(fraction=2.0),
     )
     batch = _batch([0.0, 1.0, 0.0, 0.0], [False, False, False, True], [0.0, 0.0, 0.0, 1.0])
     fresh.observe(batch)
@@ -231,7 +226,7 @@ def test_dual_coin_gamma_from_the_loss_and_mismatch_errors():
     qnet, loss, _off, rb = _parts(gamma=0.95)
     with pytest.raises(ValueError, match=r"0\.9.*0\.95|0\.95.*0\.9"):
         DualCOIN.from_loss(
-            loss, rb, trigger="one-shot", initial_fraction=None, bonus_rule="reference"
+            loss, rb, trigger="one-shot", bonus_rule="reference", start=None
         )  # the offset says 0.9, the loss 0.95
     with pytest.raises(ValueError, match="value estimator gamma"):
         DualCOIN(
@@ -241,8 +236,8 @@ def test_dual_coin_gamma_from_the_loss_and_mismatch_errors():
             gamma=0.9,
             loss_module=loss,
             trigger="one-shot",
-            initial_fraction=None,
             bonus_rule="reference",
+            start=None,
         )
     with pytest.raises(ValueError, match="leave gamma out"):
         DualCOIN.from_loss(
@@ -251,8 +246,8 @@ def test_dual_coin_gamma_from_the_loss_and_mismatch_errors():
             reward_offset=RewardOffset(terminal="plain"),
             gamma=0.9,
             trigger="one-shot",
-            initial_fraction=None,
             bonus_rule="reference",
+            start=None,
         )
 
 
@@ -268,7 +263,7 @@ def test_dual_coin_trigger_options_beside_an_object_raise():
             window=5,
             initial_fraction=None,
         )
-    with pytest.raises(ValueError, match="trigger_options"):
+    with pytest.raises(ValueError, match=r"DispersionTrigger\(window="):
         DualCOIN(
             RewardOffset(terminal="plain"),
             *_parts()[:1],
@@ -289,11 +284,11 @@ def test_dual_coin_horizon_only_for_the_rules_that_read_it():
         gamma=GAMMA,
         bonus_rule=0.5,
         trigger="one-shot",
-        initial_fraction=None,
+        start=None,
     )  # no horizon needed
     with pytest.raises(ValueError, match="horizon"):
         _qnet, loss, _off, rb = _parts()
-        DualCOIN.from_loss(loss, rb, bonus_rule="paper", trigger="one-shot", initial_fraction=None)
+        DualCOIN.from_loss(loss, rb, bonus_rule="paper", trigger="one-shot", start=None)
 
 
 def test_dual_coin_state_round_trip_with_the_new_state():
@@ -301,10 +296,9 @@ def test_dual_coin_state_round_trip_with_the_new_state():
     coin = DualCOIN.from_loss(
         loss,
         rb,
-        trigger="converged",
+        trigger=make_trigger("converged", **{"min_updates": 0, "check_every": 1}),
         bonus_rule="scaled",
-        initial_fraction=1.0,
-        trigger_options={"min_updates": 0, "check_every": 1},
+        start=ScaledStart(fraction=1.0),
     )
     batch = _batch([1.0] * 4, [False, False, False, True], [4.0] * 4)
     coin.observe(batch)
@@ -318,10 +312,9 @@ def test_dual_coin_state_round_trip_with_the_new_state():
     other = DualCOIN.from_loss(
         loss2,
         rb2,
-        trigger="converged",
+        trigger=make_trigger("converged", **{"min_updates": 0, "check_every": 1}),
         bonus_rule="scaled",
-        initial_fraction=1.0,
-        trigger_options={"min_updates": 0, "check_every": 1},
+        start=ScaledStart(fraction=1.0),
     )
     other.load_state_dict(sd)
     assert other.offset == coin.offset and other.updates == 3
@@ -339,9 +332,8 @@ def test_nonterminal_start_makes_every_nonterminal_shifted_reward_at_most_zero()
         loss,
         rb,
         bonus_rule="scaled",
-        initial_fraction=1.0,
-        start_basis="nonterminal",
         trigger="one-shot",
+        start=ScaledStart(fraction=1.0, basis="nonterminal"),
     )
     batch = _batch([1.0, 1.0, 1.0, 1.0], [False, False, False, True], [4.0] * 4)
     dense.observe(batch)
@@ -354,10 +346,8 @@ def test_nonterminal_start_makes_every_nonterminal_shifted_reward_at_most_zero()
         rb,
         reward_offset=AbsorbingRewardOffset(terminal="absorbing", gamma=GAMMA),
         bonus_rule="scaled",
-        initial_fraction=1.0,
-        start_basis="nonterminal",
-        start_floor=None,
         trigger="one-shot",
+        start=ScaledStart(fraction=1.0, basis="nonterminal", floor=None),
     )
     goal = _batch([0.0, 0.0, 0.0, 0.9], [False, False, False, True], [0.0, 0.0, 0.0, 0.9])
     sparse.observe(goal)
@@ -366,19 +356,18 @@ def test_nonterminal_start_makes_every_nonterminal_shifted_reward_at_most_zero()
     assert sparse.offset == pytest.approx(0.1) and sparse.initialised  # eps_b stays
     assert sparse.scale.max_nonterminal_reward == 0.0
     assert sparse.scale.max_abs_reward == pytest.approx(0.9)
-    with pytest.raises(ValueError, match="start_basis"):
+    with pytest.raises(ValueError, match="basis"):
         DualCOIN.from_loss(
             loss,
             rb,
             reward_offset=RewardOffset(terminal="plain"),
-            start_basis="terminal",
             trigger="one-shot",
-            initial_fraction=None,
             bonus_rule="reference",
+            start=ScaledStart(basis="terminal"),
         )
 
 
-def _started(rewards, terminated, returns, **kwargs):
+def _started(rewards, terminated, returns, floor=None):
     """A controller with the bound start on a closed-form offset, after one batch, one
     learner update and one step (where the scaled start is set)."""
     _qnet, loss, _off, rb = _parts()
@@ -387,10 +376,8 @@ def _started(rewards, terminated, returns, **kwargs):
         rb,
         reward_offset=RewardOffset(terminal="closed-form", gamma=GAMMA),
         bonus_rule="scaled",
-        initial_fraction=1.0,
-        start_basis="bound",
-        **{"start_floor": None, **kwargs},
         trigger="one-shot",
+        start=ScaledStart(fraction=1.0, basis="bound", floor=floor),
     )
     batch = _batch(rewards, terminated, returns)
     coin.observe(batch)
@@ -442,15 +429,14 @@ def test_bound_start_puts_every_true_value_at_or_below_zero():
     assert penalties.offset == 0.0 and penalties.initialised
     nothing = _started([0.0] * 4, [False, False, False, False], [0.0] * 4)
     assert nothing.offset == pytest.approx(0.1) and not nothing.initialised
-    with pytest.raises(ValueError, match="start_basis"):
+    with pytest.raises(ValueError, match="basis"):
         DualCOIN.from_loss(
             loss,
             rb,
             reward_offset=RewardOffset(terminal="plain"),
-            start_basis="bounds",
             trigger="one-shot",
-            initial_fraction=None,
             bonus_rule="reference",
+            start=ScaledStart(basis="bounds"),
         )
     with pytest.raises(ValueError, match="start_basis"):
         DQNConfig(start_basis="bounds").validate()
@@ -461,17 +447,16 @@ def test_start_floor_keeps_the_scaled_start_at_or_above_it():
     it at the floor; a dense task's larger bound is untouched."""
     _qnet, loss, _off, rb = _parts()
     goal = ([0.0, 0.0, 0.0, 0.9], [False, False, False, True], [0.0, 0.0, 0.0, 0.9])
-    assert _started(*goal, start_floor=0.5).offset == pytest.approx(0.5)
+    assert _started(*goal, floor=0.5).offset == pytest.approx(0.5)
     assert _started(*goal).offset == pytest.approx((1 - GAMMA) * 0.9)
     dense = ([1.0] * 4, [False, False, False, True], [4.0] * 4)
-    assert _started(*dense, start_floor=0.5).offset == pytest.approx(1.0 + (1 - GAMMA))
-    with pytest.raises(ValueError, match="start_floor"):
+    assert _started(*dense, floor=0.5).offset == pytest.approx(1.0 + (1 - GAMMA))
+    with pytest.raises(ValueError, match="floor"):
         DualCOIN.from_loss(
             loss,
             rb,
             reward_offset=RewardOffset(terminal="plain"),
-            start_floor=-1.0,
             trigger="one-shot",
-            initial_fraction=None,
             bonus_rule="reference",
+            start=ScaledStart(floor=-1.0),
         )

@@ -161,17 +161,16 @@ def test_defaults_are_the_confirmed_candidate():
     coin = DualCOIN.from_loss(loss, ReplayBuffer(storage=LazyTensorStorage(10), transform=off))
     assert isinstance(coin.trigger, ConvergedTrigger)
     assert isinstance(getattr(coin.bonus_rule, "rule", coin.bonus_rule), StartBonus)
-    assert coin.initial_fraction == 1.0 and not coin.initialised  # B0 once learning begins
-    assert coin.start_basis == "median" and coin.start_floor == 0.5
+    assert coin.start.fraction == 1.0 and not coin.initialised  # B0 once learning begins
+    assert coin.start.basis == "median" and coin.start.floor == 0.5
     old = DualCOIN(
         RewardOffset(terminal="plain"),
         torch.nn.Identity(),
         object(),
         gamma=0.99,
-        horizon=500,
         trigger="one-shot",
         bonus_rule="reference",
-        initial_fraction=None,
+        start=None,
     )
     assert isinstance(old.trigger, OneShotTrigger) and isinstance(old.bonus_rule, ReferenceBonus)
     cfg = DQNConfig()

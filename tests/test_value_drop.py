@@ -10,7 +10,7 @@ from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss
 
 from torchrl_coin import DualCOIN, RewardOffset
-from torchrl_coin.coin import ConvergedTrigger
+from torchrl_coin.coin import ConvergedTrigger, make_trigger
 from torchrl_coin.coin.value_drop import iteration_value_drop, terminal_charge
 
 GAMMA = 0.9
@@ -128,16 +128,18 @@ def test_dual_coin_asks_the_drop_of_the_terminal_value_in_force(value_drop):
     coin = DualCOIN.from_loss(
         loss,
         rb,
-        trigger="converged",
+        trigger=make_trigger(
+            "converged",
+            **{
+                "threshold": 1e9,
+                "min_updates": 0,
+                "min_value_change": 0.0,
+                "check_every": 1,
+                "value_drop": value_drop,
+            },
+        ),
         bonus_rule=0.5,
-        initial_fraction=None,
-        trigger_options={
-            "threshold": 1e9,
-            "min_updates": 0,
-            "min_value_change": 0.0,
-            "check_every": 1,
-            "value_drop": value_drop,
-        },
+        start=None,
     )
     for _ in range(5):
         batch = _episode_batch(0.3)

@@ -141,10 +141,9 @@ def test_prioritized_replay_with_coin():
         qnet,
         rb,
         gamma=GAMMA,
-        horizon=20,
         trigger=ScheduleTrigger(1),
-        initial_fraction=None,
         bonus_rule="reference",
+        start=None,
     )
     traj = trajectory()
     traj["next", "episode_reward"] = torch.zeros(12, 1)
@@ -177,8 +176,7 @@ def test_distributional_networks_are_rejected():
             net,
             ReplayBuffer(storage=LazyTensorStorage(10)),
             gamma=0.9,
-            horizon=10,
             trigger="one-shot",
-            initial_fraction=None,
             bonus_rule="reference",
+            start=None,
         )

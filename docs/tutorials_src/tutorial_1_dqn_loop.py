@@ -62,7 +62,7 @@ def train(frames: int = 4_000, seed: int = 0, **coin_kwargs):
     qnet(env.reset())
     offset = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=GAMMA)
     buffer = ReplayBuffer(storage=LazyTensorStorage(50_000), batch_size=32, transform=offset)
-    coin = DualCOIN(offset, qnet, buffer, gamma=GAMMA, horizon=500, **coin_kwargs)
+    coin = DualCOIN(offset, qnet, buffer, gamma=GAMMA, **coin_kwargs)
 
     loss = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
     loss.make_value_estimator(gamma=GAMMA)

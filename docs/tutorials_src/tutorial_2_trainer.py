@@ -75,7 +75,7 @@ def make_trainer(seed: int = 0):
         checkpoint=Checkpoint(),
         save_trainer_file=checkpoint_file,  # saved every 10,000 frames and at the end
     )
-    coin = DualCOIN(offset, qnet, buffer, gamma=0.99, horizon=500, loss_module=loss)  # COIN
+    coin = DualCOIN(offset, qnet, buffer, gamma=0.99, loss_module=loss)  # COIN
     coin.register(trainer)  # COIN: hooks + checkpoint
     return trainer, coin
 

@@ -16,8 +16,9 @@
   ``"vanilla"``) or a number.
 * Targets: :class:`OffsetTarget` (dual-COIN's offset), :class:`QTableTarget` (a Q-table),
   joined to a trigger and a bonus rule by :class:`COINIteration`.
-* :class:`DualCOIN` and what it reads: :class:`COINKeys` (keys), :class:`OffsetGuard`
-  (limits), :class:`RewardScale`, :class:`OptimismGap`.
+* :class:`DualCOIN` and its parts: :class:`ScaledStart` (where the offset begins),
+  :class:`COINKeys` (keys), :class:`OffsetGuard` (limits), :class:`RewardScale`,
+  :class:`OptimismGap`.
 
 Examples:
     >>> from torchrl_coin.coin import ScheduleTrigger, make_trigger
@@ -45,6 +46,7 @@ from torchrl_coin.coin.iteration import COINIteration, OffsetTarget, QTableTarge
 from torchrl_coin.coin.keys import COINKeys
 from torchrl_coin.coin.optimism import OptimismGap
 from torchrl_coin.coin.scale import RewardScale
+from torchrl_coin.coin.start import ScaledStart
 from torchrl_coin.coin.triggers import (
     TRIGGER_NAMES,
     DispersionTrigger,
@@ -76,6 +78,7 @@ __all__ = [
     "ReferenceBonus",
     "RewardScale",
     "ScaledBonus",
+    "ScaledStart",
     "ScheduleTrigger",
     "StartBonus",
     "TDErrorTrigger",

@@ -7,11 +7,11 @@ import math
 from typing import Any
 
 import torch
-from torchrl.data import Categorical, Composite, OneHot
+from torchrl.data import Categorical, Composite, OneHot  # type: ignore[import-untyped]
 
 from torchrl_coin._compat import built_value_estimator
 from torchrl_coin.coin.bonus import check_gamma
-from torchrl_coin.coin.triggers import Trigger
+from torchrl_coin.coin.start import ScaledStart, resolve_initial_offset
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
 __all__ = ["loss_discount"]
@@ -19,7 +19,10 @@ __all__ = ["loss_discount"]
 
 def _check_not_distributional(value_network: Any) -> None:
     """C51-style networks are rejected: their support cannot follow a growing offset."""
-    from torchrl.modules import DistributionalQValueActor, DistributionalQValueModule
+    from torchrl.modules import (  # type: ignore[import-untyped]
+        DistributionalQValueActor,
+        DistributionalQValueModule,
+    )
 
     modules = value_network.modules() if isinstance(value_network, torch.nn.Module) else []
     if any(isinstance(m, (DistributionalQValueActor, DistributionalQValueModule)) for m in modules):
@@ -74,37 +77,6 @@ def _find_offset(replay_buffer: Any) -> RewardOffset:
     )
 
 
-def _trigger_options(
-    trigger: Any,
-    options: dict[str, Any] | None,
-    dispersion_threshold: float | None,
-    window: int | None,
-    min_episodes_between: int | None,
-) -> dict[str, Any]:
-    """The named trigger's options; the three dispersion shortcuts map onto them."""
-    out = dict(options or {})
-    for name, value in (
-        ("threshold", dispersion_threshold),
-        ("window", window),
-        ("min_episodes_between", min_episodes_between),
-    ):
-        if value is not None:
-            out[name] = value
-    if isinstance(trigger, Trigger) and out:
-        raise ValueError(
-            f"DualCOIN: trigger options {out} were given beside a {type(trigger).__name__} "
-            "object; its options are its own: set them when you build the trigger."
-        )
-    if trigger in ("converged", "converged-once") and (
-        dispersion_threshold is not None or window is not None or min_episodes_between is not None
-    ):
-        raise ValueError(
-            "DualCOIN: dispersion_threshold, window and min_episodes_between are options of "
-            f"the dispersion triggers, not of trigger={trigger!r}; pass trigger_options=... instead."
-        )
-    return out
-
-
 def _check_gammas(gamma: float, reward_offset: RewardOffset, loss_module: Any) -> float:
     """The controller's discount, checked against the offset's and the loss's: Lemma 2
     holds only when the three agree (an offset without ``gamma`` gets the controller's:
@@ -128,28 +100,40 @@ def _check_gammas(gamma: float, reward_offset: RewardOffset, loss_module: Any) -
 
 
 def _check_counts(**counts: Any) -> None:
-    """``horizon`` (or ``None``), ``num_states`` and ``num_probe`` are integers >= 1."""
+    """Each count (``num_states``) is an integer >= 1."""
     for name, value in counts.items():
-        if value is None and name == "horizon":
-            continue
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"DualCOIN: {name} must be an integer >= 1, got {value!r}.")
 
 
-def _resolve_initial_offset(
-    reward_offset: RewardOffset, initial_offset: float | None, eps_b: float
-) -> float:
-    """The offset to start from: an offset the user set on the ``RewardOffset`` is kept,
-    else ``initial_offset``, else the reference's ``eps_b``; never a silent overwrite."""
-    current = float(reward_offset.offset)
-    if initial_offset is None:
-        initial_offset = current if current != 0.0 else eps_b
-    elif current != 0.0 and not math.isclose(float(initial_offset), current):
+def _loss_gamma(loss_module: Any, owner: str) -> float:
+    """The loss's discount, or a ``ValueError`` that says how to give it one."""
+    gamma = loss_discount(loss_module)
+    if gamma is None:
         raise ValueError(
-            f"DualCOIN: initial_offset={initial_offset} would overwrite the RewardOffset's "
-            f"offset {current}; pass one of them (initial_offset=None keeps the offset)."
+            f"{owner}: the loss has no value estimator with a gamma; call "
+            "loss.make_value_estimator(gamma=...) first, or use DualCOIN(..., gamma=...)."
         )
-    initial_offset = float(initial_offset)
-    if not math.isfinite(initial_offset):
-        raise ValueError(f"DualCOIN: initial_offset must be finite, got {initial_offset!r}.")
-    return initial_offset
+    return gamma
+
+
+def _make_start(start: Any) -> ScaledStart | None:
+    """The start rule of ``start=``: ``"scaled"`` is ``ScaledStart()``; a number or
+    ``None`` is no scaled start."""
+    if isinstance(start, ScaledStart):
+        return start
+    if isinstance(start, str) and start == "scaled":
+        return ScaledStart()
+    if start is None or (isinstance(start, (int, float)) and not isinstance(start, bool)):
+        return None
+    raise ValueError(
+        "DualCOIN: start must be 'scaled' (the default), a ScaledStart, a number (the "
+        f"offset to begin from, no scaled start) or None (no scaled start), got {start!r}."
+    )
+
+
+def _start_offset(reward_offset: RewardOffset, start: Any, rule: ScaledStart | None) -> float:
+    """The offset at construction: a number given as ``start``, the rule's ``initial``,
+    else the RewardOffset's own or 0.1 (:func:`~torchrl_coin.coin.start.resolve_initial_offset`)."""
+    initial = rule.initial if rule is not None else (None if start is None else float(start))
+    return resolve_initial_offset(float(reward_offset.offset), initial)

@@ -3,24 +3,67 @@
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 
-from torchrl_coin.coin._dual_attributes import DualAttributes
-from torchrl_coin.coin.keys import KEY_HINTS
+from torchrl_coin.coin.keys import KEY_HINTS, COINKeys
+from torchrl_coin.coin.probes import ValueProbe
+from torchrl_coin.coin.scale import RewardScale
+from torchrl_coin.coin.triggers import Trigger
 
-__all__ = ["BatchSignals"]
+__all__ = ["SignalTracker"]
 
 
-class BatchSignals(DualAttributes):
+class SignalTracker:
     """The controller's inputs: env steps, rewards, episode returns (:meth:`observe`) and
     learner updates with their TD errors (:meth:`observe_loss`).
 
-    A mixin of :class:`~torchrl_coin.DualCOIN`, which holds the state it writes (``keys``,
-    ``frames``, ``episodes``, ``updates``, ``scale``, ``probe``, ``trigger``,
-    ``reward_offset``).
+    It counts ``frames``, ``episodes`` and ``updates`` (its :meth:`state_dict`) and hands
+    what it reads to the parts that use it: the trigger, the scale tracker (where
+    ``tracks_scale``), the probe's window of recent transitions (a converged trigger) and
+    the ``RewardOffset``'s absorbing terminal value.
+
+    Args:
+        keys (COINKeys): where the signals are read.
+        trigger (Trigger): the trigger fed.
+        scale (RewardScale): the scale tracker fed where ``tracks_scale``.
+        probe (ValueProbe): the probe whose recent window a converged trigger measures.
+        reward_offset: the offset transform (its terminal mode says what is read).
+        loss_module: the loss (its ``in_keys`` are what the recent window keeps), or ``None``.
+        tracks_scale (bool): whether the scale tracker is fed.
+        reads_terminated (bool): whether terminal flags are read (a start on the median
+            non-terminal reward reads them beside the offset's terminal modes).
+        recent (int): how many recent transitions the probe keeps.
     """
+
+    def __init__(
+        self,
+        keys: COINKeys,
+        trigger: Trigger,
+        scale: RewardScale,
+        probe: ValueProbe,
+        reward_offset: Any,
+        loss_module: Any,
+        *,
+        tracks_scale: bool,
+        reads_terminated: bool,
+        recent: int,
+    ) -> None:
+        self.keys = keys
+        self._next_subkeys = keys.next_subkeys()
+        self.trigger = trigger
+        self.scale = scale
+        self.probe = probe
+        self.reward_offset = reward_offset
+        self.loss_module = loss_module
+        self.tracks_scale = tracks_scale
+        self.reads_terminated = reads_terminated
+        self.recent = recent
+        self.frames = 0
+        self.episodes = 0
+        self.updates = 0
 
     def _get(
         self, batch: TensorDictBase, name: str, nxt: TensorDictBase | None = None
@@ -52,7 +95,7 @@ class BatchSignals(DualAttributes):
         done = self._get(batch, "done", nxt)
         ep_reward = self._get(batch, "episode_reward", nxt)
         terminated = None
-        if self.reward_offset.terminal_correction or self.start_basis is not None:
+        if self.reward_offset.terminal_correction or self.reads_terminated:
             terminated = self._get(batch, "terminated", nxt)
         if ep_reward.shape[-1:] != (1,) or reward.shape[-1:] != (1,):
             raise ValueError(
@@ -74,7 +117,7 @@ class BatchSignals(DualAttributes):
         ).tolist()
         rewards_finite, any_done, bad_return = flags
         if not rewards_finite:
-            flat = (~torch.isfinite(reward)).reshape(-1).nonzero()[0].item()
+            flat = int((~torch.isfinite(reward)).reshape(-1).nonzero()[0].item())
             raise ValueError(
                 f"DualCOIN.observe: non-finite reward {reward.reshape(-1)[flat].item()} at "
                 f"frame {self.frames + flat} (position {flat} of this batch); fix the env "
@@ -91,14 +134,14 @@ class BatchSignals(DualAttributes):
             returns = ep_reward[done]  # the second host read, only when an episode ended
             self.episodes += int(returns.numel())
             self.trigger.observe_episodes(returns)
-        if self._tracks_scale:
+        if self.tracks_scale:
             self.scale.observe(rewards=reward, returns=returns, terminated=terminated)
         if self.trigger.uses_convergence:
             self._keep_recent(batch)
 
     def _keep_recent(self, batch: TensorDictBase) -> None:
         keys = self.loss_module.in_keys if self.loss_module is not None else None
-        self.probe.keep_recent(batch, self._recent, keys)
+        self.probe.keep_recent(batch, self.recent, keys)
 
     def observe_loss(self, sample: TensorDictBase | None = None) -> None:
         """Counts one learner update; call it after each update, with the sampled batch.
@@ -144,3 +187,11 @@ class BatchSignals(DualAttributes):
         terminated = self._get(sample, "terminated", sample.get("next", None))
         count = int(terminated.sum())
         offset.update_absorbing(count if offset.absorbing_clock == "terminals" else min(count, 1))
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"frames": self.frames, "episodes": self.episodes, "updates": self.updates}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.frames = int(state_dict.get("frames", 0))
+        self.episodes = int(state_dict.get("episodes", 0))
+        self.updates = int(state_dict.get("updates", 0))

@@ -57,8 +57,7 @@ def action_gap_max(q_values: torch.Tensor | None) -> float | None:
     if q_values is None or q_values.numel() == 0:
         return None
     q = q_values.detach().reshape(-1, q_values.shape[-1]).double()
-    gap = (q.max(-1).values - q.min(-1).values).max()
-    gap = float(gap)
+    gap = float((q.max(-1).values - q.min(-1).values).max())
     return gap if math.isfinite(gap) else None
 
 
@@ -70,6 +69,10 @@ class BonusRule:
 
     def __call__(self, q_values: torch.Tensor | None) -> float | None:
         raise NotImplementedError
+
+    def bind(self, gamma: float, scale: RewardScale) -> None:
+        """Gives a rule built without them the controller's discount and scale tracker
+        (:class:`~torchrl_coin.DualCOIN` calls it); a no-op for rules that read neither."""
 
 
 class VanillaBonus(BonusRule):
@@ -182,6 +185,9 @@ class CappedBonus(BonusRule):
         self.max_bonus = _check_nonnegative("CappedBonus", "max_bonus", max_bonus)
         self.needs_q_values = rule.needs_q_values
 
+    def bind(self, gamma: float, scale: RewardScale) -> None:
+        self.rule.bind(gamma, scale)
+
     def __call__(self, q_values: torch.Tensor | None) -> float | None:
         b = self.rule(q_values)
         return None if b is None else min(b, self.max_bonus)
@@ -200,8 +206,10 @@ class ScaledBonus(BonusRule):
     non-zero reward has been seen.
 
     Args:
-        gamma (float): discount factor of the loss, in ``[0, 1)``.
-        scale (RewardScale): the tracker that the controller feeds.
+        gamma (float, optional): discount factor of the loss, in ``[0, 1)``; ``None``
+            (default): the controller's.
+        scale (RewardScale, optional): the tracker that the controller feeds; ``None``
+            (default): the controller's own.
 
     Keyword Args:
         fraction (float, optional): the value drop per iteration, in units of
@@ -226,17 +234,33 @@ class ScaledBonus(BonusRule):
     needs_q_values = False
 
     def __init__(
-        self, gamma: float, scale: RewardScale, *, fraction: float = 0.5, basis: str = "reward"
+        self,
+        gamma: float | None = None,
+        scale: RewardScale | None = None,
+        *,
+        fraction: float = 0.5,
+        basis: str = "reward",
     ) -> None:
-        self.gamma = check_gamma("ScaledBonus", gamma)
-        if not isinstance(scale, RewardScale):
+        self.gamma = None if gamma is None else check_gamma("ScaledBonus", gamma)
+        if scale is not None and not isinstance(scale, RewardScale):
             raise ValueError(f"ScaledBonus: scale must be a RewardScale, got {scale!r}.")
         self.scale = scale
         self.fraction = _check_nonnegative("ScaledBonus", "fraction", fraction)
-        scale.value_scale(self.gamma, basis)  # checks the basis
+        RewardScale().value_scale(0.0, basis)  # checks the basis
         self.basis = basis
 
+    def bind(self, gamma: float, scale: RewardScale) -> None:
+        if self.gamma is None:
+            self.gamma = gamma
+        if self.scale is None:
+            self.scale = scale
+
     def __call__(self, q_values: torch.Tensor | None) -> float | None:
+        if self.scale is None or self.gamma is None:
+            raise ValueError(
+                "ScaledBonus: no scale tracker (a RewardScale); give it to DualCOIN(bonus_rule=...), which "
+                "binds its own, or build it with ScaledBonus(gamma, scale)."
+            )
         v = self.scale.value_scale(self.gamma, self.basis)
         if v <= 0.0:
             return None
@@ -250,13 +274,14 @@ class StartBonus(BonusRule):
     (``RewardScale.start_offset_value``; the initial offset where the scaled start left
     it), so each iteration lowers every value by ``fraction * B0 / (1 - gamma)``, the
     same share of the optimism the run began with. With a start on the median per-step
-    reward (``start_basis="median"``) the bonus is then on the per-step scale of the
+    reward (``ScaledStart(basis="median")``) the bonus is then on the per-step scale of the
     task, not on the scale of its rarest or largest reward (LunarLander's landing and
     crash rewards of 100 against per-step rewards of a few units). Skips the iteration
     (returns ``None``) while no start offset is set.
 
     Args:
-        scale (RewardScale): the tracker that the controller feeds.
+        scale (RewardScale, optional): the tracker that the controller feeds; ``None``
+            (default): the controller's own.
 
     Keyword Args:
         fraction (float, optional): the bonus in units of ``B0``. Defaults to ``0.5``.
@@ -274,13 +299,22 @@ class StartBonus(BonusRule):
 
     needs_q_values = False
 
-    def __init__(self, scale: RewardScale, *, fraction: float = 0.5) -> None:
-        if not isinstance(scale, RewardScale):
+    def __init__(self, scale: RewardScale | None = None, *, fraction: float = 0.5) -> None:
+        if scale is not None and not isinstance(scale, RewardScale):
             raise ValueError(f"StartBonus: scale must be a RewardScale, got {scale!r}.")
         self.scale = scale
         self.fraction = _check_nonnegative("StartBonus", "fraction", fraction)
 
+    def bind(self, gamma: float, scale: RewardScale) -> None:
+        if self.scale is None:
+            self.scale = scale
+
     def __call__(self, q_values: torch.Tensor | None) -> float | None:
+        if self.scale is None:
+            raise ValueError(
+                "StartBonus: no scale tracker (a RewardScale); give it to DualCOIN(bonus_rule=...), which "
+                "binds its own, or build it with StartBonus(scale)."
+            )
         b0 = self.scale.start_offset_value
         if not (b0 > 0.0 and math.isfinite(b0)):
             return None
@@ -291,18 +325,26 @@ def make_bonus_rule(
     rule: str | float | BonusRule,
     *,
     gamma: float,
-    horizon: int | None,
-    eps_b: float,
+    horizon: int | None = None,
+    eps_b: float = 0.1,
     scale: RewardScale | None = None,
     fraction: float = 0.5,
     basis: str = "reward",
 ) -> BonusRule:
     """Builds a bonus rule from a name, a number (constant bonus) or returns the object given.
 
-    Names: ``"paper"`` (:class:`DualBonus`), ``"reference"`` (:class:`ReferenceBonus`),
-    ``"vanilla"`` (:class:`VanillaBonus`), ``"scaled"`` (:class:`ScaledBonus` with
-    ``fraction``; needs ``scale``), ``"start"`` (:class:`StartBonus` with ``fraction``;
-    needs ``scale``).
+    Names: ``"paper"`` (:class:`DualBonus`; needs ``horizon``), ``"reference"``
+    (:class:`ReferenceBonus`), ``"vanilla"`` (:class:`VanillaBonus`), ``"scaled"``
+    (:class:`ScaledBonus` with ``fraction`` and ``basis``), ``"start"``
+    (:class:`StartBonus` with ``fraction``). Without ``scale`` the last two take the
+    controller's tracker when given to :class:`~torchrl_coin.DualCOIN`.
+
+    Examples:
+        >>> rule = make_bonus_rule("paper", gamma=0.99, horizon=500, eps_b=0.1)
+        >>> type(rule).__name__, rule.horizon
+        ('DualBonus', 500)
+        >>> make_bonus_rule(0.5, gamma=0.99).value
+        0.5
     """
     if isinstance(rule, BonusRule):
         return rule
@@ -311,7 +353,9 @@ def make_bonus_rule(
     if rule == "paper":
         if horizon is None:
             raise ValueError(
-                "bonus_rule='paper' needs the horizon T (the episode time limit); pass horizon=..."
+                "bonus_rule='paper' needs the horizon T (the episode time limit): pass "
+                "make_bonus_rule('paper', gamma=..., horizon=T), DualBonus(gamma, horizon=T), "
+                "or use DualCOIN.paper(loss, buffer, horizon=T)."
             )
         return DualBonus(gamma, horizon, eps_b)
     if rule == "reference":
@@ -319,12 +363,8 @@ def make_bonus_rule(
     if rule == "vanilla":
         return VanillaBonus(eps_b)
     if rule == "scaled":
-        if scale is None:
-            raise ValueError("bonus_rule='scaled' needs the RewardScale tracker; pass scale=...")
         return ScaledBonus(gamma, scale, fraction=fraction, basis=basis)
     if rule == "start":
-        if scale is None:
-            raise ValueError("bonus_rule='start' needs the RewardScale tracker; pass scale=...")
         return StartBonus(scale, fraction=fraction)
     raise ValueError(
         f"unknown bonus_rule {rule!r}: use 'paper', 'reference', 'vanilla', 'scaled', "

@@ -38,6 +38,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from torchrl_coin.coin.probes import ValueProbe
 from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, _check_positive_int
 
 __all__ = ["VALUE_DROPS", "ConvergedTrigger"]
@@ -69,6 +70,9 @@ class ConvergedTrigger(Trigger):
             reads it). Defaults to ``1000``.
         recent (int, optional): number of most recent transitions whose TD errors are
             measured (the controller reads it). Defaults to ``1000``.
+        num_probe (int, optional): states in the probe set whose mean value the trigger
+            watches (its :attr:`probe`, drawn from the replay buffer on first use).
+            Defaults to ``256``.
 
     Examples:
         >>> t = ConvergedTrigger(threshold=0.1, min_updates=10, absorbed=0.5)
@@ -107,6 +111,7 @@ class ConvergedTrigger(Trigger):
         once: bool = False,
         check_every: int = 1000,
         recent: int = 1000,
+        num_probe: int = 256,
     ) -> None:
         self.threshold = _check_nonnegative("ConvergedTrigger", "threshold", threshold)
         self.min_updates = _check_positive_int(
@@ -131,6 +136,8 @@ class ConvergedTrigger(Trigger):
         self.once = bool(once)
         self.check_every = _check_positive_int("ConvergedTrigger", "check_every", check_every)
         self.recent = _check_positive_int("ConvergedTrigger", "recent", recent)
+        #: the probe set and the window of recent transitions that the controller measures
+        self.probe = ValueProbe(_check_positive_int("ConvergedTrigger", "num_probe", num_probe))
         # state
         self.updates = 0
         self.updates_at_last = 0
@@ -148,10 +155,10 @@ class ConvergedTrigger(Trigger):
         self,
         *,
         updates: int,
-        probe_value: float | None,
-        td_error: float | None,
-        reward_scale: float,
-        value_scale: float,
+        probe_value: float | None = None,
+        td_error: float | None = None,
+        reward_scale: float = 0.0,
+        value_scale: float = 0.0,
     ) -> None:
         """Takes one measurement: learner updates so far, the probe set's mean value, the
         mean ``|TD error|`` of the recent transitions, ``max |r|`` and the value scale."""
@@ -242,6 +249,7 @@ class ConvergedTrigger(Trigger):
             "drop_needed": self.drop_needed,
             "fired_count": self.fired_count,
             "saw_unfitted": self.saw_unfitted,
+            "probe": self.probe.state_dict(),
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
@@ -257,4 +265,6 @@ class ConvergedTrigger(Trigger):
         self.drop_needed = float(state_dict.get("drop_needed", 0.0))
         self.fired_count = int(state_dict.get("fired_count", 0))
         self.saw_unfitted = bool(state_dict.get("saw_unfitted", False))
+        if "probe" in state_dict:  # checkpoints that kept it in the controller's state
+            self.probe.load_state_dict(state_dict["probe"])
         self._fresh = False

@@ -14,14 +14,13 @@ from torchrl_coin.coin._checks import (
     _check_discrete,
     _check_gammas,
     _check_not_distributional,
-    _find_offset,
-    _resolve_initial_offset,
-    _trigger_options,
-    loss_discount,
+    _make_start,
+    _start_offset,
 )
-from torchrl_coin.coin._dual_signals import BatchSignals
-from torchrl_coin.coin._dual_state import DualState
-from torchrl_coin.coin._dual_values import ValueReadout, find_converged
+from torchrl_coin.coin._dual_signals import SignalTracker
+from torchrl_coin.coin._dual_values import ConvergenceMeter, ValueReader
+from torchrl_coin.coin._presets import from_loss, paper, reference
+from torchrl_coin.coin._removed import rejects_removed_keywords
 from torchrl_coin.coin.bonus import (
     BonusRule,
     CappedBonus,
@@ -29,21 +28,20 @@ from torchrl_coin.coin.bonus import (
     StartBonus,
     make_bonus_rule,
 )
-from torchrl_coin.coin.convergence import ConvergedTrigger
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
 from torchrl_coin.coin.keys import COINKeys
-from torchrl_coin.coin.optimism import OptimismGap
 from torchrl_coin.coin.probes import ValueProbe
-from torchrl_coin.coin.scale import MEDIAN_SAMPLE, START_BASES, RewardScale
+from torchrl_coin.coin.scale import MEDIAN_SAMPLE, RewardScale
+from torchrl_coin.coin.start import ScaledStart
 from torchrl_coin.coin.trainer_hook import TrainerHook
-from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, make_trigger
+from torchrl_coin.coin.triggers import Trigger, make_trigger
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
 __all__ = ["DualCOIN"]
 
 
-class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
+class DualCOIN(TrainerHook):
     r"""Dual-COIN controller: decides COIN iterations and raises a reward offset.
 
     Dual-COIN (paper, Section 5) makes values optimistic again by lowering the reward:
@@ -71,50 +69,47 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
 
     Keyword Args:
         gamma (float): discount factor of the loss, in ``[0, 1)``.
-        horizon (int, optional): the horizon ``T`` of ``b_dual`` (``bonus_rule="paper"``).
-        eps_b (float, optional): ``eps_b`` of the bonus rules and the initial offset.
-            Defaults to ``0.1``.
-        dispersion_threshold, window, min_episodes_between (optional): shortcuts for
-            the dispersion triggers' ``trigger_options``.
-        bonus_rule (str, float or BonusRule, optional): ``"start"`` (default:
-            ``bonus_fraction`` of the start offset), ``"paper"`` (``b_dual``),
-            ``"reference"``, ``"scaled"``, ``"vanilla"``, a number or a rule
+        trigger (str or Trigger, optional): when: ``"converged"`` (default:
+            :class:`~torchrl_coin.coin.ConvergedTrigger`), ``"converged-once"``,
+            ``"dispersion"``, ``"one-shot"`` (each a trigger with its defaults) or a trigger
+            object, which carries its own options (e.g. ``DispersionTrigger(window=5)``).
+        bonus_rule (str, float or BonusRule, optional): how much: ``"start"`` (default:
+            half the start offset, :class:`~torchrl_coin.coin.StartBonus`), ``"scaled"``,
+            ``"reference"``, ``"vanilla"``, a number (a constant bonus) or a rule, e.g.
+            the paper's ``b_dual``, ``DualBonus(gamma, horizon=T)``
             (:func:`~torchrl_coin.coin.make_bonus_rule`).
-        bonus_fraction (float, optional): the share of ``"start"`` / ``"scaled"``.
-            Defaults to ``0.5``.
-        initial_offset (float, optional): the offset at construction; ``None`` (default)
-            keeps an offset already set on the ``RewardOffset``, else ``eps_b``.
-        initial_fraction (float, optional): once learning has begun and a non-zero reward
-            was seen, the offset is set to this many value scales (the scaled start).
-            Defaults to ``1.0``; ``None``: no scaled start.
-        scale_basis (str, optional): ``"return"`` (default) or ``"reward"``: the value
-            scale of the scaled start and bonus (:class:`~torchrl_coin.coin.RewardScale`).
-        start_basis (str, optional): what sizes the scaled start: ``"median"`` (default:
-            the median non-terminal reward of the first 10,000 steps), ``"nonterminal"``,
-            ``"bound"``, or ``None`` (``scale_basis``).
-        start_floor (float, optional): the least start offset. Defaults to ``0.5``;
-            ``None``: no floor.
-        trigger (str or Trigger, optional): ``"converged"`` (default), ``"converged-once"``,
-            ``"dispersion"``, ``"one-shot"`` or a trigger object.
-        trigger_options (dict, optional): keyword arguments of the named trigger.
+        start (ScaledStart, float or None, optional): where the offset begins:
+            ``"scaled"`` (default: ``ScaledStart()``, the offset set on the median per-step
+            reward once learning has begun), a :class:`~torchrl_coin.coin.ScaledStart`, a
+            number (the offset at construction, no scaled start) or ``None`` (no scaled
+            start: the offset the RewardOffset holds, or ``0.1`` where it holds none).
         loss_module (optional): the TorchRL loss; its gamma is checked and the converged
             trigger runs it (without gradients) on the latest transitions.
-        num_states (int, optional): size of the ``S_eta`` sample. Defaults to ``1024``.
-        num_probe (int, optional): size of the converged trigger's probe set.
-            Defaults to ``256``.
         guard (OffsetGuard, optional): limits on the offset. Defaults to none.
         keys (COINKeys, optional): where the signals are read (TorchRL's keys by default).
+        num_states (int, optional): size of the ``S_eta`` sample. Defaults to ``1024``.
         seed (int, optional): seed of the controller's state sampling. Defaults to ``0``.
+
+    A keyword of the former constructor (``horizon``, ``eps_b``, ``window``,
+    ``initial_fraction``, ...) raises a ``ValueError`` that names its new spelling.
+
+    The controller is made of parts that each own their state: the
+    :class:`~torchrl_coin.coin.COINIteration` (trigger, bonus rule, and the
+    :class:`~torchrl_coin.coin.OffsetTarget` through which every write of the offset
+    goes), the start rule, the signal tracker (counters), the scale tracker, the
+    state reader (its generator) and the convergence meter (the probe set, owned by
+    the converged trigger that reads it).
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_coin import DualCOIN, RewardOffset
+        >>> from torchrl_coin.coin import DispersionTrigger, OneShotTrigger
         >>> offset = RewardOffset(terminal="plain")
+        >>> trigger = OneShotTrigger(DispersionTrigger(window=2, min_episodes_between=2))
         >>> coin = DualCOIN(offset, None, None, gamma=0.99, bonus_rule=0.5,
-        ...                 trigger="one-shot", window=2, min_episodes_between=2,
-        ...                 initial_fraction=None)
-        >>> round(float(offset.offset), 4)  # starts at eps_b
+        ...                 trigger=trigger, start=None)
+        >>> round(float(offset.offset), 4)  # starts at 0.1, the reference's eps_b
         0.1
         >>> batch = TensorDict({"next": {
         ...     "episode_reward": torch.tensor([[20.0], [0.0], [20.2]]),
@@ -126,6 +121,7 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         (0.5, 1, 0.6)
     """
 
+    @rejects_removed_keywords("DualCOIN")
     def __init__(
         self,
         reward_offset: RewardOffset,
@@ -133,25 +129,13 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         replay_buffer: Any,
         *,
         gamma: float,
-        horizon: int | None = None,
-        eps_b: float = 0.1,
-        dispersion_threshold: float | None = None,
-        window: int | None = None,
-        min_episodes_between: int | None = None,
-        bonus_rule: str | float | BonusRule = "start",
-        bonus_fraction: float = 0.5,
-        initial_offset: float | None = None,
-        initial_fraction: float | None = 1.0,
-        scale_basis: str = "return",
-        start_basis: str | None = "median",
-        start_floor: float | None = 0.5,
         trigger: str | Trigger = "converged",
-        trigger_options: dict[str, Any] | None = None,
+        bonus_rule: str | float | BonusRule = "start",
+        start: ScaledStart | float | str | None = "scaled",
         loss_module: Any = None,
-        num_states: int = 1024,
-        num_probe: int = 256,
         guard: OffsetGuard | None = None,
         keys: COINKeys | None = None,
+        num_states: int = 1024,
         seed: int = 0,
     ) -> None:
         if not isinstance(reward_offset, RewardOffset):
@@ -160,57 +144,37 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
                 f"your replay buffer), got {type(reward_offset).__name__}."
             )
         self.gamma = _check_gammas(gamma, reward_offset, loss_module)
-        eps_b = _check_nonnegative("DualCOIN", "eps_b", eps_b)
-        _check_counts(horizon=horizon, num_states=num_states, num_probe=num_probe)
+        _check_counts(num_states=num_states)
         if guard is not None and not isinstance(guard, OffsetGuard):
             raise ValueError(f"DualCOIN: guard must be an OffsetGuard or None, got {guard!r}.")
         if keys is not None and not isinstance(keys, COINKeys):
             raise ValueError(f"DualCOIN: keys must be a COINKeys or None, got {keys!r}.")
-        if initial_fraction is not None:
-            initial_fraction = _check_nonnegative("DualCOIN", "initial_fraction", initial_fraction)
-        if start_floor is not None:
-            start_floor = _check_nonnegative("DualCOIN", "start_floor", start_floor)
         _check_discrete(value_network)
         _check_not_distributional(value_network)
-        trig = make_trigger(
-            trigger,
-            **_trigger_options(
-                trigger, trigger_options, dispersion_threshold, window, min_episodes_between
-            ),
-        )
+        trig = make_trigger(trigger)
+        self.start = _make_start(start)
+        initial = _start_offset(reward_offset, start, self.start)
+        basis = self.start.basis if self.start is not None else None
         # the median start reads the median of the first MEDIAN_SAMPLE per-step rewards:
         # the RewardOffset's (written to the buffer) where it keeps one, else its own
-        shares_median = start_basis == "median" and reward_offset.cap == "median"
+        shares_median = basis == "median" and reward_offset.cap == "median"
         self.scale = RewardScale(
-            sample_size=MEDIAN_SAMPLE if start_basis == "median" and not shares_median else 0,
+            sample_size=MEDIAN_SAMPLE if basis == "median" and not shares_median else 0,
             median=reward_offset.median_step_reward if shares_median else None,
         )
-        rule = make_bonus_rule(
-            bonus_rule,
-            gamma=self.gamma,
-            horizon=horizon,
-            eps_b=eps_b,
-            scale=self.scale,
-            fraction=bonus_fraction,
-            basis=scale_basis,
-        )
+        #: the value scale the converged trigger's measurements and ``"scaled"`` are in
+        self.scale_basis = self.start.scale_basis if self.start is not None else "return"
+        rule = make_bonus_rule(bonus_rule, gamma=self.gamma, basis=self.scale_basis)
+        rule.bind(self.gamma, self.scale)
         base_rule = rule.rule if isinstance(rule, CappedBonus) else rule
-        if isinstance(base_rule, StartBonus) and initial_fraction is None:
+        if isinstance(base_rule, StartBonus) and self.start is None:
             raise ValueError(
                 "DualCOIN: bonus_rule='start' sizes each bonus by the start offset that a "
-                "scaled start sets, and initial_fraction=None asks for no scaled start, so "
-                "no iteration could ever add anything. Pass initial_fraction=1.0 (the "
+                "scaled start sets, and start=None (or a number) asks for no scaled start, "
+                "so no iteration could ever add anything. Pass start=ScaledStart() (the "
                 "default), or a bonus_rule that does not need a start (a number, 'scaled', "
-                "'paper' or 'reference')."
+                "DualBonus, 'reference')."
             )
-        self.scale_basis = scale_basis
-        self.scale.value_scale(self.gamma, scale_basis)  # checks the basis
-        if start_basis not in START_BASES:
-            raise ValueError(
-                "DualCOIN: start_basis must be None (the scale_basis), 'nonterminal', "
-                f"'bound' or 'median', got {start_basis!r}."
-            )
-        self.start_basis = start_basis
         if rule.needs_q_values and (value_network is None or replay_buffer is None):
             raise ValueError(
                 "DualCOIN: this bonus rule reads Q-values of visited states, so it needs the "
@@ -221,214 +185,48 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
                 "DualCOIN: the converged trigger measures the values of probe states from the "
                 "replay buffer, so it needs the value_network and the replay_buffer."
             )
-        initial_offset = _resolve_initial_offset(reward_offset, initial_offset, eps_b)
 
         if reward_offset.gamma is None:  # its terminal value needs the loss's discount
             reward_offset.gamma = self.gamma
         self.reward_offset = reward_offset
-        self.value_network = value_network
-        self.replay_buffer = replay_buffer
         self.loss_module = loss_module
-        self.horizon = horizon
-        self.eps_b = eps_b
-        self.num_states = num_states
-        self.num_probe = num_probe
-        self.initial_fraction = initial_fraction
-        self.start_floor = start_floor
         self.guard = guard if guard is not None else OffsetGuard()
-        # the reward and return scale is read from every collected batch only where a part
-        # uses it (the per-step loop of the other configurations does not pay for it)
-        self._tracks_scale = (
-            self.guard.max_offset_ratio is not None
-            or initial_fraction is not None
-            or trig.uses_convergence
-            or isinstance(base_rule, (ScaledBonus, StartBonus))
-        )
         self.keys = keys if keys is not None else COINKeys()
-        self._next_subkeys = self.keys.next_subkeys()
         # every write of the offset buffer goes through this one target
         self.target = OffsetTarget(reward_offset)
         self.coin = COINIteration(trig, rule, self.target)
-        # the converged trigger inside ``trig`` (if any) sets how often it is measured,
-        # how many recent transitions it reads and what an iteration's drop is
-        settings = find_converged(trig) or ConvergedTrigger()
-        self._check_every = settings.check_every
-        self._recent = settings.recent
-        self._value_drop = settings.value_drop
-        self._bootstrap = settings.bootstrap
-        self.generator = torch.Generator().manual_seed(int(seed))
-        self.frames = 0
-        self.episodes = 0
-        self.updates = 0
-        self.initialised = initial_fraction is None  # the scaled start offset is set
-        self.history: list[tuple[int, float, float]] = []  # (frames, bonus, offset after)
-        self._pending_sample: TensorDictBase | None = None
-        self.probe = ValueProbe(num_probe)  # the converged trigger's measurements
-        self.optimism = OptimismGap()  # the probe set's optimism gap since the last iteration
-        self._iteration_hooks: list[Callable[[float], Any]] = []
-        self._next_check = 0
-        self.target.set(initial_offset)
-
-    @classmethod
-    def from_loss(
-        cls,
-        loss_module: Any,
-        replay_buffer: Any,
-        reward_offset: RewardOffset | None = None,
-        **kwargs: Any,
-    ) -> DualCOIN:
-        """Builds the controller from a TorchRL loss: its discount and its value network.
-
-        ``gamma`` is read from the loss's value estimator (call
-        ``loss.make_value_estimator(gamma=...)`` first) and the value network is the
-        loss's; the ``reward_offset`` defaults to the first :class:`RewardOffset` among
-        the replay buffer's transforms. Other keyword arguments go to the constructor.
-
-        Examples:
-            >>> from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
-            >>> from torchrl.modules import MLP, QValueActor
-            >>> from torchrl.objectives import DQNLoss
-            >>> from torchrl_coin import DualCOIN, RewardOffset
-            >>> qnet = QValueActor(MLP(in_features=4, out_features=2, num_cells=[8]),
-            ...                    in_keys=["observation"], spec=OneHot(2))
-            >>> loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
-            >>> loss.make_value_estimator(gamma=0.98)
-            >>> rb = ReplayBuffer(storage=LazyTensorStorage(1000), transform=RewardOffset())
-            >>> coin = DualCOIN.from_loss(loss, rb)
-            >>> coin.gamma, coin.reward_offset is rb.transform[0]
-            (0.98, True)
-        """
-        gamma = loss_discount(loss_module)
-        if gamma is None:
-            raise ValueError(
-                "DualCOIN.from_loss: the loss has no value estimator with a gamma; call "
-                "loss.make_value_estimator(gamma=...) first, or use DualCOIN(..., gamma=...)."
-            )
-        if "gamma" in kwargs and not math.isclose(float(kwargs["gamma"]), gamma, rel_tol=1e-6):
-            raise ValueError(
-                f"DualCOIN.from_loss: gamma={kwargs['gamma']} differs from the loss's "
-                f"gamma={gamma}; leave gamma out, it is read from the loss."
-            )
-        kwargs.pop("gamma", None)
-        if reward_offset is None:
-            reward_offset = _find_offset(replay_buffer)
-        value_network = getattr(loss_module, "value_network", None)
-        if value_network is None:
-            raise ValueError("DualCOIN.from_loss: the loss has no value_network attribute.")
-        return cls(
-            reward_offset,
-            value_network,
-            replay_buffer,
-            gamma=gamma,
-            loss_module=loss_module,
-            **kwargs,
+        self.values = ValueReader(
+            value_network, replay_buffer, num_states, seed, self.keys.action_value
         )
+        self.meter = ConvergenceMeter(
+            trig, self.values, reward_offset, loss_module, self.keys.td_error
+        )
+        # the reward and return scale is read from every collected batch only where a part
+        # uses it (the per-step loop of the other configurations does not pay for it)
+        tracks_scale = (
+            self.guard.max_offset_ratio is not None
+            or self.start is not None
+            or trig.uses_convergence
+            or isinstance(base_rule, (ScaledBonus, StartBonus))
+        )
+        self.signals = SignalTracker(
+            self.keys,
+            trig,
+            self.scale,
+            self.meter.probe,
+            reward_offset,
+            loss_module,
+            tracks_scale=tracks_scale,
+            reads_terminated=basis is not None,
+            recent=self.meter.recent,
+        )
+        self.history: list[tuple[int, float, float]] = []  # (frames, bonus, offset after)
+        self._iteration_hooks: list[Callable[[float], Any]] = []
+        self.target.set(initial)
 
-    @classmethod
-    def paper(
-        cls,
-        loss_module: Any,
-        replay_buffer: Any,
-        reward_offset: RewardOffset | None = None,
-        *,
-        horizon: int,
-        **overrides: Any,
-    ) -> DualCOIN:
-        """The paper's dual-COIN (Section 5), built from a TorchRL loss as :meth:`from_loss`.
-
-        COIN iterations happen when the returns of recent episodes are stable (footnote 5:
-        ``trigger="dispersion"``, :class:`~torchrl_coin.coin.DispersionTrigger`'s defaults);
-        each adds ``b_dual`` (``bonus_rule="paper"``, with ``T = horizon``); the offset
-        starts at ``eps_b`` (``initial_fraction=None``: no scaled start). Pair it with
-        ``RewardOffset(terminal="plain")`` in the replay buffer for the paper's ``r - B``,
-        and act greedily.
-
-        Args:
-            loss_module: the TorchRL loss (``DQNLoss``), with its value estimator made.
-            replay_buffer: the replay buffer, with a :class:`~torchrl_coin.RewardOffset`
-                among its transforms (or pass ``reward_offset``).
-            reward_offset (RewardOffset, optional): the offset transform, if not the buffer's.
-
-        Keyword Args:
-            horizon (int): the horizon ``T`` of ``b_dual`` (the env's time limit).
-            **overrides: other constructor arguments; they replace the preset's.
-
-        Examples:
-            >>> from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
-            >>> from torchrl.modules import MLP, QValueActor
-            >>> from torchrl.objectives import DQNLoss
-            >>> from torchrl_coin import DualCOIN, RewardOffset
-            >>> qnet = QValueActor(MLP(in_features=4, out_features=2, num_cells=[8]),
-            ...                    in_keys=["observation"], spec=OneHot(2))
-            >>> loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
-            >>> loss.make_value_estimator(gamma=0.99)
-            >>> rb = ReplayBuffer(storage=LazyTensorStorage(1000),
-            ...                   transform=RewardOffset(terminal="plain"))
-            >>> coin = DualCOIN.paper(loss, rb, horizon=500)
-            >>> coin
-            DualCOIN(offset=0.1000, iterations=0, trigger=DispersionTrigger, bonus_rule=DualBonus)
-        """
-        settings: dict[str, Any] = {
-            "trigger": "dispersion",
-            "bonus_rule": "paper",
-            "horizon": horizon,
-            "initial_fraction": None,
-            "start_basis": None,
-            "start_floor": None,
-        }
-        return cls.from_loss(loss_module, replay_buffer, reward_offset, **{**settings, **overrides})
-
-    @classmethod
-    def reference(
-        cls,
-        loss_module: Any,
-        replay_buffer: Any,
-        reward_offset: RewardOffset | None = None,
-        **overrides: Any,
-    ) -> DualCOIN:
-        """The authors' reference code's effective behaviour, built as :meth:`from_loss`.
-
-        At most one COIN iteration (``trigger="one-shot"``: the dispersion trigger, once),
-        of the reference code's bonus ``0.1 * (max Q - min Q) * (1 - gamma) + eps_b``
-        (``bonus_rule="reference"``), from an offset that starts at ``eps_b``
-        (``initial_fraction=None``, ``start_basis=None``, ``start_floor=None``;
-        ``scale_basis="reward"``). The reference code shifts every reward alike
-        (``RewardOffset(terminal="plain")``), acts greedily and regresses every action
-        (:class:`~torchrl_coin.objectives.AllActionDQNLoss`); ``docs/reference_code.rst``
-        says what differs.
-
-        Args:
-            loss_module: the TorchRL loss, with its value estimator made.
-            replay_buffer: the replay buffer, with a :class:`~torchrl_coin.RewardOffset`
-                among its transforms (or pass ``reward_offset``).
-            reward_offset (RewardOffset, optional): the offset transform, if not the buffer's.
-
-        Keyword Args:
-            **overrides: other constructor arguments; they replace the preset's.
-
-        Examples:
-            >>> from torchrl.data import LazyTensorStorage, OneHot, ReplayBuffer
-            >>> from torchrl.modules import MLP, QValueActor
-            >>> from torchrl.objectives import DQNLoss
-            >>> from torchrl_coin import DualCOIN, RewardOffset
-            >>> qnet = QValueActor(MLP(in_features=4, out_features=2, num_cells=[8]),
-            ...                    in_keys=["observation"], spec=OneHot(2))
-            >>> loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
-            >>> loss.make_value_estimator(gamma=0.99)
-            >>> rb = ReplayBuffer(storage=LazyTensorStorage(1000),
-            ...                   transform=RewardOffset(terminal="plain"))
-            >>> DualCOIN.reference(loss, rb)
-            DualCOIN(offset=0.1000, iterations=0, trigger=OneShotTrigger, bonus_rule=ReferenceBonus)
-        """
-        settings: dict[str, Any] = {
-            "trigger": "one-shot",
-            "bonus_rule": "reference",
-            "initial_fraction": None,
-            "scale_basis": "reward",
-            "start_basis": None,
-            "start_floor": None,
-        }
-        return cls.from_loss(loss_module, replay_buffer, reward_offset, **{**settings, **overrides})
+    from_loss = classmethod(from_loss)
+    paper = classmethod(paper)
+    reference = classmethod(reference)
 
     # ------------------------------------------------------------ properties
     @property
@@ -449,7 +247,39 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         """The current cumulative offset ``B``."""
         return self.target.value
 
-    # ------------------------------------------------------------- iteration
+    @property
+    def value_network(self) -> Any:
+        return self.values.value_network
+
+    @property
+    def replay_buffer(self) -> Any:
+        return self.values.replay_buffer
+
+    @property
+    def probe(self) -> ValueProbe:
+        """The probe set of visited states (the converged trigger's, where there is one)."""
+        return self.meter.probe
+
+    @property
+    def frames(self) -> int:
+        """Env steps observed."""
+        return self.signals.frames
+
+    @property
+    def episodes(self) -> int:
+        """Episodes that ended."""
+        return self.signals.episodes
+
+    @property
+    def updates(self) -> int:
+        """Learner updates counted by :meth:`observe_loss`."""
+        return self.signals.updates
+
+    @property
+    def initialised(self) -> bool:
+        """Whether the start offset is set (always, without a scaled start)."""
+        return self.start is None or self.start.ready
+
     @property
     def offset_limit(self) -> float | None:
         """The largest offset the guard allows now (``None``: no limit)."""
@@ -462,44 +292,71 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
         """``max |r|`` observed so far."""
         return self.scale.reward_scale
 
-    def _initialise(self) -> float | None:
-        """Sets the scaled start offset once learning has begun (see
-        :meth:`RewardScale.start_offset`). Returns the offset set, or ``None`` (not yet,
-        or nothing to scale it by: the initial offset stays)."""
-        if self.updates == 0:
-            return None
-        ready, b0 = self.scale.start_offset(
-            self.gamma, self.initial_fraction, self.start_basis, self.scale_basis
-        )
-        self.initialised = ready
-        if b0 is None:  # nothing to scale by: the initial offset is the start ...
-            if not ready:
-                return None
-            if self.start_floor is None or self.offset >= self.start_floor:
-                self.scale.start_offset_value = self.offset
-                return None
-            b0 = self.offset  # ... raised to the floor
-        if self.start_floor is not None:
-            b0 = max(b0, self.start_floor)
-        limit = self.offset_limit
-        if limit is not None:
-            b0 = min(b0, limit)
-        self.target.set(b0)
-        self.scale.start_offset_value = float(b0)
-        return b0
+    # ------------------------------------------------------------- signals
+    def observe(self, batch: TensorDictBase) -> None:
+        """Reads a collected batch: env steps, rewards and the returns of episodes that ended.
 
+        Returns are read at ``keys.episode_reward`` where ``keys.done`` is true, in
+        storage order (so several episodes ending in one batch of a vectorised env
+        all count). Raises a ``ValueError`` on a NaN or infinite reward, naming the
+        frame, before any state changes.
+        """
+        self.signals.observe(batch)
+
+    def observe_loss(self, sample: TensorDictBase | None = None) -> None:
+        """Counts one learner update; call it after each update, with the sampled batch
+        (:meth:`SignalTracker.observe_loss <torchrl_coin.coin._dual_signals.SignalTracker.observe_loss>`
+        says what it reads)."""
+        self.signals.observe_loss(sample)
+
+    def sample_states(self, num_states: int | None = None) -> TensorDictBase | None:
+        """Stored transitions for ``S_eta`` (see :class:`ValueReader`)."""
+        return self.values.sample_states(num_states)
+
+    def q_values(self) -> torch.Tensor | None:
+        """Q-values ``[N, num_actions]`` of a sample of visited states (``None`` if the buffer is empty)."""
+        return self.values.q_values()
+
+    def probe_value(self) -> float | None:
+        """Mean of ``max_a Q(s, a)`` over a fixed probe set of visited states (drawn once)."""
+        return self.meter.probe_value()
+
+    def recent_td_error(self) -> float | None:
+        """Mean ``|TD error|`` of the last collected transitions, with the current offset.
+
+        With a ``loss_module``, the loss is run (without gradients) on those transitions,
+        their rewards shifted by the ``RewardOffset``; without one, the mean of the last
+        100 TD errors reported to :meth:`observe_loss` stands in.
+        """
+        return self.meter.recent_td_error()
+
+    @staticmethod
+    def value_scale(q_values: torch.Tensor | None) -> float | None:
+        """Mean of ``|max_a Q(s, a)|`` over the sampled states: what TD errors are compared with."""
+        if q_values is None or q_values.numel() == 0:
+            return None
+        return float(q_values.max(-1).values.abs().mean())
+
+    # ------------------------------------------------------------- iteration
     def step(self) -> float | None:
         """Performs a COIN iteration if the trigger fires; returns the bonus added or ``None``.
 
         With a :class:`~torchrl_coin.coin.OffsetGuard`, the bonus is cut so that
         the offset stays within :attr:`offset_limit`; at the limit no iteration happens.
         """
-        if not self.initialised:
-            self._initialise()
+        start = self.start
+        if start is not None and not start.ready:
+            if self.signals.updates > 0:
+                start.apply(self.scale, self.gamma, self.target, self.guard)
             return None
         self.reward_offset.mark_charge_base()  # iterations may begin from this offset
-        if self.trigger.uses_convergence:
-            self._measure_convergence()
+        if self.coin.trigger.uses_convergence:
+            self.meter.measure(
+                self.signals.frames,
+                self.signals.updates,
+                self.scale,
+                self.scale.value_scale(self.gamma, self.scale_basis),
+            )
         limit = self.offset_limit
         if limit is not None and self.offset >= limit:
             return None
@@ -511,9 +368,13 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             self.target.set(limit)
             bonus = limit - before
             self.coin.last_bonus = bonus
-        self.trigger.observe_bonus(self._iteration_drop(before, bonus))
-        self.history.append((self.frames, bonus, self.offset))
-        self._mark_optimism(bonus)
+        self.coin.trigger.observe_bonus(
+            self.meter.iteration_drop(
+                before, bonus, self.gamma, self.signals.frames, self.signals.episodes
+            )
+        )
+        self.history.append((self.signals.frames, bonus, self.offset))
+        self.meter.mark_optimism(bonus, self.gamma)
         for hook in self._iteration_hooks:
             hook(bonus)
         return bonus
@@ -533,3 +394,94 @@ class DualCOIN(BatchSignals, ValueReadout, DualState, TrainerHook):
             f"{type(self).__name__}(offset={self.offset:.4f}, iterations={self.iterations}, "
             f"trigger={type(self.trigger).__name__}, bonus_rule={type(self.bonus_rule).__name__})"
         )
+
+    # ------------------------------------------------------------- loggers, checkpoints
+    def metrics(self) -> dict[str, float]:
+        """State for loggers: ``{"coin/offset", "coin/last_bonus", "coin/iterations", ...}``.
+
+        Every value is a float, so ``logger.log_scalar(name, value, step)`` takes it.
+        """
+        out = {
+            "coin/offset": self.offset,
+            "coin/iterations": float(self.iterations),
+            "coin/episodes": float(self.episodes),
+            "coin/updates": float(self.updates),
+        }
+        if self.signals.tracks_scale:
+            out["coin/value_scale"] = self.scale.value_scale(self.gamma, self.scale_basis)
+        if self.iterations:
+            out["coin/last_bonus"] = float(self.coin.last_bonus)
+        if self.reward_offset.terminal == "absorbing":
+            out["coin/absorbing_value"] = float(self.reward_offset.absorbing_value)
+        if self.reward_offset.terminal == "capped":
+            out["coin/step_reward_cap"] = float(self.reward_offset.step_reward_cap)
+        for k, v in self.meter.optimism.last.items():
+            out[f"coin/{k}"] = float(v)
+        for k, v in self.trigger.metrics().items():
+            out[f"coin/{k}"] = float(v)
+        return {k: v for k, v in out.items() if math.isfinite(v)}
+
+    def log(self, logger: Any, step: int | None = None) -> None:
+        """Writes :meth:`metrics` to a TorchRL logger (``logger.log_scalar``)."""
+        for name, value in self.metrics().items():
+            logger.log_scalar(name, value, step=step if step is not None else self.frames)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The controller's state, each part's own: the offset it sets, the iteration
+        (trigger with its probe set, bonus state), counters, start, observed scale,
+        measurements, history and the sampling generator.
+
+        The statistics of the :class:`~torchrl_coin.RewardOffset` (its cap, median
+        sample, ending floor, absorbing value, charge base) are the transform's own: they
+        are in its ``state_dict()``, so in the replay buffer's (``ReplayBuffer.state_dict()``
+        holds its transforms'). This state and the buffer's restore a run that continues
+        bit for bit."""
+        return {
+            "offset": self.reward_offset.offset.detach().cpu().clone(),
+            "coin": self.coin.state_dict(),
+            "signals": self.signals.state_dict(),
+            "start": None if self.start is None else self.start.state_dict(),
+            "scale": self.scale.state_dict(),
+            "meter": self.meter.state_dict(),
+            "values": self.values.state_dict(),
+            "history": [list(h) for h in self.history],
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Restores :meth:`state_dict`; a non-finite or non-scalar offset raises before any
+        state changes. Checkpoints of the former flat layout (counters, probe, generator
+        at the top level; copies of the transform's ``absorbing_value`` and
+        ``step_reward_cap``) still load."""
+        offset = state_dict.get("offset")
+        if offset is not None:
+            offset = torch.as_tensor(offset, dtype=torch.float32)
+            if offset.ndim != 0 or not torch.isfinite(offset):
+                raise ValueError(
+                    f"DualCOIN.load_state_dict: 'offset' must be a finite scalar, got {offset!r}."
+                )
+        flat = "signals" not in state_dict  # the former layout
+        if flat and state_dict.get("probe") is not None:
+            self.meter.probe.load_state_dict(state_dict["probe"])
+        self.coin.load_state_dict(state_dict.get("coin", {}))
+        self.signals.load_state_dict(state_dict if flat else state_dict["signals"])
+        if self.start is not None:
+            start = state_dict.get("start")
+            if flat:
+                start = {"ready": state_dict.get("initialised", True)}
+            self.start.load_state_dict(start or {})
+        scale = state_dict.get("scale")
+        if scale is None:  # checkpoints from before the RewardScale tracker
+            scale = {"max_abs_reward": state_dict.get("reward_scale", 0.0)}
+        self.scale.load_state_dict(scale)
+        meter = dict(state_dict.get("meter", {}))
+        if flat:
+            meter = {k: state_dict[k] for k in ("next_check", "optimism") if k in state_dict}
+        self.meter.load_state_dict(meter)
+        for name in ("absorbing_value", "step_reward_cap"):  # older checkpoints held copies
+            if state_dict.get(name) is not None:
+                with torch.no_grad():
+                    getattr(self.reward_offset, name).copy_(torch.as_tensor(state_dict[name]))
+        self.history = [tuple(h) for h in state_dict.get("history", [])]
+        self.values.load_state_dict(state_dict if flat else state_dict.get("values", {}))
+        if offset is not None:
+            self.target.load(offset)

@@ -35,6 +35,7 @@ from typing import Any
 
 import torch
 
+from torchrl_coin.coin.probes import ValueProbe
 from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, _check_positive_int
 
 __all__ = ["BOOTSTRAPS", "GreedyTDTrigger", "online_bootstrap"]
@@ -97,6 +98,8 @@ class GreedyTDTrigger(Trigger):
         recent (int, optional): the latest transitions measured. Defaults to ``1000``.
         bootstrap (str, optional): ``"online"`` (the Bellman residual of the current
             Q-function) or ``"target"`` (the loss's own TD errors). Defaults to ``"online"``.
+        num_probe (int, optional): states in the probe set (its :attr:`probe`, whose
+            values the controller's optimism gap reads). Defaults to ``256``.
 
     Examples:
         >>> t = GreedyTDTrigger(threshold=0.1, patience=2, min_updates=10)
@@ -125,6 +128,7 @@ class GreedyTDTrigger(Trigger):
         check_every: int = 1000,
         recent: int = 1000,
         bootstrap: str = "online",
+        num_probe: int = 256,
     ) -> None:
         self.threshold = _check_nonnegative("GreedyTDTrigger", "threshold", threshold)
         self.patience = _check_positive_int("GreedyTDTrigger", "patience", patience)
@@ -138,6 +142,8 @@ class GreedyTDTrigger(Trigger):
                 f"GreedyTDTrigger: bootstrap must be one of {BOOTSTRAPS}, got {bootstrap!r}."
             )
         self.bootstrap = bootstrap
+        #: the probe set and the window of recent transitions that the controller measures
+        self.probe = ValueProbe(_check_positive_int("GreedyTDTrigger", "num_probe", num_probe))
         self.updates = 0
         self.updates_at_last = 0
         self.td_ratio = math.nan
@@ -149,9 +155,10 @@ class GreedyTDTrigger(Trigger):
         self,
         *,
         updates: int,
-        td_error: float | None,
-        reward_scale: float,
-        **measurements: Any,
+        probe_value: float | None = None,
+        td_error: float | None = None,
+        reward_scale: float = 0.0,
+        value_scale: float = 0.0,
     ) -> None:
         """Takes one measurement: learner updates so far, the mean ``|TD error|`` of the
         latest transitions and ``max |r|``. Other measurements are ignored."""
@@ -190,6 +197,7 @@ class GreedyTDTrigger(Trigger):
             "td_ratio": self.td_ratio,
             "streak": self.streak,
             "fired_count": self.fired_count,
+            "probe": self.probe.state_dict(),
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
@@ -198,4 +206,6 @@ class GreedyTDTrigger(Trigger):
         self.td_ratio = float(state_dict.get("td_ratio", math.nan))
         self.streak = int(state_dict.get("streak", 0))
         self.fired_count = int(state_dict.get("fired_count", 0))
+        if "probe" in state_dict:  # checkpoints that kept it in the controller's state
+            self.probe.load_state_dict(state_dict["probe"])
         self._fresh = False

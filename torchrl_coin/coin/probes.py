@@ -85,7 +85,8 @@ class ValueProbe:
             return sum(self._td) / len(self._td) if self._td else None
         if not self._recent:
             return None
-        batch = torch.cat(self._recent, 0) if len(self._recent) > 1 else self._recent[0].clone()
+        recent: list[Any] = self._recent  # tensordicts: torch.cat stacks them as TensorDicts
+        batch = torch.cat(recent, 0) if len(recent) > 1 else self._recent[0].clone()
         batch = reward_offset(batch)
         device = module_device(loss_module)
         if device is not None and batch.device != device:
@@ -135,8 +136,8 @@ def module_device(module: Any) -> torch.device | None:
     """The device of a module's first parameter or buffer (``None``: it has none)."""
     if not isinstance(module, torch.nn.Module):
         return None
-    for tensor in module.parameters():
-        return tensor.device
-    for tensor in module.buffers():
-        return tensor.device
+    for param in module.parameters():
+        return param.device
+    for buf in module.buffers():
+        return buf.device
     return None

@@ -122,7 +122,7 @@ class RewardScale:
     ) -> None:
         """Takes raw rewards, finished-episode returns and (optionally) the rewards'
         terminal flags; non-finite values are ignored. No host read."""
-        tops = []
+        tops: list[torch.Tensor | None] = []
         for values, keep in self._observed(rewards, returns, terminated):
             if values is None:
                 tops.append(None)
@@ -148,8 +148,10 @@ class RewardScale:
         """``(values, mask)`` for each of :attr:`MAXIMA` (``None`` where nothing says it)."""
         out: list[tuple[torch.Tensor | None, Any]] = []
         for values in (rewards, returns):
-            ok = values is not None and values.numel() > 0
-            out.append((values.detach().abs().reshape(-1), True) if ok else (None, None))
+            if values is not None and values.numel() > 0:
+                out.append((values.detach().abs().reshape(-1), True))
+            else:
+                out.append((None, None))
         if rewards is None or terminated is None or not rewards.numel():
             return [*out, (None, None), (None, None)]
         r = rewards.detach().reshape(-1)

@@ -83,7 +83,15 @@ class Trigger:
         """
         raise NotImplementedError
 
-    def observe_convergence(self, **measurements: Any) -> None:
+    def observe_convergence(
+        self,
+        *,
+        updates: int,
+        probe_value: float | None = None,
+        td_error: float | None = None,
+        reward_scale: float = 0.0,
+        value_scale: float = 0.0,
+    ) -> None:
         """Receives the controller's convergence measurements (see ConvergedTrigger)."""
 
     def observe_bonus(self, value_drop: float) -> None:
@@ -258,8 +266,7 @@ class TDErrorTrigger(Trigger):
         td = td_errors.detach().abs().reshape(-1)
         if td.numel() == 0:
             return
-        stat = td.max() if self.reduction == "max" else td.mean()
-        stat = float(stat)
+        stat = float(td.max() if self.reduction == "max" else td.mean())
         if not math.isfinite(stat):
             return
         self._stats.append(stat)

@@ -27,9 +27,11 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torchrl.modules import EGreedyModule
 
+from torchrl_coin.coin.bonus import make_bonus_rule
 from torchrl_coin.coin.dual import DualCOIN
 from torchrl_coin.coin.guards import OffsetGuard
-from torchrl_coin.coin.triggers import Trigger
+from torchrl_coin.coin.start import ScaledStart
+from torchrl_coin.coin.triggers import Trigger, make_trigger
 from torchrl_coin.experimental.reward_offset import AbsorbingRewardOffset
 from torchrl_coin.exploration.boltzmann import BoltzmannModule
 from torchrl_coin.transforms.optimistic_norm import OptimisticRewardNormalization
@@ -187,21 +189,33 @@ def dual_coin(config: DQNConfig, env: EnvBase) -> StrategyParts:
     offset = make_offset(0.0, config, terminal_mode(config))
 
     def controller(qnet, replay_buffer, loss, horizon) -> DualCOIN:
+        start: ScaledStart | float = config.eps_b  # the offset starts at eps_b ...
+        if config.initial_fraction is not None:  # ... until the scaled start sets it
+            start = ScaledStart(
+                config.initial_fraction,
+                basis=config.start_basis,
+                floor=config.start_floor,
+                initial=config.eps_b,
+                scale_basis=config.scale_basis,
+            )
+        rule = config.bonus_rule
+        if isinstance(rule, str):
+            rule = make_bonus_rule(
+                rule,
+                gamma=config.gamma,
+                horizon=horizon,
+                eps_b=config.eps_b,
+                fraction=config.bonus_fraction,
+                basis=config.scale_basis,
+            )
         return DualCOIN(
             offset,
             qnet,
             replay_buffer,
             gamma=config.gamma,
-            horizon=horizon,
-            eps_b=config.eps_b,
-            bonus_rule=config.bonus_rule,
-            bonus_fraction=config.bonus_fraction,
-            initial_fraction=config.initial_fraction,
-            scale_basis=config.scale_basis,
-            start_basis=config.start_basis,
-            start_floor=config.start_floor,
-            trigger=config.trigger,
-            trigger_options=trigger_options(config),
+            bonus_rule=rule,
+            start=start,
+            trigger=make_trigger(config.trigger, **trigger_options(config)),
             loss_module=loss,
             guard=OffsetGuard(
                 max_offset=config.max_offset, max_offset_ratio=config.max_offset_ratio
