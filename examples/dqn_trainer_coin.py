@@ -24,6 +24,7 @@ from torchrl.objectives import DQNLoss, SoftUpdate
 from torchrl.trainers.algorithms.dqn import DQNTrainer
 
 from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import make_bonus_rule
 
 
 def build(total_steps: int, seed: int = 0, progress: bool = True, **coin_kwargs):
@@ -62,6 +63,8 @@ def build(total_steps: int, seed: int = 0, progress: bool = True, **coin_kwargs)
         save_trainer_interval=10**9,
         episode_reward_key="episode_reward",  # what RewardSum writes
     )
+    if coin_kwargs.get("bonus_rule") == "paper":  # b_dual with CartPole's horizon T = 500
+        coin_kwargs["bonus_rule"] = make_bonus_rule("paper", gamma=gamma, horizon=500)
     coin = DualCOIN(offset, qnet, buffer, gamma=gamma, loss_module=loss, seed=seed, **coin_kwargs)
     coin.register(trainer)
     return trainer, coin

@@ -287,7 +287,7 @@ def test_dual_coin_with_greedy_td_iterates_marks_optimism_and_calls_hooks():
     assert 0.0 <= m["coin/greedy_changed"] <= 1.0
     # the reference and unit survive a checkpoint
     state = coin.state_dict()
-    assert state["optimism"]["unit"] == pytest.approx(0.2 / (1 - 0.9))
+    assert state["meter"]["optimism"]["unit"] == pytest.approx(0.2 / (1 - 0.9))
     with pytest.raises(ValueError, match="callable"):
         coin.register_iteration_hook(3)
 
