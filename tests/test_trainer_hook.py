@@ -20,7 +20,7 @@ def test_dual_coin_on_dqn_trainer():
         trigger=ScheduleTrigger(3),
         bonus_rule="paper",
         num_states=64,
-        initial_fraction=None,
+        start=None,
     )
     assert trainer._modules["dual_coin"] is coin  # in the trainer's checkpoint
     trainer.train()
