@@ -28,7 +28,7 @@ while the start keeps the capped value's charge.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import torch
 
@@ -84,9 +84,47 @@ def sample_median(sample: torch.Tensor, count: torch.Tensor) -> torch.Tensor:
     return torch.where(filled, sample.reshape(-1), torch.nan).nanmedian()
 
 
+class _FillState:
+    """Host-side bookkeeping of the median sample of a :class:`StepRewardCap`.
+
+    ``full``: the sample is known to be full; ``written``: rewards written so far;
+    ``next_check``: the count of written rewards at which how many it holds is next read;
+    ``bound``: at least how many entries it holds (exact where read); ``padded``: the
+    sample with NaN past its count (what its median reads), kept beside the buffers and
+    made again whenever they changed other than by a write; ``padded_of``: the
+    (sample, count, their versions) it was made from; ``count_view``: the count as a
+    1-element view (the slot a one-reward write goes to).
+    """
+
+    __slots__ = ("bound", "count_view", "full", "next_check", "padded", "padded_of", "written")
+
+    def __init__(self) -> None:
+        self.full = False
+        self.written = 0
+        self.next_check = CAP_SAMPLE
+        self.bound = 0
+        self.padded: torch.Tensor | None = None
+        self.padded_of: tuple[Any, ...] = ()
+        self.count_view = torch.zeros(1, dtype=torch.long)
+
+
 class StepRewardCap:
     """The ``step_reward_cap`` buffer of a :class:`~torchrl_coin.RewardOffset` and how it
     follows the shifted rewards. A mixin: it registers its buffers on the transform."""
+
+    # set by the transform this mixes into (its buffers and its discount)
+    if TYPE_CHECKING:
+        gamma: float | None
+        offset: torch.Tensor
+        step_reward_cap: torch.Tensor
+        ending_reward_max: torch.Tensor
+        charge_base: torch.Tensor
+        cap_sample: torch.Tensor
+        cap_sample_count: torch.Tensor
+
+        def register_buffer(
+            self, name: str, tensor: torch.Tensor | None, persistent: bool = True
+        ) -> None: ...
 
     def _init_cap(
         self, cap: str, ending_floor: bool = False, iteration_charge: bool = False
@@ -114,38 +152,109 @@ class StepRewardCap:
         rewards written so far bound how many it holds, so whether it is full is read
         only once that bound reaches :data:`CAP_SAMPLE`, then every tenth of it more, until
         it is (a handful of reads per run); a full sample's median no longer changes."""
-        self._cap_full = False
-        self._cap_written = 0
-        self._cap_next_check = CAP_SAMPLE
+        self._fill = _FillState()
 
-    @torch.no_grad()
+    @property
+    def _cap_full(self) -> bool:
+        """Whether the median sample is known to be full (host-side)."""
+        return self._fill.full
+
     def _observe_step_rewards(
-        self, reward: torch.Tensor, terminated: torch.Tensor, gk: torch.Tensor | None
+        self,
+        reward: torch.Tensor,
+        terminated: torch.Tensor,
+        gk: torch.Tensor | None,
+        finite: torch.Tensor | None = None,
     ) -> None:
         """Updates :attr:`step_reward_cap` from written finite non-terminal rewards (an
         n-step reward counts as its mean discounted per-step reward,
         ``r (1 - gamma) / (1 - gamma^k)``): raised to the largest, or, with
-        ``cap="median"``, set to the median of the sample while it fills. No host read."""
-        per_step = reward.detach()
+        ``cap="median"``, set to the median of the sample while it fills. No host read (but
+        for the handful that tell when the sample has filled); called without gradients
+        (:meth:`observe_rewards`). ``finite`` may give ``isfinite(reward)`` where the caller has it (1-step rewards)."""
+        per_step = reward.detach().reshape(-1)
         if gk is not None:
-            per_step = per_step * (1.0 - self.gamma) / (1.0 - gk).clamp_min(1e-12)
-        keep = ~terminated & torch.isfinite(per_step)
+            scale = 1.0 - cast(float, self.gamma)
+            per_step = per_step * scale / (1.0 - gk.reshape(-1)).clamp_min(1e-12)
+            finite = None
+        if finite is None:
+            finite = torch.isfinite(per_step)
+        # finite and not terminal (True > False is the only true comparison of two flags)
+        keep = torch.gt(finite.reshape(-1), terminated.reshape(-1))
         cap = self.step_reward_cap
         if self.cap == "largest":
             top = per_step.masked_fill(~keep, -torch.inf).max().to(cap.device, cap.dtype)
             cap.copy_(torch.maximum(cap, top))
             return
-        if self._cap_full:
+        fill = self._fill
+        if fill.full:
             return
-        sample, count = self.cap_sample, self.cap_sample_count
-        sample_extend(sample, count, per_step.to(sample.device), keep.to(sample.device))
-        median = sample_median(sample, count).to(cap.dtype)
+        buffers = self._buffers
+        sample, count = buffers["cap_sample"], buffers["cap_sample_count"]
+        per_step, keep = per_step.to(sample.device), keep.to(sample.device)
+        n = per_step.numel()
+        if fill.bound + n <= CAP_SAMPLE:
+            median = self._cap_write(sample, count, per_step.to(sample.dtype), keep)
+        else:  # it may fill in this write: entries past its end are dropped
+            sample_extend(sample, count, per_step, keep)
+            median = sample_median(sample, count)
+            fill.padded = None
+        fill.bound = min(fill.bound + n, CAP_SAMPLE)
+        median = median.to(cap.dtype)
         # an empty sample keeps the cap (0)
-        cap.copy_(torch.where(torch.isnan(median), cap, median.clamp_min(0.0)))
-        self._cap_written += int(per_step.numel())
-        if self._cap_written >= self._cap_next_check:
-            self._cap_full = bool(count >= CAP_SAMPLE)
-            self._cap_next_check = self._cap_written + CAP_SAMPLE // 10
+        torch.where(torch.isnan(median), cap, median.clamp_min(0.0), out=cap)
+        fill.written += int(n)
+        if fill.written >= fill.next_check:
+            held = int(count)  # the handful of host reads per run
+            fill.bound = held
+            fill.full = held >= CAP_SAMPLE
+            fill.next_check = fill.written + CAP_SAMPLE // 10
+
+    def _cap_write(
+        self, sample: torch.Tensor, count: torch.Tensor, values: torch.Tensor, keep: torch.Tensor
+    ) -> torch.Tensor:
+        """:func:`sample_extend` where the sample has room for every value written (the
+        host-side bound says so), and the new median (:func:`sample_median`'s): the values
+        kept go, in order, to the slots from ``count`` on, the others to the slots after
+        those, which keep what they hold; the NaN-padded copy takes the same writes."""
+        fill = self._fill
+        padded = self._padded_sample(sample, count)
+        n = values.numel()
+        if n == 1:  # the next slot, kept or not
+            index = fill.count_view
+        else:
+            kept_before = torch.cumsum(keep, 0)
+            skipped_before = torch.arange(1, n + 1, device=values.device) - kept_before
+            added = kept_before[-1]
+            index = torch.where(keep, kept_before - 1, skipped_before - 1 + added) + count
+        sample.scatter_(0, index, torch.where(keep, values, sample.gather(0, index)))
+        padded.scatter_(0, index, torch.where(keep, values, torch.nan))
+        if n == 1:
+            fill.count_view.add_(keep)
+        else:
+            count.add_(added)
+        fill.padded_of = (sample, count, sample._version, count._version)
+        return padded.nanmedian()
+
+    def _padded_sample(self, sample: torch.Tensor, count: torch.Tensor) -> torch.Tensor:
+        """The median sample with NaN past ``count`` (what :func:`sample_median` reads),
+        made again where the buffers changed other than by :meth:`_cap_write` (a load, a
+        move to another device)."""
+        fill = self._fill
+        of = fill.padded_of
+        padded = fill.padded
+        if (
+            padded is None
+            or of[0] is not sample
+            or of[1] is not count
+            or of[2] != sample._version
+            or of[3] != count._version
+        ):
+            filled = torch.arange(sample.numel(), device=sample.device) < count
+            padded = torch.where(filled, sample.reshape(-1), torch.nan)
+            fill.padded = padded
+            fill.count_view = count.view(1)
+        return padded
 
     def median_step_reward(self) -> float | None:
         """``cap="median"``: the median of the non-terminal rewards written so far (the
@@ -183,21 +292,21 @@ class StepRewardCap:
             self.charge_base.copy_(self.offset)
         self._charge_marked = True
 
-    @torch.no_grad()
-    def _observe_ending_rewards(self, reward: torch.Tensor, terminated: torch.Tensor) -> None:
+    def _observe_ending_rewards(
+        self, reward: torch.Tensor, terminated: torch.Tensor, finite: torch.Tensor | None = None
+    ) -> None:
         """Raises :attr:`ending_reward_max` to the largest finite terminal reward written
-        (an n-step reward counts as it is, the discounted sum up to the ending)."""
+        (an n-step reward counts as it is, the discounted sum up to the ending).
+        ``finite`` may give ``isfinite(reward)`` where the caller has it."""
         if not self.ending_floor:
             return
-        keep = terminated & torch.isfinite(reward)
+        if finite is None:
+            finite = torch.isfinite(reward)
+        keep = terminated & finite
         # no host read: a write without an ending leaves it as it is
-        top = reward.detach().masked_fill(~keep, -torch.inf).max()
-        self.ending_reward_max.copy_(
-            torch.maximum(
-                self.ending_reward_max,
-                top.to(self.ending_reward_max.device, self.ending_reward_max.dtype),
-            )
-        )
+        top = torch.where(keep, reward.detach(), -torch.inf).max()
+        best = self.ending_reward_max
+        torch.maximum(best, top.to(best.device, best.dtype), out=best)
 
     def _fill_missing_cap_state(self, state_dict: dict[str, Any], prefix: str) -> None:
         """A state dict written before the cap existed: it starts where a fresh transform
@@ -210,7 +319,8 @@ class StepRewardCap:
             state_dict.setdefault(prefix + name, torch.zeros_like(getattr(self, name)))
         self._charge_marked = False  # read the loaded B_s again at the next mark
         self._reset_fill_state()  # whether the loaded sample is full is read at the next write
-        self._cap_next_check = 0
+        self._fill.next_check = 0
+        self._fill.bound = CAP_SAMPLE  # how many it holds too: not known before that read
         if self.iteration_charge:  # no start marked: no extra charge
             state_dict.setdefault(
                 prefix + "charge_base", torch.full_like(self.charge_base, math.nan)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import inspect
 import weakref
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import torch
 from tensordict import TensorDictBase, is_tensor_collection
@@ -308,24 +308,29 @@ class RewardOffset(StepRewardCap, Transform):
         (the statistics of ``terminal="capped"`` are gathered where data is written,
         :meth:`observe_rewards`). It runs on ``reward``'s device, with no host read.
         """
-        offset, v_abs = self._constants(reward.device, reward.dtype)
+        offset, v_abs, bootstrap, zero = self._constants(reward.device, reward.dtype)
         if steps is None:
-            base = offset
-            gk = None
-        else:
-            gk = self._discount_k(reward, steps)
-            base = offset * (1 - gk) / (1 - self.gamma)
+            if self.terminal == "plain":
+                return reward - offset
+            terminated = self._flags(reward, terminated)
+            if self.gamma is None:  # no terminal value yet: refused on terminal transitions
+                self._check_no_terminal(terminated)
+                return reward - offset
+            if self.terminal == "closed-form":  # r - B - terminated * gamma B / (1 - gamma)
+                return reward - torch.where(
+                    terminated, offset + offset * self.terminal_factor, offset
+                )
+            # r - B + terminated * gamma V_T, the bootstrap gamma V_T made with the constants
+            return (reward - offset).add_(torch.where(terminated, bootstrap, zero))
+        gamma = cast(float, self.gamma)
+        gk = self._discount_k(reward, steps)
+        base = offset * (1 - gk) / (1 - gamma)
         if self.terminal == "plain":
             return reward - base
         terminated = self._flags(reward, terminated)
-        if self.gamma is None:  # no terminal value yet: refused on terminal transitions
-            self._check_no_terminal(terminated)
-            return reward - base
         if self.terminal == "closed-form":  # r - B - terminated * gamma^k B / (1 - gamma)
-            extra = offset * self.terminal_factor if gk is None else offset * gk / (1 - self.gamma)
-            return reward - torch.where(terminated, base + extra, base)
-        bootstrap = (self.gamma if gk is None else gk) * v_abs
-        return reward - base + torch.where(terminated, bootstrap, torch.zeros_like(reward))
+            return reward - torch.where(terminated, base + offset * gk / (1 - gamma), base)
+        return reward - base + torch.where(terminated, gk * v_abs, torch.zeros_like(reward))
 
     def _check_no_terminal(self, terminated: torch.Tensor) -> None:
         """Without ``gamma`` a terminal transition has no value to bootstrap from: raises
@@ -376,33 +381,42 @@ class RewardOffset(StepRewardCap, Transform):
         if torch.compiler.is_compiling():
             return self._compute_constants(device, dtype)
         state = self._state_tensors()
-        key = (device, dtype, tuple(t._version for t in state))
         cached = self._constants_cache
-        if (
-            cached is not None
-            and cached[0] == key
-            and all(a is b for a, b in zip(cached[1], state))
-        ):
-            return cached[2]
+        if cached is not None and cached[0] == device and cached[1] == dtype:
+            held, versions = cached[2], cached[3]
+            if len(held) == len(state) and all(
+                a is b and a._version == v for a, b, v in zip(held, state, versions)
+            ):
+                return cached[4]
         constants = self._compute_constants(device, dtype)
-        self._constants_cache = (key, state, constants)
+        versions = tuple(t._version for t in state)
+        self._constants_cache = (device, dtype, state, versions, constants)
         return constants
 
     def _state_tensors(self) -> tuple[torch.Tensor, ...]:
+        buffers = self._buffers
         names = ["offset", "absorbing_value", "step_reward_cap"]
         names += ["ending_reward_max"] if self.ending_floor else []
         names += ["charge_base"] if self.iteration_charge else []
-        return tuple(getattr(self, name) for name in names)
+        return tuple(cast(torch.Tensor, buffers[name]) for name in names)
 
     @torch.no_grad()
     def _compute_constants(
         self, device: torch.device, dtype: torch.dtype
-    ) -> tuple[torch.Tensor, torch.Tensor]:
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``B``, ``V_T``, the 1-step bootstrap ``gamma * V_T`` and a zero, on ``device``
+        in ``dtype``."""
         if self.gamma is None and self.terminal != "plain":  # not read: see shift
             v_abs = torch.zeros((), device=device, dtype=dtype)
         else:
             v_abs = self.terminal_value().to(device=device, dtype=dtype)
-        return self.offset.to(device=device, dtype=dtype), v_abs
+        gamma = 0.0 if self.gamma is None else self.gamma
+        return (
+            self.offset.to(device=device, dtype=dtype),
+            v_abs,
+            gamma * v_abs,
+            torch.zeros((), device=device, dtype=dtype),
+        )
 
     def _load_from_state_dict(
         self,
@@ -465,40 +479,50 @@ class RewardOffset(StepRewardCap, Transform):
         terminal flags, the n-step counts and ``(reward, out_key)`` pairs. Missing keys
         raise a ``KeyError`` saying what to store or pass (``where``: the batch's name)."""
         nxt = tensordict.get("next", None)
+        terminated_key, reward_keys = self._buffer_keys()
+        # every key is under "next" (see _transition_key): read it there
+        source = tensordict if nxt is None else nxt
 
         def read(key: tuple[str, ...]) -> torch.Tensor | None:
-            if nxt is None:
-                return tensordict.get(key, None)
-            return nxt.get(key[1] if len(key) == 2 else key[1:], None)
+            return source.get(key if nxt is None else _under_next(key), None)
 
         def write(key: tuple[str, ...], value: torch.Tensor) -> None:
-            if nxt is not None:
-                nxt.set(key[1] if len(key) == 2 else key[1:], value)
-            else:
-                tensordict.set(key, value)
+            source.set(key if nxt is None else _under_next(key), value)
 
         terminated = None
         if self.terminal_correction:
-            tkey = self._transition_key(self.terminated_key)
-            terminated = read(tkey)
+            terminated = read(terminated_key)
             if terminated is None:
                 raise KeyError(
-                    f"RewardOffset(terminal={self.terminal!r}): terminal flag {tkey!r} not found "
-                    f"in the {where}; store it in the replay buffer or pass "
-                    "terminated_key=<your key>."
+                    f"RewardOffset(terminal={self.terminal!r}): terminal flag "
+                    f"{terminated_key!r} not found in the {where}; store it in the replay "
+                    "buffer or pass terminated_key=<your key>."
                 )
         steps = tensordict.get(self.steps_key, None)
         rewards = []
-        for in_key, out_key in zip(self.in_keys, self.out_keys):
-            rkey = self._transition_key(in_key)
+        for rkey, okey in reward_keys:
             reward = read(rkey)
             if reward is None:
                 raise KeyError(
                     f"RewardOffset: reward key {rkey!r} not found in the {where} "
                     f"(keys: {list(tensordict.keys(True, True))}); pass in_keys=[<your reward key>]."
                 )
-            rewards.append((reward, self._transition_key(out_key)))
+            rewards.append((reward, okey))
         return write, terminated, steps, rewards
+
+    def _buffer_keys(self) -> tuple[tuple[str, ...], list[tuple[tuple[str, ...], tuple[str, ...]]]]:
+        """The terminal flag's and the ``(reward, out)`` keys of a stored transition (made
+        once per set of keys)."""
+        spec = (self.terminated_key, tuple(self.in_keys), tuple(self.out_keys))
+        cached = self.__dict__.get("_buffer_keys_cache")
+        if cached is None or cached[0] != spec:
+            pairs = [
+                (self._transition_key(i), self._transition_key(o))
+                for i, o in zip(self.in_keys, self.out_keys)
+            ]
+            cached = (spec, (self._transition_key(self.terminated_key), pairs))
+            self.__dict__["_buffer_keys_cache"] = cached
+        return cached[1]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Shifts the rewards of a batch of transitions (what ``ReplayBuffer.sample`` calls).
@@ -572,11 +596,10 @@ class RewardOffset(StepRewardCap, Transform):
         if not self._gathers or reward.numel() == 0:
             return
         terminated = self._flags(reward, terminated)
-        gk = None
-        if steps is not None:
-            gk = self._discount_k(reward, steps)
-        self._observe_step_rewards(reward, terminated, gk)
-        self._observe_ending_rewards(reward, terminated)
+        finite = torch.isfinite(reward)
+        gk = None if steps is None else self._discount_k(reward, steps)
+        self._observe_step_rewards(reward, terminated, gk, finite)
+        self._observe_ending_rewards(reward, terminated, finite)
 
     # ------------------------------------------------------------- specs
     def transform_reward_spec(self, reward_spec: TensorSpec) -> TensorSpec:
@@ -644,6 +667,11 @@ class RewardOffset(StepRewardCap, Transform):
             f"{self.__class__.__name__}(offset={float(self.offset):.4f}, "
             f"terminal={self.terminal!r}{extra}, keys={self.in_keys})"
         )
+
+
+def _under_next(key: tuple[str, ...]) -> str | tuple[str, ...]:
+    """A stored transition's key as read in its ``"next"`` tensordict."""
+    return key[1] if len(key) == 2 else key[1:]
 
 
 def init_signature(cls: type) -> inspect.Signature:
