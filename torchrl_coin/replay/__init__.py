@@ -22,7 +22,10 @@ from __future__ import annotations
 import warnings
 from typing import Any
 
-from torchrl.data.replay_buffers.samplers import PrioritizedSampler, Sampler
+from torchrl.data.replay_buffers.samplers import (  # type: ignore[import-untyped]
+    PrioritizedSampler,
+    Sampler,
+)
 
 __all__ = ["prioritized_sampler", "torchrl_sampler_available"]
 

@@ -8,6 +8,7 @@ of ``k`` items ``O(k * block)``, instead of the ``O(n)`` of a cumulative sum ove
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 
@@ -109,7 +110,7 @@ class BlockSums:
             sums = torch.cat([sums, tail.sum(0, dtype=torch.float64).reshape(1)])
             tail_min = self.min_values[full * block : n].amin()
             p_min = tail_min if p_min is None else torch.minimum(p_min, tail_min)
-        return sums, torch.cumsum(sums, 0), p_min
+        return sums, torch.cumsum(sums, 0), cast(torch.Tensor, p_min)  # set: 1 <= n
 
     def search(
         self, u: torch.Tensor, n: int, sums: torch.Tensor, cdf: torch.Tensor

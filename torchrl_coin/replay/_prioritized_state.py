@@ -4,7 +4,7 @@ emptying, ``state_dict`` and files on disk."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
@@ -39,6 +39,24 @@ class PrioritizedState:
     """
 
     _STATE_SCHEMA_VERSION: int = 1
+
+    # set by the sampler this mixes into
+    if TYPE_CHECKING:
+        from torchrl_coin.replay._block_sums import BlockSums
+
+        _raw: torch.Tensor
+        _sums: BlockSums
+        _written: torch.Tensor
+        _max_capacity: int
+        _alpha: float
+        _beta: float
+        _eps: float
+        _device: torch.device
+        dtype: torch.dtype
+        _max_priority: float | None
+        _max_index: int | None
+
+        def _recompute_values(self) -> None: ...
 
     def _empty(self) -> None:
         self._raw.zero_()

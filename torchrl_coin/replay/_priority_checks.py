@@ -11,7 +11,7 @@ import math
 from typing import Any
 
 import torch
-from torchrl.data.replay_buffers.storages import Storage
+from torchrl.data.replay_buffers.storages import Storage  # type: ignore[import-untyped]
 
 __all__ = ["check_nonnegative_number", "check_sampler_args", "checked_update", "flat_index"]
 

@@ -10,8 +10,11 @@ import math
 from typing import Any
 
 import torch
-from torchrl.data.replay_buffers.samplers import PrioritizedSampler, Sampler
-from torchrl.data.replay_buffers.storages import Storage
+from torchrl.data.replay_buffers.samplers import (  # type: ignore[import-untyped]
+    PrioritizedSampler,
+    Sampler,
+)
+from torchrl.data.replay_buffers.storages import Storage  # type: ignore[import-untyped]
 
 from torchrl_coin.replay._block_sums import BlockSums
 from torchrl_coin.replay._prioritized_state import PrioritizedState
@@ -249,11 +252,11 @@ class TorchPrioritizedSampler(PrioritizedState, Sampler):
         u = torch.rand(
             batch_size, dtype=torch.float64, device=self._device, generator=self._rng_for_sampling()
         )
-        index = self._sums.search(u, n, sums, cdf)
-        weight = (self._sums.values[index] / p_min).pow(-self._beta)
+        flat = self._sums.search(u, n, sums, cdf)
+        weight = (self._sums.values[flat] / p_min).pow(-self._beta)
         if storage.ndim > 1:
-            index = torch.unravel_index(index, tuple(storage.shape))
-        return index, {"priority_weight": weight}
+            return torch.unravel_index(flat, tuple(storage.shape)), {"priority_weight": weight}
+        return flat, {"priority_weight": weight}
 
     # ------------------------------------------------------------ priorities
     @torch.no_grad()
@@ -294,8 +297,8 @@ class TorchPrioritizedSampler(PrioritizedState, Sampler):
             return
         flat, prio = checked
         # every check passed: now change the state
-        new_max, arg = prio.max(0)
-        new_max, new_index = float(new_max), int(flat[arg])
+        top, arg = prio.max(0)
+        new_max, new_index = float(top), int(flat[arg])
         if self._max_priority_within_buffer:
             if self._max_index is not None and bool((flat == self._max_index).any()):
                 self._max_priority, self._max_index = None, None  # recomputed when needed

@@ -9,15 +9,16 @@ helpers map one to the other.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import cast
 
 from tensordict.utils import NestedKey, unravel_key
-from torchrl.data import Composite, TensorSpec
+from torchrl.data import Composite, TensorSpec  # type: ignore[import-untyped]
 
 __all__: list[str] = []
 
 
 def _as_tuple(key: NestedKey) -> tuple[str, ...]:
-    return (key,) if isinstance(key, str) else tuple(key)
+    return (key,) if isinstance(key, str) else cast(tuple[str, ...], tuple(key))
 
 
 def step_key(key: NestedKey) -> NestedKey:

@@ -121,6 +121,7 @@ class StepRewardCap:
         charge_base: torch.Tensor
         cap_sample: torch.Tensor
         cap_sample_count: torch.Tensor
+        _buffers: dict[str, torch.Tensor]
 
         def register_buffer(
             self, name: str, tensor: torch.Tensor | None, persistent: bool = True
@@ -270,7 +271,7 @@ class StepRewardCap:
         """What the capped value charges for the absorbing state, ``-V_T`` (0-d tensor):
         ``min(B, c) / (1 - gamma)``, with ``ending_floor`` raised to the largest terminal
         reward ``m`` and kept at most ``B / (1 - gamma)``."""
-        scale = 1.0 - self.gamma
+        scale = 1.0 - cast(float, self.gamma)
         charge = torch.minimum(offset, self.step_reward_cap) / scale
         if self.ending_floor:
             floor = self.ending_reward_max.to(charge.dtype)

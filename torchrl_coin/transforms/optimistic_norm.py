@@ -27,8 +27,8 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.data import TensorSpec, Unbounded
-from torchrl.envs.transforms import Transform
+from torchrl.data import TensorSpec, Unbounded  # type: ignore[import-untyped]
+from torchrl.envs.transforms import Transform  # type: ignore[import-untyped]
 
 from torchrl_coin.transforms._keys import (
     step_key,

@@ -10,9 +10,9 @@ from typing import Any, cast
 import torch
 from tensordict import TensorDictBase, is_tensor_collection
 from tensordict.utils import NestedKey
-from torchrl.data import Bounded, TensorSpec, Unbounded
-from torchrl.envs import EnvBase
-from torchrl.envs.transforms import Compose, Transform
+from torchrl.data import Bounded, TensorSpec, Unbounded  # type: ignore[import-untyped]
+from torchrl.envs import EnvBase  # type: ignore[import-untyped]
+from torchrl.envs.transforms import Compose, Transform  # type: ignore[import-untyped]
 
 from torchrl_coin.transforms._keys import _as_tuple, transform_reward_spec
 from torchrl_coin.transforms._options import (
@@ -264,7 +264,7 @@ class RewardOffset(StepRewardCap, Transform):
         if self.terminal == "capped":
             return -self.capped_charge(self.offset)
         if self.terminal == "closed-form":
-            return -self.offset / (1.0 - self.gamma)
+            return -self.offset / (1.0 - cast(float, self.gamma))
         return torch.zeros_like(self.offset)
 
     @torch.no_grad()
@@ -285,8 +285,9 @@ class RewardOffset(StepRewardCap, Transform):
         """
         if self.terminal != "absorbing" or num_updates <= 0:
             return
-        target = -self.offset / (1.0 - self.gamma)
-        decay = (1.0 - self.absorbing_tau * (1.0 - self.gamma)) ** int(num_updates)
+        gamma = cast(float, self.gamma)  # set: the absorbing mode needs it
+        target = -self.offset / (1.0 - gamma)
+        decay = (1.0 - self.absorbing_tau * (1.0 - gamma)) ** int(num_updates)
         self.absorbing_value.copy_(target + (self.absorbing_value - target) * decay)
 
     def shift(
@@ -640,7 +641,8 @@ class RewardOffset(StepRewardCap, Transform):
                 )
             b = float(self.offset)
             # a terminal value lies between 0 and -B / (1 - gamma) in every mode but plain
-            f = 0.0 if self.terminal == "plain" else self.gamma / (1.0 - self.gamma)
+            gamma = cast(float, self.gamma)
+            f = 0.0 if self.terminal == "plain" else gamma / (1.0 - gamma)
             low = spec.space.low - b - (b * f if b > 0 else 0.0)
             high = spec.space.high - b - (b * f if b < 0 else 0.0)
             return Bounded(
@@ -677,7 +679,7 @@ def _under_next(key: tuple[str, ...]) -> str | tuple[str, ...]:
 def init_signature(cls: type) -> inspect.Signature:
     """The signature of ``cls(...)`` as its ``__init__`` spells it (``__new__`` takes any
     arguments, to pick the class)."""
-    params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+    params = list(inspect.signature(cls.__init__).parameters.values())[1:]  # type: ignore[misc]
     return inspect.Signature(params, return_annotation=cls.__name__)
 
 
