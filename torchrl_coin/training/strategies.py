@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torchrl.modules import EGreedyModule
 
-from torchrl_coin.coin.bonus import make_bonus_rule
+from torchrl_coin.coin.bonus import BonusRule, make_bonus_rule
 from torchrl_coin.coin.dual import DualCOIN
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.start import ScaledStart
@@ -193,7 +193,7 @@ def dual_coin(config: DQNConfig, env: EnvBase) -> StrategyParts:
                 initial=config.eps_b,
                 scale_basis=config.scale_basis,
             )
-        rule = config.bonus_rule
+        rule: str | float | BonusRule = config.bonus_rule
         if isinstance(rule, str):
             rule = make_bonus_rule(
                 rule,
