@@ -24,6 +24,8 @@ class _Composite(Trigger):
         self.uses_td_errors = any(t.uses_td_errors for t in self.triggers)
         self.uses_value_scale = any(t.uses_value_scale for t in self.triggers)
         self.uses_convergence = any(t.uses_convergence for t in self.triggers)
+        self.uses_episodes = any(t.uses_episodes for t in self.triggers)
+        self.decides_at_checks = all(t.decides_at_checks for t in self.triggers)
 
     def observe_episodes(self, returns: torch.Tensor) -> None:
         for t in self.triggers:
@@ -125,6 +127,8 @@ class OneShotTrigger(Trigger):
         self.uses_td_errors = trigger.uses_td_errors
         self.uses_value_scale = trigger.uses_value_scale
         self.uses_convergence = trigger.uses_convergence
+        self.uses_episodes = trigger.uses_episodes
+        self.decides_at_checks = trigger.decides_at_checks
         self.done = False
 
     def observe_episodes(self, returns: torch.Tensor) -> None:

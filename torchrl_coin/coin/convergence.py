@@ -96,6 +96,8 @@ class ConvergedTrigger(Trigger):
     """
 
     uses_convergence = True
+    uses_episodes = False
+    decides_at_checks = True
     #: the measured TD errors are the loss's own (bootstrapped from its target network)
     bootstrap = "target"
 

@@ -115,6 +115,8 @@ class GreedyTDTrigger(Trigger):
     """
 
     uses_convergence = True
+    uses_episodes = False
+    decides_at_checks = True
     #: an iteration asks for the closed-form value drop ``b / (1 - gamma)`` (the controller
     #: reports it; this trigger does not gate on it)
     value_drop = "closed-form"

@@ -64,6 +64,14 @@ class Trigger:
     #: whether the trigger takes the controller's convergence measurements
     #: (:class:`~torchrl_coin.coin.ConvergedTrigger`)
     uses_convergence: bool = False
+    #: whether :meth:`ready` depends on :meth:`observe_episodes` (the controller then hands
+    #: over the returns of the batches it observed before it asks; true unless a trigger
+    #: says otherwise)
+    uses_episodes: bool = True
+    #: whether :meth:`ready` is false, with no side effect, unless a convergence
+    #: measurement (:meth:`observe_convergence`) arrived since it was last asked (the
+    #: controller then skips its step between two measurements)
+    decides_at_checks: bool = False
 
     def observe_episodes(self, returns: torch.Tensor) -> None:
         """Receives the returns of episodes that just ended, in order of ending."""
@@ -233,6 +241,7 @@ class TDErrorTrigger(Trigger):
     """
 
     uses_td_errors = True
+    uses_episodes = False
 
     def __init__(
         self,
@@ -333,6 +342,7 @@ class ScheduleTrigger(Trigger):
         if unit not in ("episodes", "steps"):
             raise ValueError(f"ScheduleTrigger: unit must be 'episodes' or 'steps', got {unit!r}.")
         self.unit = unit
+        self.uses_episodes = unit == "episodes"
         self.count = 0
 
     def observe_episodes(self, returns: torch.Tensor) -> None:
