@@ -92,7 +92,7 @@ def _host_reads(counts: list):
         torch.Tensor.__getitem__ = getitem
 
 
-def test_no_host_read_on_the_sample_path_and_two_per_observe():
+def test_no_host_read_on_the_sample_path_and_two_per_fold_of_observed_batches():
     g = torch.Generator().manual_seed(0)
     loss, rb, coin = _parts()
     for _ in range(30):
@@ -111,9 +111,17 @@ def test_no_host_read_on_the_sample_path_and_two_per_observe():
     with _host_reads(reads):
         for _ in range(20):
             coin.observe(_frames(10, g))  # one episode ends in each
+    assert reads == []  # observe copies the signals and keeps them pending
+    with _host_reads(reads):
+        assert coin.episodes == 30 + 20  # a fold: all the pending batches at once
     # one read of three flags (finite rewards, an ending, a non-finite return), one of
-    # the ended episodes' returns
-    assert len(reads) == 2 * 20
+    # the ended episodes' returns, for the 20 batches together
+    assert len(reads) == 2
+    reads.clear()
+    with _host_reads(reads):
+        for _ in range(30):
+            coin.observe(_frames(10, g))  # 300 frames: a fold once 256 are pending
+    assert len(reads) == 2
     reads.clear()
     with _host_reads(reads):
         rb.extend(_frames(10, g))  # the write path gathers the statistics on the device

@@ -470,10 +470,15 @@ def test_nan_reward_raises_naming_the_frame_and_keeps_state():
     batch = episode_batch([5.0, 5.0])
     batch["next", "reward"][1] = float("nan")
     before = copy.deepcopy(coin.state_dict())
-    with pytest.raises(ValueError, match="frame 4"):
-        coin.observe(batch)
-    assert coin.state_dict()["signals"]["frames"] == before["signals"]["frames"]
+    coin.observe(batch)  # no host read: the rewards are checked at the next fold
+    with pytest.raises(ValueError, match=r"frame 4 .*Fix the env"):
+        coin.step()  # the dispersion trigger reads the returns: the step folds first
     assert coin.trigger.state_dict() == before["coin"]["trigger"]
+    assert coin.signals.pending_frames == 2  # the batch stays pending, nothing was handed over
+    with pytest.raises(ValueError, match="frame 4"):
+        coin.state_dict()  # still pending: every fold raises until a state is loaded
+    coin.load_state_dict(before)
+    assert coin.state_dict()["signals"] == before["signals"]
 
 
 def test_max_offset_ratio_guard_follows_the_reward_scale():

@@ -7,6 +7,7 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey, unravel_key
 
 from torchrl_coin.coin.keys import KEY_HINTS, COINKeys
 from torchrl_coin.coin.probes import ValueProbe
@@ -14,6 +15,11 @@ from torchrl_coin.coin.scale import RewardScale
 from torchrl_coin.coin.triggers import Trigger
 
 __all__ = ["SignalTracker"]
+
+
+#: a collected batch as the tracker keeps it until the next fold: copies of its rewards,
+#: done flags (shaped as the returns), episode returns and terminal flags (or ``None``)
+_Pending = tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]
 
 
 class SignalTracker:
@@ -24,6 +30,16 @@ class SignalTracker:
     what it reads to the parts that use it: the trigger, the scale tracker (where
     ``tracks_scale``), the probe's window of recent transitions (a converged trigger) and
     the ``RewardOffset``'s absorbing terminal value.
+
+    :meth:`observe` makes no host read: it counts the frames, copies the few tensors it
+    reads (rewards, done flags, returns, terminal flags; a collector may reuse a batch's
+    memory for the next one) and keeps them pending. :meth:`fold` checks them and hands
+    them over, all pending batches in one vectorised pass: before anything reads what they
+    change (:attr:`episodes`, the scale tracker's statistics, the trigger's episode
+    returns: the controller folds before it asks a trigger that reads them, and at
+    :meth:`state_dict`), and once :data:`FOLD_FRAMES` frames are pending, which bounds the
+    memory kept. Every reader sees the same numbers as if each batch had been handed over
+    when it was observed.
 
     Args:
         keys (COINKeys): where the signals are read.
@@ -37,6 +53,9 @@ class SignalTracker:
             non-terminal reward reads them beside the offset's terminal modes).
         recent (int): how many recent transitions the probe keeps.
     """
+
+    #: pending frames at which :meth:`observe` folds them
+    FOLD_FRAMES = 256
 
     def __init__(
         self,
@@ -62,8 +81,39 @@ class SignalTracker:
         self.reads_terminated = reads_terminated
         self.recent = recent
         self.frames = 0
-        self.episodes = 0
+        self._episodes = 0
         self.updates = 0
+        self._pending: list[_Pending] = []
+        self._pending_frames = 0
+        # the window's keys (the loss's in_keys) with their "next" sub-keys, or None
+        self._window_keys: list[tuple[NestedKey, str | None]] | None = None
+        if loss_module is not None and loss_module.in_keys:
+            self._window_keys = [
+                (
+                    key,
+                    key[1]
+                    if isinstance(key, tuple) and len(key) == 2 and key[0] == "next"
+                    else None,
+                )
+                for key in (unravel_key(k) for k in loss_module.in_keys)
+            ]
+        # the signals' keys, as the window's are written (a signal read there is shared)
+        self._shared = {
+            name: unravel_key(getattr(keys, name)) for name in ("reward", "done", "terminated")
+        }
+        scale.before_use = self.fold
+
+    @property
+    def episodes(self) -> int:
+        """Episodes that ended (folds the pending batches first)."""
+        if self._pending:
+            self.fold()
+        return self._episodes
+
+    @property
+    def pending_frames(self) -> int:
+        """Frames observed and not folded yet."""
+        return self._pending_frames
 
     def _get(
         self, batch: TensorDictBase, name: str, nxt: TensorDictBase | None = None
@@ -87,8 +137,10 @@ class SignalTracker:
 
         Returns are read at ``keys.episode_reward`` where ``keys.done`` is true, in
         storage order (so several episodes ending in one batch of a vectorised env
-        all count). Raises a ``ValueError`` on a NaN or infinite reward, naming the
-        frame, before any state changes.
+        all count). A missing key or a non-scalar reward raises here, before any state
+        changes. The frames are counted at once; the rest is checked and handed over at
+        the next :meth:`fold`, where a NaN or infinite reward raises a ``ValueError``
+        that names its frames, before any state changes.
         """
         nxt = batch.get("next", None)
         reward = self._get(batch, "reward", nxt)
@@ -104,9 +156,57 @@ class SignalTracker:
                 "Vector or multi-agent rewards have no single return to watch: reduce them "
                 "to one reward per step (e.g. a sum transform) before COIN."
             )
+        raw_done = done
         if done.shape != ep_reward.shape:
             done = done.expand_as(ep_reward) if done.numel() < ep_reward.numel() else done
-        done = done.reshape(ep_reward.shape)
+            done = done.reshape(ep_reward.shape)
+        if self._pending and reward.device != self._pending[0][0].device:
+            self.fold()  # the pending batches are concatenated: one device at a time
+        copies = (
+            reward.clone(),
+            done.clone(),
+            ep_reward.clone(),
+            None if terminated is None else terminated.clone(),
+        )
+        num_frames = int(batch.numel())
+        self._pending.append(copies)
+        self._pending_frames += num_frames
+        self.frames += num_frames
+        self.trigger.observe_steps(num_frames)
+        if self.trigger.uses_convergence:
+            shared = {self._shared["reward"]: copies[0]}
+            if done is raw_done:
+                shared[self._shared["done"]] = copies[1]
+            if copies[3] is not None:
+                shared[self._shared["terminated"]] = copies[3]
+            self._keep_recent(batch, nxt, num_frames, shared)
+        if self._pending_frames >= self.FOLD_FRAMES:
+            self.fold()
+
+    def fold(self) -> None:
+        """Checks the pending batches and hands them over (episode count, the trigger's
+        episode returns, the scale tracker), all of them in one pass; at most two host
+        reads. A NaN or infinite reward raises a ``ValueError`` naming its frames before
+        any state changes (the batches stay pending: every later fold raises again,
+        until :meth:`load_state_dict` restores a state)."""
+        pending = self._pending
+        if not pending:
+            return
+        if len(pending) == 1:
+            reward, done, ep_reward, terminated = (
+                None if t is None else t.reshape(-1) for t in pending[0]
+            )
+        else:
+            reward = torch.cat([p[0].reshape(-1) for p in pending])
+            done = torch.cat([p[1].reshape(-1) for p in pending])
+            ep_reward = torch.cat([p[2].reshape(-1) for p in pending])
+            terms = [p[3] for p in pending]
+            terminated = (
+                None
+                if any(t is None for t in terms)
+                else torch.cat([t.reshape(-1) for t in terms if t is not None])
+            )
+        assert reward is not None and done is not None and ep_reward is not None
         # one host read: are the rewards finite, did an episode end, is a return non-finite
         flags = torch.stack(
             [
@@ -117,31 +217,73 @@ class SignalTracker:
         ).tolist()
         rewards_finite, any_done, bad_return = flags
         if not rewards_finite:
-            flat = int((~torch.isfinite(reward)).reshape(-1).nonzero()[0].item())
-            raise ValueError(
-                f"DualCOIN.observe: non-finite reward {reward.reshape(-1)[flat].item()} at "
-                f"frame {self.frames + flat} (position {flat} of this batch); fix the env "
-                "or filter the batch before observe() and the replay buffer."
-            )
-        num_frames = int(batch.numel())
-        self.frames += num_frames
-        self.trigger.observe_steps(num_frames)
+            raise ValueError(self._bad_rewards(reward))
+        if any_done and bad_return:
+            warnings.warn("DualCOIN.observe: skipped non-finite episode returns.", stacklevel=3)
+            done = done & torch.isfinite(ep_reward)
+        self._pending = []
+        self._pending_frames = 0
         returns = None
         if any_done:
-            if bad_return:
-                warnings.warn("DualCOIN.observe: skipped non-finite episode returns.", stacklevel=2)
-                done = done & torch.isfinite(ep_reward)
             returns = ep_reward[done]  # the second host read, only when an episode ended
-            self.episodes += int(returns.numel())
+            self._episodes += int(returns.numel())
             self.trigger.observe_episodes(returns)
         if self.tracks_scale:
             self.scale.observe(rewards=reward, returns=returns, terminated=terminated)
-        if self.trigger.uses_convergence:
-            self._keep_recent(batch)
 
-    def _keep_recent(self, batch: TensorDictBase) -> None:
-        keys = self.loss_module.in_keys if self.loss_module is not None else None
-        self.probe.keep_recent(batch, self.recent, keys)
+    def _bad_rewards(self, reward: torch.Tensor) -> str:
+        """The error of a fold that found non-finite rewards: which frames, what to fix."""
+        first = self.frames - self._pending_frames
+        bad = (~torch.isfinite(reward)).nonzero().reshape(-1)
+        frames = (bad + first).tolist()
+        shown = ", ".join(map(str, frames[:10])) + (", ..." if len(frames) > 10 else "")
+        return (
+            f"DualCOIN.observe: non-finite reward {reward[bad[0]].item()} at frame {frames[0]} "
+            f"({len(frames)} non-finite reward(s), at frames {shown}; found where the "
+            f"frames {first} to {self.frames - 1} observed since the last fold were checked). "
+            "Fix the env or filter the batches before observe() and the replay buffer. "
+            "Nothing was changed; these batches stay pending, so the controller raises "
+            "again until a state is loaded (load_state_dict)."
+        )
+
+    def _keep_recent(
+        self,
+        batch: TensorDictBase,
+        nxt: TensorDictBase | None,
+        num_frames: int,
+        shared: dict[NestedKey, torch.Tensor],
+    ) -> None:
+        """Keeps the batch's copy of the loss's inputs in the probe's window (the copies of
+        the signals made for the fold are shared)."""
+        plan = self._window_keys
+        if plan is None:
+            keys = self.loss_module.in_keys if self.loss_module is not None else None
+            self.probe.keep_recent(batch, self.recent, keys)
+            return
+        ndim = batch.batch_dims
+        found: list[NestedKey] = []
+        tensors: list[torch.Tensor] = []
+        for key, sub in plan:
+            value = shared.get(key)
+            if value is None:
+                got = (
+                    nxt.get(sub, None)
+                    if sub is not None and nxt is not None
+                    else batch.get(key, None)
+                )
+                if got is None:
+                    continue  # as select(strict=False): a key the batch lacks is left out
+                if not isinstance(got, torch.Tensor):  # a nested tensordict or non-tensor
+                    self.probe.keep_recent(batch, self.recent, self.loss_module.in_keys)
+                    return
+                value = got.clone()
+            if ndim != 1:
+                value = value.reshape(num_frames, *value.shape[ndim:])
+            found.append(key)
+            tensors.append(value)
+        self.probe.keep_recent_leaves(
+            tuple(found), tuple(tensors), num_frames, batch.device, self.recent
+        )
 
     def observe_loss(self, sample: TensorDictBase | None = None) -> None:
         """Counts one learner update; call it after each update, with the sampled batch.
@@ -189,9 +331,13 @@ class SignalTracker:
         offset.update_absorbing(count if offset.absorbing_clock == "terminals" else min(count, 1))
 
     def state_dict(self) -> dict[str, Any]:
+        """The counters (folds the pending batches first, so nothing pending is lost)."""
         return {"frames": self.frames, "episodes": self.episodes, "updates": self.updates}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Restores :meth:`state_dict`; batches still pending are dropped."""
+        self._pending = []
+        self._pending_frames = 0
         self.frames = int(state_dict.get("frames", 0))
-        self.episodes = int(state_dict.get("episodes", 0))
+        self._episodes = int(state_dict.get("episodes", 0))
         self.updates = int(state_dict.get("updates", 0))

@@ -4,6 +4,7 @@ states (``S_eta``, :class:`ValueReader`) and the converged trigger's probe measu
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -153,10 +154,19 @@ class ConvergenceMeter:
                 )
         return self.probe.recent_td_error(self.loss_module, self.reward_offset, self.td_error_key)
 
-    def measure(self, frames: int, updates: int, scale: RewardScale, value_scale: float) -> None:
-        """Hands the trigger a measurement when one is due (and learning has begun)."""
+    def measure(
+        self,
+        frames: int,
+        updates: int,
+        scale: RewardScale,
+        value_scale: float | Callable[[], float],
+    ) -> None:
+        """Hands the trigger a measurement when one is due (and learning has begun);
+        ``value_scale`` may be a callable, called only then."""
         if frames < self.next_check or updates == 0:
             return
+        if callable(value_scale):
+            value_scale = value_scale()
         self.next_check = frames + self.check_every
         if self.optimism.reference is not None:
             q = self.probe_q()

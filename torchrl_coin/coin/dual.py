@@ -222,6 +222,9 @@ class DualCOIN(TrainerHook):
         )
         self.history: list[tuple[int, float, float]] = []  # (frames, bonus, offset after)
         self._iteration_hooks: list[Callable[[float], Any]] = []
+        # a step was made with the start set and a trigger that decides only on the
+        # meter's measurements: until the next one is due, a step changes nothing
+        self._between_checks = False
         self.target.set(initial)
 
     from_loss = classmethod(from_loss)
@@ -298,8 +301,16 @@ class DualCOIN(TrainerHook):
 
         Returns are read at ``keys.episode_reward`` where ``keys.done`` is true, in
         storage order (so several episodes ending in one batch of a vectorised env
-        all count). Raises a ``ValueError`` on a NaN or infinite reward, naming the
-        frame, before any state changes.
+        all count). No host read: the frames are counted at once, and copies of the
+        rewards, done flags, returns and terminal flags are kept until a decision or a
+        read needs them (a trigger's check in :meth:`step`, :attr:`episodes`,
+        :attr:`reward_scale`, :meth:`metrics`, :meth:`state_dict`) or 256 frames are
+        pending; they are then checked and handed over in one vectorised pass
+        (:meth:`SignalTracker.fold <torchrl_coin.coin._dual_signals.SignalTracker.fold>`),
+        with the numbers a hand-over at each batch would give. A missing key or a
+        non-scalar reward raises here; a NaN or infinite reward raises a ``ValueError``
+        at that fold (in the call that made it), naming the frames that held it, before
+        any state changes.
         """
         self.signals.observe(batch)
 
@@ -343,32 +354,42 @@ class DualCOIN(TrainerHook):
 
         With a :class:`~torchrl_coin.coin.OffsetGuard`, the bonus is cut so that
         the offset stays within :attr:`offset_limit`; at the limit no iteration happens.
+        With a trigger that decides only on the converged trigger's measurements, a step
+        between two measurements returns at once.
         """
+        if self._between_checks and self.signals.frames < self.meter.next_check:
+            return None  # nothing can happen before the next measurement
         start = self.start
         if start is not None and not start.ready:
             if self.signals.updates > 0:
                 start.apply(self.scale, self.gamma, self.target, self.guard)
             return None
         self.reward_offset.mark_charge_base()  # iterations may begin from this offset
-        if self.coin.trigger.uses_convergence:
+        trigger = self.coin.trigger
+        if trigger.uses_episodes:
+            self.signals.fold()  # the trigger reads the returns of the batches observed
+        if trigger.uses_convergence:
             self.meter.measure(
                 self.signals.frames,
                 self.signals.updates,
                 self.scale,
-                self.scale.value_scale(self.gamma, self.scale_basis),
+                lambda: self.scale.value_scale(self.gamma, self.scale_basis),
             )
         limit = self.offset_limit
         if limit is not None and self.offset >= limit:
+            # the trigger was not asked: a measurement may still wait for a higher limit
+            self._between_checks = False
             return None
         before = self.offset
         bonus = self.coin.step(self.q_values, self.value_scale)
+        self._between_checks = trigger.decides_at_checks
         if bonus is None:
             return None
         if limit is not None and self.offset > limit:
             self.target.set(limit)
             bonus = limit - before
             self.coin.last_bonus = bonus
-        self.coin.trigger.observe_bonus(
+        trigger.observe_bonus(
             self.meter.iteration_drop(
                 before, bonus, self.gamma, self.signals.frames, self.signals.episodes
             )
@@ -401,6 +422,7 @@ class DualCOIN(TrainerHook):
 
         Every value is a float, so ``logger.log_scalar(name, value, step)`` takes it.
         """
+        self.signals.fold()
         out = {
             "coin/offset": self.offset,
             "coin/iterations": float(self.iterations),
@@ -460,6 +482,7 @@ class DualCOIN(TrainerHook):
                     f"DualCOIN.load_state_dict: 'offset' must be a finite scalar, got {offset!r}."
                 )
         flat = "signals" not in state_dict  # the former layout
+        self._between_checks = False
         if flat and state_dict.get("probe") is not None:
             self.meter.probe.load_state_dict(state_dict["probe"])
         self.coin.load_state_dict(state_dict.get("coin", {}))

@@ -67,6 +67,11 @@ class RewardScale:
             ``RewardOffset(cap="median")``, which keeps that median from the rewards
             written to the replay buffer, so a run has one median. Defaults to ``None``.
 
+    Its :attr:`before_use` (a callable, or ``None``) is called before each read and each
+    :meth:`observe`: :class:`~torchrl_coin.DualCOIN`'s signal tracker, which defers the
+    observations of collected batches, hands them over there, so that every reader sees
+    every batch observed so far, in order.
+
     Examples:
         >>> import torch
         >>> scale = RewardScale()
@@ -106,12 +111,19 @@ class RewardScale:
         self._sample_count = torch.zeros((), dtype=torch.long)
         # the offset a scaled start set (DualCOIN writes it; ``"start"`` bonuses read it)
         self.start_offset_value = 0.0
+        #: called before each read and each observe: hands over deferred observations
+        self.before_use: Callable[[], None] | None = None
 
     def __getattr__(self, name: str) -> float:
-        maxima = self.__dict__.get("_maxima")
-        if name in RewardScale.MAXIMA and maxima is not None:
-            return float(maxima[RewardScale.MAXIMA.index(name)])
+        if name in RewardScale.MAXIMA and "_maxima" in self.__dict__:
+            self._use()
+            return float(self.__dict__["_maxima"][RewardScale.MAXIMA.index(name)])
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def _use(self) -> None:
+        hook = self.__dict__.get("before_use")
+        if hook is not None:
+            hook()
 
     @torch.no_grad()
     def observe(
@@ -122,6 +134,7 @@ class RewardScale:
     ) -> None:
         """Takes raw rewards, finished-episode returns and (optionally) the rewards'
         terminal flags; non-finite values are ignored. No host read."""
+        self._use()
         tops: list[torch.Tensor | None] = []
         for values, keep in self._observed(rewards, returns, terminated):
             if values is None:
@@ -161,6 +174,7 @@ class RewardScale:
     @property
     def nonterminal_sample(self) -> list[float]:
         """The non-terminal rewards kept for the median, in the order seen (a host read)."""
+        self._use()
         return self._sample[: int(self._sample_count)].tolist()
 
     @property
@@ -181,6 +195,7 @@ class RewardScale:
         """
         if self._median is not None:
             return self._median()
+        self._use()
         m = float(sample_median(self._sample, self._sample_count))
         return None if math.isnan(m) else m
 
