@@ -192,21 +192,9 @@ class SignalTracker:
         pending = self._pending
         if not pending:
             return
-        if len(pending) == 1:
-            reward, done, ep_reward, terminated = (
-                None if t is None else t.reshape(-1) for t in pending[0]
-            )
-        else:
-            reward = torch.cat([p[0].reshape(-1) for p in pending])
-            done = torch.cat([p[1].reshape(-1) for p in pending])
-            ep_reward = torch.cat([p[2].reshape(-1) for p in pending])
-            terms = [p[3] for p in pending]
-            terminated = (
-                None
-                if any(t is None for t in terms)
-                else torch.cat([t.reshape(-1) for t in terms if t is not None])
-            )
-        assert reward is not None and done is not None and ep_reward is not None
+        reward, done, ep_reward = (_flat_cat([p[i] for p in pending]) for i in range(3))
+        terms = [p[3] for p in pending]
+        terminated = None if any(t is None for t in terms) else _flat_cat(terms)
         # one host read: are the rewards finite, did an episode end, is a return non-finite
         flags = torch.stack(
             [
@@ -341,3 +329,12 @@ class SignalTracker:
         self.frames = int(state_dict.get("frames", 0))
         self._episodes = int(state_dict.get("episodes", 0))
         self.updates = int(state_dict.get("updates", 0))
+
+
+def _flat_cat(tensors: list[Any]) -> torch.Tensor:
+    """The tensors flattened and concatenated, in order (one copy)."""
+    if len(tensors) == 1:
+        return tensors[0].reshape(-1)
+    if all(t.dim() == 2 for t in tensors) and len({t.shape[1] for t in tensors}) == 1:
+        return torch.cat(tensors).reshape(-1)  # [frames, k] each: no reshape per batch
+    return torch.cat([t.reshape(-1) for t in tensors])
