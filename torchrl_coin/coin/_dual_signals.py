@@ -227,11 +227,11 @@ class SignalTracker:
         shown = ", ".join(map(str, frames[:10])) + (", ..." if len(frames) > 10 else "")
         return (
             f"DualCOIN.observe: non-finite reward {reward[bad[0]].item()} at frame {frames[0]} "
-            f"({len(frames)} non-finite reward(s), at frames {shown}; found where the "
-            f"frames {first} to {self.frames - 1} observed since the last fold were checked). "
-            "Fix the env or filter the batches before observe() and the replay buffer. "
-            "Nothing was changed; these batches stay pending, so the controller raises "
-            "again until a state is loaded (load_state_dict)."
+            f"(non-finite rewards at frames {shown}; found where the frames {first} to "
+            f"{self.frames - 1}, observed since the last fold, were checked). Fix the env or "
+            "filter the batches before observe() and the replay buffer. Nothing was "
+            "changed: these batches stay pending, and every fold raises again until a "
+            "state is loaded with load_state_dict()."
         )
 
     def _keep_recent(
