@@ -102,6 +102,10 @@ class SignalTracker:
             name: unravel_key(getattr(keys, name)) for name in ("reward", "done", "terminated")
         }
         scale.before_use = self.fold
+        # whether observe_loss reads the TD errors the loss wrote into the sample
+        self._needs_td = trigger.uses_td_errors or (
+            trigger.uses_convergence and loss_module is None
+        )
 
     @property
     def episodes(self) -> int:
@@ -283,11 +287,9 @@ class SignalTracker:
         the squared TD error at ``"td_error"``) to a trigger that reads them.
         """
         self.updates += 1
-        self._advance_absorbing(sample)
-        needs_td = self.trigger.uses_td_errors or (
-            self.trigger.uses_convergence and self.loss_module is None
-        )
-        if not needs_td or sample is None:
+        if self.reward_offset.terminal == "absorbing":
+            self._advance_absorbing(sample)
+        if not self._needs_td or sample is None:
             return
         td = sample.get(self.keys.td_error, None)
         if td is None:
