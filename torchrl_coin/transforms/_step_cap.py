@@ -27,6 +27,7 @@ while the start keeps the capped value's charge.
 
 from __future__ import annotations
 
+import heapq
 import math
 from typing import TYPE_CHECKING, Any, cast
 
@@ -96,7 +97,16 @@ class _FillState:
     1-element view (the slot a one-reward write goes to).
     """
 
-    __slots__ = ("bound", "count_view", "full", "next_check", "padded", "padded_of", "written")
+    __slots__ = (
+        "bound",
+        "count_view",
+        "full",
+        "host",
+        "next_check",
+        "padded",
+        "padded_of",
+        "written",
+    )
 
     def __init__(self) -> None:
         self.full = False
@@ -106,6 +116,54 @@ class _FillState:
         self.padded: torch.Tensor | None = None
         self.padded_of: tuple[Any, ...] = ()
         self.count_view = torch.zeros(1, dtype=torch.long)
+        self.host: _HostMedian | None = None
+
+
+class _HostMedian:
+    """A host-side copy of a CPU median sample, for one-reward writes: the values it holds
+    in two heaps (the lower half as negated values, the upper half), so that the median
+    of a write is a heap push instead of a ``nanmedian`` over the whole sample, and the
+    cap and the largest ending reward as last written, so that a write that changes
+    neither leaves their tensors (and their version counters) alone.
+
+    ``of`` is the buffers it was read from and their versions after its own last write;
+    any other change (a load, a write of several rewards, a move) makes it stale, and it
+    is read again from the buffers.
+    """
+
+    __slots__ = ("cap", "held", "high", "low", "negative_zeros", "of", "positive_zeros")
+
+    def __init__(self, sample: torch.Tensor, count: torch.Tensor, cap: torch.Tensor) -> None:
+        self.held = int(count)
+        self.low: list[float] = []
+        self.high: list[float] = []
+        # zeros of each sign held: with both, which zero the median is is nanmedian's choice
+        self.negative_zeros = 0
+        self.positive_zeros = 0
+        for value in sample.reshape(-1)[: self.held].tolist():
+            self.push(value)
+        self.cap = float(cap)
+        self.of: tuple[Any, ...] = ()
+
+    def push(self, value: float) -> None:
+        if value == 0.0:
+            if math.copysign(1.0, value) < 0.0:
+                self.negative_zeros += 1
+            else:
+                self.positive_zeros += 1
+        low, high = self.low, self.high
+        if low and value > -low[0]:
+            heapq.heappush(high, value)
+        else:
+            heapq.heappush(low, -value)
+        if len(low) > len(high) + 1:
+            heapq.heappush(high, -heapq.heappop(low))
+        elif len(high) > len(low):
+            heapq.heappush(low, -heapq.heappop(high))
+
+    def median(self) -> float | None:
+        """The lower of the two middle values (:func:`sample_median`'s); ``None`` if empty."""
+        return -self.low[0] if self.low else None
 
 
 class StepRewardCap:
@@ -210,6 +268,73 @@ class StepRewardCap:
             fill.bound = held
             fill.full = held >= CAP_SAMPLE
             fill.next_check = fill.written + CAP_SAMPLE // 10
+
+    def _observe_one_on_host(self, reward: torch.Tensor, terminated: torch.Tensor) -> bool:
+        """:meth:`_observe_step_rewards` and :meth:`_observe_ending_rewards` of one 1-step
+        reward on the CPU (what a replay buffer of one frame per batch writes), with host
+        reads, which cost nothing there: the same sample, count, cap and largest ending
+        reward, without a ``nanmedian`` over the sample per write, and a cap tensor that
+        is written only when its value changes. Returns ``False`` (nothing done) where it
+        does not apply: another device, several rewards, ``cap="largest"``.
+
+        The median is :func:`sample_median`'s, bit for bit; among equal middle
+        values the heaps do not say which zero (``0.0`` or ``-0.0``) ``nanmedian`` returns,
+        so a sample holding zeros of both signs takes :func:`sample_median` where the
+        median is zero."""
+        if self.cap != "median" or reward.numel() != 1 or reward.device.type != "cpu":
+            return False
+        buffers = self._buffers
+        sample, count, cap = (
+            buffers["cap_sample"],
+            buffers["cap_sample_count"],
+            buffers["step_reward_cap"],
+        )
+        best = buffers["ending_reward_max"] if self.ending_floor else None
+        if any(t.device.type != "cpu" for t in (sample, count, cap)) or (
+            best is not None and best.device.type != "cpu"
+        ):
+            return False
+        fill = self._fill
+        flat = reward.reshape(())
+        finite = math.isfinite(float(flat))  # of the reward as written, as isfinite(reward)
+        value = float(flat.to(sample.dtype))
+        ended = bool(terminated.reshape(()))
+        if not fill.full:
+            host = fill.host
+            if host is None or host.of != (
+                sample,
+                count,
+                cap,
+                sample._version,
+                count._version,
+                cap._version,
+            ):
+                host = fill.host = _HostMedian(sample, count, cap)
+            if finite and not ended and host.held < sample.numel():
+                sample.reshape(-1)[host.held] = value
+                count.add_(1)
+                host.held += 1
+                host.push(value)
+                median = host.median()
+                if median == 0.0 and host.negative_zeros and host.positive_zeros:
+                    median = float(sample_median(sample, count))  # which zero: its choice
+                if median is not None:
+                    new = 0.0 if median < 0.0 else median  # clamp_min(0.0) keeps -0.0
+                    if new != host.cap or math.copysign(1.0, new) != math.copysign(1.0, host.cap):
+                        cap.fill_(new)
+                        host.cap = new
+            fill.bound = min(fill.bound + 1, CAP_SAMPLE)
+            fill.written += 1
+            if fill.written >= fill.next_check:
+                fill.bound = host.held
+                fill.full = host.held >= CAP_SAMPLE
+                fill.next_check = fill.written + CAP_SAMPLE // 10
+            host.of = (sample, count, cap, sample._version, count._version, cap._version)
+        if best is not None and ended and finite:
+            current = float(best)
+            if value > current:  # torch.maximum keeps the first of equal values (and NaN)
+                best.fill_(value)
+        return True
 
     def _cap_write(
         self, sample: torch.Tensor, count: torch.Tensor, values: torch.Tensor, keep: torch.Tensor

@@ -597,6 +597,8 @@ class RewardOffset(StepRewardCap, Transform):
         if not self._gathers or reward.numel() == 0:
             return
         terminated = self._flags(reward, terminated)
+        if steps is None and self._observe_one_on_host(reward, terminated):
+            return
         finite = torch.isfinite(reward)
         gk = None if steps is None else self._discount_k(reward, steps)
         self._observe_step_rewards(reward, terminated, gk, finite)
