@@ -24,9 +24,10 @@ import contextlib
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from tensordict.nn import TensorDictModule
 from torchrl.data import LazyTensorStorage
+from torchrl.envs import Compose
 from torchrl.modules.tensordict_module.actors import QValueModule
 
 from torchrl_coin._compat import (
@@ -39,6 +40,7 @@ from torchrl_coin._compat import (
 __all__ = [
     "FAST_COLLECTOR_KWARGS",
     "LeafwiseTensorStorage",
+    "ObservingCompose",
     "adam_kwargs",
     "import_pandas_once",
     "lean_greedy_policy",
@@ -196,6 +198,23 @@ class LeafwiseTensorStorage(LazyTensorStorage):
         ):
             return stored[index]
         return super().get(index)
+
+
+class ObservingCompose(Compose):
+    """``Compose`` for a replay buffer whose transforms' inverses (the write path) only
+    read the data written and return it unchanged (a
+    :class:`~torchrl_coin.RewardOffset` gathers its statistics there): ``extend`` calls
+    their inverses on the data itself, without ``Transform.inv``'s dispatch and the
+    shallow copy it makes so that an inverse cannot change the caller's tensordict.
+
+    The caller (:func:`~torchrl_coin.training.buffer.make_replay_buffer`) uses it only for
+    such transforms; anything else is the parent's ``inv``.
+    """
+
+    def inv(self, tensordict, *args, **kwargs):
+        if args or kwargs or not is_tensor_collection(tensordict):
+            return super().inv(tensordict, *args, **kwargs)
+        return self._inv_call(tensordict)
 
 
 def skip_private_key_filter(collector, env) -> bool:

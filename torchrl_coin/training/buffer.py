@@ -23,7 +23,8 @@ from torchrl_coin._compat import (
     set_writer_cursor,
     writer_cursor,
 )
-from torchrl_coin.training._fast import LeafwiseTensorStorage
+from torchrl_coin.experimental.reward_offset import AbsorbingRewardOffset
+from torchrl_coin.training._fast import LeafwiseTensorStorage, ObservingCompose
 from torchrl_coin.training.config import DQNConfig
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
@@ -45,15 +46,23 @@ def make_replay_buffer(config: DQNConfig, transforms: list) -> ReplayBuffer:
     rb_transforms += [t for t in transforms if t is not None]
     storage_cls = LeafwiseTensorStorage if config.fast else LazyTensorStorage
     rb_cls = TensorDictReplayBuffer if config.prioritized else ReplayBuffer
+    transform: Any = (
+        Compose(*rb_transforms) if len(rb_transforms) > 1 else (rb_transforms or [None])[0]
+    )
+    if config.fast and rb_transforms and all(type(t) in _OBSERVING for t in rb_transforms):
+        # their inverses only read what is written: no defensive copy per extend
+        transform = ObservingCompose(*rb_transforms)
     return rb_cls(
         storage=storage_cls(config.buffer_size),
         sampler=_prioritized_sampler(config) if config.prioritized else None,
         # fast path: the batch size is given to each sample() (one call may draw several)
         batch_size=None if config.fast else config.batch_size,
-        transform=Compose(*rb_transforms)
-        if len(rb_transforms) > 1
-        else (rb_transforms or [None])[0],
+        transform=transform,
     )
+
+
+#: the buffer transforms whose inverse reads the data written and returns it unchanged
+_OBSERVING = (RewardOffset, AbsorbingRewardOffset)
 
 
 def _prioritized_sampler(config: DQNConfig):
