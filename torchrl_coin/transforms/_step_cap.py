@@ -295,10 +295,10 @@ class StepRewardCap:
         ):
             return False
         fill = self._fill
-        flat = reward.reshape(())
-        finite = math.isfinite(float(flat))  # of the reward as written, as isfinite(reward)
-        value = float(flat.to(sample.dtype))
-        ended = bool(terminated.reshape(()))
+        raw = float(reward.item())
+        finite = math.isfinite(raw)  # of the reward as written, as isfinite(reward)
+        value = raw if reward.dtype == sample.dtype else float(reward.to(sample.dtype).item())
+        ended = bool(terminated.item())
         if not fill.full:
             host = fill.host
             if host is None or host.of != (
