@@ -583,7 +583,9 @@ class RewardOffset(StepRewardCap, Transform):
         The replay buffer calls it when data is written (``extend`` / ``add``), an env
         step when a step is taken; sampling never does. Masked tensor ops on the data's
         device only: no host read, but for a handful per run that tell when the median
-        sample has filled (after which writes no longer touch it).
+        sample has filled (after which writes no longer touch it). One reward on the CPU
+        (a buffer written one frame at a time) is read on the host, where that costs
+        nothing, and the median sample's median is kept there (the same values).
 
         Examples:
             >>> import torch
