@@ -583,7 +583,9 @@ class RewardOffset(StepRewardCap, Transform):
         The replay buffer calls it when data is written (``extend`` / ``add``), an env
         step when a step is taken; sampling never does. Masked tensor ops on the data's
         device only: no host read, but for a handful per run that tell when the median
-        sample has filled (after which writes no longer touch it).
+        sample has filled (after which writes no longer touch it). One reward on the CPU
+        (a buffer written one frame at a time) is read on the host, where that costs
+        nothing, and the median sample's median is kept there (the same values).
 
         Examples:
             >>> import torch
@@ -597,6 +599,8 @@ class RewardOffset(StepRewardCap, Transform):
         if not self._gathers or reward.numel() == 0:
             return
         terminated = self._flags(reward, terminated)
+        if steps is None and self._observe_one_on_host(reward, terminated):
+            return
         finite = torch.isfinite(reward)
         gk = None if steps is None else self._discount_k(reward, steps)
         self._observe_step_rewards(reward, terminated, gk, finite)
