@@ -20,7 +20,6 @@ import argparse
 import json
 import math
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -29,6 +28,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from coinbench.protocol import COMMON, ENVS, EVALS_PER_RUN
+from coinbench.provenance import code_commit
 from coinbench.stats import area_under_curve, bootstrap_diff_ci
 
 DEFAULT_ENVS = ["CartPole-v1", "MiniGrid-Empty-Random-6x6-v0"]
@@ -40,21 +40,9 @@ LAST_EPISODES = 10
 
 
 def _commit_of(module_file: str) -> dict[str, Any]:
+    """The commit of the checkout the package was imported from (not this script's)."""
     root = Path(module_file).resolve().parents[1]
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--", "torchrl_coin"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return {"commit": None, "dirty": None, "package_root": str(root)}
-    return {"commit": head, "dirty": bool(dirty), "package_root": str(root)}
+    return {**code_commit("torchrl_coin", root=root), "package_root": str(root)}
 
 
 def run_one(

@@ -12,10 +12,10 @@ __all__ = ["code_commit"]
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def code_commit(*paths: str) -> dict[str, Any]:
-    """``{"commit": HEAD, "dirty": bool}`` of the checkout, ``dirty`` when any of
-    ``paths`` (relative to the checkout's root) differs from HEAD; ``None`` for both
-    outside a git checkout.
+def code_commit(*paths: str, root: Path = ROOT) -> dict[str, Any]:
+    """``{"commit": HEAD, "dirty": bool}`` of the checkout at ``root`` (this one by
+    default), ``dirty`` when any of ``paths`` (relative to the checkout's root) differs
+    from HEAD; ``None`` for both outside a git checkout.
 
     Examples:
         >>> sorted(code_commit("torchrl_coin"))
@@ -23,11 +23,11 @@ def code_commit(*paths: str) -> dict[str, Any]:
     """
     try:
         head = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True
         ).stdout.strip()
         dirty = subprocess.run(
             ["git", "status", "--porcelain", "--", *paths],
-            cwd=ROOT,
+            cwd=root,
             capture_output=True,
             text=True,
             check=True,
