@@ -172,3 +172,20 @@ def test_built_value_estimator_is_none_until_made_and_holds_gamma():
         "DQNLoss._value_estimator no longer holds the estimator made by "
         "make_value_estimator(gamma=...): update torchrl_coin._compat.built_value_estimator"
     )
+
+
+def test_has_forward_hooks_sees_a_module_hook_and_a_global_hook():
+    module = torch.nn.Identity()
+    assert not _compat.has_forward_hooks(module), (
+        "torch.nn.Module._forward_hooks / _forward_pre_hooks or the module-level "
+        "_global_forward_hooks registries changed: update _compat.has_forward_hooks"
+    )
+    handle = module.register_forward_hook(lambda m, i, o: o)
+    assert _compat.has_forward_hooks(module)
+    handle.remove()
+    handle = torch.nn.modules.module.register_module_forward_pre_hook(lambda m, i: None)
+    try:
+        assert _compat.has_forward_hooks(module)
+    finally:
+        handle.remove()
+    assert not _compat.has_forward_hooks(module)

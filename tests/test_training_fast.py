@@ -318,3 +318,42 @@ def test_n_step_run_keeps_only_the_read_keys_with_the_same_result(monkeypatch):
     every = set(boxes[1]["replay_buffer"].storage[torch.arange(4)].keys(True, True))
     assert "steps_to_next_obs" in kept and ("next", "episode_reward") not in kept
     assert kept < every
+
+
+def test_observing_compose_samples_as_compose_and_keeps_forward_hooks():
+    from torchrl.envs import Compose
+
+    from torchrl_coin.training._fast import ObservingCompose
+
+    def filled(transform):
+        rb = ReplayBuffer(storage=LazyTensorStorage(16), transform=transform)
+        data = TensorDict(
+            {
+                "observation": torch.arange(8.0).unsqueeze(-1),
+                "next": {
+                    "reward": torch.arange(8.0).unsqueeze(-1),
+                    "terminated": (torch.arange(8) % 3 == 0).unsqueeze(-1),
+                },
+            },
+            batch_size=[8],
+        )
+        rb.extend(data)
+        return rb
+
+    def offset():
+        return RewardOffset(0.5, terminal="closed-form", gamma=0.9)
+
+    plain, fast = filled(Compose(offset())), filled(ObservingCompose(offset()))
+    idx = torch.arange(8)
+    want = plain.transform(plain.storage[idx])
+    got = fast.transform(fast.storage[idx])
+    assert torch.equal(got["next", "reward"], want["next", "reward"])
+    # a hook on the transform still runs: the direct call is only taken without hooks
+    seen = []
+    inner = fast.transform[0]
+    handle = inner.register_forward_hook(lambda m, i, o: seen.append(m))
+    fast.sample(4)
+    handle.remove()
+    assert seen == [inner]
+    fast.sample(4)
+    assert seen == [inner]

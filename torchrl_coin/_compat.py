@@ -18,6 +18,7 @@ __all__ = [
     "TrainerHookBase",
     "built_value_estimator",
     "disable_private_key_filter",
+    "has_forward_hooks",
     "multistep_window",
     "reduce_loss",
     "set_multistep_window",
@@ -69,6 +70,19 @@ def disable_private_key_filter(collector) -> bool:
         return False
     collector._exclude_private_keys = False
     return True
+
+
+def has_forward_hooks(module: torch.nn.Module) -> bool:
+    """Whether calling ``module`` would run a forward hook, its own or a global one (torch's
+    module-level hook registries); ``True`` where torch no longer has those names, so a
+    caller that skips ``Module.__call__`` only where this is ``False`` stays correct."""
+    registries = (
+        getattr(module, "_forward_hooks", None),
+        getattr(module, "_forward_pre_hooks", None),
+        getattr(torch.nn.modules.module, "_global_forward_hooks", None),
+        getattr(torch.nn.modules.module, "_global_forward_pre_hooks", None),
+    )
+    return any(r is None or len(r) > 0 for r in registries)
 
 
 def reduce_loss(loss_module, loss: torch.Tensor, tensordict, weights) -> torch.Tensor:

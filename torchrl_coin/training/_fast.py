@@ -32,6 +32,7 @@ from torchrl.modules.tensordict_module.actors import QValueModule
 
 from torchrl_coin._compat import (
     disable_private_key_filter,
+    has_forward_hooks,
     storage_bookkeeping,
     storage_data,
     storage_filters_keys,
@@ -208,13 +209,24 @@ class ObservingCompose(Compose):
     shallow copy it makes so that an inverse cannot change the caller's tensordict.
 
     The caller (:func:`~torchrl_coin.training.buffer.make_replay_buffer`) uses it only for
-    such transforms; anything else is the parent's ``inv``.
+    such transforms; anything else is the parent's ``inv``. On the sample path it calls
+    each transform's ``forward`` directly where no forward hook is registered (the same
+    result without two module-call dispatches per sample).
     """
 
     def inv(self, tensordict, *args, **kwargs):
         if args or kwargs or not is_tensor_collection(tensordict):
             return super().inv(tensordict, *args, **kwargs)
         return self._inv_call(tensordict)
+
+    def __call__(self, tensordict, *args, **kwargs):
+        # the sample path: each transform's forward in turn, without the module-call
+        # dispatch of the Compose and of each transform, where no hook is registered
+        if args or kwargs or not is_tensor_collection(tensordict) or has_forward_hooks(self):
+            return super().__call__(tensordict, *args, **kwargs)
+        for t in self.transforms:
+            tensordict = t(tensordict) if has_forward_hooks(t) else t.forward(tensordict)
+        return tensordict
 
 
 def skip_private_key_filter(collector, env) -> bool:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import inspect
 import weakref
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any, cast
 
 import torch
@@ -25,6 +25,10 @@ from torchrl_coin.transforms._options import (
 from torchrl_coin.transforms._step_cap import CAP_STATISTICS, StepRewardCap
 
 __all__ = ["ABSORBING_CLOCKS", "CAP_STATISTICS", "TERMINAL_MODES", "RewardOffset"]
+
+
+#: a terminal flag's key and the ``(reward, out)`` key pairs of a stored transition
+_Keys = tuple[NestedKey, list[tuple[NestedKey, NestedKey]]]
 
 
 class RewardOffset(StepRewardCap, Transform):
@@ -475,53 +479,56 @@ class RewardOffset(StepRewardCap, Transform):
 
     def _read_transitions(
         self, tensordict: TensorDictBase, where: str
-    ) -> tuple[Callable[..., None], torch.Tensor | None, torch.Tensor | None, list]:
-        """What a batch of transitions holds for the offset: a setter of the out keys, the
-        terminal flags, the n-step counts and ``(reward, out_key)`` pairs. Missing keys
-        raise a ``KeyError`` saying what to store or pass (``where``: the batch's name)."""
+    ) -> tuple[TensorDictBase, torch.Tensor | None, torch.Tensor | None, list]:
+        """What a batch of transitions holds for the offset: the tensordict the keys are read
+        from and written to (its ``"next"`` sub-tensordict where it has one), the terminal
+        flags, the n-step counts and ``(reward, out_key)`` pairs (``out_key`` in that
+        tensordict). Missing keys raise a ``KeyError`` saying what to store or pass
+        (``where``: the batch's name)."""
         nxt = tensordict.get("next", None)
-        terminated_key, reward_keys = self._buffer_keys()
         # every key is under "next" (see _transition_key): read it there
-        source = tensordict if nxt is None else nxt
-
-        def read(key: tuple[str, ...]) -> torch.Tensor | None:
-            return source.get(key if nxt is None else _under_next(key), None)
-
-        def write(key: tuple[str, ...], value: torch.Tensor) -> None:
-            source.set(key if nxt is None else _under_next(key), value)
-
+        source, (terminated_key, reward_keys) = (
+            (tensordict, self._buffer_keys()[0]) if nxt is None else (nxt, self._buffer_keys()[1])
+        )
         terminated = None
         if self.terminal_correction:
-            terminated = read(terminated_key)
+            terminated = source.get(terminated_key, None)
             if terminated is None:
                 raise KeyError(
                     f"RewardOffset(terminal={self.terminal!r}): terminal flag "
-                    f"{terminated_key!r} not found in the {where}; store it in the replay "
-                    "buffer or pass terminated_key=<your key>."
+                    f"{self._transition_key(self.terminated_key)!r} not found in the {where}; "
+                    "store it in the replay buffer or pass terminated_key=<your key>."
                 )
         steps = tensordict.get(self.steps_key, None)
         rewards = []
         for rkey, okey in reward_keys:
-            reward = read(rkey)
+            reward = source.get(rkey, None)
             if reward is None:
+                full = rkey if nxt is None else ("next", *_as_tuple(rkey))
                 raise KeyError(
-                    f"RewardOffset: reward key {rkey!r} not found in the {where} "
+                    f"RewardOffset: reward key {full!r} not found in the {where} "
                     f"(keys: {list(tensordict.keys(True, True))}); pass in_keys=[<your reward key>]."
                 )
             rewards.append((reward, okey))
-        return write, terminated, steps, rewards
+        return source, terminated, steps, rewards
 
-    def _buffer_keys(self) -> tuple[tuple[str, ...], list[tuple[tuple[str, ...], tuple[str, ...]]]]:
-        """The terminal flag's and the ``(reward, out)`` keys of a stored transition (made
-        once per set of keys)."""
+    def _buffer_keys(self) -> tuple[_Keys, _Keys]:
+        """The terminal flag's and the ``(reward, out)`` keys of a stored transition, as
+        full keys and as keys in its ``"next"`` sub-tensordict (made once per set of keys)."""
         spec = (self.terminated_key, tuple(self.in_keys), tuple(self.out_keys))
         cached = self.__dict__.get("_buffer_keys_cache")
         if cached is None or cached[0] != spec:
+            terminated = self._transition_key(self.terminated_key)
             pairs = [
                 (self._transition_key(i), self._transition_key(o))
                 for i, o in zip(self.in_keys, self.out_keys)
             ]
-            cached = (spec, (self._transition_key(self.terminated_key), pairs))
+            under: list[tuple[NestedKey, NestedKey]] = [
+                (_under_next(i), _under_next(o)) for i, o in pairs
+            ]
+            full: _Keys = (terminated, list(pairs))
+            nested: _Keys = (_under_next(terminated), under)
+            cached = (spec, (full, nested))
             self.__dict__["_buffer_keys_cache"] = cached
         return cached[1]
 
@@ -533,9 +540,9 @@ class RewardOffset(StepRewardCap, Transform):
         (see :meth:`shift`). The sampled batch is changed; the storage and the
         transform's state are not (sampling is a read).
         """
-        write, terminated, steps, rewards = self._read_transitions(tensordict, "sampled batch")
+        source, terminated, steps, rewards = self._read_transitions(tensordict, "sampled batch")
         for reward, okey in rewards:
-            write(okey, self.shift(reward, terminated, steps))
+            source.set(okey, self.shift(reward, terminated, steps))
         return tensordict
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
