@@ -144,6 +144,9 @@ ARMS: dict[str, dict[str, Any]] = {
     # rate), so that an iteration lowers endings and loops alike; and its baseline
     "coin-dqn-absorbing": dict(loss="dqn", offset=_ABSORBING, coin=_COIN),
     "no-iterations-dqn-absorbing": dict(loss="dqn", offset=_ABSORBING, coin=_NEVER),
+    # the same with iterations on a fixed schedule (every 3,000 env steps) instead of the
+    # trigger: whether iterations as such change the outcome where the trigger rarely fires
+    "schedule-dqn-absorbing": dict(loss="dqn", offset=_ABSORBING, coin=_SCHEDULE),
 }
 
 
@@ -492,6 +495,7 @@ COMPARISONS: dict[str, list[str]] = {
     "schedule": ["no-iterations"],
     "coin-dqn": ["no-iterations-dqn", "reward-shift-dqn"],
     "coin-dqn-absorbing": ["no-iterations-dqn-absorbing", "reward-shift-dqn"],
+    "schedule-dqn-absorbing": ["no-iterations-dqn-absorbing", "reward-shift-dqn"],
 }
 
 
@@ -530,7 +534,12 @@ def summarize(runs: list[dict]) -> str:
     import sys as _sys
 
     _sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from coinbench.survival import kaplan_meier, logrank, paired_share_diff_ci
+    from coinbench.survival import (
+        kaplan_meier,
+        logrank,
+        paired_mean_diff_ci,
+        paired_share_diff_ci,
+    )
 
     groups: dict[tuple[str, str], dict[int, dict]] = {}
     for r in runs:
@@ -600,6 +609,50 @@ def summarize(runs: list[dict]) -> str:
                 lines.append(
                     f"| {task} | {cand} | {base} | {len(seeds)} | {est:+.2f} [{lo:+.2f}, {hi:+.2f}] | "
                     f"{chi2:.2f}, {p:.3f} |"
+                )
+    if any(task == "mountaincar" for task in tasks):
+        lines += [
+            "",
+            "MountainCar-v0: the flag (a training episode with return above -200) and the "
+            "final greedy evaluation (mean return of 10 episodes), per arm; then each "
+            "candidate against its baselines, the paired difference in final greedy "
+            "evaluation (candidate - baseline) with a 95% bootstrap CI over seeds.",
+            "",
+            "| arm | seeds | flag reached | final greedy evaluation: mean (per seed) | "
+            "iterations: mean (per seed) |",
+            "|---|---|---|---|---|",
+        ]
+        for arm in sorted(
+            (a for t, a in groups if t == "mountaincar"),
+            key=lambda a: order.index(a) if a in order else 99,
+        ):
+            rs = [groups[("mountaincar", arm)][k] for k in sorted(groups[("mountaincar", arm)])]
+            finals = [r["final_eval"] for r in rs]
+            its = [r["iterations"] for r in rs]
+            lines.append(
+                f"| {arm} | {len(rs)} | {sum(r['first_optimal_step'] is not None for r in rs)}"
+                f"/{len(rs)} | {sum(finals) / len(finals):.1f} ("
+                + " ".join(f"{f:.1f}" for f in finals)
+                + f") | {sum(its) / len(its):.1f} ("
+                + " ".join(map(str, its))
+                + ") |"
+            )
+        lines += [
+            "",
+            "| candidate | baseline | seeds | final evaluation: candidate - baseline [95% CI] |",
+            "|---|---|---|---|",
+        ]
+        for cand, bases in COMPARISONS.items():
+            for base in bases:
+                a, b = groups.get(("mountaincar", cand)), groups.get(("mountaincar", base))
+                if not a or not b:
+                    continue
+                seeds = sorted(set(a) & set(b))
+                est, lo, hi = paired_mean_diff_ci(
+                    [a[k]["final_eval"] for k in seeds], [b[k]["final_eval"] for k in seeds]
+                )
+                lines.append(
+                    f"| {cand} | {base} | {len(seeds)} | {est:+.1f} [{lo:+.1f}, {hi:+.1f}] |"
                 )
     lines += [
         "",

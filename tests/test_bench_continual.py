@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from coinbench.survival import kaplan_meier, logrank, paired_share_diff_ci
+from coinbench.survival import kaplan_meier, logrank, paired_mean_diff_ci, paired_share_diff_ci
 
 ROOT = Path(__file__).resolve().parent.parent
 PATH = ROOT / "benchmarks" / "continual.py"
@@ -45,6 +45,14 @@ def test_paired_share_diff():
     assert est == pytest.approx(1 / 3) and lo <= est <= hi
     with pytest.raises(ValueError, match="equally long"):
         paired_share_diff_ci([True], [True, False])
+
+
+def test_paired_mean_diff_resamples_pairs():
+    # the same shift on every seed: the CI is that shift, however far apart the seeds are
+    est, lo, hi = paired_mean_diff_ci([-110.0, -150.0, -190.0], [-120.0, -160.0, -200.0])
+    assert est == pytest.approx(10.0) and lo == pytest.approx(10.0) and hi == pytest.approx(10.0)
+    est, lo, hi = paired_mean_diff_ci([0.0, 0.0, 10.0, 10.0], [5.0, 5.0, 5.0, 5.0])
+    assert est == pytest.approx(0.0) and lo < 0.0 < hi
 
 
 @pytest.mark.slow

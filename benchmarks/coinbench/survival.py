@@ -92,11 +92,36 @@ def paired_share_diff_ci(
         >>> est, lo > 0
         (0.8, True)
     """
+    return paired_mean_diff_ci(
+        [float(v) for v in a],
+        [float(v) for v in b],
+        confidence=confidence,
+        resamples=resamples,
+        seed=seed,
+    )
+
+
+def paired_mean_diff_ci(
+    a: Sequence[float],
+    b: Sequence[float],
+    *,
+    confidence: float = 0.95,
+    resamples: int = 10_000,
+    seed: int = 0,
+) -> tuple[float, float, float]:
+    """``mean(a - b)`` over paired seeds (``a[i]`` and ``b[i]`` from the same seed), with a
+    percentile-bootstrap CI that resamples seeds (pairs). Returns ``(estimate, low, high)``.
+
+    Examples:
+        >>> est, lo, hi = paired_mean_diff_ci([-110.0, -120.0, -115.0], [-200.0, -150.0, -180.0])
+        >>> est, lo > 0
+        (61.666666666666664, True)
+    """
     x = np.asarray(a, dtype=float)
     y = np.asarray(b, dtype=float)
     if x.shape != y.shape or x.ndim != 1 or x.size == 0:
         raise ValueError(
-            "paired_share_diff_ci: a and b must be equally long, non-empty, one per seed; "
+            "paired_mean_diff_ci: a and b must be equally long, non-empty, one per seed; "
             f"got {len(x)} and {len(y)}."
         )
     d = x - y
