@@ -1,8 +1,8 @@
 """Prioritized replay: TorchRL's ``PrioritizedSampler``, with a pure-torch fallback.
 
 TorchRL's sampler keeps its priorities in C++ segment trees (``torchrl._torchrl``). Where
-that extension does not load (a TorchRL wheel built against another torch, as on the
-machines that produced this project's benchmark results), :func:`prioritized_sampler`
+that extension does not load (a TorchRL wheel built against another torch),
+:func:`prioritized_sampler`
 returns a pure-torch sampler with the same semantics instead, and says so once with a
 ``RuntimeWarning``.
 

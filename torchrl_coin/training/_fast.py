@@ -6,8 +6,7 @@ module has the storage, the acting module and the loop's options.
 :class:`LeafwiseTensorStorage` is ``LazyTensorStorage`` with a shortcut for the
 two calls a replay buffer makes on every step: ``set`` of a contiguous run of
 indices (what ``RoundRobinWriter.extend`` writes) copies each leaf into its slice
-(measured 490 -> 30 us for one frame: the generic ``TensorDict.__setitem__`` with
-a tensor index dominated), and ``get`` of a 1-d index tensor indexes the stored
+instead of the generic ``TensorDict.__setitem__`` with a tensor index, and ``get`` of a 1-d index tensor indexes the stored
 tensordict directly instead of first slicing it to the filled length. The stored
 values, the length, the last cursor and the mutation counter end up as with the
 parent class; any other call (wrap-around, other keys or shapes, an int or
@@ -233,8 +232,8 @@ def skip_private_key_filter(collector, env) -> bool:
     """Turns off the collector's per-batch filter of private (``"_..."``) keys when the
     env declares none, so the filter would remove nothing; returns whether it did.
 
-    The filter walks every key of every batch (about 0.1 ms a frame with
-    ``frames_per_batch=1``). It is a private collector attribute, so this is guarded:
+    The filter walks every key of every batch, a cost paid on every frame with
+    ``frames_per_batch=1``. It is a private collector attribute, so this is guarded:
     if the attribute is gone in another TorchRL version, nothing changes.
     """
     keys = list(env.full_observation_spec.keys(True)) + list(env.full_action_spec.keys(True))
@@ -258,7 +257,7 @@ FAST_COLLECTOR_KWARGS: dict[str, Any] = {
 
 
 def adam_kwargs(fast: bool) -> dict[str, Any]:
-    """``fused=True`` on the fast path (one kernel for all parameters: 0.76 -> 0.15 ms)."""
+    """``fused=True`` on the fast path (one kernel for all parameters)."""
     return {"fused": True} if fast else {}
 
 

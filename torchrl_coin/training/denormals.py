@@ -4,11 +4,9 @@ Adam's moment estimates of weights whose gradient has become exactly zero (the
 inputs of dead ReLU units, for example) decay geometrically (``exp_avg`` by 0.9
 per step, ``exp_avg_sq`` by 0.999) and pass through the subnormal ("denormal")
 float range on their way to zero. x86 CPUs compute on subnormals in microcode,
-tens of times slower than on normal floats. Measured on this project's machine
-(``benchmarks/results/throughput/adam_denormals_cartpole.json``): after 11,004
-updates of a CartPole dual-COIN run (2x256 MLP), 26,643 of 135,172 Adam state
-entries (20%) were subnormal and ``Adam(fused=True).step`` took 964-997 us (median
-per eighth of the run, late eighths) instead of 216-243 us.
+tens of times slower than on normal floats, so a long run's optimizer step slows down
+as more of its state becomes subnormal (the measurements are in the package's
+throughput benchmark, ``benchmarks/results/throughput/README.md``).
 
 With flush-to-zero (``torch.set_flush_denormal(True)``: results that would be
 subnormal become zero, and subnormal inputs read as zero) the step stays at the

@@ -109,7 +109,7 @@ def train_dqn(
             "(no GPU, or a CPU-only torch build); use device='cpu' (--device cpu) or 'auto'."
         )
     # fast path: flush float subnormals for the run (Adam's decaying moments otherwise
-    # slow its step down 3-4x; see torchrl_coin.training.denormals); the plain path
+    # slow its step down; see torchrl_coin.training.denormals); the plain path
     # leaves the thread's mode as the caller set it
     with flush_denormals() if config.fast else contextlib.nullcontext():
         return _train(

@@ -15,14 +15,13 @@ class PolyakUpdate(SoftUpdate):
 
     ``target <- target + (1 - eps) * (source - target)`` (``eps = 1 - tau``, as
     ``SoftUpdate`` computes it) for all target parameters in one foreach ``lerp_``,
-    instead of ``SoftUpdate.step``'s walk over the loss's parameter tensordicts
-    (1.12-1.35x the updates/s of a whole DQN update with fused Adam on 2 CPU cores,
-    ``benchmarks/results/throughput/stack_cartpole.txt``). Construction, ``init_``'s checks,
+    instead of ``SoftUpdate.step``'s walk over the loss's parameter tensordicts (what
+    that buys is measured in the throughput benchmark). Construction, ``init_``'s checks,
     ``state_dict`` and the check that no target is part of a graph are ``SoftUpdate``'s.
     The tensors are the loss's own: kept between steps, and read again from the loss
     whenever the loss holds other tensors than those (after a ``.to(device)`` that
     replaced them), so the update follows the loss wherever it goes. The result is the
-    same as ``SoftUpdate``'s tensor for tensor (``tests/test_training_fast.py``).
+    same as ``SoftUpdate``'s tensor for tensor.
 
     Examples:
         >>> import torch
