@@ -195,6 +195,28 @@ CANDIDATES["coin-ending-egreedy-fixed"] = {
     "trigger_options": {"threshold": 0.0},
 }
 
+# the six-domain confirmation of the continual study's configuration (registered before
+# its runs: benchmarks/results/continual_confirm/README.md): greedy acting, Definition 5
+# on the latest collected transitions (GreedyTDTrigger's defaults), the paper's dual
+# bonus, the offset starting at eps_b, the learned absorbing terminal value; its twin
+# whose trigger measures and never fires (threshold 0); the package's defaults as they
+# are at the commit that runs them
+CANDIDATES["coin-greedy-td-absorbing"] = {
+    "strategy": "dual-coin",
+    "terminal": "absorbing",
+    "trigger": "greedy-td",
+    "bonus_rule": "paper",
+    "initial_fraction": None,
+    "start_basis": None,
+    "start_floor": None,
+    "scale_basis": "reward",
+}
+CANDIDATES["coin-greedy-td-absorbing-never"] = {
+    **CANDIDATES["coin-greedy-td-absorbing"],
+    "trigger_options": {"threshold": 0.0},
+}
+CANDIDATES["package-defaults"] = {"strategy": "dual-coin-egreedy"}
+
 #: (strategy, loss form) in the queue's order
 QUEUE: tuple[tuple[str, str], ...] = (
     ("greedy", "all-action"),

@@ -213,3 +213,35 @@ def test_a_registered_strategy_is_trained_by_name(monkeypatch):
         register_strategy("egreedy")(constant_offset)
     with pytest.raises(ValueError, match="unknown strategy 'nope'"):
         DQNConfig(strategy="nope").validate()
+
+
+def test_greedy_td_trigger_by_name_with_the_learned_absorbing_value():
+    # the continual study's configuration through the recipe: greedy acting, Definition 5
+    # on the latest collected transitions, the paper's bonus, the lagging terminal value
+    from torchrl_coin.coin import GreedyTDTrigger
+    from torchrl_coin.experimental import AbsorbingRewardOffset
+
+    got = {}
+    cfg = DQNConfig(
+        strategy="dual-coin",
+        loss="dqn",
+        terminal="absorbing",
+        trigger="greedy-td",
+        trigger_options={"threshold": 0.2, "min_updates": 100, "check_every": 100},
+        bonus_rule="paper",
+        initial_fraction=None,
+        **{**TINY, "total_steps": 800},
+    )
+    res = train_dqn(cfg, on_start=got.update)
+    trigger, offset = got["coin"].trigger, got["offset"]
+    assert isinstance(trigger, GreedyTDTrigger) and trigger.threshold == 0.2
+    assert isinstance(offset, AbsorbingRewardOffset) and offset.terminal == "absorbing"
+    assert trigger.updates > 0  # its checks were reached
+    assert float(offset.absorbing_value) < 0.0  # advanced by the learner's updates
+    assert res.iterations == trigger.fired_count
+    with pytest.raises(TypeError):
+        train_dqn(
+            DQNConfig(
+                strategy="dual-coin", trigger="greedy-td", trigger_options={"window": 3}, **TINY
+            )
+        )

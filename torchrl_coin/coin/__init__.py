@@ -7,7 +7,7 @@
   :class:`OneShotTrigger` (at most once), :class:`AllOf` / :class:`AnyOf` (combinations),
   all subclasses of :class:`Trigger`. :func:`make_trigger` builds one from a name of
   :data:`TRIGGER_NAMES`: ``"converged"``, ``"converged-once"``, ``"dispersion"``,
-  ``"one-shot"``.
+  ``"greedy-td"``, ``"one-shot"``.
 * Bonus rules: :class:`StartBonus` (the default: a share of the start offset),
   :class:`DualBonus` (the paper's ``b_dual``), :class:`ReferenceBonus` (the authors'
   code), :class:`ScaledBonus`, :class:`VanillaBonus`, :class:`ConstantBonus`,

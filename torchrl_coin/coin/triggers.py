@@ -370,15 +370,17 @@ class ScheduleTrigger(Trigger):
 
 
 #: the trigger names that :func:`make_trigger` builds
-TRIGGER_NAMES = ("converged", "converged-once", "dispersion", "one-shot")
+TRIGGER_NAMES = ("converged", "converged-once", "dispersion", "greedy-td", "one-shot")
 
 
 def make_trigger(trigger: str | Trigger, **options: Any) -> Trigger:
     """Builds a trigger from a name, or returns the object given.
 
     Names: ``"dispersion"`` (:class:`DispersionTrigger`), ``"one-shot"`` (the same, at
-    most once), ``"converged"`` (:class:`~torchrl_coin.coin.ConvergedTrigger`, continual)
-    and ``"converged-once"`` (the same with ``once=True``). ``options`` are the chosen
+    most once), ``"converged"`` (:class:`~torchrl_coin.coin.ConvergedTrigger`, continual),
+    ``"converged-once"`` (the same with ``once=True``) and ``"greedy-td"``
+    (:class:`~torchrl_coin.coin.GreedyTDTrigger`: Definition 5 on the latest collected
+    transitions). ``options`` are the chosen
     trigger's keyword arguments (for the dispersion triggers: ``threshold``, ``window``,
     ``min_episodes_between``); a trigger object takes none: its options are its own.
 
@@ -409,8 +411,12 @@ def make_trigger(trigger: str | Trigger, **options: Any) -> Trigger:
         if trigger == "converged-once":
             options = {**options, "once": True}
         return ConvergedTrigger(**options)
+    if trigger == "greedy-td":
+        from torchrl_coin.coin.greedy_td import GreedyTDTrigger
+
+        return GreedyTDTrigger(**options)
     raise ValueError(
         f"unknown trigger {trigger!r}: use one of {TRIGGER_NAMES} or a Trigger object "
         "(DispersionTrigger, TDErrorTrigger, ScheduleTrigger, OneShotTrigger, AllOf, AnyOf, "
-        "ConvergedTrigger)."
+        "ConvergedTrigger, GreedyTDTrigger)."
     )
