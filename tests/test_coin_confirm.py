@@ -200,3 +200,40 @@ def test_compare_gives_each_env_the_difference_and_names_a_missing_strategy():
     assert "| CartPole-v1 | no runs of a, b | - |" in coin_confirm.compare(
         "a", "b", "dqn", [9], runs=runs
     )
+
+
+def _continual_runs(candidate_at, never_at, seeds=range(15, 20)):
+    runs = []
+    defaults_at, shift_at = (lambda e: 0.6), (lambda e: 0.7)
+    for name, x in (
+        ("coin-greedy-td-absorbing", candidate_at),
+        ("coin-greedy-td-absorbing-never", never_at),
+        ("package-defaults", defaults_at),
+        ("reward-shift", shift_at),
+    ):
+        runs += _runs(name, lambda e, s, x=x: _scale(e, x(e) + 0.01 * s), seeds=seeds)
+    return runs
+
+
+def test_continual_rule_adopts_only_with_both_conditions(tmp_path):
+    # level with the defaults and iterations worth 0.2 of the range on two envs: adopt
+    gain = ("MountainCar-v0", "CartPole-v1")
+    runs = _continual_runs(lambda e: 0.6, lambda e: 0.4 if e in gain else 0.6)
+    text = coin_confirm.continual_verdict(tmp_path, runs=runs)
+    assert (tmp_path / "verdict_continual.md").read_text() == text
+    assert "on at least 2 envs: yes (2: CartPole-v1, MountainCar-v0)" in text
+    assert "**Adopt**" in text
+    # the same gain but 0.1 below the defaults: not adopted, and the gap is named
+    runs = _continual_runs(lambda e: 0.5, lambda e: 0.3 if e in gain else 0.5)
+    text = coin_confirm.continual_verdict(tmp_path, runs=runs)
+    assert "by more than 0.03: no (" in text and "**Not adopted**" in text
+    # iterations that change nothing: not adopted
+    runs = _continual_runs(lambda e: 0.6, lambda e: 0.6)
+    text = coin_confirm.continual_verdict(tmp_path, runs=runs)
+    assert "on at least 2 envs: no (0)" in text and "**Not adopted**" in text
+
+
+def test_continual_rule_waits_for_every_run(tmp_path):
+    runs = _continual_runs(lambda e: 0.9, lambda e: 0.1, seeds=range(15, 17))
+    text = coin_confirm.continual_verdict(tmp_path, runs=runs)
+    assert "(incomplete: not a verdict)" in text and "Adopt" not in text
