@@ -1,0 +1,127 @@
+"""Where the DQN loop's time goes: CPU microseconds per env step of each call, COIN vs epsilon-greedy.
+
+``train_dqn`` runs with the recommended COIN configuration (``DQNConfig()``'s strategy)
+and with epsilon-greedy, alternately, same seed and settings; each call the loop makes
+per step (``rb.extend``, ``rb.sample``, the update, ``DualCOIN.observe`` /
+``observe_loss`` / ``step``, the exploration module's ``step``) is wrapped with
+``time.process_time_ns`` (CPU time of this process: other jobs and the VM's steal do not
+count). Reported per env step over the whole run (learning starts at step 1,000), with
+``rest`` the run's CPU time not inside a wrapped call (the collector, the env, the
+bookkeeping of the loop). The wrapper costs the same on both sides.
+
+Usage::
+
+    python benchmarks/loop_pieces.py --steps 4000 --repeats 3 --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+import warnings
+
+import torch
+
+warnings.filterwarnings("ignore", message="No target network updater")
+
+SIDES = ("dual-coin-egreedy", "egreedy")
+
+
+def _timed(totals: dict[str, int], name: str, fn):
+    def wrapper(*args, **kwargs):
+        t0 = time.process_time_ns()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            totals[name] += time.process_time_ns() - t0
+
+    return wrapper
+
+
+def run_side(strategy: str, env_id: str, steps: int, seed: int) -> dict[str, float]:
+    """CPU microseconds per env step of each wrapped call of one run (and ``total``)."""
+    import torchrl_coin.training.dqn as dqn
+    from torchrl_coin.training import DQNConfig
+
+    totals: dict[str, int] = collections.defaultdict(int)
+    build = dqn.build_pipeline
+
+    def instrumented(config):
+        p = build(config)
+        p.update = _timed(totals, "update", p.update)
+        p.rb.extend = _timed(totals, "extend", p.rb.extend)
+        p.rb.sample = _timed(totals, "sample", p.rb.sample)
+        if p.coin is not None:
+            for name in ("observe", "observe_loss", "step"):
+                setattr(p.coin, name, _timed(totals, f"coin.{name}", getattr(p.coin, name)))
+        if p.explore is not None:
+            p.explore.step = _timed(totals, "explore.step", p.explore.step)
+        return p
+
+    dqn.build_pipeline = instrumented
+    try:
+        t0 = time.process_time_ns()
+        dqn.train_dqn(DQNConfig(env_id=env_id, strategy=strategy, total_steps=steps, seed=seed))
+        total = time.process_time_ns() - t0
+    finally:
+        dqn.build_pipeline = build
+    out = {k: v / 1e3 / steps for k, v in totals.items()}
+    out["rest"] = (total - sum(totals.values())) / 1e3 / steps
+    out["total"] = total / 1e3 / steps
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python benchmarks/loop_pieces.py")
+    parser.add_argument("--env", default="CartPole-v1")
+    parser.add_argument("--steps", type=int, default=4000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", default=None, help="write the result here")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    runs: dict[str, list[dict[str, float]]] = {s: [] for s in SIDES}
+    for rep in range(args.repeats):
+        for strategy in SIDES if rep % 2 == 0 else SIDES[::-1]:
+            r = run_side(strategy, args.env, args.steps, args.seed)
+            runs[strategy].append(r)
+            print(
+                f"rep {rep} {strategy}: " + " ".join(f"{k}={v:.1f}" for k, v in sorted(r.items())),
+                flush=True,
+            )
+    keys = sorted({k for rs in runs.values() for r in rs for k in r})
+    median = {
+        s: {k: statistics.median(r.get(k, 0.0) for r in rs) for k in keys} for s, rs in runs.items()
+    }
+    coin, egreedy = (median[s] for s in SIDES)
+    extra = {k: coin[k] - egreedy[k] for k in keys}
+    print("CPU us per env step, medians: piece, COIN, epsilon-greedy, difference")
+    for k in keys:
+        print(f"  {k:18s} {coin[k]:8.1f} {egreedy[k]:8.1f} {extra[k]:+8.1f}")
+    print(f"ratio of steps per CPU second (total): {egreedy['total'] / coin['total']:.3f}")
+    out = {
+        "env": args.env,
+        "steps": args.steps,
+        "repeats": args.repeats,
+        "machine": f"{os.cpu_count()} CPU cores ({platform.machine()}), no GPU, torch "
+        f"{torch.__version__}, threads 1, Python {platform.python_version()}",
+        "median_us_per_step": median,
+        "coin_minus_egreedy_us_per_step": extra,
+        "ratio_steps_per_cpu_s": egreedy["total"] / coin["total"],
+        "runs": runs,
+    }
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
