@@ -92,6 +92,17 @@ def _number_or_word(text: str) -> float | str:
         return text
 
 
+def _or_none(parse: Any) -> Any:
+    """A parser for an option whose value may be ``None``: ``none`` (any case) gives ``None``,
+    anything else goes to ``parse``."""
+
+    def parse_or_none(text: str) -> Any:
+        return None if text.lower() == "none" else parse(text)
+
+    parse_or_none.__name__ = getattr(parse, "__name__", "value")  # argparse's error names it
+    return parse_or_none
+
+
 def _json_dict(text: str) -> dict:
     try:
         value = json.loads(text)
@@ -136,7 +147,8 @@ def add_dataclass_arguments(
         aliases: extra option strings per field name (e.g. ``{"env_id": ["--env"]}``).
         skip: fields to leave out.
 
-    Types: ``bool`` -> ``--x/--no-x``; ``int``, ``float``, ``str`` and their ``| None``;
+    Types: ``bool`` -> ``--x/--no-x``; ``int``, ``float``, ``str`` and their ``| None``
+    (``none`` on the command line gives ``None``);
     ``tuple[int, ...]`` -> several values; ``dict`` -> a JSON object; ``str | float`` -> a
     number if it parses as one, else the word; any other union with ``str`` -> a string.
     """
@@ -173,7 +185,7 @@ def add_dataclass_arguments(
             kwargs["type"] = _number_or_word
         elif args and type(None) in args:
             base = next(a for a in args if a is not type(None))
-            kwargs["type"] = base if base in (int, float, str) else str
+            kwargs["type"] = _or_none(base if base in (int, float, str) else str)
         else:
             kwargs["type"] = str
         choices = _choices(f)
