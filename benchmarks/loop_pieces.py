@@ -9,9 +9,15 @@ count). Reported per env step over the whole run (learning starts at step 1,000)
 ``rest`` the run's CPU time not inside a wrapped call (the collector, the env, the
 bookkeeping of the loop). The wrapper costs the same on both sides.
 
+With ``--update-alone N``: afterwards, the update step of each side's last run timed on
+its own, outside the loop, on 50 batches sampled from each side's buffer (N updates per
+measurement, the four combinations interleaved, 3 rounds): whether a difference of the
+update inside the loop is the update's own.
+
 Usage::
 
     python benchmarks/loop_pieces.py --steps 4000 --repeats 3 --json out.json
+    python benchmarks/loop_pieces.py --steps 4000 --repeats 3 --update-alone 400 --json out.json
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ import statistics
 import sys
 import time
 import warnings
+from typing import Any
 
 import torch
 
@@ -44,8 +51,11 @@ def _timed(totals: dict[str, int], name: str, fn):
     return wrapper
 
 
-def run_side(strategy: str, env_id: str, steps: int, seed: int) -> dict[str, float]:
-    """CPU microseconds per env step of each wrapped call of one run (and ``total``)."""
+def run_side(
+    strategy: str, env_id: str, steps: int, seed: int, keep: dict[str, Any] | None = None
+) -> dict[str, float]:
+    """CPU microseconds per env step of each wrapped call of one run (and ``total``);
+    ``keep`` receives the run's update step and replay buffer (unwrapped)."""
     import torchrl_coin.training.dqn as dqn
     from torchrl_coin.training import DQNConfig
 
@@ -54,9 +64,13 @@ def run_side(strategy: str, env_id: str, steps: int, seed: int) -> dict[str, flo
 
     def instrumented(config):
         p = build(config)
+        if keep is not None:
+            keep.update(update=p.update, rb=p.rb)
         p.update = _timed(totals, "update", p.update)
         p.rb.extend = _timed(totals, "extend", p.rb.extend)
         p.rb.sample = _timed(totals, "sample", p.rb.sample)
+        if keep is not None:
+            keep["sample"] = type(p.rb).sample.__get__(p.rb)  # the buffer's own, unwrapped
         if p.coin is not None:
             for name in ("observe", "observe_loss", "step"):
                 setattr(p.coin, name, _timed(totals, f"coin.{name}", getattr(p.coin, name)))
@@ -77,19 +91,41 @@ def run_side(strategy: str, env_id: str, steps: int, seed: int) -> dict[str, flo
     return out
 
 
+def update_alone(kept: dict[str, dict[str, Any]], iters: int) -> dict[str, list[float]]:
+    """CPU microseconds per update of each side's update step on each side's batches."""
+    from torchrl_coin.training.denormals import flush_denormals
+
+    batches = {s: [k["sample"](32) for _ in range(50)] for s, k in kept.items()}
+    out: dict[str, list[float]] = collections.defaultdict(list)
+    with flush_denormals():  # as inside train_dqn's fast path
+        for _ in range(3):
+            for side, k in kept.items():
+                for source in kept:
+                    t0 = time.process_time_ns()
+                    for i in range(iters):
+                        k["update"](batches[source][i % 50].clone())
+                    per = (time.process_time_ns() - t0) / 1e3 / iters
+                    out[f"update of {side} on batches of {source}"].append(per)
+    return dict(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python benchmarks/loop_pieces.py")
     parser.add_argument("--env", default="CartPole-v1")
     parser.add_argument("--steps", type=int, default=4000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--update-alone", type=int, default=0, metavar="N", help="see the module docstring"
+    )
     parser.add_argument("--json", default=None, help="write the result here")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     runs: dict[str, list[dict[str, float]]] = {s: [] for s in SIDES}
+    kept: dict[str, dict[str, Any]] = {s: {} for s in SIDES}
     for rep in range(args.repeats):
         for strategy in SIDES if rep % 2 == 0 else SIDES[::-1]:
-            r = run_side(strategy, args.env, args.steps, args.seed)
+            r = run_side(strategy, args.env, args.steps, args.seed, keep=kept[strategy])
             runs[strategy].append(r)
             print(
                 f"rep {rep} {strategy}: " + " ".join(f"{k}={v:.1f}" for k, v in sorted(r.items())),
@@ -105,6 +141,9 @@ def main(argv: list[str] | None = None) -> int:
     for k in keys:
         print(f"  {k:18s} {coin[k]:8.1f} {egreedy[k]:8.1f} {extra[k]:+8.1f}")
     print(f"ratio of steps per CPU second (total): {egreedy['total'] / coin['total']:.3f}")
+    alone = update_alone(kept, args.update_alone) if args.update_alone > 0 else {}
+    for name, values in alone.items():
+        print(f"{name}: " + " ".join(f"{v:.1f}" for v in values) + " us per update")
     out = {
         "env": args.env,
         "steps": args.steps,
@@ -115,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         "coin_minus_egreedy_us_per_step": extra,
         "ratio_steps_per_cpu_s": egreedy["total"] / coin["total"],
         "runs": runs,
+        "update_alone_us": alone,
     }
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
