@@ -245,7 +245,8 @@ class SignalTracker:
         num_frames: int,
         shared: dict[NestedKey, torch.Tensor],
     ) -> None:
-        """Keeps the batch's loss inputs in the probe's window (which copies them)."""
+        """Keeps the batch's copy of the loss's inputs in the probe's window (the copies of
+        the signals made for the fold are shared)."""
         plan = self._window_keys
         if plan is None:
             keys = self.loss_module.in_keys if self.loss_module is not None else None
@@ -267,7 +268,7 @@ class SignalTracker:
                 if not isinstance(got, torch.Tensor):  # a nested tensordict or non-tensor
                     self.probe.keep_recent(batch, self.recent, self.loss_module.in_keys)
                     return
-                value = got  # the window copies it
+                value = got.clone()
             if ndim != 1:
                 value = value.reshape(num_frames, *value.shape[ndim:])
             found.append(key)

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 
-from torchrl_coin.coin._window import RecentWindow
-
 __all__ = ["ValueProbe", "module_device"]
+
+#: one batch of the window kept as its leaves, without building a tensordict for it:
+#: ``(keys, tensors, frames, device)``, each tensor ``[frames, ...]``
+Leaves = tuple[tuple[NestedKey, ...], tuple[torch.Tensor, ...], int, torch.device | None]
 
 
 class ValueProbe:
@@ -38,8 +41,11 @@ class ValueProbe:
     def __init__(self, size: int) -> None:
         self.size = int(size)
         self.states: TensorDictBase | None = None
-        # the window of the latest collected batches
-        self._window = RecentWindow()
+        # the window, one entry per collected batch (a tensordict, or its leaves), and
+        # the frames of each entry
+        self._recent: deque[TensorDictBase | Leaves] = deque()
+        self._recent_sizes: deque[int] = deque()
+        self._recent_frames = 0
         self._td: list[float] = []  # fallback without a loss module
 
     def set_states(self, states: TensorDictBase, in_keys: Sequence[NestedKey] | None) -> None:
@@ -59,11 +65,11 @@ class ValueProbe:
     def keep_recent(
         self, batch: TensorDictBase, keep: int, keys: Sequence[NestedKey] | None
     ) -> None:
-        """Appends a collected batch; keeps the latest batches that hold ``keep`` transitions."""
+        """Appends a collected batch; keeps the latest ``keep`` transitions."""
         flat = batch.reshape(-1)
         if keys:
             flat = flat.select(*keys, strict=False)
-        self._window.append_td(flat, keep)
+        self._append(flat.clone(), flat.numel(), keep)
 
     def keep_recent_leaves(
         self,
@@ -74,18 +80,44 @@ class ValueProbe:
         keep: int,
     ) -> None:
         """Appends a collected batch given as its leaves: ``tensors[i]`` (``[frames, ...]``,
-        copied by the window) at ``keys[i]``, for a tensordict on ``device``; the same window
-        as :meth:`keep_recent` of that tensordict, without building one per batch."""
-        self._window.append_leaves(keys, tensors, frames, device, keep)
+        a copy the window may keep) at ``keys[i]``, for a tensordict on ``device``; the
+        same window as :meth:`keep_recent` of that tensordict, without building one per
+        batch (it is built when the window is measured)."""
+        self._append((keys, tensors, frames, device), frames, keep)
 
-    @property
-    def recent_frames(self) -> int:
-        """Transitions in the window."""
-        return self._window.frames
+    def _append(self, entry: TensorDictBase | Leaves, frames: int, keep: int) -> None:
+        self._recent.append(entry)
+        self._recent_sizes.append(frames)
+        self._recent_frames += frames
+        sizes = self._recent_sizes
+        while sizes and self._recent_frames - sizes[0] >= keep:
+            self._recent_frames -= sizes.popleft()
+            self._recent.popleft()
 
     def recent_batch(self) -> TensorDictBase | None:
         """The window's transitions as one tensordict of new tensors (``None``: empty)."""
-        return self._window.batch()
+        parts: list[TensorDictBase] = []
+        run: list[Leaves] = []
+        for entry in self._recent:
+            if isinstance(entry, tuple):
+                if run and (run[0][0] != entry[0] or run[0][3] != entry[3]):
+                    parts.append(_from_leaves(run))
+                    run = []
+                run.append(entry)
+                continue
+            if run:
+                parts.append(_from_leaves(run))
+                run = []
+            parts.append(entry)
+        if run:
+            parts.append(_from_leaves(run))
+        if not parts:
+            return None
+        if len(parts) == 1:
+            # built from leaves: new tensors already; a kept tensordict: a copy
+            return parts[0] if isinstance(self._recent[0], tuple) else parts[0].clone()
+        merged: list[Any] = parts  # tensordicts: torch.cat stacks them as TensorDicts
+        return cast(TensorDictBase, torch.cat(merged, 0))
 
     def observe_td(self, abs_td: torch.Tensor) -> None:
         """Keeps the mean of the last 100 TD-error tensors (used without a loss module)."""
@@ -123,7 +155,9 @@ class ValueProbe:
         a resumed run measures what the uninterrupted one would."""
         return {
             "states": None if self.states is None else self.states.to_dict(),
-            "recent": self._window.entries(),
+            "recent": [
+                _leaves_dict(e) if isinstance(e, tuple) else e.to_dict() for e in self._recent
+            ],
             "td": list(self._td),
         }
 
@@ -138,8 +172,31 @@ class ValueProbe:
         ]
         states = state["states"]
         self.states = None if states is None else TensorDict.from_dict(states)
-        self._window.load(recent)
+        self._recent = deque(recent)
+        self._recent_sizes = deque(td.numel() for td in recent)
+        self._recent_frames = sum(self._recent_sizes)
         self._td = [float(x) for x in state.get("td", [])]
+
+
+def _from_leaves(run: list[Leaves]) -> TensorDictBase:
+    """One tensordict of the batches in ``run`` (leaves at the same keys), concatenated."""
+    keys, _, _, device = run[0]
+    out = TensorDict({}, batch_size=[sum(e[2] for e in run)], device=device)
+    for i, key in enumerate(keys):
+        out.set(key, torch.cat([e[1][i] for e in run], 0))
+    return out
+
+
+def _leaves_dict(entry: Leaves) -> dict[str, Any]:
+    """A window entry kept as leaves, as the nested dict ``TensorDict.to_dict`` gives."""
+    out: dict[str, Any] = {}
+    for key, tensor in zip(entry[0], entry[1]):
+        path: tuple[Any, ...] = (key,) if isinstance(key, str) else tuple(key)
+        node: dict[Any, Any] = out
+        for part in path[:-1]:
+            node = node.setdefault(part, {})
+        node[path[-1]] = tensor
+    return out
 
 
 def _leaves(tree: dict[str, Any]):
