@@ -72,8 +72,8 @@ class DualCOIN(TrainerHook):
         trigger (str or Trigger, optional): when: ``"converged"`` (default:
             :class:`~torchrl_coin.coin.ConvergedTrigger`), ``"converged-once"``,
             ``"dispersion"``, ``"greedy-td"``, ``"one-shot"`` (each a trigger with its
-            defaults) or a trigger
-            object, which carries its own options (e.g. ``DispersionTrigger(window=5)``).
+            defaults) or a trigger object, which carries its own options (e.g.
+            ``DispersionTrigger(window=5)``).
         bonus_rule (str, float or BonusRule, optional): how much: ``"start"`` (default:
             half the start offset, :class:`~torchrl_coin.coin.StartBonus`), ``"scaled"``,
             ``"reference"``, ``"vanilla"``, a number (a constant bonus) or a rule, e.g.

@@ -380,9 +380,9 @@ def make_trigger(trigger: str | Trigger, **options: Any) -> Trigger:
     most once), ``"converged"`` (:class:`~torchrl_coin.coin.ConvergedTrigger`, continual),
     ``"converged-once"`` (the same with ``once=True``) and ``"greedy-td"``
     (:class:`~torchrl_coin.coin.GreedyTDTrigger`: Definition 5 on the latest collected
-    transitions). ``options`` are the chosen
-    trigger's keyword arguments (for the dispersion triggers: ``threshold``, ``window``,
-    ``min_episodes_between``); a trigger object takes none: its options are its own.
+    transitions). ``options`` are the chosen trigger's keyword arguments (for the dispersion
+    triggers: ``threshold``, ``window``, ``min_episodes_between``); a trigger object takes
+    none: its options are its own.
 
     Examples:
         >>> make_trigger("one-shot", window=5).trigger.window

@@ -2,9 +2,8 @@
 
 TorchRL's sampler keeps its priorities in C++ segment trees (``torchrl._torchrl``). Where
 that extension does not load (a TorchRL wheel built against another torch),
-:func:`prioritized_sampler`
-returns a pure-torch sampler with the same semantics instead, and says so once with a
-``RuntimeWarning``.
+:func:`prioritized_sampler` returns a pure-torch sampler with the same semantics instead,
+and says so once with a ``RuntimeWarning``.
 
 Examples:
     >>> import warnings

@@ -6,8 +6,9 @@ module has the storage, the acting module and the loop's options.
 :class:`LeafwiseTensorStorage` is ``LazyTensorStorage`` with a shortcut for the
 two calls a replay buffer makes on every step: ``set`` of a contiguous run of
 indices (what ``RoundRobinWriter.extend`` writes) copies each leaf into its slice
-instead of the generic ``TensorDict.__setitem__`` with a tensor index, and ``get`` of a 1-d index tensor indexes the stored
-tensordict directly instead of first slicing it to the filled length. The stored
+instead of the generic ``TensorDict.__setitem__`` with a tensor index, and ``get`` of a
+1-d index tensor indexes the stored tensordict directly instead of first slicing it to
+the filled length. The stored
 values, the length, the last cursor and the mutation counter end up as with the
 parent class; any other call (wrap-around, other keys or shapes, an int or
 slice cursor, not yet initialised) goes to the parent.

@@ -93,7 +93,8 @@ class DQNConfig:
     terminal_iteration_charge: bool = False
     """The capped terminal value charges every raise of the offset past its start as the
     closed form does, so that each COIN iteration lowers every value by ``b / (1 - gamma)``
-    (:class:`~torchrl_coin.RewardOffset`'s ``iteration_charge``). Read only when the terminal mode is ``"capped"``."""
+    (:class:`~torchrl_coin.RewardOffset`'s ``iteration_charge``). Read only when the terminal
+    mode is ``"capped"``."""
     absorbing_clock: str = field(default="updates", metadata={"choices": ABSORBING_CLOCKS})
     """``terminal="absorbing"``: what advances the learned terminal value, every learner
     update or every sampled terminal transition (:class:`~torchrl_coin.RewardOffset`)."""
