@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, cast
 
 import torch
@@ -118,13 +119,23 @@ class _FillState:
         self.count_view = torch.zeros(1, dtype=torch.long)
         self.host: _HostMedian | None = None
 
+    def wrote(self, n: int, held: Callable[[], int]) -> None:
+        """Counts ``n`` rewards written; once their count reaches the next check, reads how
+        many the sample holds (``held()``) and whether it is full."""
+        self.bound = min(self.bound + n, CAP_SAMPLE)
+        self.written += n
+        if self.written >= self.next_check:
+            self.bound = held()
+            self.full = self.bound >= CAP_SAMPLE
+            self.next_check = self.written + CAP_SAMPLE // 10
+
 
 class _HostMedian:
     """A host-side copy of a CPU median sample, for one-reward writes: the values it holds
     in two heaps (the lower half as negated values, the upper half), so that the median
     of a write is a heap push instead of a ``nanmedian`` over the whole sample, and the
-    cap and the largest ending reward as last written, so that a write that changes
-    neither leaves their tensors (and their version counters) alone.
+    cap as last written, so that a write that does not change it leaves its tensor (and
+    its version counter) alone.
 
     ``of`` is the buffers it was read from and their versions after its own last write;
     any other change (a load, a write of several rewards, a move) makes it stale, and it
@@ -164,6 +175,12 @@ class _HostMedian:
     def median(self) -> float | None:
         """The lower of the two middle values (:func:`sample_median`'s); ``None`` if empty."""
         return -self.low[0] if self.low else None
+
+
+def _versions(*tensors: torch.Tensor) -> tuple[Any, ...]:
+    """The tensors and their in-place version counters (what a host-side copy was read
+    from: any other write changes a counter)."""
+    return (*tensors, *(t._version for t in tensors))
 
 
 class StepRewardCap:
@@ -258,16 +275,10 @@ class StepRewardCap:
             sample_extend(sample, count, per_step, keep)
             median = sample_median(sample, count)
             fill.padded = None
-        fill.bound = min(fill.bound + n, CAP_SAMPLE)
         median = median.to(cap.dtype)
         # an empty sample keeps the cap (0)
         torch.where(torch.isnan(median), cap, median.clamp_min(0.0), out=cap)
-        fill.written += int(n)
-        if fill.written >= fill.next_check:
-            held = int(count)  # the handful of host reads per run
-            fill.bound = held
-            fill.full = held >= CAP_SAMPLE
-            fill.next_check = fill.written + CAP_SAMPLE // 10
+        fill.wrote(int(n), lambda: int(count))  # the handful of host reads per run
 
     def _observe_one_on_host(self, reward: torch.Tensor, terminated: torch.Tensor) -> bool:
         """:meth:`_observe_step_rewards` and :meth:`_observe_ending_rewards` of one 1-step
@@ -301,14 +312,7 @@ class StepRewardCap:
         ended = bool(terminated.item())
         if not fill.full:
             host = fill.host
-            if host is None or host.of != (
-                sample,
-                count,
-                cap,
-                sample._version,
-                count._version,
-                cap._version,
-            ):
+            if host is None or host.of != _versions(sample, count, cap):
                 host = fill.host = _HostMedian(sample, count, cap)
             if finite and not ended and host.held < sample.numel():
                 sample.reshape(-1)[host.held] = value
@@ -323,13 +327,8 @@ class StepRewardCap:
                     if new != host.cap or math.copysign(1.0, new) != math.copysign(1.0, host.cap):
                         cap.fill_(new)
                         host.cap = new
-            fill.bound = min(fill.bound + 1, CAP_SAMPLE)
-            fill.written += 1
-            if fill.written >= fill.next_check:
-                fill.bound = host.held
-                fill.full = host.held >= CAP_SAMPLE
-                fill.next_check = fill.written + CAP_SAMPLE // 10
-            host.of = (sample, count, cap, sample._version, count._version, cap._version)
+            fill.wrote(1, lambda: host.held)
+            host.of = _versions(sample, count, cap)
         if best is not None and ended and finite:
             current = float(best)
             if value > current:  # torch.maximum keeps the first of equal values (and NaN)
