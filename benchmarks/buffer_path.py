@@ -1,0 +1,141 @@
+"""What the replay buffer's transform path costs per call: no transform, a transform that does
+nothing, and the recommended ``RewardOffset``.
+
+Three buffers built as the recipe's fast path builds them (``LeafwiseTensorStorage``,
+``ReplayBuffer``, the transform in an ``ObservingCompose``), each fed the same one-frame
+batches with CartPole-v1's shapes (reward 1 per step, an ending every 50th frame). After
+1,000 frames written, each round writes ``--calls`` frames one at a time (``rb.extend``)
+and then draws ``--calls`` batches of 32 (``rb.sample(32)``), the three buffers in turn
+(the order rotating per round); CPU microseconds per call (``time.process_time_ns``),
+medians over the rounds. Outside the DQN loop, so the caches hold only the buffer's data:
+the same calls cost more inside the loop (``benchmarks/loop_pieces.py``).
+
+The difference between the first two buffers is TorchRL's transform path itself
+(``Compose``, the unlock of the sampled batch and the dispatch context around the
+transform); between the last two it is ``RewardOffset``'s own work: the statistics of the
+capped terminal value gathered on the write (the median sample fills over the first
+10,000 non-terminal rewards, so with the default ``--rounds`` and ``--calls`` every write
+adds to it) and the shift on the sample.
+
+Usage::
+
+    python benchmarks/buffer_path.py --rounds 5 --calls 1000 --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import ReplayBuffer
+from torchrl.envs import Transform
+
+from torchrl_coin import RewardOffset
+from torchrl_coin.training._fast import LeafwiseTensorStorage, ObservingCompose
+
+SIDES = ("no transform", "no-op transform", "RewardOffset()")
+
+
+class NoOpTransform(Transform):
+    """A buffer transform whose write and sample paths return the data as they get it."""
+
+    def forward(self, tensordict):
+        return tensordict
+
+    def _inv_call(self, tensordict):
+        return tensordict
+
+
+def frame(i: int) -> TensorDict:
+    """One collected frame with CartPole-v1's shapes and the keys the recipe stores."""
+    ended = i % 50 == 49
+    nxt = TensorDict(
+        {
+            "observation": torch.randn(1, 4),
+            "reward": torch.ones(1, 1),
+            "terminated": torch.full((1, 1), ended),
+            "done": torch.full((1, 1), ended),
+        },
+        batch_size=[1],
+    )
+    action = torch.zeros(1, 2, dtype=torch.long)
+    action[0, i % 2] = 1
+    return TensorDict(
+        {"observation": torch.randn(1, 4), "action": action, "next": nxt}, batch_size=[1]
+    )
+
+
+def make_buffer(side: str, size: int) -> ReplayBuffer:
+    transform = {
+        "no transform": None,
+        "no-op transform": lambda: ObservingCompose(NoOpTransform()),
+        "RewardOffset()": lambda: ObservingCompose(RewardOffset(0.1, gamma=0.99)),
+    }[side]
+    return ReplayBuffer(
+        storage=LeafwiseTensorStorage(size), transform=None if transform is None else transform()
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python benchmarks/buffer_path.py")
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--calls", type=int, default=1000)
+    parser.add_argument("--json", default=None, help="write the result here")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    frames = [frame(i) for i in range(100)]
+    buffers = {side: make_buffer(side, 100_000) for side in SIDES}
+    for rb in buffers.values():
+        for i in range(1000):
+            rb.extend(frames[i % len(frames)])
+    per_call: dict[str, dict[str, list[float]]] = {s: {"extend": [], "sample": []} for s in SIDES}
+    for r in range(args.rounds):
+        order = SIDES[r % len(SIDES) :] + SIDES[: r % len(SIDES)]
+        for side in order:
+            rb = buffers[side]
+            t0 = time.process_time_ns()
+            for i in range(args.calls):
+                rb.extend(frames[i % len(frames)])
+            t1 = time.process_time_ns()
+            for _ in range(args.calls):
+                rb.sample(32)
+            t2 = time.process_time_ns()
+            per_call[side]["extend"].append((t1 - t0) / args.calls / 1e3)
+            per_call[side]["sample"].append((t2 - t1) / args.calls / 1e3)
+        print(
+            f"round {r}: "
+            + "; ".join(
+                f"{s}: extend {per_call[s]['extend'][-1]:.1f} sample {per_call[s]['sample'][-1]:.1f}"
+                for s in SIDES
+            ),
+            flush=True,
+        )
+    median = {s: {k: statistics.median(v) for k, v in d.items()} for s, d in per_call.items()}
+    print("CPU us per call, medians: buffer, extend (one frame), sample(32)")
+    for s in SIDES:
+        print(f"  {s:16s} {median[s]['extend']:7.1f} {median[s]['sample']:7.1f}")
+    out = {
+        "rounds": args.rounds,
+        "calls": args.calls,
+        "machine": f"{os.cpu_count()} CPU cores ({platform.machine()}), no GPU, torch "
+        f"{torch.__version__}, threads 1, Python {platform.python_version()}",
+        "median_us_per_call": median,
+        "us_per_call": per_call,
+    }
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
