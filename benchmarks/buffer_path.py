@@ -25,9 +25,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import statistics
 import sys
 import time
@@ -37,6 +34,7 @@ from tensordict import TensorDict
 from torchrl.data import ReplayBuffer
 from torchrl.envs import Transform
 
+from coinbench.provenance import code_commit, machine_line, write_json
 from torchrl_coin import RewardOffset
 from torchrl_coin.training._fast import LeafwiseTensorStorage, ObservingCompose
 
@@ -125,15 +123,13 @@ def main(argv: list[str] | None = None) -> int:
     out = {
         "rounds": args.rounds,
         "calls": args.calls,
-        "machine": f"{os.cpu_count()} CPU cores ({platform.machine()}), no GPU, torch "
-        f"{torch.__version__}, threads 1, Python {platform.python_version()}",
+        "machine": machine_line(),
+        "code": code_commit("torchrl_coin", "benchmarks/buffer_path.py"),
         "median_us_per_call": median,
         "us_per_call": per_call,
     }
     if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+        write_json(args.json, out)
     return 0
 
 

@@ -24,9 +24,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
-import os
-import platform
 import statistics
 import sys
 import time
@@ -34,6 +31,8 @@ import warnings
 from typing import Any
 
 import torch
+
+from coinbench.provenance import machine_line, write_json
 
 warnings.filterwarnings("ignore", message="No target network updater")
 
@@ -148,8 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         "env": args.env,
         "steps": args.steps,
         "repeats": args.repeats,
-        "machine": f"{os.cpu_count()} CPU cores ({platform.machine()}), no GPU, torch "
-        f"{torch.__version__}, threads 1, Python {platform.python_version()}",
+        "machine": machine_line(),
         "median_us_per_step": median,
         "coin_minus_egreedy_us_per_step": extra,
         "ratio_steps_per_cpu_s": egreedy["total"] / coin["total"],
@@ -157,9 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         "update_alone_us": alone,
     }
     if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+        write_json(args.json, out)
     return 0
 
 

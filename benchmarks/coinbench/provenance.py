@@ -3,11 +3,14 @@ edited since (a run file records both)."""
 
 from __future__ import annotations
 
+import json
+import os
+import platform
 import subprocess
 from pathlib import Path
 from typing import Any
 
-__all__ = ["code_commit"]
+__all__ = ["code_commit", "machine_line", "write_json"]
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -35,3 +38,26 @@ def code_commit(*paths: str, root: Path = ROOT) -> dict[str, Any]:
     except (OSError, subprocess.CalledProcessError):
         return {"commit": None, "dirty": None}
     return {"commit": head, "dirty": bool(dirty)}
+
+
+def machine_line(threads: int = 1) -> str:
+    """The machine a timing ran on, in words (cores, GPU, torch, threads, Python).
+
+    Examples:
+        >>> "CPU cores" in machine_line()
+        True
+    """
+    import torch
+
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
+    return (
+        f"{os.cpu_count()} CPU cores ({platform.machine()}), {gpu}, torch {torch.__version__}, "
+        f"threads {threads}, Python {platform.python_version()}"
+    )
+
+
+def write_json(path: str, result: dict[str, Any]) -> None:
+    """Writes a benchmark's result to ``path`` (its folder made if needed), indented."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(result, f, indent=2)
