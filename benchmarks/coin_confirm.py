@@ -23,6 +23,7 @@ and the held-out seeds apart.
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -287,6 +288,7 @@ def continual_verdict(
             diff = f"{d:+.3f} [{lo:+.3f}, {hi:+.3f}]"
             costs[env] = hi < 0
         lines.append(f"| {env} | " + " | ".join(cells) + f" | {diff} |")
+    lines += _iteration_table(runs, CONTINUAL_ARMS[:3], loss, seeds)
     lines += ["", "| arm | normalised IQM AUC [95% CI] | runs |", "|---|---|---|"]
     iqms: dict[str, tuple[float, float, float]] = {}
     for arm in CONTINUAL_ARMS:
@@ -330,6 +332,41 @@ def continual_verdict(
     out.mkdir(parents=True, exist_ok=True)
     (out / "verdict_continual.md").write_text(text)
     return text
+
+
+def _iteration_table(
+    runs: Sequence[Mapping[str, Any]], arms: Sequence[str], loss: str, seeds
+) -> list[str]:
+    """Markdown lines: per env and arm, the COIN iterations of its runs (median, range, and
+    how many runs had any), from each run file's ``coin_iterations``."""
+    from coinbench.protocol import ENVS
+
+    lines = [
+        "",
+        "COIN iterations per run: median (range), runs with at least one.",
+        "",
+        "| env | " + " | ".join(f"`{a}`" for a in arms) + " |",
+        "|---|" + "---|" * len(arms),
+    ]
+    for env in ENVS:
+        cells = []
+        for arm in arms:
+            counts = sorted(
+                int(r.get("coin_iterations") or 0)
+                for r in runs
+                if r["env_id"] == env
+                and r["strategy"] == arm
+                and r["loss"] == loss
+                and int(r["seed"]) in seeds
+            )
+            if not counts:
+                cells.append("-")
+                continue
+            any_ = sum(c > 0 for c in counts)
+            median = statistics.median(counts)
+            cells.append(f"{median:g} ({counts[0]}-{counts[-1]}), {any_} of {len(counts)}")
+        lines.append(f"| {env} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _floor_status(below: bool, missing: Sequence[str]) -> str:

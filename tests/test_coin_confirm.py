@@ -237,3 +237,14 @@ def test_continual_rule_waits_for_every_run(tmp_path):
     runs = _continual_runs(lambda e: 0.9, lambda e: 0.1, seeds=range(15, 17))
     text = coin_confirm.continual_verdict(tmp_path, runs=runs)
     assert "(incomplete: not a verdict)" in text and "Adopt" not in text
+
+
+def test_continual_verdict_counts_each_arms_iterations(tmp_path):
+    runs = _continual_runs(lambda e: 0.6, lambda e: 0.6)
+    for r in runs:
+        if r["strategy"] == "coin-greedy-td-absorbing" and r["env_id"] == "CartPole-v1":
+            r["coin_iterations"] = {15: 0, 16: 2, 17: 3, 18: 0, 19: 7}[r["seed"]]
+    text = coin_confirm.continual_verdict(tmp_path, runs=runs)
+    row = next(line for line in text.splitlines() if line.startswith("| CartPole-v1 | 2 ("))
+    # the candidate: median 2 of (0, 0, 2, 3, 7), 3 runs with any; its twin and the defaults none
+    assert row == "| CartPole-v1 | 2 (0-7), 3 of 5 | 0 (0-0), 0 of 5 | 0 (0-0), 0 of 5 |"
