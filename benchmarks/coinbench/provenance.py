@@ -1,5 +1,5 @@
-"""Which code made a result: the checkout's commit and whether the files that run were
-edited since (a run file records both)."""
+"""Where a result came from: the checkout's commit and whether the files that run were
+edited since (a run file records both), the machine in words; and writing a result file."""
 
 from __future__ import annotations
 
