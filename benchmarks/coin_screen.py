@@ -216,6 +216,10 @@ CANDIDATES["coin-greedy-td-absorbing-never"] = {
     "trigger_options": {"threshold": 0.0},
 }
 CANDIDATES["package-defaults"] = {"strategy": "dual-coin-egreedy"}
+# the paper's greedy dual-COIN with the package's parts, one argument away from the
+# defaults (DQNConfig(strategy="dual-coin")): measured beside the confirmation's arms on
+# the same seeds (benchmarks/results/continual_confirm/README.md), no rule judges it
+CANDIDATES["package-greedy"] = {"strategy": "dual-coin"}
 
 #: (strategy, loss form) in the queue's order
 QUEUE: tuple[tuple[str, str], ...] = (
