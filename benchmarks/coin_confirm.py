@@ -237,6 +237,9 @@ CONTINUAL_ARMS = (
     "package-defaults",
     "reward-shift",
 )
+#: arms run on the same seeds beside the rule's, reported and not judged: the paper's
+#: greedy dual-COIN at the package's defaults
+CONTINUAL_BESIDE = ("package-greedy",)
 CONTINUAL_SEEDS: tuple[int, ...] = (15, 16, 17, 18, 19)
 CONTINUAL_OUT = _HERE / "results" / "continual_confirm"
 #: the rule's (1): how far below the defaults' normalised IQM the candidate's may lie
@@ -288,7 +291,10 @@ def continual_verdict(
             diff = f"{d:+.3f} [{lo:+.3f}, {hi:+.3f}]"
             costs[env] = hi < 0
         lines.append(f"| {env} | " + " | ".join(cells) + f" | {diff} |")
-    lines += _iteration_table(runs, CONTINUAL_ARMS[:3], loss, seeds)
+    beside = [
+        a for a in CONTINUAL_BESIDE if any(r["strategy"] == a and r["loss"] == loss for r in runs)
+    ]
+    lines += _iteration_table(runs, (*CONTINUAL_ARMS[:3], *beside), loss, seeds)
     lines += ["", "| arm | normalised IQM AUC [95% CI] | runs |", "|---|---|---|"]
     iqms: dict[str, tuple[float, float, float]] = {}
     for arm in CONTINUAL_ARMS:
@@ -328,10 +334,50 @@ def continual_verdict(
             if ok_iqm and ok_cost
             else "**Not adopted**: the defaults stay.",
         ]
+    for arm in beside:
+        lines += _beside_table(runs, arm, defaults, loss, seeds)
     text = "\n".join(lines) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / "verdict_continual.md").write_text(text)
     return text
+
+
+def _beside_table(
+    runs: Sequence[Mapping[str, Any]], arm: str, reference: str, loss: str, seeds
+) -> list[str]:
+    """Markdown lines for an arm run beside the rule's (not judged): per env its mean AUC,
+    ``reference``'s, and the bootstrap CI of the difference; its normalised IQM AUC."""
+    from coinbench.protocol import ENVS, normalise
+    from coinbench.stats import bootstrap_diff_ci, stratified_iqm_ci
+
+    lines = [
+        "",
+        f"Beside the rule (reported, not judged): `{arm}`.",
+        "",
+        f"| env | `{arm}` AUC (n) | `{reference}` AUC (n) | `{arm}` minus `{reference}` [95% CI] |",
+        "|---|---|---|---|",
+    ]
+    scores: dict[str, list[float]] = {}
+    for env in ENVS:
+        a = _aucs(runs, env, arm, loss, seeds)
+        b = _aucs(runs, env, reference, loss, seeds)
+        scores[env] = [normalise(env, v) for v in a.values()]
+        cells = [f"{sum(v.values()) / len(v):.3f} ({len(v)})" if v else "- (0)" for v in (a, b)]
+        diff = "-"
+        if a and b:
+            d, lo, hi = bootstrap_diff_ci(list(a.values()), list(b.values()))
+            diff = f"{d:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+        lines.append(f"| {env} | " + " | ".join(cells) + f" | {diff} |")
+    n = sum(len(v) for v in scores.values())
+    expected = len(ENVS) * len(seeds)
+    if n:
+        i = stratified_iqm_ci(scores)
+        lines += [
+            "",
+            f"`{arm}` normalised IQM AUC: {i[0]:.3f} [{i[1]:.3f}, {i[2]:.3f}] ({n} of "
+            f"{expected} runs{'' if n == expected else ', incomplete'}).",
+        ]
+    return lines
 
 
 def _iteration_table(

@@ -248,3 +248,20 @@ def test_continual_verdict_counts_each_arms_iterations(tmp_path):
     row = next(line for line in text.splitlines() if line.startswith("| CartPole-v1 | 2 ("))
     # the candidate: median 2 of (0, 0, 2, 3, 7), 3 runs with any; its twin and the defaults none
     assert row == "| CartPole-v1 | 2 (0-7), 3 of 5 | 0 (0-0), 0 of 5 | 0 (0-0), 0 of 5 |"
+
+
+def test_continual_verdict_reports_an_arm_beside_the_rule(tmp_path):
+    runs = _continual_runs(lambda e: 0.6, lambda e: 0.6)
+    # without its runs the verdict has no such table, and the rule is judged all the same
+    text = coin_confirm.continual_verdict(tmp_path, runs=runs)
+    assert "package-greedy" not in text and "**Not adopted**" in text
+    runs += _runs("package-greedy", lambda e, s: _scale(e, 0.5 + 0.01 * s), seeds=[15, 16])
+    text = coin_confirm.continual_verdict(tmp_path, runs=runs)
+    assert "Beside the rule (reported, not judged): `package-greedy`." in text
+    assert "(12 of 30 runs, incomplete)" in text
+    # judged by the four arms only: the incomplete arm beside them changes no verdict
+    assert "**Not adopted**" in text and "(incomplete: not a verdict)" not in text
+    beside = text.split("Beside the rule")[1].splitlines()
+    row = next(line for line in beside if line.startswith("| CartPole-v1 |"))
+    # its two seeds against the defaults' five, and a difference with its CI
+    assert row.count("(2) |") == 1 and row.count("(5) |") == 1 and " [" in row
