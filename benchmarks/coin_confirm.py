@@ -82,16 +82,35 @@ def _load(folders: Sequence[Path]) -> list[dict[str, Any]]:
     return runs
 
 
-def _aucs(runs: Sequence[Mapping[str, Any]], env: str, strategy: str, loss: str, seeds) -> dict:
-    """AUC per seed of one cell (a later folder's run of the same seed wins)."""
+def _cell(
+    runs: Sequence[Mapping[str, Any]], env: str, strategy: str, loss: str, seeds
+) -> dict[int, Mapping[str, Any]]:
+    """The runs of one cell by seed (a later folder's run of the same seed wins)."""
     return {
-        int(r["seed"]): float(r["auc"])
+        int(r["seed"]): r
         for r in runs
         if r["env_id"] == env
         and r["strategy"] == strategy
         and r["loss"] == loss
         and int(r["seed"]) in seeds
     }
+
+
+def _aucs(runs: Sequence[Mapping[str, Any]], env: str, strategy: str, loss: str, seeds) -> dict:
+    """AUC per seed of one cell (a later folder's run of the same seed wins)."""
+    return {s: float(r["auc"]) for s, r in _cell(runs, env, strategy, loss, seeds).items()}
+
+
+def _mean_cell(aucs: Mapping[int, float]) -> str:
+    """A table cell: the mean AUC and how many seeds it is over."""
+    return f"{sum(aucs.values()) / len(aucs):.3f} ({len(aucs)})" if aucs else "- (0)"
+
+
+def _diff_ci(a: Mapping[int, float], b: Mapping[int, float]) -> tuple[float, float, float]:
+    """Mean of ``a`` minus mean of ``b`` and its 95% bootstrap CI (seeds resampled within each)."""
+    from coinbench.stats import bootstrap_diff_ci
+
+    return bootstrap_diff_ci(list(a.values()), list(b.values()))
 
 
 def verdict(
@@ -107,7 +126,7 @@ def verdict(
     import coin_screen
 
     from coinbench.protocol import ENVS, PAR_MARGIN, normalise
-    from coinbench.stats import bootstrap_ci, bootstrap_diff_ci, stratified_iqm_ci
+    from coinbench.stats import bootstrap_ci, stratified_iqm_ci
 
     coin_screen._register()
     if runs is None:
@@ -150,7 +169,7 @@ def verdict(
                     cells.append("no runs")
                     missing.append(base)
                     continue
-                d, dlo, dhi = bootstrap_diff_ci(list(c.values()), list(b.values()))
+                d, dlo, dhi = _diff_ci(c, b)
                 cells.append(f"{d:+.3f} [{dlo:+.3f}, {dhi:+.3f}] (n={len(b)})")
                 below = below or dhi < 0
                 if base == "egreedy":
@@ -259,7 +278,7 @@ def continual_verdict(
     each arm (the suite's stratified bootstrap); the two conditions, judged only once every
     run has finished."""
     from coinbench.protocol import ENVS, normalise
-    from coinbench.stats import bootstrap_diff_ci, stratified_iqm_ci
+    from coinbench.stats import stratified_iqm_ci
 
     cand, never, defaults = CONTINUAL_ARMS[:3]
     seeds = set(CONTINUAL_SEEDS)
@@ -280,14 +299,11 @@ def continual_verdict(
     ]
     costs: dict[str, bool] = {}
     for env in ENVS:
-        cells = []
-        for arm in CONTINUAL_ARMS:
-            v = auc[(env, arm)]
-            cells.append(f"{sum(v.values()) / len(v):.3f} ({len(v)})" if v else "- (0)")
+        cells = [_mean_cell(auc[(env, arm)]) for arm in CONTINUAL_ARMS]
         a, b = auc[(env, never)], auc[(env, cand)]
         diff = "-"
         if a and b:
-            d, lo, hi = bootstrap_diff_ci(list(a.values()), list(b.values()))
+            d, lo, hi = _diff_ci(a, b)
             diff = f"{d:+.3f} [{lo:+.3f}, {hi:+.3f}]"
             costs[env] = hi < 0
         lines.append(f"| {env} | " + " | ".join(cells) + f" | {diff} |")
@@ -348,7 +364,7 @@ def _beside_table(
     """Markdown lines for an arm run beside the rule's (not judged): per env its mean AUC,
     ``reference``'s, and the bootstrap CI of the difference; its normalised IQM AUC."""
     from coinbench.protocol import ENVS, normalise
-    from coinbench.stats import bootstrap_diff_ci, stratified_iqm_ci
+    from coinbench.stats import stratified_iqm_ci
 
     lines = [
         "",
@@ -362,12 +378,11 @@ def _beside_table(
         a = _aucs(runs, env, arm, loss, seeds)
         b = _aucs(runs, env, reference, loss, seeds)
         scores[env] = [normalise(env, v) for v in a.values()]
-        cells = [f"{sum(v.values()) / len(v):.3f} ({len(v)})" if v else "- (0)" for v in (a, b)]
         diff = "-"
         if a and b:
-            d, lo, hi = bootstrap_diff_ci(list(a.values()), list(b.values()))
+            d, lo, hi = _diff_ci(a, b)
             diff = f"{d:+.3f} [{lo:+.3f}, {hi:+.3f}]"
-        lines.append(f"| {env} | " + " | ".join(cells) + f" | {diff} |")
+        lines.append(f"| {env} | {_mean_cell(a)} | {_mean_cell(b)} | {diff} |")
     n = sum(len(v) for v in scores.values())
     expected = len(ENVS) * len(seeds)
     if n:
@@ -399,11 +414,7 @@ def _iteration_table(
         for arm in arms:
             counts = sorted(
                 int(r.get("coin_iterations") or 0)
-                for r in runs
-                if r["env_id"] == env
-                and r["strategy"] == arm
-                and r["loss"] == loss
-                and int(r["seed"]) in seeds
+                for r in _cell(runs, env, arm, loss, seeds).values()
             )
             if not counts:
                 cells.append("-")
@@ -539,7 +550,6 @@ def compare(
     """A Markdown table: per env, strategy ``a``'s mean AUC minus ``b``'s on ``seeds``, with
     the verdict's bootstrap CI (an env where either has no run is named, not compared)."""
     from coinbench.protocol import ENVS
-    from coinbench.stats import bootstrap_diff_ci
 
     if runs is None:
         runs = _load([SUITE_RUNS, out])
@@ -555,7 +565,7 @@ def compare(
             absent = ", ".join(name for name, got in ((a, x), (b, y)) if not got)
             lines.append(f"| {env} | no runs of {absent} | - |")
             continue
-        d, lo, hi = bootstrap_diff_ci(list(x.values()), list(y.values()))
+        d, lo, hi = _diff_ci(x, y)
         lines.append(f"| {env} | {d:+.3f} [{lo:+.3f}, {hi:+.3f}] | {len(x)} and {len(y)} |")
     return "\n".join(lines)
 
