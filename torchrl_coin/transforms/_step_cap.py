@@ -137,15 +137,35 @@ class _HostMedian:
     cap as last written, so that a write that does not change it leaves its tensor (and
     its version counter) alone.
 
-    ``of`` is the buffers it was read from and their versions after its own last write;
-    any other change (a load, a write of several rewards, a move) makes it stale, and it
-    is read again from the buffers.
+    A write goes to the sample and its count through NumPy views of their memory (a
+    store, not a tensor op; the tensors hold the same values at once, and their version
+    counters do not move). ``of`` is the buffers it was read from and their versions;
+    any other change (a load, a write of several rewards, a move) changes one of them,
+    and it is read again from the buffers.
     """
 
-    __slots__ = ("cap", "held", "high", "low", "negative_zeros", "of", "positive_zeros")
+    __slots__ = (
+        "cap",
+        "count_np",
+        "held",
+        "high",
+        "low",
+        "negative_zeros",
+        "of",
+        "positive_zeros",
+        "sample_np",
+        "size",
+    )
 
-    def __init__(self, sample: torch.Tensor, count: torch.Tensor, cap: torch.Tensor) -> None:
+    def __init__(
+        self,
+        sample: torch.Tensor,
+        count: torch.Tensor,
+        cap: torch.Tensor,
+        best: torch.Tensor | None,
+    ) -> None:
         self.held = int(count)
+        self.size = sample.numel()
         self.low: list[float] = []
         self.high: list[float] = []
         # zeros of each sign held: with both, which zero the median is is nanmedian's choice
@@ -154,7 +174,38 @@ class _HostMedian:
         for value in sample.reshape(-1)[: self.held].tolist():
             self.push(value)
         self.cap = float(cap)
-        self.of: tuple[Any, ...] = ()
+        self.sample_np = sample.detach().view(-1).numpy()
+        self.count_np = count.detach().numpy()
+        self.of = _versions(sample, count, cap, best)
+
+    def current(
+        self,
+        sample: torch.Tensor,
+        count: torch.Tensor,
+        cap: torch.Tensor,
+        best: torch.Tensor | None,
+    ) -> bool:
+        """Whether the buffers (``best``: the largest ending reward, or ``None``) are the
+        ones it was read from, changed only through it."""
+        of = self.of
+        return (
+            of[0] is sample
+            and of[1] is count
+            and of[2] is cap
+            and of[3] is best
+            and of[4] == sample._version
+            and of[5] == count._version
+            and of[6] == cap._version
+            and (best is None or of[7] == best._version)
+        )
+
+    def append(self, value: float) -> None:
+        """Writes ``value`` to the sample's next slot and counts it (the caller checked
+        that there is one)."""
+        self.sample_np[self.held] = value
+        self.held += 1
+        self.count_np[()] = self.held
+        self.push(value)
 
     def push(self, value: float) -> None:
         if value == 0.0:
@@ -176,11 +227,15 @@ class _HostMedian:
         """The lower of the two middle values (:func:`sample_median`'s); ``None`` if empty."""
         return -self.low[0] if self.low else None
 
+    def held_count(self) -> int:
+        """How many entries the sample holds."""
+        return self.held
 
-def _versions(*tensors: torch.Tensor) -> tuple[Any, ...]:
+
+def _versions(*tensors: torch.Tensor | None) -> tuple[Any, ...]:
     """The tensors and their in-place version counters (what a host-side copy was read
-    from: any other write changes a counter)."""
-    return (*tensors, *(t._version for t in tensors))
+    from: any other write changes a counter); ``None`` stands for an absent tensor."""
+    return (*tensors, *(t._version for t in tensors if t is not None))
 
 
 class StepRewardCap:
@@ -280,19 +335,27 @@ class StepRewardCap:
         torch.where(torch.isnan(median), cap, median.clamp_min(0.0), out=cap)
         fill.wrote(int(n), lambda: int(count))  # the handful of host reads per run
 
-    def _observe_one_on_host(self, reward: torch.Tensor, terminated: torch.Tensor) -> bool:
+    def _observe_one_on_host(self, reward: torch.Tensor, terminated: torch.Tensor | None) -> bool:
         """:meth:`_observe_step_rewards` and :meth:`_observe_ending_rewards` of one 1-step
         reward on the CPU (what a replay buffer of one frame per batch writes), with host
         reads, which cost nothing there: the same sample, count, cap and largest ending
         reward, without a ``nanmedian`` over the sample per write, and a cap tensor that
         is written only when its value changes. Returns ``False`` (nothing done) where it
-        does not apply: another device, several rewards, ``cap="largest"``.
+        does not apply: another device, several rewards, no single terminal flag beside
+        the reward, ``cap="largest"``. Runs without autograd's context: nothing it does
+        is recorded.
 
         The median is :func:`sample_median`'s, bit for bit; among equal middle
         values the heaps do not say which zero (``0.0`` or ``-0.0``) ``nanmedian`` returns,
         so a sample holding zeros of both signs takes :func:`sample_median` where the
         median is zero."""
-        if self.cap != "median" or reward.numel() != 1 or reward.device.type != "cpu":
+        if (
+            self.cap != "median"
+            or terminated is None
+            or reward.numel() != 1
+            or terminated.numel() != 1
+            or not (reward.is_cpu and terminated.is_cpu)
+        ):
             return False
         buffers = self._buffers
         sample, count, cap = (
@@ -301,24 +364,22 @@ class StepRewardCap:
             buffers["step_reward_cap"],
         )
         best = buffers["ending_reward_max"] if self.ending_floor else None
-        if any(t.device.type != "cpu" for t in (sample, count, cap)) or (
-            best is not None and best.device.type != "cpu"
-        ):
-            return False
         fill = self._fill
-        raw = float(reward.item())
+        host = fill.host
+        if host is None or not host.current(sample, count, cap, best):
+            if not all(t.is_cpu for t in (sample, count, cap)) or (
+                best is not None and not best.is_cpu
+            ):
+                return False
+            host = fill.host = _HostMedian(sample, count, cap, best)
+        raw = reward.item()
         finite = math.isfinite(raw)  # of the reward as written, as isfinite(reward)
         value = raw if reward.dtype == sample.dtype else float(reward.to(sample.dtype).item())
         ended = bool(terminated.item())
         if not fill.full:
-            host = fill.host
-            if host is None or host.of != _versions(sample, count, cap):
-                host = fill.host = _HostMedian(sample, count, cap)
-            if finite and not ended and host.held < sample.numel():
-                sample.reshape(-1)[host.held] = value
-                count.add_(1)
-                host.held += 1
-                host.push(value)
+            if finite and not ended and host.held < host.size:
+                host.append(value)
+                fill.padded = None  # its copy with NaN padding is made again when read
                 median = host.median()
                 if median == 0.0 and host.negative_zeros and host.positive_zeros:
                     median = float(sample_median(sample, count))  # which zero: its choice
@@ -327,12 +388,13 @@ class StepRewardCap:
                     if new != host.cap or math.copysign(1.0, new) != math.copysign(1.0, host.cap):
                         cap.fill_(new)
                         host.cap = new
-            fill.wrote(1, lambda: host.held)
-            host.of = _versions(sample, count, cap)
+                        host.of = _versions(sample, count, cap, best)
+            fill.wrote(1, host.held_count)
         if best is not None and ended and finite:
             current = float(best)
             if value > current:  # torch.maximum keeps the first of equal values (and NaN)
                 best.fill_(value)
+                host.of = _versions(sample, count, cap, best)
         return True
 
     def _cap_write(

@@ -211,7 +211,8 @@ class RewardOffset(StepRewardCap, Transform):
         if out_keys is None:
             out_keys = list(in_keys)
         super().__init__(in_keys=in_keys, out_keys=out_keys)
-        # (key, state tensors, (B, V_T)) of the last device the constants were asked on
+        # (device, dtype, state names, state tensors, their versions, the constants) of the
+        # last device the constants were asked on
         self._constants_cache: tuple[Any, ...] | None = None
         self.terminal = terminal
         self.gamma = gamma
@@ -368,7 +369,8 @@ class RewardOffset(StepRewardCap, Transform):
             )
         if terminated.shape != reward.shape:
             terminated = terminated.reshape(reward.shape)
-        if terminated.device != reward.device:
+        # is_cpu first: a device comparison builds two device objects
+        if not (terminated.is_cpu and reward.is_cpu) and terminated.device != reward.device:
             terminated = terminated.to(reward.device)
         if terminated.dtype != torch.bool:
             terminated = terminated.bool()
@@ -385,25 +387,28 @@ class RewardOffset(StepRewardCap, Transform):
         """
         if torch.compiler.is_compiling():
             return self._compute_constants(device, dtype)
-        state = self._state_tensors()
+        buffers = self._buffers
         cached = self._constants_cache
         if cached is not None and cached[0] == device and cached[1] == dtype:
-            held, versions = cached[2], cached[3]
-            if len(held) == len(state) and all(
-                a is b and a._version == v for a, b, v in zip(held, state, versions)
-            ):
-                return cached[4]
+            for name, held, version in zip(cached[2], cached[3], cached[4]):
+                tensor = buffers[name]
+                if tensor is not held or tensor._version != version:
+                    break
+            else:
+                return cached[5]
+        names = self._state_names()
+        state = tuple(cast(torch.Tensor, buffers[name]) for name in names)
         constants = self._compute_constants(device, dtype)
         versions = tuple(t._version for t in state)
-        self._constants_cache = (device, dtype, state, versions, constants)
+        self._constants_cache = (device, dtype, names, state, versions, constants)
         return constants
 
-    def _state_tensors(self) -> tuple[torch.Tensor, ...]:
-        buffers = self._buffers
-        names = ["offset", "absorbing_value", "step_reward_cap"]
-        names += ["ending_reward_max"] if self.ending_floor else []
-        names += ["charge_base"] if self.iteration_charge else []
-        return tuple(cast(torch.Tensor, buffers[name]) for name in names)
+    def _state_names(self) -> tuple[str, ...]:
+        """The buffers the constants are made from."""
+        names: tuple[str, ...] = ("offset", "absorbing_value", "step_reward_cap")
+        names += ("ending_reward_max",) if self.ending_floor else ()
+        names += ("charge_base",) if self.iteration_charge else ()
+        return names
 
     @torch.no_grad()
     def _compute_constants(
@@ -553,6 +558,13 @@ class RewardOffset(StepRewardCap, Transform):
         if not self._gathers or self._in_env() or not is_tensor_collection(tensordict):
             return tensordict
         _, terminated, steps, rewards = self._read_transitions(tensordict, "data written")
+        # one frame on the CPU: host reads, no autograd context needed
+        if (
+            steps is None
+            and len(rewards) == 1
+            and self._observe_one_on_host(rewards[0][0], terminated)
+        ):
+            return tensordict
         for reward, _ in rewards:
             self.observe_rewards(reward, terminated, steps)
         return tensordict
@@ -605,9 +617,9 @@ class RewardOffset(StepRewardCap, Transform):
         """
         if not self._gathers or reward.numel() == 0:
             return
-        terminated = self._flags(reward, terminated)
         if steps is None and self._observe_one_on_host(reward, terminated):
             return
+        terminated = self._flags(reward, terminated)
         finite = torch.isfinite(reward)
         gk = None if steps is None else self._discount_k(reward, steps)
         self._observe_step_rewards(reward, terminated, gk, finite)
