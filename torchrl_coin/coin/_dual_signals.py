@@ -28,8 +28,9 @@ class SignalTracker:
 
     It counts ``frames``, ``episodes`` and ``updates`` (its :meth:`state_dict`) and hands
     what it reads to the parts that use it: the trigger, the scale tracker (where
-    ``tracks_scale``), the probe's window of recent transitions (a converged trigger) and
-    the ``RewardOffset``'s absorbing terminal value.
+    ``tracks_scale``), the probe's window of recent transitions (a converged trigger
+    whose probe does not read it from the replay buffer) and the ``RewardOffset``'s
+    absorbing terminal value.
 
     :meth:`observe` makes no host read: it counts the frames, copies the few tensors it
     reads (rewards, done flags, returns, terminal flags; a collector may reuse a batch's
@@ -52,6 +53,8 @@ class SignalTracker:
         reads_terminated (bool): whether terminal flags are read (a start on the median
             non-terminal reward reads them beside the offset's terminal modes).
         recent (int): how many recent transitions the probe keeps.
+        keeps_window (bool): whether the probe's window is kept from the observed batches
+            (a converged trigger whose probe reads no :class:`~torchrl_coin.coin.probes.BufferWindow`).
     """
 
     #: pending frames at which :meth:`observe` folds them
@@ -69,6 +72,7 @@ class SignalTracker:
         tracks_scale: bool,
         reads_terminated: bool,
         recent: int,
+        keeps_window: bool,
     ) -> None:
         self.keys = keys
         self._next_subkeys = keys.next_subkeys()
@@ -80,6 +84,7 @@ class SignalTracker:
         self.tracks_scale = tracks_scale
         self.reads_terminated = reads_terminated
         self.recent = recent
+        self.keeps_window = keeps_window
         self.frames = 0
         self._episodes = 0
         self.updates = 0
@@ -177,7 +182,7 @@ class SignalTracker:
         self._pending_frames += num_frames
         self.frames += num_frames
         self.trigger.observe_steps(num_frames)
-        if self.trigger.uses_convergence:
+        if self.keeps_window:
             shared = {self._shared["reward"]: copies[0]}
             if done is raw_done:
                 shared[self._shared["done"]] = copies[1]

@@ -69,7 +69,9 @@ class ConvergedTrigger(Trigger):
         check_every (int, optional): env steps between two measurements (the controller
             reads it). Defaults to ``1000``.
         recent (int, optional): number of most recent transitions whose TD errors are
-            measured (the controller reads it). Defaults to ``1000``.
+            measured (the controller reads them from its replay buffer, the latest written,
+            or keeps copies of the batches it observes where the buffer's layout does not
+            say which are the latest). Defaults to ``1000``.
         num_probe (int, optional): states in the probe set whose mean value the trigger
             watches (its :attr:`probe`, drawn from the replay buffer on first use).
             Defaults to ``256``.

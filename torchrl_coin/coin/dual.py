@@ -31,7 +31,7 @@ from torchrl_coin.coin.bonus import (
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import COINIteration, OffsetTarget
 from torchrl_coin.coin.keys import COINKeys
-from torchrl_coin.coin.probes import ValueProbe
+from torchrl_coin.coin.probes import BufferWindow, ValueProbe
 from torchrl_coin.coin.scale import MEDIAN_SAMPLE, RewardScale
 from torchrl_coin.coin.start import ScaledStart
 from torchrl_coin.coin.trainer_hook import TrainerHook
@@ -202,6 +202,10 @@ class DualCOIN(TrainerHook):
         self.meter = ConvergenceMeter(
             trig, self.values, reward_offset, loss_module, self.keys.td_error
         )
+        # the window of recent transitions: the buffer's latest, where its layout says
+        # which they are (nothing copied per batch), else copies of the observed batches
+        if trig.uses_convergence:
+            self.meter.probe.read_window_from(BufferWindow.of(replay_buffer, self.meter.recent))
         # the reward and return scale is read from every collected batch only where a part
         # uses it (the per-step loop of the other configurations does not pay for it)
         tracks_scale = (
@@ -220,6 +224,7 @@ class DualCOIN(TrainerHook):
             tracks_scale=tracks_scale,
             reads_terminated=basis is not None,
             recent=self.meter.recent,
+            keeps_window=trig.uses_convergence and self.meter.probe.window_source is None,
         )
         self.history: list[tuple[int, float, float]] = []  # (frames, bonus, offset after)
         self._iteration_hooks: list[Callable[[float], Any]] = []

@@ -9,8 +9,15 @@ from typing import Any, cast
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
+from torchrl.data import (  # type: ignore[import-untyped]
+    RoundRobinWriter,
+    TensorDictRoundRobinWriter,
+    TensorStorage,
+)
 
-__all__ = ["ValueProbe", "module_device"]
+from torchrl_coin._compat import writer_cursor
+
+__all__ = ["BufferWindow", "ValueProbe", "module_device"]
 
 #: one batch of the window kept as its leaves, without building a tensordict for it:
 #: ``(keys, tensors, frames, device)``, each tensor ``[frames, ...]``
@@ -24,7 +31,10 @@ class ValueProbe:
     mean value tracks how the values move: learning moving them, a COIN iteration
     lowering them by ``b / (1 - gamma)`` and the learner absorbing it. The window holds
     the latest collected transitions: what the greedy policy did lately, whose TD errors
-    say whether the values have settled along its trajectories (Definition 5).
+    say whether the values have settled along its trajectories (Definition 5). The window
+    is read from the replay buffer where :meth:`read_window_from` gave it a
+    :class:`BufferWindow` (nothing is kept per batch then), else kept from the batches
+    handed to :meth:`keep_recent` / :meth:`keep_recent_leaves`.
 
     Args:
         size (int): states in the probe set.
@@ -47,6 +57,12 @@ class ValueProbe:
         self._recent_sizes: deque[int] = deque()
         self._recent_frames = 0
         self._td: list[float] = []  # fallback without a loss module
+        self.window_source: BufferWindow | None = None
+
+    def read_window_from(self, source: BufferWindow | None) -> None:
+        """Reads the window from ``source`` (the latest transitions of a replay buffer)
+        instead of keeping copies of the collected batches; ``None``: keep copies."""
+        self.window_source = source
 
     def set_states(self, states: TensorDictBase, in_keys: Sequence[NestedKey] | None) -> None:
         """Keeps (a copy of) the first ``size`` of ``states``, only the network's inputs."""
@@ -96,6 +112,8 @@ class ValueProbe:
 
     def recent_batch(self) -> TensorDictBase | None:
         """The window's transitions as one tensordict of new tensors (``None``: empty)."""
+        if self.window_source is not None:
+            return self.window_source()
         parts: list[TensorDictBase] = []
         run: list[Leaves] = []
         for entry in self._recent:
@@ -176,6 +194,56 @@ class ValueProbe:
         self._recent_sizes = deque(td.numel() for td in recent)
         self._recent_frames = sum(self._recent_sizes)
         self._td = [float(x) for x in state.get("td", [])]
+
+
+class BufferWindow:
+    """The latest ``size`` transitions written to a replay buffer, read from its storage
+    when asked for, in the order they were written (fewer while it holds fewer).
+
+    The controller's window of recent transitions when its replay buffer is written in
+    the same order as the batches it observes (the recipe's loop, and any loop that
+    extends the buffer with each collected batch): the same transitions as copies of
+    those batches would give, with nothing copied per batch. Build it with :meth:`of`,
+    which says where the buffer's layout allows it.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, ReplayBuffer
+        >>> rb = ReplayBuffer(storage=LazyTensorStorage(4))
+        >>> for i in range(6):
+        ...     _ = rb.extend(TensorDict({"x": torch.tensor([float(i)])}, [1]))
+        >>> BufferWindow.of(rb, 3)()["x"]
+        tensor([3., 4., 5.])
+    """
+
+    def __init__(self, replay_buffer: Any, size: int) -> None:
+        self.replay_buffer = replay_buffer
+        self.size = int(size)
+
+    @classmethod
+    def of(cls, replay_buffer: Any, size: int) -> BufferWindow | None:
+        """The window of ``replay_buffer``, or ``None`` where its layout does not say which
+        transitions are the latest: a storage other than a one-dimensional tensor storage,
+        or a writer other than TorchRL's round-robin writers."""
+        storage = getattr(replay_buffer, "storage", None)
+        writer = getattr(replay_buffer, "writer", None)
+        if not isinstance(storage, TensorStorage) or getattr(storage, "ndim", 1) != 1:
+            return None
+        if type(writer) not in (RoundRobinWriter, TensorDictRoundRobinWriter):
+            return None
+        return cls(replay_buffer, size)
+
+    def __call__(self) -> TensorDictBase | None:
+        """The latest transitions as one tensordict of new tensors (``None``: empty)."""
+        storage = self.replay_buffer.storage
+        held = len(storage)
+        if held == 0:
+            return None
+        k = min(self.size, held)
+        cursor = writer_cursor(self.replay_buffer)  # the next position written
+        index = torch.arange(cursor - k, cursor) % storage.max_size
+        return storage[index]
 
 
 def _from_leaves(run: list[Leaves]) -> TensorDictBase:
