@@ -169,6 +169,9 @@ def bench_strategies(args) -> dict:
     med = {s: statistics.median(r[key] for r in rs) for s, rs in runs.items()}
     other = sides[1]
     ratio_name = "ratio_coin_over_egreedy" if other == "egreedy" else "ratio_fast_over_plain"
+    # each repeat's two runs ran back to back: their ratio is immune to a drift of the
+    # machine's speed between repeats
+    pairs = [a[key] / b[key] for a, b in zip(runs["dual-coin"], runs[other])]
     out = {
         "env": args.env,
         "steps": args.steps,
@@ -180,11 +183,14 @@ def bench_strategies(args) -> dict:
         "metric": key,
         "median_steps_per_s": med,
         ratio_name: med["dual-coin"] / med[other],
+        "pair_ratios": pairs,
+        "median_pair_ratio": statistics.median(pairs),
         "runs": runs,
     }
     print(
         f"{args.env}: dual-coin {med['dual-coin']:.1f} steps/s, {other} {med[other]:.1f} "
-        f"steps/s, {ratio_name} {out[ratio_name]:.3f} ({key}, median of {args.repeats})"
+        f"steps/s, {ratio_name} {out[ratio_name]:.3f} ({key}, median of {args.repeats}); "
+        f"per repeat {', '.join(f'{r:.3f}' for r in pairs)}, median {out['median_pair_ratio']:.3f}"
     )
     return out
 
