@@ -9,10 +9,10 @@ from typing import Any
 
 import pytest
 import torch
+from _offset_batches import dqn_loss
 from tensordict import TensorDict
-from torchrl.data import LazyTensorStorage, ListStorage, OneHot, ReplayBuffer
-from torchrl.modules import MLP, QValueActor
-from torchrl.objectives import DQNLoss
+from test_deferred_signals import _batch as observed_batch
+from torchrl.data import LazyTensorStorage, ListStorage, ReplayBuffer
 
 from torchrl_coin import DualCOIN, RewardOffset
 from torchrl_coin.coin.convergence import ConvergedTrigger
@@ -22,32 +22,12 @@ GAMMA = 0.9
 
 
 def _batch(g: torch.Generator, n: int) -> TensorDict:
-    ends = torch.rand(n, 1, generator=g) < 0.15
-    terminated = ends & (torch.rand(n, 1, generator=g) < 0.7)
-    return TensorDict(
-        {
-            "observation": torch.randn(n, 3, generator=g),
-            "action": torch.nn.functional.one_hot(torch.randint(2, (n,), generator=g), 2),
-            "next": {
-                "observation": torch.randn(n, 3, generator=g),
-                "reward": torch.randn(n, 1, generator=g) + 0.5,
-                "done": ends,
-                "terminated": terminated,
-                "truncated": ends & ~terminated,
-                "episode_reward": torch.randn(n, 1, generator=g) * 3,
-            },
-        },
-        [n],
-    )
+    return observed_batch(g, n, 0)
 
 
 def _run(frames_per_batch: int, copies: bool, capacity: int = 2_000) -> tuple[list, Any]:
     torch.manual_seed(0)
-    qnet = QValueActor(
-        MLP(in_features=3, out_features=2, num_cells=[8]), in_keys=["observation"], spec=OneHot(2)
-    )
-    loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
-    loss.make_value_estimator(gamma=GAMMA)
+    loss = dqn_loss(GAMMA)
     rb = ReplayBuffer(storage=LazyTensorStorage(capacity), batch_size=8, transform=RewardOffset())
     trigger = ConvergedTrigger(
         threshold=100.0, min_updates=20, min_value_change=0.0, absorbed=0.0,
@@ -109,11 +89,7 @@ def test_the_window_is_the_latest_transitions_in_the_order_written():
 
 def test_a_buffer_of_another_layout_keeps_copies_of_the_observed_batches():
     assert BufferWindow.of(ReplayBuffer(storage=ListStorage(10)), 5) is None
-    qnet = QValueActor(
-        MLP(in_features=3, out_features=2, num_cells=[8]), in_keys=["observation"], spec=OneHot(2)
-    )
-    loss = DQNLoss(qnet, action_space="one-hot", delay_value=True)
-    loss.make_value_estimator(gamma=GAMMA)
+    loss = dqn_loss(GAMMA)
     rb = ReplayBuffer(storage=ListStorage(100), transform=RewardOffset())
     coin = DualCOIN.from_loss(loss, rb)
     assert coin.meter.probe.window_source is None and coin.signals.keeps_window
