@@ -203,7 +203,9 @@ class BufferWindow:
     The controller's window of recent transitions when its replay buffer is written in
     the same order as the batches it observes (the recipe's loop, and any loop that
     extends the buffer with each collected batch): the same transitions as copies of
-    those batches would give, with nothing copied per batch. Build it with :meth:`of`,
+    those batches would give, with nothing copied per batch. In a buffer whose transform
+    writes n-step transitions (TorchRL's ``MultiStepTransform``) they are the n-step
+    transitions the learner samples, the latest ones written. Build it with :meth:`of`,
     which says where the buffer's layout allows it.
 
     Examples:
