@@ -558,13 +558,6 @@ class RewardOffset(StepRewardCap, Transform):
         if not self._gathers or self._in_env() or not is_tensor_collection(tensordict):
             return tensordict
         _, terminated, steps, rewards = self._read_transitions(tensordict, "data written")
-        # one frame on the CPU: host reads, no autograd context needed
-        if (
-            steps is None
-            and len(rewards) == 1
-            and self._observe_one_on_host(rewards[0][0], terminated)
-        ):
-            return tensordict
         for reward, _ in rewards:
             self.observe_rewards(reward, terminated, steps)
         return tensordict
@@ -587,7 +580,6 @@ class RewardOffset(StepRewardCap, Transform):
             ref = container.__dict__.get("_container")
         return False
 
-    @torch.no_grad()
     def observe_rewards(
         self,
         reward: torch.Tensor,
@@ -617,13 +609,15 @@ class RewardOffset(StepRewardCap, Transform):
         """
         if not self._gathers or reward.numel() == 0:
             return
+        # one frame on the CPU: host reads, outside autograd's context (nothing to record)
         if steps is None and self._observe_one_on_host(reward, terminated):
             return
-        terminated = self._flags(reward, terminated)
-        finite = torch.isfinite(reward)
-        gk = None if steps is None else self._discount_k(reward, steps)
-        self._observe_step_rewards(reward, terminated, gk, finite)
-        self._observe_ending_rewards(reward, terminated, finite)
+        with torch.no_grad():
+            terminated = self._flags(reward, terminated)
+            finite = torch.isfinite(reward)
+            gk = None if steps is None else self._discount_k(reward, steps)
+            self._observe_step_rewards(reward, terminated, gk, finite)
+            self._observe_ending_rewards(reward, terminated, finite)
 
     # ------------------------------------------------------------- specs
     def transform_reward_spec(self, reward_spec: TensorSpec) -> TensorSpec:
