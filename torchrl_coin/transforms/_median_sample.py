@@ -1,0 +1,213 @@
+"""The median sample of ``RewardOffset(cap="median")``: the first :data:`CAP_SAMPLE`
+non-terminal rewards written, appended without a host read (:func:`sample_extend`), their
+median (:func:`sample_median`), and the host-side bookkeeping that keeps one-frame CPU writes
+cheap (how full the sample is known to be; a two-heap copy of it whose median is a push)."""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Callable
+from typing import Any
+
+import torch
+
+__all__ = ["CAP_SAMPLE", "FillState", "HostMedian", "sample_extend", "sample_median", "versions"]
+
+#: how many non-terminal rewards (the first ones written) ``cap="median"`` reads
+CAP_SAMPLE = 10_000
+
+
+@torch.no_grad()
+def sample_extend(
+    sample: torch.Tensor, count: torch.Tensor, values: torch.Tensor, keep: torch.Tensor
+) -> None:
+    """Appends the entries of ``values`` where ``keep`` is true to a fixed-size sample, in
+    order, until it is full; ``count`` (a 0-d long tensor) is how many it holds.
+
+    Masked tensor ops only: no host read, so a write on an accelerator does not wait.
+
+    Examples:
+        >>> import torch
+        >>> sample, count = torch.zeros(3), torch.tensor(0)
+        >>> sample_extend(sample, count, torch.tensor([5.0, 6.0, 7.0]), torch.tensor([True, False, True]))
+        >>> sample_extend(sample, count, torch.tensor([8.0, 9.0]), torch.tensor([True, True]))
+        >>> sample, count
+        (tensor([5., 7., 8.]), tensor(3))
+    """
+    size = sample.numel()
+    values = values.reshape(-1).to(sample.dtype)
+    keep = keep.reshape(-1)
+    position = count + torch.cumsum(keep, 0) - 1
+    accept = keep & (position < size)
+    # rejected entries go to one extra slot past the end, which is dropped
+    index = torch.where(accept, position, torch.full_like(position, size))
+    scratch = torch.cat([sample.reshape(-1), sample.new_zeros(1)])
+    scratch.scatter_(0, index, values)
+    sample.copy_(scratch[:size].reshape(sample.shape))
+    count.add_(accept.sum())
+
+
+def sample_median(sample: torch.Tensor, count: torch.Tensor) -> torch.Tensor:
+    """The median of the first ``count`` entries of ``sample`` (the lower of the two middle
+    values for an even count, as :func:`torch.median`); NaN while it is empty. No host read.
+
+    Examples:
+        >>> import torch
+        >>> sample_median(torch.tensor([3.0, -1.0, 2.0, 0.0]), torch.tensor(3))
+        tensor(2.)
+    """
+    filled = torch.arange(sample.numel(), device=sample.device) < count
+    return torch.where(filled, sample.reshape(-1), torch.nan).nanmedian()
+
+
+class FillState:
+    """Host-side bookkeeping of the median sample of a :class:`StepRewardCap`.
+
+    ``full``: the sample is known to be full; ``written``: rewards written so far;
+    ``next_check``: the count of written rewards at which how many it holds is next read;
+    ``bound``: at least how many entries it holds (exact where read); ``padded``: the
+    sample with NaN past its count (what its median reads), kept beside the buffers and
+    made again whenever they changed other than by a write; ``padded_of``: the
+    (sample, count, their versions) it was made from; ``count_view``: the count as a
+    1-element view (the slot a one-reward write goes to).
+    """
+
+    __slots__ = (
+        "bound",
+        "count_view",
+        "full",
+        "host",
+        "next_check",
+        "padded",
+        "padded_of",
+        "written",
+    )
+
+    def __init__(self) -> None:
+        self.full = False
+        self.written = 0
+        self.next_check = CAP_SAMPLE
+        self.bound = 0
+        self.padded: torch.Tensor | None = None
+        self.padded_of: tuple[Any, ...] = ()
+        self.count_view = torch.zeros(1, dtype=torch.long)
+        self.host: HostMedian | None = None
+
+    def wrote(self, n: int, held: Callable[[], int]) -> None:
+        """Counts ``n`` rewards written; once their count reaches the next check, reads how
+        many the sample holds (``held()``) and whether it is full."""
+        self.bound = min(self.bound + n, CAP_SAMPLE)
+        self.written += n
+        if self.written >= self.next_check:
+            self.bound = held()
+            self.full = self.bound >= CAP_SAMPLE
+            self.next_check = self.written + CAP_SAMPLE // 10
+
+
+class HostMedian:
+    """A host-side copy of a CPU median sample, for one-reward writes: the values it holds
+    in two heaps (the lower half as negated values, the upper half), so that the median
+    of a write is a heap push instead of a ``nanmedian`` over the whole sample, and the
+    cap as last written, so that a write that does not change it leaves its tensor (and
+    its version counter) alone.
+
+    A write goes to the sample and its count through NumPy views of their memory (a
+    store, not a tensor op; the tensors hold the same values at once, and their version
+    counters do not move). ``of`` is the buffers it was read from and their versions;
+    any other change (a load, a write of several rewards, a move) changes one of them,
+    and it is read again from the buffers.
+    """
+
+    __slots__ = (
+        "cap",
+        "count_np",
+        "held",
+        "high",
+        "low",
+        "negative_zeros",
+        "of",
+        "positive_zeros",
+        "sample_np",
+        "size",
+    )
+
+    def __init__(
+        self,
+        sample: torch.Tensor,
+        count: torch.Tensor,
+        cap: torch.Tensor,
+        best: torch.Tensor | None,
+    ) -> None:
+        self.held = int(count)
+        self.size = sample.numel()
+        self.low: list[float] = []
+        self.high: list[float] = []
+        # zeros of each sign held: with both, which zero the median is is nanmedian's choice
+        self.negative_zeros = 0
+        self.positive_zeros = 0
+        for value in sample.reshape(-1)[: self.held].tolist():
+            self.push(value)
+        self.cap = float(cap)
+        self.sample_np = sample.detach().view(-1).numpy()
+        self.count_np = count.detach().numpy()
+        self.of = versions(sample, count, cap, best)
+
+    def current(
+        self,
+        sample: torch.Tensor,
+        count: torch.Tensor,
+        cap: torch.Tensor,
+        best: torch.Tensor | None,
+    ) -> bool:
+        """Whether the buffers (``best``: the largest ending reward, or ``None``) are the
+        ones it was read from, changed only through it."""
+        of = self.of
+        return (
+            of[0] is sample
+            and of[1] is count
+            and of[2] is cap
+            and of[3] is best
+            and of[4] == sample._version
+            and of[5] == count._version
+            and of[6] == cap._version
+            and (best is None or of[7] == best._version)
+        )
+
+    def append(self, value: float) -> None:
+        """Writes ``value`` to the sample's next slot and counts it (the caller checked
+        that there is one)."""
+        self.sample_np[self.held] = value
+        self.held += 1
+        self.count_np[()] = self.held
+        self.push(value)
+
+    def push(self, value: float) -> None:
+        if value == 0.0:
+            if math.copysign(1.0, value) < 0.0:
+                self.negative_zeros += 1
+            else:
+                self.positive_zeros += 1
+        low, high = self.low, self.high
+        if low and value > -low[0]:
+            heapq.heappush(high, value)
+        else:
+            heapq.heappush(low, -value)
+        if len(low) > len(high) + 1:
+            heapq.heappush(high, -heapq.heappop(low))
+        elif len(high) > len(low):
+            heapq.heappush(low, -heapq.heappop(high))
+
+    def median(self) -> float | None:
+        """The lower of the two middle values (:func:`sample_median`'s); ``None`` if empty."""
+        return -self.low[0] if self.low else None
+
+    def held_count(self) -> int:
+        """How many entries the sample holds."""
+        return self.held
+
+
+def versions(*tensors: torch.Tensor | None) -> tuple[Any, ...]:
+    """The tensors and their in-place version counters (what a host-side copy was read
+    from: any other write changes a counter); ``None`` stands for an absent tensor."""
+    return (*tensors, *(t._version for t in tensors if t is not None))
