@@ -203,7 +203,7 @@ def test_batches_on_another_device_than_the_transform_reuse_one_copy_of_its_stat
     assert offset._constants(reward.device, reward.dtype) is not first
 
 
-def test_the_shift_compiles_without_graph_breaks():
+def test_the_shift_and_the_sample_path_compile_without_graph_breaks():
     dynamo = pytest.importorskip("torch._dynamo")
     offset = RewardOffset(0.5, terminal="capped", cap="median", ending_floor=True, gamma=GAMMA)
     offset.observe_rewards(torch.rand(64, 1), torch.rand(64, 1) < 0.1)
@@ -215,3 +215,7 @@ def test_the_shift_compiles_without_graph_breaks():
         pytest.skip(f"torch._dynamo.explain unavailable: {err}")
     assert explained.graph_break_count == 0, explained.break_reasons
     torch.testing.assert_close(offset.shift(reward, terminated), expected)
+    batch = TensorDict({"next": {"reward": reward, "terminated": terminated}}, [32])
+    explained = dynamo.explain(offset.forward)(batch.clone())  # the buffer's sample path
+    assert explained.graph_break_count == 0, explained.break_reasons
+    torch.testing.assert_close(offset(batch.clone())["next", "reward"], expected)

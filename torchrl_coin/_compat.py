@@ -1,9 +1,9 @@
 """The one place where TorchRL internals are read or written.
 
-Everything here touches a name TorchRL does not document as public. Each function is
+Everything here touches a name TorchRL (or tensordict) does not document as public. Each function is
 small and guarded by ``tests/test_compat.py``, which fails with a message naming the
 internal when a TorchRL release renames or removes it. Nothing else in the package
-reads an underscored TorchRL attribute.
+reads an underscored TorchRL or tensordict attribute.
 """
 
 from __future__ import annotations
@@ -11,16 +11,18 @@ from __future__ import annotations
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.trainers import TrainerHookBase
 
 __all__ = [
     "TrainerHookBase",
     "built_value_estimator",
     "disable_private_key_filter",
+    "entry",
     "has_forward_hooks",
     "multistep_window",
     "reduce_loss",
+    "replace_entry",
     "set_multistep_window",
     "set_writer_cursor",
     "soft_update_keys",
@@ -29,6 +31,21 @@ __all__ = [
     "storage_filters_keys",
     "writer_cursor",
 ]
+
+
+def entry(tensordict: TensorDict, key: str) -> Any:
+    """``tensordict.get(key, None)`` for a plain ``TensorDict`` and a string key, without
+    the key parsing of the public ``get`` (``TensorDict._get_str``): the hot reads of the
+    sample and write paths, where that parsing costs as much as the read."""
+    return tensordict._get_str(key, None)
+
+
+def replace_entry(tensordict: TensorDict, key: str, value: torch.Tensor) -> None:
+    """``tensordict.set(key, value)`` for a plain ``TensorDict`` and a string key, without
+    the key parsing of the public ``set`` (``TensorDict._set_str``); the value is checked
+    against the batch size and device, and a locked tensordict refuses it, as ``set``
+    does."""
+    tensordict._set_str(key, value, inplace=False, validated=False)
 
 
 def built_value_estimator(loss_module) -> Any:

@@ -6,9 +6,10 @@ import warnings
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 
+from torchrl_coin._compat import entry
 from torchrl_coin.coin.keys import KEY_HINTS, COINKeys
 from torchrl_coin.coin.probes import ValueProbe
 from torchrl_coin.coin.scale import RewardScale
@@ -34,7 +35,8 @@ class SignalTracker:
 
     :meth:`observe` makes no host read: it counts the frames, copies the few tensors it
     reads (rewards, done flags, returns, terminal flags; a collector may reuse a batch's
-    memory for the next one) and keeps them pending. :meth:`fold` checks them and hands
+    memory for the next one) and keeps them pending; of a one-frame batch on the CPU it
+    keeps the values (a read there waits for no device, and costs less than a copy). :meth:`fold` checks them and hands
     them over, all pending batches in one vectorised pass: before anything reads what they
     change (:attr:`episodes`, the scale tracker's statistics, the trigger's episode
     returns: the controller folds before it asks a trigger that reads them, and at
@@ -90,6 +92,9 @@ class SignalTracker:
         self.updates = 0
         self._pending: list[_Pending] = []
         self._pending_frames = 0
+        # one-frame CPU batches kept as host values (see _observe_one_on_host), and dtypes
+        self._host: list[tuple[Any, Any, Any, Any]] = []
+        self._host_kinds: tuple[Any, ...] = ()
         # the window's keys (the loss's in_keys) with their "next" sub-keys, or None
         self._window_keys: list[tuple[NestedKey, str | None]] | None = None
         if loss_module is not None and loss_module.in_keys:
@@ -107,6 +112,11 @@ class SignalTracker:
             name: unravel_key(getattr(keys, name)) for name in ("reward", "done", "terminated")
         }
         scale.before_use = self.fold
+        # the signals' names in "next" where every one is read there (the default keys)
+        subs = [self._next_subkeys[n] for n in ("reward", "done", "episode_reward", "terminated")]
+        self._plain_names: list[str] | None = None
+        if all(isinstance(n, str) for n in subs):
+            self._plain_names = [n for n in subs if n is not None]
         # whether observe_loss reads the TD errors the loss wrote into the sample
         self._needs_td = trigger.uses_td_errors or (
             trigger.uses_convergence and loss_module is None
@@ -115,7 +125,7 @@ class SignalTracker:
     @property
     def episodes(self) -> int:
         """Episodes that ended (folds the pending batches first)."""
-        if self._pending:
+        if self._pending_frames:
             self.fold()
         return self._episodes
 
@@ -141,6 +151,26 @@ class SignalTracker:
             )
         return value
 
+    def _plain_signals(self, batch: Any, reads_terminated: bool) -> tuple[Any, ...] | None:
+        """The signals of a plain ``TensorDict`` batch whose keys are all ``("next", name)``
+        (the default keys), read directly: ``(next, reward, done, episode return, terminal
+        flags or None)``; ``None`` where another case applies or a key is missing (the
+        general reads say what is missing)."""
+        names = self._plain_names
+        if names is None or type(batch) is not TensorDict:
+            return None
+        nxt = entry(batch, "next")
+        if type(nxt) is not TensorDict:
+            return None
+        reward, done, ep_reward, terminated = (entry(nxt, name) for name in names)
+        if reward is None or done is None or ep_reward is None:
+            return None
+        if not reads_terminated:
+            terminated = None
+        elif terminated is None:
+            return None
+        return nxt, reward, done, ep_reward, terminated
+
     def observe(self, batch: TensorDictBase) -> None:
         """Reads a collected batch: env steps, rewards and the returns of episodes that ended.
 
@@ -151,13 +181,16 @@ class SignalTracker:
         the next :meth:`fold`, where a NaN or infinite reward raises a ``ValueError``
         that names its frames, before any state changes.
         """
-        nxt = batch.get("next", None)
-        reward = self._get(batch, "reward", nxt)
-        done = self._get(batch, "done", nxt)
-        ep_reward = self._get(batch, "episode_reward", nxt)
-        terminated = None
-        if self.reward_offset.terminal_correction or self.reads_terminated:
-            terminated = self._get(batch, "terminated", nxt)
+        reads_terminated = self.reward_offset.terminal_correction or self.reads_terminated
+        signals = self._plain_signals(batch, reads_terminated)
+        if signals is not None:
+            nxt, reward, done, ep_reward, terminated = signals
+        else:
+            nxt = batch.get("next", None)
+            reward = self._get(batch, "reward", nxt)
+            done = self._get(batch, "done", nxt)
+            ep_reward = self._get(batch, "episode_reward", nxt)
+            terminated = self._get(batch, "terminated", nxt) if reads_terminated else None
         if ep_reward.shape[-1:] != (1,) or reward.shape[-1:] != (1,):
             raise ValueError(
                 "DualCOIN.observe: rewards must be scalar per step (shape [..., 1]); got "
@@ -169,7 +202,18 @@ class SignalTracker:
         if done.shape != ep_reward.shape:
             done = done.expand_as(ep_reward) if done.numel() < ep_reward.numel() else done
             done = done.reshape(ep_reward.shape)
-        if self._pending and reward.device != self._pending[0][0].device:
+        if not self.keeps_window and self._observe_one_on_host(reward, done, ep_reward, terminated):
+            self._count(1)
+            return
+        if self._host:
+            self._flush_host()
+        pending = self._pending
+        # is_cpu first: a device comparison builds two device objects
+        if (
+            pending
+            and not (reward.is_cpu and pending[0][0].is_cpu)
+            and reward.device != pending[0][0].device
+        ):
             self.fold()  # the pending batches are concatenated: one device at a time
         copies = (
             reward.clone(),
@@ -179,9 +223,6 @@ class SignalTracker:
         )
         num_frames = int(batch.numel())
         self._pending.append(copies)
-        self._pending_frames += num_frames
-        self.frames += num_frames
-        self.trigger.observe_steps(num_frames)
         if self.keeps_window:
             shared = {self._shared["reward"]: copies[0]}
             if done is raw_done:
@@ -189,8 +230,67 @@ class SignalTracker:
             if copies[3] is not None:
                 shared[self._shared["terminated"]] = copies[3]
             self._keep_recent(batch, nxt, num_frames, shared)
+        self._count(num_frames)
+
+    def _count(self, num_frames: int) -> None:
+        """Counts the frames of an observed batch, and folds once enough are pending."""
+        self._pending_frames += num_frames
+        self.frames += num_frames
+        self.trigger.observe_steps(num_frames)
         if self._pending_frames >= self.FOLD_FRAMES:
             self.fold()
+
+    def _observe_one_on_host(
+        self,
+        reward: torch.Tensor,
+        done: torch.Tensor,
+        ep_reward: torch.Tensor,
+        terminated: torch.Tensor | None,
+    ) -> bool:
+        """Keeps the values of a one-frame batch on the CPU (what a collector of one
+        frame per batch yields) as host values instead of tensor copies: a read there
+        waits for no device, and costs less than a copy. They become one tensor per
+        signal, in order, at the next :meth:`fold` (or before a batch of another kind).
+        Returns ``False`` (nothing kept) for any other batch."""
+        if (
+            reward.numel() != 1
+            or done.numel() != 1
+            or ep_reward.numel() != 1
+            or not (reward.is_cpu and done.is_cpu and ep_reward.is_cpu)
+        ):
+            return False
+        if terminated is not None and (terminated.numel() != 1 or not terminated.is_cpu):
+            return False
+        if self._pending and not self._pending[0][0].is_cpu:
+            return False  # batches on another device are pending: the general path folds
+        kinds = (
+            reward.dtype,
+            done.dtype,
+            ep_reward.dtype,
+            None if terminated is None else terminated.dtype,
+        )
+        if self._host and kinds != self._host_kinds:
+            self._flush_host()
+        self._host_kinds = kinds
+        self._host.append(
+            (
+                reward.item(),
+                done.item(),
+                ep_reward.item(),
+                None if terminated is None else terminated.item(),
+            )
+        )
+        return True
+
+    def _flush_host(self) -> None:
+        """The host values kept by :meth:`_observe_one_on_host` as one pending batch of
+        CPU tensors (the dtypes they were read from), after the batches before them."""
+        host, kinds = self._host, self._host_kinds
+        self._host = []
+        columns = list(zip(*host))
+        tensors = [torch.tensor(column, dtype=dtype) for column, dtype in zip(columns[:3], kinds)]
+        terminated = None if kinds[3] is None else torch.tensor(columns[3], dtype=kinds[3])
+        self._pending.append((tensors[0], tensors[1], tensors[2], terminated))
 
     def fold(self) -> None:
         """Checks the pending batches and hands them over (episode count, the trigger's
@@ -198,6 +298,8 @@ class SignalTracker:
         reads. A NaN or infinite reward raises a ``ValueError`` naming its frames before
         any state changes (the batches stay pending: every later fold raises again,
         until :meth:`load_state_dict` restores a state)."""
+        if self._host:
+            self._flush_host()
         pending = self._pending
         if not pending:
             return
@@ -332,6 +434,7 @@ class SignalTracker:
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         """Restores :meth:`state_dict`; batches still pending are dropped."""
         self._pending = []
+        self._host = []
         self._pending_frames = 0
         self.frames = int(state_dict.get("frames", 0))
         self._episodes = int(state_dict.get("episodes", 0))

@@ -8,12 +8,13 @@ from collections.abc import Sequence
 from typing import Any, cast
 
 import torch
-from tensordict import TensorDictBase, is_tensor_collection
+from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from tensordict.utils import NestedKey
 from torchrl.data import Bounded, TensorSpec, Unbounded  # type: ignore[import-untyped]
 from torchrl.envs import EnvBase  # type: ignore[import-untyped]
 from torchrl.envs.transforms import Compose, Transform  # type: ignore[import-untyped]
 
+from torchrl_coin._compat import entry, replace_entry
 from torchrl_coin.transforms._keys import _as_tuple, transform_reward_spec
 from torchrl_coin.transforms._options import (
     ABSORBING_CLOCKS,
@@ -517,10 +518,44 @@ class RewardOffset(StepRewardCap, Transform):
             rewards.append((reward, okey))
         return source, terminated, steps, rewards
 
+    def _plain_transition(
+        self, tensordict: Any
+    ) -> tuple[TensorDict, torch.Tensor, torch.Tensor | None, str] | None:
+        """The common case of :meth:`_read_transitions`, read directly: a plain
+        ``TensorDict`` of 1-step transitions (no ``steps_key``) with a ``"next"``
+        ``TensorDict`` holding the one reward key and the terminal flag (string keys).
+        Returns ``(next tensordict, reward, terminal flags or None, out key)``; ``None``
+        where another case applies or a key is missing (the general path reads it, or
+        says what is missing)."""
+        if type(tensordict) is not TensorDict:
+            return None
+        keys = self._plain_keys()
+        if keys is None:
+            return None
+        reward_key, out_key, terminated_key, steps_key = keys
+        nxt = entry(tensordict, "next")
+        if type(nxt) is not TensorDict or entry(tensordict, steps_key) is not None:
+            return None
+        reward = entry(nxt, reward_key)
+        if reward is None:
+            return None
+        terminated = None
+        if self.terminal_correction:
+            terminated = entry(nxt, terminated_key)
+            if terminated is None:
+                return None
+        return nxt, reward, terminated, out_key
+
+    def _plain_keys(self) -> tuple[str, str, str, str] | None:
+        """``(reward, out, terminal flag)`` keys in a transition's ``"next"`` and the
+        ``steps_key``, where there is one reward key and all four are strings there."""
+        self._buffer_keys()
+        return self.__dict__["_buffer_keys_cache"][2]
+
     def _buffer_keys(self) -> tuple[_Keys, _Keys]:
         """The terminal flag's and the ``(reward, out)`` keys of a stored transition, as
         full keys and as keys in its ``"next"`` sub-tensordict (made once per set of keys)."""
-        spec = (self.terminated_key, tuple(self.in_keys), tuple(self.out_keys))
+        spec = (self.terminated_key, self.steps_key, tuple(self.in_keys), tuple(self.out_keys))
         cached = self.__dict__.get("_buffer_keys_cache")
         if cached is None or cached[0] != spec:
             terminated = self._transition_key(self.terminated_key)
@@ -533,7 +568,11 @@ class RewardOffset(StepRewardCap, Transform):
             ]
             full: _Keys = (terminated, list(pairs))
             nested: _Keys = (_under_next(terminated), under)
-            cached = (spec, (full, nested))
+            plain = None
+            names = [*(k for pair in under for k in pair), nested[0], self.steps_key]
+            if len(under) == 1 and all(isinstance(k, str) for k in names):
+                plain = (under[0][0], under[0][1], nested[0], self.steps_key)
+            cached = (spec, (full, nested), plain)
             self.__dict__["_buffer_keys_cache"] = cached
         return cached[1]
 
@@ -545,6 +584,11 @@ class RewardOffset(StepRewardCap, Transform):
         (see :meth:`shift`). The sampled batch is changed; the storage and the
         transform's state are not (sampling is a read).
         """
+        plain = self._plain_transition(tensordict)
+        if plain is not None:  # one reward of a 1-step transition: the direct reads
+            nxt, reward, terminated, out_key = plain
+            replace_entry(nxt, out_key, self.shift(reward, terminated))
+            return tensordict
         source, terminated, steps, rewards = self._read_transitions(tensordict, "sampled batch")
         for reward, okey in rewards:
             source.set(okey, self.shift(reward, terminated, steps))
@@ -555,7 +599,13 @@ class RewardOffset(StepRewardCap, Transform):
         inverse): gathers the statistics of ``terminal="capped"`` from the transitions
         written (:meth:`observe_rewards`) and returns them unchanged, so the storage keeps
         the raw rewards. Inside an env, where the step path gathers them, a no-op."""
-        if not self._gathers or self._in_env() or not is_tensor_collection(tensordict):
+        if not self._gathers or self._in_env():
+            return tensordict
+        plain = self._plain_transition(tensordict)
+        if plain is not None:
+            self.observe_rewards(plain[1], plain[2])
+            return tensordict
+        if not is_tensor_collection(tensordict):
             return tensordict
         _, terminated, steps, rewards = self._read_transitions(tensordict, "data written")
         for reward, _ in rewards:
