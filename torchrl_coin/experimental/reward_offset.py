@@ -4,8 +4,10 @@ capped value charged every raise of the offset."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
 from torchrl_coin.transforms._options import TERMINAL_MODES
@@ -96,6 +98,38 @@ class AbsorbingRewardOffset(RewardOffset):
             absorbing_clock=absorbing_clock,
             iteration_charge=iteration_charge,
         )
+
+    @torch.no_grad()
+    def update_absorbing(self, num_updates: int = 1) -> None:
+        r"""Advances the absorbing state's value by ``num_updates`` learner updates.
+
+        The absorbing state loops on itself with reward ``-B``; its value is "trained"
+        like a one-state network on the self-loop target ``-B + gamma * V`` and tracked
+        by a soft target update of rate ``absorbing_tau``:
+        ``V <- V + tau * (-B - (1 - gamma) V)``. ``k`` such updates have the closed form
+
+        .. math::
+            V_k = V^* + (V_0 - V^*) (1 - \tau (1 - \gamma))^k, \quad V^* = -B / (1 - \gamma),
+
+        so the value converges to the closed-form ``-B / (1 - gamma)`` (Lemma 2 holds at
+        convergence) but lags behind a raised offset as every bootstrapped value does.
+        A no-op unless ``terminal="absorbing"``.
+        """
+        if self.terminal != "absorbing" or num_updates <= 0:
+            return
+        gamma = cast(float, self.gamma)  # set: the absorbing mode needs it
+        target = -self.offset / (1.0 - gamma)
+        decay = (1.0 - self.absorbing_tau * (1.0 - gamma)) ** int(num_updates)
+        self.absorbing_value.copy_(target + (self.absorbing_value - target) * decay)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if self.terminal == "absorbing":
+            raise ValueError(
+                "RewardOffset(terminal='absorbing') learns its terminal value from the "
+                "learner's updates, which an env step does not see: put it in the replay "
+                "buffer (ReplayBuffer(transform=...)), or use terminal='closed-form' in an env."
+            )
+        return super()._call(next_tensordict)
 
 
 AbsorbingRewardOffset.__signature__ = init_signature(AbsorbingRewardOffset)  # type: ignore[attr-defined]

@@ -26,6 +26,7 @@ from torchrl_coin._compat import (
 from torchrl_coin.experimental.reward_offset import AbsorbingRewardOffset
 from torchrl_coin.training._fast import LeafwiseTensorStorage, ObservingCompose
 from torchrl_coin.training.config import DQNConfig
+from torchrl_coin.transforms._keys import transition_key
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
 __all__ = [
@@ -91,7 +92,7 @@ def stored_keys(loss: DQNLoss, offset: RewardOffset | None, *, n_step: bool = Fa
         keys |= {("next", "done"), ("next", "truncated")}
     if offset is not None:
         for k in offset.in_keys:
-            keys.add(offset._transition_key(k))
+            keys.add(transition_key(k))
     return sorted(keys, key=str)
 
 

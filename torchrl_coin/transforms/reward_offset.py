@@ -8,14 +8,14 @@ from collections.abc import Sequence
 from typing import Any, cast
 
 import torch
-from tensordict import TensorDict, TensorDictBase, is_tensor_collection
+from tensordict import TensorDictBase, is_tensor_collection
 from tensordict.utils import NestedKey
 from torchrl.data import Bounded, TensorSpec, Unbounded  # type: ignore[import-untyped]
 from torchrl.envs import EnvBase  # type: ignore[import-untyped]
 from torchrl.envs.transforms import Compose, Transform  # type: ignore[import-untyped]
 
-from torchrl_coin._compat import entry, replace_entry
-from torchrl_coin.transforms._keys import _as_tuple, transform_reward_spec
+from torchrl_coin._compat import replace_entry
+from torchrl_coin.transforms._keys import transform_reward_spec
 from torchrl_coin.transforms._options import (
     ABSORBING_CLOCKS,
     EXPERIMENTAL_OPTIONS,
@@ -24,12 +24,13 @@ from torchrl_coin.transforms._options import (
     check_offset_options,
 )
 from torchrl_coin.transforms._step_cap import CAP_STATISTICS, StepRewardCap
+from torchrl_coin.transforms._transitions import (
+    TransitionKeys,
+    plain_transition,
+    read_transitions,
+)
 
 __all__ = ["ABSORBING_CLOCKS", "CAP_STATISTICS", "TERMINAL_MODES", "RewardOffset"]
-
-
-#: a terminal flag's key and the ``(reward, out)`` key pairs of a stored transition
-_Keys = tuple[NestedKey, list[tuple[NestedKey, NestedKey]]]
 
 
 class RewardOffset(StepRewardCap, Transform):
@@ -273,29 +274,6 @@ class RewardOffset(StepRewardCap, Transform):
             return -self.offset / (1.0 - cast(float, self.gamma))
         return torch.zeros_like(self.offset)
 
-    @torch.no_grad()
-    def update_absorbing(self, num_updates: int = 1) -> None:
-        r"""Advances the absorbing state's value by ``num_updates`` learner updates.
-
-        The absorbing state loops on itself with reward ``-B``; its value is "trained"
-        like a one-state network on the self-loop target ``-B + gamma * V`` and tracked
-        by a soft target update of rate ``absorbing_tau``:
-        ``V <- V + tau * (-B - (1 - gamma) V)``. ``k`` such updates have the closed form
-
-        .. math::
-            V_k = V^* + (V_0 - V^*) (1 - \tau (1 - \gamma))^k, \quad V^* = -B / (1 - \gamma),
-
-        so the value converges to the closed-form ``-B / (1 - gamma)`` (Lemma 2 holds at
-        convergence) but lags behind a raised offset as every bootstrapped value does.
-        A no-op unless ``terminal="absorbing"``.
-        """
-        if self.terminal != "absorbing" or num_updates <= 0:
-            return
-        gamma = cast(float, self.gamma)  # set: the absorbing mode needs it
-        target = -self.offset / (1.0 - gamma)
-        decay = (1.0 - self.absorbing_tau * (1.0 - gamma)) ** int(num_updates)
-        self.absorbing_value.copy_(target + (self.absorbing_value - target) * decay)
-
     def shift(
         self,
         reward: torch.Tensor,
@@ -449,12 +427,6 @@ class RewardOffset(StepRewardCap, Transform):
 
     # ---------------------------------------------------------- env path
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        if self.terminal == "absorbing":
-            raise ValueError(
-                "RewardOffset(terminal='absorbing') learns its terminal value from the "
-                "learner's updates, which an env step does not see: put it in the replay "
-                "buffer (ReplayBuffer(transform=...)), or use terminal='closed-form' in an env."
-            )
         terminated = (
             next_tensordict.get(self.terminated_key, None) if self.terminal_correction else None
         )
@@ -479,102 +451,28 @@ class RewardOffset(StepRewardCap, Transform):
         return tensordict_reset
 
     # ------------------------------------------------- replay-buffer path
-    def _transition_key(self, key: NestedKey) -> tuple[str, ...]:
-        key = _as_tuple(key)
-        return key if key[0] == "next" else ("next", *key)
+    def _transition_keys(self) -> TransitionKeys:
+        """The transform's keys as a stored transition holds them (made again when the
+        transform's keys change)."""
+        keys = self.__dict__.get("_transition_keys_made")
+        settings = (self.terminated_key, self.steps_key, self.in_keys, self.out_keys)
+        if keys is None or not keys.made_from(*settings):
+            keys = TransitionKeys(*settings)
+            self.__dict__["_transition_keys_made"] = keys
+        return keys
 
-    def _read_transitions(
-        self, tensordict: TensorDictBase, where: str
-    ) -> tuple[TensorDictBase, torch.Tensor | None, torch.Tensor | None, list]:
-        """What a batch of transitions holds for the offset: the tensordict the keys are read
-        from and written to (its ``"next"`` sub-tensordict where it has one), the terminal
-        flags, the n-step counts and ``(reward, out_key)`` pairs (``out_key`` in that
-        tensordict). Missing keys raise a ``KeyError`` saying what to store or pass
-        (``where``: the batch's name)."""
-        nxt = tensordict.get("next", None)
-        # every key is under "next" (see _transition_key): read it there
-        source, (terminated_key, reward_keys) = (
-            (tensordict, self._buffer_keys()[0]) if nxt is None else (nxt, self._buffer_keys()[1])
+    def _read_transitions(self, tensordict: TensorDictBase, where: str) -> tuple[Any, ...]:
+        """:func:`~torchrl_coin.transforms._transitions.read_transitions` with this
+        transform's keys and terminal mode."""
+        terminal = self.terminal if self.terminal_correction else None
+        return read_transitions(
+            self._transition_keys(), tensordict, where, terminal=terminal, steps_key=self.steps_key
         )
-        terminated = None
-        if self.terminal_correction:
-            terminated = source.get(terminated_key, None)
-            if terminated is None:
-                raise KeyError(
-                    f"RewardOffset(terminal={self.terminal!r}): terminal flag "
-                    f"{self._transition_key(self.terminated_key)!r} not found in the {where}; "
-                    "store it in the replay buffer or pass terminated_key=<your key>."
-                )
-        steps = tensordict.get(self.steps_key, None)
-        rewards = []
-        for rkey, okey in reward_keys:
-            reward = source.get(rkey, None)
-            if reward is None:
-                full = rkey if nxt is None else ("next", *_as_tuple(rkey))
-                raise KeyError(
-                    f"RewardOffset: reward key {full!r} not found in the {where} "
-                    f"(keys: {list(tensordict.keys(True, True))}); pass in_keys=[<your reward key>]."
-                )
-            rewards.append((reward, okey))
-        return source, terminated, steps, rewards
 
-    def _plain_transition(
-        self, tensordict: Any
-    ) -> tuple[TensorDict, torch.Tensor, torch.Tensor | None, str] | None:
-        """The common case of :meth:`_read_transitions`, read directly: a plain
-        ``TensorDict`` of 1-step transitions (no ``steps_key``) with a ``"next"``
-        ``TensorDict`` holding the one reward key and the terminal flag (string keys).
-        Returns ``(next tensordict, reward, terminal flags or None, out key)``; ``None``
-        where another case applies or a key is missing (the general path reads it, or
-        says what is missing)."""
-        if type(tensordict) is not TensorDict:
-            return None
-        keys = self._plain_keys()
-        if keys is None:
-            return None
-        reward_key, out_key, terminated_key, steps_key = keys
-        nxt = entry(tensordict, "next")
-        if type(nxt) is not TensorDict or entry(tensordict, steps_key) is not None:
-            return None
-        reward = entry(nxt, reward_key)
-        if reward is None:
-            return None
-        terminated = None
-        if self.terminal_correction:
-            terminated = entry(nxt, terminated_key)
-            if terminated is None:
-                return None
-        return nxt, reward, terminated, out_key
-
-    def _plain_keys(self) -> tuple[str, str, str, str] | None:
-        """``(reward, out, terminal flag)`` keys in a transition's ``"next"`` and the
-        ``steps_key``, where there is one reward key and all four are strings there."""
-        self._buffer_keys()
-        return self.__dict__["_buffer_keys_cache"][2]
-
-    def _buffer_keys(self) -> tuple[_Keys, _Keys]:
-        """The terminal flag's and the ``(reward, out)`` keys of a stored transition, as
-        full keys and as keys in its ``"next"`` sub-tensordict (made once per set of keys)."""
-        spec = (self.terminated_key, self.steps_key, tuple(self.in_keys), tuple(self.out_keys))
-        cached = self.__dict__.get("_buffer_keys_cache")
-        if cached is None or cached[0] != spec:
-            terminated = self._transition_key(self.terminated_key)
-            pairs = [
-                (self._transition_key(i), self._transition_key(o))
-                for i, o in zip(self.in_keys, self.out_keys)
-            ]
-            under: list[tuple[NestedKey, NestedKey]] = [
-                (_under_next(i), _under_next(o)) for i, o in pairs
-            ]
-            full: _Keys = (terminated, list(pairs))
-            nested: _Keys = (_under_next(terminated), under)
-            plain = None
-            names = [*(k for pair in under for k in pair), nested[0], self.steps_key]
-            if len(under) == 1 and all(isinstance(k, str) for k in names):
-                plain = (under[0][0], under[0][1], nested[0], self.steps_key)
-            cached = (spec, (full, nested), plain)
-            self.__dict__["_buffer_keys_cache"] = cached
-        return cached[1]
+    def _plain_transition(self, tensordict: Any) -> tuple[Any, ...] | None:
+        """:func:`~torchrl_coin.transforms._transitions.plain_transition` with this
+        transform's keys."""
+        return plain_transition(self._transition_keys(), tensordict, self.terminal_correction)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Shifts the rewards of a batch of transitions (what ``ReplayBuffer.sample`` calls).
@@ -736,11 +634,6 @@ class RewardOffset(StepRewardCap, Transform):
             f"{self.__class__.__name__}(offset={float(self.offset):.4f}, "
             f"terminal={self.terminal!r}{extra}, keys={self.in_keys})"
         )
-
-
-def _under_next(key: tuple[str, ...]) -> str | tuple[str, ...]:
-    """A stored transition's key as read in its ``"next"`` tensordict."""
-    return key[1] if len(key) == 2 else key[1:]
 
 
 def init_signature(cls: type) -> inspect.Signature:
