@@ -162,7 +162,8 @@ class SignalTracker:
         nxt = entry(batch, "next")
         if type(nxt) is not TensorDict:
             return None
-        reward, done, ep_reward, terminated = (entry(nxt, name) for name in names)
+        reward, done = entry(nxt, names[0]), entry(nxt, names[1])
+        ep_reward, terminated = entry(nxt, names[2]), entry(nxt, names[3])
         if reward is None or done is None or ep_reward is None:
             return None
         if not reads_terminated:
