@@ -33,11 +33,11 @@ class SignalTracker:
     whose probe does not read it from the replay buffer) and the ``RewardOffset``'s
     absorbing terminal value.
 
-    :meth:`observe` makes no host read: it counts the frames, copies the few tensors it
-    reads (rewards, done flags, returns, terminal flags; a collector may reuse a batch's
-    memory for the next one) and keeps them pending; of a one-frame batch on the CPU it
-    keeps the values (a read there waits for no device, and costs less than a copy). :meth:`fold` checks them and hands
-    them over, all pending batches in one vectorised pass: before anything reads what they
+    :meth:`observe` makes no host read of a device: it counts the frames, copies the few
+    tensors it reads (rewards, done flags, returns, terminal flags; a collector may reuse a
+    batch's memory for the next one) and keeps them pending; of a one-frame batch on the
+    CPU it keeps the values (a read there waits for no device, and costs less than a copy).
+    :meth:`fold` checks them and hands them over, all pending batches in one vectorised pass: before anything reads what they
     change (:attr:`episodes`, the scale tracker's statistics, the trigger's episode
     returns: the controller folds before it asks a trigger that reads them, and at
     :meth:`state_dict`), and once :data:`FOLD_FRAMES` frames are pending, which bounds the
