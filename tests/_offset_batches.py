@@ -50,3 +50,24 @@ def written(offset: RewardOffset, batch: TensorDict) -> TensorDict:
     transform's inverse, where it gathers its statistics), then sampled (its forward)."""
     offset.inv(batch)
     return offset(batch.clone())
+
+
+def collected(n: int, g: torch.Generator, features: int = 3, p_done: float = 0.3) -> TensorDict:
+    """A collected batch of ``n`` random frames of a two-action env with ``features``
+    observations: terminal where done (no truncation), with episode returns."""
+    done = torch.rand(n, 1, generator=g) < p_done
+    return TensorDict(
+        {
+            "observation": torch.randn(n, features, generator=g),
+            "action": torch.nn.functional.one_hot(torch.randint(2, (n,), generator=g), 2),
+            "next": {
+                "observation": torch.randn(n, features, generator=g),
+                "reward": torch.randn(n, 1, generator=g),
+                "done": done,
+                "terminated": done.clone(),
+                "truncated": torch.zeros_like(done),
+                "episode_reward": torch.randn(n, 1, generator=g),
+            },
+        },
+        [n],
+    )

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from _offset_batches import dqn_loss, transitions
+from _offset_batches import collected, dqn_loss, transitions
 from tensordict import LazyStackedTensorDict, TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
@@ -84,23 +84,7 @@ def test_writes_of_plain_and_lazy_batches_gather_the_same_statistics():
 
 
 def _collected(seed: int, n: int) -> TensorDict:
-    g = torch.Generator().manual_seed(seed)
-    done = torch.rand(n, 1, generator=g) < 0.3
-    return TensorDict(
-        {
-            "observation": torch.randn(n, 3, generator=g),
-            "action": torch.nn.functional.one_hot(torch.randint(2, (n,), generator=g), 2),
-            "next": {
-                "observation": torch.randn(n, 3, generator=g),
-                "reward": torch.randn(n, 1, generator=g),
-                "done": done,
-                "terminated": done.clone(),
-                "truncated": torch.zeros_like(done),
-                "episode_reward": torch.randn(n, 1, generator=g),
-            },
-        },
-        [n],
-    )
+    return collected(n, torch.Generator().manual_seed(seed))
 
 
 def _controller() -> DualCOIN:
