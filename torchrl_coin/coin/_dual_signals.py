@@ -37,12 +37,12 @@ class SignalTracker:
     tensors it reads (rewards, done flags, returns, terminal flags; a collector may reuse a
     batch's memory for the next one) and keeps them pending; of a one-frame batch on the
     CPU it keeps the values (a read there waits for no device, and costs less than a copy).
-    :meth:`fold` checks them and hands them over, all pending batches in one vectorised pass: before anything reads what they
-    change (:attr:`episodes`, the scale tracker's statistics, the trigger's episode
-    returns: the controller folds before it asks a trigger that reads them, and at
-    :meth:`state_dict`), and once :data:`FOLD_FRAMES` frames are pending, which bounds the
-    memory kept. Every reader sees the same numbers as if each batch had been handed over
-    when it was observed.
+    :meth:`fold` checks them and hands them over, all pending batches in one vectorised
+    pass: before anything reads what they change (:attr:`episodes`, the scale tracker's
+    statistics, the trigger's episode returns: the controller folds before it asks a
+    trigger that reads them, and at :meth:`state_dict`), and once :data:`FOLD_FRAMES`
+    frames are pending, which bounds the memory kept. Every reader sees the same numbers
+    as if each batch had been handed over when it was observed.
 
     Args:
         keys (COINKeys): where the signals are read.

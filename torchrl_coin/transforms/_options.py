@@ -22,7 +22,7 @@ PUBLIC_TERMINAL_MODES = ("plain", "closed-form", "capped")
 EXPERIMENTAL_OPTIONS = frozenset({"absorbing_tau", "absorbing_clock", "iteration_charge"})
 
 #: what advances the learned absorbing value: every learner update, or every terminal
-#: transition the learner samples (see :meth:`~torchrl_coin.experimental.AbsorbingRewardOffset.update_absorbing`)
+#: transition the learner samples (see ``AbsorbingRewardOffset.update_absorbing``)
 ABSORBING_CLOCKS = ("updates", "terminals", "batches")
 
 

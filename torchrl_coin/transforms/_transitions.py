@@ -4,7 +4,7 @@ of the reward, the terminal flag and the n-step count, and the reads through the
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -50,7 +50,8 @@ class TransitionKeys:
         self.plain: tuple[str, str, str, str] | None = None
         names = [*(k for pair in under for k in pair), self.nested[0], steps_key]
         if len(under) == 1 and all(isinstance(k, str) for k in names):
-            self.plain = (under[0][0], under[0][1], self.nested[0], steps_key)  # type: ignore[assignment]
+            plain = (under[0][0], under[0][1], self.nested[0], steps_key)
+            self.plain = cast(tuple[str, str, str, str], plain)
 
     def made_from(
         self,
