@@ -7,7 +7,10 @@ per step (``rb.extend``, ``rb.sample``, the update, ``DualCOIN.observe`` /
 ``time.process_time_ns`` (CPU time of this process: other jobs and the VM's steal do not
 count). Reported per env step over the whole run (learning starts at step 1,000), with
 ``rest`` the run's CPU time not inside a wrapped call (the collector, the env, the
-bookkeeping of the loop). The wrapper costs the same on both sides.
+bookkeeping of the loop). The wrapper costs the same on both sides. Also reported: the sum
+of COIN's own calls (``observe``, ``observe_loss``, ``step``, and the buffer's ``extend`` and
+``sample``, where the offset runs) and the ratio by those calls alone, epsilon-greedy's
+total over that total plus them.
 
 With ``--update-alone N``: afterwards, the update step of each side's last run timed on
 its own, outside the loop, on 50 batches sampled from each side's buffer (N updates per
@@ -37,6 +40,8 @@ from coinbench.provenance import machine_line, write_json
 warnings.filterwarnings("ignore", message="No target network updater")
 
 SIDES = ("dual-coin-egreedy", "egreedy")
+#: the pieces that are COIN's own calls (the buffer's two calls run the offset's paths)
+COIN_CALLS = ("coin.observe", "coin.observe_loss", "coin.step", "extend", "sample")
 
 
 def _timed(totals: dict[str, int], name: str, fn):
@@ -140,6 +145,11 @@ def main(argv: list[str] | None = None) -> int:
     for k in keys:
         print(f"  {k:18s} {coin[k]:8.1f} {egreedy[k]:8.1f} {extra[k]:+8.1f}")
     print(f"ratio of steps per CPU second (total): {egreedy['total'] / coin['total']:.3f}")
+    # the work COIN adds directly: its calls, without the update and the rest of the loop,
+    # which run the same code on both sides (on different data)
+    coin_calls = sum(extra.get(k, 0.0) for k in COIN_CALLS)
+    by_calls = egreedy["total"] / (egreedy["total"] + coin_calls)
+    print(f"COIN's calls: {coin_calls:+.1f} us per env step; ratio by those calls: {by_calls:.3f}")
     alone = update_alone(kept, args.update_alone) if args.update_alone > 0 else {}
     for name, values in alone.items():
         print(f"{name}: " + " ".join(f"{v:.1f}" for v in values) + " us per update")
@@ -151,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
         "median_us_per_step": median,
         "coin_minus_egreedy_us_per_step": extra,
         "ratio_steps_per_cpu_s": egreedy["total"] / coin["total"],
+        "coin_calls_us_per_step": coin_calls,
+        "ratio_by_coin_calls": by_calls,
         "runs": runs,
         "update_alone_us": alone,
     }
