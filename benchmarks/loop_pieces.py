@@ -17,9 +17,15 @@ its own, outside the loop, on 50 batches sampled from each side's buffer (N upda
 measurement, the four combinations interleaved, 3 rounds): whether a difference of the
 update inside the loop is the update's own.
 
+With ``--floor``: a third side, epsilon-greedy whose buffer has a transform that does
+nothing (behind the recipe's ``ObservingCompose``, where the offset sits), and what its
+``extend`` and ``sample`` cost over plain epsilon-greedy's: TorchRL's own cost of a buffer
+transform in the loop, which any offset transform there pays.
+
 Usage::
 
     python benchmarks/loop_pieces.py --steps 4000 --repeats 3 --json out.json
+    python benchmarks/loop_pieces.py --steps 6000 --repeats 3 --floor --json out.json
     python benchmarks/loop_pieces.py --steps 4000 --repeats 3 --update-alone 400 --json out.json
 """
 
@@ -40,6 +46,10 @@ from coinbench.provenance import machine_line, write_json
 warnings.filterwarnings("ignore", message="No target network updater")
 
 SIDES = ("dual-coin-egreedy", "egreedy")
+#: with ``--floor``: epsilon-greedy whose replay buffer has a transform that does nothing,
+#: behind the recipe's ``ObservingCompose`` (as COIN's offset is): TorchRL's own cost of a
+#: buffer transform inside the loop, the least any offset transform there costs
+FLOOR = "egreedy-noop-transform"
 #: the pieces that are COIN's own calls (the buffer's two calls run the offset's paths)
 COIN_CALLS = ("coin.observe", "coin.observe_loss", "coin.step", "extend", "sample")
 
@@ -55,19 +65,48 @@ def _timed(totals: dict[str, int], name: str, fn):
     return wrapper
 
 
+def _noop_transform_buffer(config):
+    """The recipe's replay buffer for ``config`` with one transform that does nothing, behind
+    the ``ObservingCompose`` the recipe puts a ``RewardOffset`` in."""
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.envs import Transform
+
+    from torchrl_coin.training._fast import LeafwiseTensorStorage, ObservingCompose
+
+    class NoOp(Transform):
+        def forward(self, tensordict):
+            return tensordict
+
+        def _inv_call(self, tensordict):
+            return tensordict
+
+    storage_cls = LeafwiseTensorStorage if config.fast else LazyTensorStorage
+    return ReplayBuffer(
+        storage=storage_cls(config.buffer_size),
+        batch_size=None if config.fast else config.batch_size,
+        transform=ObservingCompose(NoOp()),
+    )
+
+
 def run_side(
     strategy: str, env_id: str, steps: int, seed: int, keep: dict[str, Any] | None = None
 ) -> dict[str, float]:
     """CPU microseconds per env step of each wrapped call of one run (and ``total``);
-    ``keep`` receives the run's update step and replay buffer (unwrapped)."""
+    ``keep`` receives the run's update step and replay buffer (unwrapped). ``strategy``
+    :data:`FLOOR` is epsilon-greedy with a buffer transform that does nothing."""
     import torchrl_coin.training.dqn as dqn
     from torchrl_coin.training import DQNConfig
 
     totals: dict[str, int] = collections.defaultdict(int)
     build = dqn.build_pipeline
+    floor = strategy == FLOOR
+    if floor:
+        strategy = "egreedy"
 
     def instrumented(config):
         p = build(config)
+        if floor:
+            p.rb = _noop_transform_buffer(config)
         if keep is not None:
             keep.update(update=p.update, rb=p.rb)
         p.update = _timed(totals, "update", p.update)
@@ -122,13 +161,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--update-alone", type=int, default=0, metavar="N", help="see the module docstring"
     )
+    parser.add_argument(
+        "--floor", action="store_true", help=f"also run {FLOOR} (see FLOOR in the source)"
+    )
     parser.add_argument("--json", default=None, help="write the result here")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    runs: dict[str, list[dict[str, float]]] = {s: [] for s in SIDES}
-    kept: dict[str, dict[str, Any]] = {s: {} for s in SIDES}
+    sides = (*SIDES, FLOOR) if args.floor else SIDES
+    runs: dict[str, list[dict[str, float]]] = {s: [] for s in sides}
+    kept: dict[str, dict[str, Any]] = {s: {} for s in sides}
     for rep in range(args.repeats):
-        for strategy in SIDES if rep % 2 == 0 else SIDES[::-1]:
+        for strategy in sides if rep % 2 == 0 else sides[::-1]:
             r = run_side(strategy, args.env, args.steps, args.seed, keep=kept[strategy])
             runs[strategy].append(r)
             print(
@@ -139,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     median = {
         s: {k: statistics.median(r.get(k, 0.0) for r in rs) for k in keys} for s, rs in runs.items()
     }
-    coin, egreedy = (median[s] for s in SIDES)
+    coin, egreedy = median[SIDES[0]], median[SIDES[1]]
     extra = {k: coin[k] - egreedy[k] for k in keys}
     print("CPU us per env step, medians: piece, COIN, epsilon-greedy, difference")
     for k in keys:
@@ -150,6 +193,15 @@ def main(argv: list[str] | None = None) -> int:
     coin_calls = sum(extra.get(k, 0.0) for k in COIN_CALLS)
     by_calls = egreedy["total"] / (egreedy["total"] + coin_calls)
     print(f"COIN's calls: {coin_calls:+.1f} us per env step; ratio by those calls: {by_calls:.3f}")
+    floor = None
+    if args.floor:  # the buffer's two calls with a transform that does nothing
+        noop = median[FLOOR]
+        floor = sum(noop.get(k, 0.0) - egreedy.get(k, 0.0) for k in ("extend", "sample"))
+        print(
+            f"{FLOOR}: extend+sample {floor:+.1f} us per env step over epsilon-greedy; "
+            f"ratio by that alone: {egreedy['total'] / (egreedy['total'] + floor):.3f}"
+        )
+    kept = {s: k for s, k in kept.items() if s in SIDES}
     alone = update_alone(kept, args.update_alone) if args.update_alone > 0 else {}
     for name, values in alone.items():
         print(f"{name}: " + " ".join(f"{v:.1f}" for v in values) + " us per update")
@@ -163,6 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         "ratio_steps_per_cpu_s": egreedy["total"] / coin["total"],
         "coin_calls_us_per_step": coin_calls,
         "ratio_by_coin_calls": by_calls,
+        "noop_transform_us_per_step": floor,
         "runs": runs,
         "update_alone_us": alone,
     }

@@ -1,4 +1,5 @@
-"""The loop-pieces benchmark runs both sides and sums COIN's own calls."""
+"""The loop-pieces benchmark runs its sides and sums COIN's own calls and the cost of a
+buffer transform that does nothing."""
 
 from __future__ import annotations
 
@@ -9,9 +10,10 @@ import pytest
 
 
 @pytest.mark.slow
-def test_loop_pieces_reports_coin_calls_and_their_ratio(tmp_path):
+def test_loop_pieces_reports_coin_calls_and_the_noop_transform(tmp_path):
     out = tmp_path / "p.json"
-    assert loop_pieces.main(["--steps", "1100", "--repeats", "1", "--json", str(out)]) == 0
+    argv = ["--steps", "1100", "--repeats", "1", "--floor", "--json", str(out)]
+    assert loop_pieces.main(argv) == 0
     result = json.loads(out.read_text())
     extra = result["coin_minus_egreedy_us_per_step"]
     assert result["coin_calls_us_per_step"] == pytest.approx(
@@ -25,4 +27,9 @@ def test_loop_pieces_reports_coin_calls_and_their_ratio(tmp_path):
     assert coin["coin.observe"] > 0 and coin["coin.step"] > 0  # the controller was timed
     assert "coin.observe" not in result["median_us_per_step"]["egreedy"] or (
         result["median_us_per_step"]["egreedy"]["coin.observe"] == 0.0
+    )
+    noop = result["median_us_per_step"][loop_pieces.FLOOR]
+    assert "coin.observe" not in noop or noop["coin.observe"] == 0.0  # epsilon-greedy
+    assert result["noop_transform_us_per_step"] == pytest.approx(
+        sum(noop[k] - result["median_us_per_step"]["egreedy"][k] for k in ("extend", "sample"))
     )
