@@ -33,3 +33,26 @@ def test_loop_pieces_reports_coin_calls_and_the_noop_transform(tmp_path):
     assert result["noop_transform_us_per_step"] == pytest.approx(
         sum(noop[k] - result["median_us_per_step"]["egreedy"][k] for k in ("extend", "sample"))
     )
+
+
+@pytest.mark.slow
+def test_the_noop_transform_side_learns_as_epsilon_greedy():
+    import torchrl_coin.training.dqn as dqn
+    from torchrl_coin.training import DQNConfig
+
+    config = DQNConfig(env_id="CartPole-v1", strategy="egreedy", total_steps=1500, seed=0)
+    plain = dqn.train_dqn(config)
+    build = dqn.build_pipeline
+
+    def with_noop(cfg):
+        p = build(cfg)
+        p.rb = loop_pieces._noop_transform_buffer(cfg)
+        return p
+
+    dqn.build_pipeline = with_noop
+    try:
+        noop = dqn.train_dqn(config)
+    finally:
+        dqn.build_pipeline = build
+    assert noop.episode_returns == plain.episode_returns  # the same learning, bit for bit
+    assert len(plain.episode_returns) > 10
