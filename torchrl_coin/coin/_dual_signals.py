@@ -10,6 +10,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 
 from torchrl_coin._compat import entry
+from torchrl_coin.coin._host_frames import HostFrames
 from torchrl_coin.coin.keys import KEY_HINTS, COINKeys
 from torchrl_coin.coin.probes import ValueProbe
 from torchrl_coin.coin.scale import RewardScale
@@ -92,9 +93,8 @@ class SignalTracker:
         self.updates = 0
         self._pending: list[_Pending] = []
         self._pending_frames = 0
-        # one-frame CPU batches kept as host values (see _observe_one_on_host), and dtypes
-        self._host: list[tuple[Any, Any, Any, Any]] = []
-        self._host_kinds: tuple[Any, ...] = ()
+        # one-frame CPU batches kept as host values until the next fold
+        self._host = HostFrames()
         # the window's keys (the loss's in_keys) with their "next" sub-keys, or None
         self._window_keys: list[tuple[NestedKey, str | None]] | None = None
         if loss_module is not None and loss_module.in_keys:
@@ -203,11 +203,17 @@ class SignalTracker:
         if done.shape != ep_reward.shape:
             done = done.expand_as(ep_reward) if done.numel() < ep_reward.numel() else done
             done = done.reshape(ep_reward.shape)
-        if not self.keeps_window and self._observe_one_on_host(reward, done, ep_reward, terminated):
+        if (
+            not self.keeps_window
+            and (not self._pending or self._pending[0][0].is_cpu)
+            and HostFrames.applies(reward, done, ep_reward, terminated)
+        ):
+            before = self._host.keep(reward, done, ep_reward, terminated)
+            if before is not None:  # frames of other dtypes: one batch of their own
+                self._pending.append(before)
             self._count(1)
             return
-        if self._host:
-            self._flush_host()
+        self._flush_host()
         pending = self._pending
         # is_cpu first: a device comparison builds two device objects
         if (
@@ -241,57 +247,11 @@ class SignalTracker:
         if self._pending_frames >= self.FOLD_FRAMES:
             self.fold()
 
-    def _observe_one_on_host(
-        self,
-        reward: torch.Tensor,
-        done: torch.Tensor,
-        ep_reward: torch.Tensor,
-        terminated: torch.Tensor | None,
-    ) -> bool:
-        """Keeps the values of a one-frame batch on the CPU (what a collector of one
-        frame per batch yields) as host values instead of tensor copies: a read there
-        waits for no device, and costs less than a copy. They become one tensor per
-        signal, in order, at the next :meth:`fold` (or before a batch of another kind).
-        Returns ``False`` (nothing kept) for any other batch."""
-        if (
-            reward.numel() != 1
-            or done.numel() != 1
-            or ep_reward.numel() != 1
-            or not (reward.is_cpu and done.is_cpu and ep_reward.is_cpu)
-        ):
-            return False
-        if terminated is not None and (terminated.numel() != 1 or not terminated.is_cpu):
-            return False
-        if self._pending and not self._pending[0][0].is_cpu:
-            return False  # batches on another device are pending: the general path folds
-        kinds = (
-            reward.dtype,
-            done.dtype,
-            ep_reward.dtype,
-            None if terminated is None else terminated.dtype,
-        )
-        if self._host and kinds != self._host_kinds:
-            self._flush_host()
-        self._host_kinds = kinds
-        self._host.append(
-            (
-                reward.item(),
-                done.item(),
-                ep_reward.item(),
-                None if terminated is None else terminated.item(),
-            )
-        )
-        return True
-
     def _flush_host(self) -> None:
-        """The host values kept by :meth:`_observe_one_on_host` as one pending batch of
-        CPU tensors (the dtypes they were read from), after the batches before them."""
-        host, kinds = self._host, self._host_kinds
-        self._host = []
-        columns = list(zip(*host))
-        tensors = [torch.tensor(column, dtype=dtype) for column, dtype in zip(columns[:3], kinds)]
-        terminated = None if kinds[3] is None else torch.tensor(columns[3], dtype=kinds[3])
-        self._pending.append((tensors[0], tensors[1], tensors[2], terminated))
+        """The one-frame batches kept on the host, as one pending batch after those before."""
+        kept = self._host.take()
+        if kept is not None:
+            self._pending.append(kept)
 
     def fold(self) -> None:
         """Checks the pending batches and hands them over (episode count, the trigger's
@@ -299,8 +259,7 @@ class SignalTracker:
         reads. A NaN or infinite reward raises a ``ValueError`` naming its frames before
         any state changes (the batches stay pending: every later fold raises again,
         until :meth:`load_state_dict` restores a state)."""
-        if self._host:
-            self._flush_host()
+        self._flush_host()
         pending = self._pending
         if not pending:
             return
@@ -435,7 +394,7 @@ class SignalTracker:
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         """Restores :meth:`state_dict`; batches still pending are dropped."""
         self._pending = []
-        self._host = []
+        self._host.clear()
         self._pending_frames = 0
         self.frames = int(state_dict.get("frames", 0))
         self._episodes = int(state_dict.get("episodes", 0))

@@ -501,10 +501,7 @@ class RewardOffset(StepRewardCap, Transform):
             return tensordict
         plain = self._plain_transition(tensordict)
         if plain is not None:
-            _, reward, terminated, _ = plain
-            # one frame on the CPU straight to the host path (observe_rewards' first case)
-            if not self._observe_one_on_host(reward, terminated):
-                self.observe_rewards(reward, terminated)
+            self.observe_rewards(plain[1], plain[2])
             return tensordict
         if not is_tensor_collection(tensordict):
             return tensordict
