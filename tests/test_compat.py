@@ -204,4 +204,31 @@ def test_entry_reads_and_replace_entry_checks_as_get_and_set_do():
     td.lock_()
     with pytest.raises(RuntimeError):  # a locked tensordict refuses it, as set does
         _compat.replace_entry(nxt, "reward", shifted.clone())
+    with pytest.raises(RuntimeError):  # also without the shape check
+        _compat.replace_entry(nxt, "reward", shifted.clone(), shaped_like_entries=True)
     assert td.get(("next", "reward")) is shifted
+    td.unlock_()
+    again = shifted + 1.0
+    _compat.replace_entry(nxt, "reward", again, shaped_like_entries=True)
+    assert td.get(("next", "reward")) is again, "TensorDict._set_str(validated=True) no longer writes"
+
+
+def test_entries_are_the_dict_a_tensordict_keeps_its_entries_in():
+    td = _frames(3)
+    items = _compat.entries(td)
+    assert isinstance(items, dict), "TensorDict._tensordict is no longer a dict of entries"
+    assert sorted(items) == sorted(td.keys()), "TensorDict._tensordict holds other keys"
+    assert all(items[k] is td.get(k) for k in td.keys())
+    assert items.get("missing") is None
+    td.set("added", torch.zeros(3))
+    assert _compat.entries(td)["added"] is td.get("added"), "a write no longer lands there"
+
+
+def test_compose_members_are_the_compose_transforms():
+    from torchrl.envs import Compose, StepCounter
+
+    compose = Compose(StepCounter(), StepCounter())
+    members = _compat.compose_members(compose)
+    assert members is compose.transforms, "Compose keeps its transforms elsewhere"
+    compose.append(StepCounter())
+    assert len(_compat.compose_members(compose)) == 3

@@ -11,6 +11,8 @@ from tensordict import LazyStackedTensorDict, TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from torchrl_coin import DualCOIN, RewardOffset
+from torchrl_coin.coin import _dual_signals
+from torchrl_coin.coin._batch_reads import plain_signals
 
 GAMMA = 0.9
 
@@ -96,8 +98,9 @@ def test_observe_reads_plain_and_lazy_batches_alike():
     plain, lazy = _controller(), _controller()
     for seed in range(8):
         batch = _collected(seed, 1 + seed % 3)
-        assert plain.signals._plain_signals(batch, True) is not None
-        assert lazy.signals._plain_signals(_lazy(batch), True) is None
+        names = plain.signals._plain_names
+        assert plain_signals(names, batch, True) is not None
+        assert plain_signals(names, _lazy(batch), True) is None
         plain.observe(batch)
         lazy.observe(_lazy(batch))
     assert plain.episodes == lazy.episodes > 0
@@ -132,6 +135,29 @@ def test_one_frame_batches_kept_on_the_host_fold_as_tensor_copies_do(sizes):
     assert host.episodes == copies.episodes > 0
     assert host.trigger.state_dict() == copies.trigger.state_dict()
     assert host.scale.state_dict() == copies.scale.state_dict()
+
+
+def test_a_one_frame_batch_is_kept_alike_read_directly_and_through_the_general_reads(
+    monkeypatch,
+):
+    direct, general = _controller(), _controller()
+    frames = _frames_of(7, [1] * 10)
+
+    def not_reached(*args):
+        pytest.fail("a plain one-frame batch went past the direct read")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(_dual_signals, "plain_signals", not_reached)  # the later reads
+        for batch in frames:
+            direct.observe(batch)
+    for batch in frames:
+        general.observe(_lazy(batch))  # a lazy stack: the general reads, then the host
+    assert direct.signals._host.values == general.signals._host.values
+    assert len(direct.signals._host) == 10
+    assert direct.episodes == general.episodes > 0
+    assert direct.signals.state_dict() == general.signals.state_dict()
+    assert direct.trigger.state_dict() == general.trigger.state_dict()
+    assert direct.scale.state_dict() == general.scale.state_dict()
 
 
 def test_a_non_finite_reward_kept_on_the_host_names_its_frame():

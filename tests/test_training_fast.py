@@ -357,3 +357,35 @@ def test_observing_compose_samples_as_compose_and_keeps_forward_hooks():
     assert seen == [inner]
     fast.sample(4)
     assert seen == [inner]
+
+
+def test_observing_compose_calls_its_transforms_in_compose_order():
+    from torchrl.envs import Compose, Transform
+
+    from torchrl_coin.training._fast import ObservingCompose
+
+    calls = []
+
+    class Recorder(Transform):
+        def __init__(self, name):
+            super().__init__()
+            self.name = name
+
+        def forward(self, tensordict):
+            calls.append(("forward", self.name))
+            return tensordict
+
+        def _inv_call(self, tensordict):
+            calls.append(("inv", self.name))
+            return tensordict
+
+    orders = []
+    for compose in (Compose, ObservingCompose):
+        calls.clear()
+        t = compose(Recorder("a"), Recorder("b"))
+        rb = ReplayBuffer(storage=LazyTensorStorage(8), transform=t)
+        rb.extend(TensorDict({"x": torch.zeros(2, 1)}, batch_size=[2]))
+        rb.sample(2)
+        orders.append((len(t), list(calls)))
+    assert orders[0] == orders[1]
+    assert orders[1] == (2, [("inv", "b"), ("inv", "a"), ("forward", "a"), ("forward", "b")])

@@ -17,7 +17,9 @@ from torchrl.trainers import TrainerHookBase
 __all__ = [
     "TrainerHookBase",
     "built_value_estimator",
+    "compose_members",
     "disable_private_key_filter",
+    "entries",
     "entry",
     "has_forward_hooks",
     "multistep_window",
@@ -40,12 +42,23 @@ def entry(tensordict: TensorDict, key: str) -> Any:
     return tensordict._get_str(key, None)
 
 
-def replace_entry(tensordict: TensorDict, key: str, value: torch.Tensor) -> None:
+def entries(tensordict: TensorDict) -> dict[str, Any]:
+    """The entries of a plain ``TensorDict`` by string key: the dict it keeps them in
+    (``TensorDict._tensordict``), to be read, never written (a write would skip every
+    check of ``set``). A read of an absent key there is a dict miss, where
+    :func:`entry` raises and catches a ``KeyError``."""
+    return tensordict._tensordict
+
+
+def replace_entry(
+    tensordict: TensorDict, key: str, value: torch.Tensor, *, shaped_like_entries: bool = False
+) -> None:
     """``tensordict.set(key, value)`` for a plain ``TensorDict`` and a string key, without
-    the key parsing of the public ``set`` (``TensorDict._set_str``); the value is checked
-    against the batch size and device, and a locked tensordict refuses it, as ``set``
-    does."""
-    tensordict._set_str(key, value, inplace=False, validated=False)
+    the key parsing of the public ``set`` (``TensorDict._set_str``); a locked tensordict
+    refuses it, as ``set`` does. The value is checked against the batch size and device
+    unless ``shaped_like_entries``: the caller made it from an entry of ``tensordict``
+    with that entry's shape and device (the check would compare what is known equal)."""
+    tensordict._set_str(key, value, inplace=False, validated=shaped_like_entries)
 
 
 def built_value_estimator(loss_module) -> Any:
@@ -89,17 +102,31 @@ def disable_private_key_filter(collector) -> bool:
     return True
 
 
+#: torch's module-level hook registries (dicts torch fills in place)
+_MODULE = torch.nn.modules.module
+
+
 def has_forward_hooks(module: torch.nn.Module) -> bool:
     """Whether calling ``module`` would run a forward hook, its own or a global one (torch's
     module-level hook registries); ``True`` where torch no longer has those names, so a
     caller that skips ``Module.__call__`` only where this is ``False`` stays correct."""
-    registries = (
-        getattr(module, "_forward_hooks", None),
-        getattr(module, "_forward_pre_hooks", None),
-        getattr(torch.nn.modules.module, "_global_forward_hooks", None),
-        getattr(torch.nn.modules.module, "_global_forward_pre_hooks", None),
-    )
-    return any(r is None or len(r) > 0 for r in registries)
+    try:
+        return bool(
+            module.__dict__["_forward_hooks"]
+            or module.__dict__["_forward_pre_hooks"]
+            or _MODULE._global_forward_hooks
+            or _MODULE._global_forward_pre_hooks
+        )
+    except (AttributeError, KeyError):
+        return True
+
+
+def compose_members(compose) -> torch.nn.ModuleList:
+    """The ``ModuleList`` of a TorchRL ``Compose`` (its ``transforms``), read from the
+    module's submodules: the public attribute goes through ``Transform.__getattr__``,
+    which costs more than the rest of a replay buffer's call to a one-transform
+    ``Compose``."""
+    return compose._modules["transforms"]
 
 
 def reduce_loss(loss_module, loss: torch.Tensor, tensordict, weights) -> torch.Tensor:

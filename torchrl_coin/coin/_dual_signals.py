@@ -6,10 +6,10 @@ import warnings
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 
-from torchrl_coin._compat import entry
+from torchrl_coin.coin._batch_reads import host_frame, plain_signals
 from torchrl_coin.coin._host_frames import HostFrames
 from torchrl_coin.coin.keys import KEY_HINTS, COINKeys
 from torchrl_coin.coin.probes import ValueProbe
@@ -151,27 +151,6 @@ class SignalTracker:
             )
         return value
 
-    def _plain_signals(self, batch: Any, reads_terminated: bool) -> tuple[Any, ...] | None:
-        """The signals of a plain ``TensorDict`` batch whose keys are all ``("next", name)``
-        (the default keys), read directly: ``(next, reward, done, episode return, terminal
-        flags or None)``; ``None`` where another case applies or a key is missing (the
-        general reads say what is missing)."""
-        names = self._plain_names
-        if names is None or type(batch) is not TensorDict:
-            return None
-        nxt = entry(batch, "next")
-        if type(nxt) is not TensorDict:
-            return None
-        reward, done = entry(nxt, names[0]), entry(nxt, names[1])
-        ep_reward, terminated = entry(nxt, names[2]), entry(nxt, names[3])
-        if reward is None or done is None or ep_reward is None:
-            return None
-        if not reads_terminated:
-            terminated = None
-        elif terminated is None:
-            return None
-        return nxt, reward, done, ep_reward, terminated
-
     def observe(self, batch: TensorDictBase) -> None:
         """Reads a collected batch: env steps, rewards and the returns of episodes that ended.
 
@@ -183,7 +162,14 @@ class SignalTracker:
         that names its frames, before any state changes.
         """
         reads_terminated = self.reward_offset.terminal_correction or self.reads_terminated
-        signals = self._plain_signals(batch, reads_terminated)
+        pending = self._pending
+        # one-frame CPU batches are kept as host values, after any pending on the CPU
+        on_host = not self.keeps_window and (not pending or pending[0][0].is_cpu)
+        frame = host_frame(self._plain_names, batch, reads_terminated) if on_host else None
+        if frame is not None:  # the common case, read directly
+            self._keep_frame(*frame)
+            return
+        signals = plain_signals(self._plain_names, batch, reads_terminated)
         if signals is not None:
             nxt, reward, done, ep_reward, terminated = signals
         else:
@@ -203,15 +189,8 @@ class SignalTracker:
         if done.shape != ep_reward.shape:
             done = done.expand_as(ep_reward) if done.numel() < ep_reward.numel() else done
             done = done.reshape(ep_reward.shape)
-        if (
-            not self.keeps_window
-            and (not self._pending or self._pending[0][0].is_cpu)
-            and HostFrames.applies(reward, done, ep_reward, terminated)
-        ):
-            before = self._host.keep(reward, done, ep_reward, terminated)
-            if before is not None:  # frames of other dtypes: one batch of their own
-                self._pending.append(before)
-            self._count(1)
+        if on_host and HostFrames.applies(reward, done, ep_reward, terminated):
+            self._keep_frame(reward, done, ep_reward, terminated)
             return
         self._flush_host()
         pending = self._pending
@@ -238,6 +217,19 @@ class SignalTracker:
                 shared[self._shared["terminated"]] = copies[3]
             self._keep_recent(batch, nxt, num_frames, shared)
         self._count(num_frames)
+
+    def _keep_frame(
+        self,
+        reward: torch.Tensor,
+        done: torch.Tensor,
+        ep_reward: torch.Tensor,
+        terminated: torch.Tensor | None,
+    ) -> None:
+        """Keeps one CPU frame's signals as host values and counts it."""
+        before = self._host.keep(reward, done, ep_reward, terminated)
+        if before is not None:  # frames of other dtypes: one batch of their own
+            self._pending.append(before)
+        self._count(1)
 
     def _count(self, num_frames: int) -> None:
         """Counts the frames of an observed batch, and folds once enough are pending."""

@@ -31,6 +31,7 @@ from torchrl.envs import Compose
 from torchrl.modules.tensordict_module.actors import QValueModule
 
 from torchrl_coin._compat import (
+    compose_members,
     disable_private_key_filter,
     has_forward_hooks,
     storage_bookkeeping,
@@ -214,17 +215,24 @@ class ObservingCompose(Compose):
     result without two module-call dispatches per sample).
     """
 
+    def __len__(self) -> int:
+        # asked by the buffer on every extend and sample
+        return len(compose_members(self))
+
     def inv(self, tensordict, *args, **kwargs):
         if args or kwargs or not is_tensor_collection(tensordict):
             return super().inv(tensordict, *args, **kwargs)
-        return self._inv_call(tensordict)
+        # Compose._inv_call's order (last transform first) over the members themselves
+        for t in reversed(tuple(compose_members(self))):
+            tensordict = t._inv_call(tensordict)
+        return tensordict
 
     def __call__(self, tensordict, *args, **kwargs):
         # the sample path: each transform's forward in turn, without the module-call
         # dispatch of the Compose and of each transform, where no hook is registered
         if args or kwargs or not is_tensor_collection(tensordict) or has_forward_hooks(self):
             return super().__call__(tensordict, *args, **kwargs)
-        for t in self.transforms:
+        for t in compose_members(self):
             tensordict = t(tensordict) if has_forward_hooks(t) else t.forward(tensordict)
         return tensordict
 

@@ -10,7 +10,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 
-from torchrl_coin._compat import entry
+from torchrl_coin._compat import entries
 from torchrl_coin.transforms._keys import _as_tuple, transition_key
 
 __all__ = ["TransitionKeys", "plain_transition", "read_transitions"]
@@ -26,8 +26,9 @@ class TransitionKeys:
     ``"next"``; ``nested``: the same keys inside the transition's ``"next"``
     tensordict; ``plain``: ``(reward, out, terminal flag, steps)`` where there is one
     reward key and all four are strings there (the direct reads of
-    :func:`plain_transition`), else ``None``. Made from the transform's settings, which
-    :meth:`made_from` compares (a transform makes them again when they change).
+    :func:`plain_transition`), else ``None``. ``settings``: what they were made from, ``(terminated_key,
+    steps_key, in_keys, out_keys)`` as the transform held them (a transform compares
+    them with its own and makes the keys again when they differ).
     """
 
     __slots__ = ("full", "nested", "plain", "settings")
@@ -52,22 +53,6 @@ class TransitionKeys:
         if len(under) == 1 and all(isinstance(k, str) for k in names):
             plain = (under[0][0], under[0][1], self.nested[0], steps_key)
             self.plain = cast(tuple[str, str, str, str], plain)
-
-    def made_from(
-        self,
-        terminated_key: NestedKey,
-        steps_key: NestedKey,
-        in_keys: Sequence[NestedKey],
-        out_keys: Sequence[NestedKey],
-    ) -> bool:
-        """Whether these are the keys of these settings."""
-        made = self.settings
-        return (
-            made[0] == terminated_key
-            and made[1] == steps_key
-            and made[2] == in_keys
-            and made[3] == out_keys
-        )
 
 
 def read_transitions(
@@ -124,16 +109,18 @@ def plain_transition(
     if plain is None or type(tensordict) is not TensorDict:
         return None
     reward_key, out_key, terminated_key, steps_key = plain
-    nxt = entry(tensordict, "next")
-    if type(nxt) is not TensorDict or entry(tensordict, steps_key) is not None:
+    items = entries(tensordict)
+    nxt = items.get("next")
+    if type(nxt) is not TensorDict or steps_key in items:
         return None
-    reward = entry(nxt, reward_key)
-    if reward is None:
+    inner = entries(nxt)
+    reward = inner.get(reward_key)
+    if type(reward) is not torch.Tensor:
         return None
     terminated = None
     if reads_terminal:
-        terminated = entry(nxt, terminated_key)
-        if terminated is None:
+        terminated = inner.get(terminated_key)
+        if type(terminated) is not torch.Tensor:
             return None
     return nxt, reward, terminated, out_key
 

@@ -32,6 +32,9 @@ from torchrl_coin.transforms._transitions import (
 
 __all__ = ["ABSORBING_CLOCKS", "CAP_STATISTICS", "TERMINAL_MODES", "RewardOffset"]
 
+#: whether Dynamo is tracing (bound once: the sample path asks on every call)
+_is_compiling = torch.compiler.is_compiling
+
 
 class RewardOffset(StepRewardCap, Transform):
     r"""Subtracts an offset ``B`` from the reward.
@@ -364,27 +367,29 @@ class RewardOffset(StepRewardCap, Transform):
         in-place version counters say so, a host-side check), so a sample costs no copy
         between devices while the offset stays.
         """
-        if torch.compiler.is_compiling():
+        if _is_compiling():
             return self._compute_constants(device, dtype)
         buffers = self._buffers
         cached = self._constants_cache
         if cached is not None and cached[0] == device and cached[1] == dtype:
-            for name, held, version in zip(cached[2], cached[3], cached[4]):
+            for name, held, version in cached[2]:
                 tensor = buffers[name]
                 if tensor is not held or tensor._version != version:
                     break
             else:
-                return cached[5]
-        names = self._state_names()
-        state = tuple(cast(torch.Tensor, buffers[name]) for name in names)
+                return cached[3]
+        made_from = tuple(
+            (name, buffers[name], cast(torch.Tensor, buffers[name])._version)
+            for name in self._state_names()
+        )
         constants = self._compute_constants(device, dtype)
-        versions = tuple(t._version for t in state)
-        self._constants_cache = (device, dtype, names, state, versions, constants)
+        self._constants_cache = (device, dtype, made_from, constants)
         return constants
 
     def _state_names(self) -> tuple[str, ...]:
         """The buffers the constants are made from."""
-        names: tuple[str, ...] = ("offset", "absorbing_value", "step_reward_cap")
+        names: tuple[str, ...] = ("offset", "step_reward_cap")
+        names += ("absorbing_value",) if self.terminal == "absorbing" else ()
         names += ("ending_reward_max",) if self.ending_floor else ()
         names += ("charge_base",) if self.iteration_charge else ()
         return names
@@ -454,11 +459,18 @@ class RewardOffset(StepRewardCap, Transform):
     def _transition_keys(self) -> TransitionKeys:
         """The transform's keys as a stored transition holds them (made again when the
         transform's keys change)."""
-        keys = self.__dict__.get("_transition_keys_made")
-        settings = (self.terminated_key, self.steps_key, self.in_keys, self.out_keys)
-        if keys is None or not keys.made_from(*settings):
+        state = self.__dict__
+        keys = state.get("_transition_keys_made")
+        # the keys as Transform's in_keys / out_keys properties read them, without their calls
+        settings = (
+            self.terminated_key,
+            self.steps_key,
+            state.get("_in_keys") or [],
+            state.get("_out_keys") or [],
+        )
+        if keys is None or keys.settings != settings:
             keys = TransitionKeys(*settings)
-            self.__dict__["_transition_keys_made"] = keys
+            state["_transition_keys_made"] = keys
         return keys
 
     def _read_transitions(self, tensordict: TensorDictBase, where: str) -> tuple[Any, ...]:
@@ -485,7 +497,8 @@ class RewardOffset(StepRewardCap, Transform):
         plain = self._plain_transition(tensordict)
         if plain is not None:  # one reward of a 1-step transition: the direct reads
             nxt, reward, terminated, out_key = plain
-            replace_entry(nxt, out_key, self.shift(reward, terminated))
+            # the shift of an entry of nxt: that entry's shape and device
+            replace_entry(nxt, out_key, self.shift(reward, terminated), shaped_like_entries=True)
             return tensordict
         source, terminated, steps, rewards = self._read_transitions(tensordict, "sampled batch")
         for reward, okey in rewards:

@@ -1,0 +1,78 @@
+"""Where :class:`~torchrl_coin.coin._dual_signals.SignalTracker` reads the signals of a
+collected batch directly: a plain ``TensorDict`` whose signals are all at ``("next",
+name)`` (the default keys), read from its entries without the key parsing of ``get``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDict
+
+from torchrl_coin._compat import entries
+
+__all__ = ["host_frame", "plain_signals"]
+
+
+def plain_signals(
+    names: list[str] | None, batch: Any, reads_terminated: bool
+) -> tuple[Any, ...] | None:
+    """The signals of a plain ``TensorDict`` batch whose keys are all ``("next", name)``
+    (``names``: the reward's, the done flag's, the episode return's and the terminal
+    flag's, or ``None`` where a key is elsewhere), read directly: ``(next, reward, done,
+    episode return, terminal flags or None)``; ``None`` where another case applies or a
+    key is missing (the general reads say what is missing)."""
+    if names is None or type(batch) is not TensorDict:
+        return None
+    nxt = entries(batch).get("next")
+    if type(nxt) is not TensorDict:
+        return None
+    items = entries(nxt)
+    reward, done, ep_reward = items.get(names[0]), items.get(names[1]), items.get(names[2])
+    if reward is None or done is None or ep_reward is None:
+        return None
+    terminated = None
+    if reads_terminated:
+        terminated = items.get(names[3])
+        if terminated is None:
+            return None
+    return nxt, reward, done, ep_reward, terminated
+
+
+def host_frame(
+    names: list[str] | None, batch: Any, reads_terminated: bool
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None] | None:
+    """The common case of :func:`plain_signals`: one frame on the CPU whose signals are
+    ``[1, 1]`` tensors (what a collector of one frame per batch yields). Returns
+    ``(reward, done, episode return, terminal flags or None)``; ``None`` where another
+    case applies.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> one = torch.ones(1, 1)
+        >>> frame = TensorDict(next=TensorDict(reward=one, done=one.bool(),
+        ...                    episode_reward=one, batch_size=[1]), batch_size=[1])
+        >>> names = ["reward", "done", "episode_reward", "terminated"]
+        >>> host_frame(names, frame, False)[0]
+        tensor([[1.]])
+        >>> host_frame(names, frame, True) is None  # no terminal flag in it
+        True
+    """
+    signals = plain_signals(names, batch, reads_terminated)
+    if signals is None:
+        return None
+    _, reward, done, ep_reward, terminated = signals
+    if not (
+        _is_frame(reward)
+        and _is_frame(done)
+        and _is_frame(ep_reward)
+        and (terminated is None or _is_frame(terminated))
+    ):
+        return None
+    return reward, done, ep_reward, terminated
+
+
+def _is_frame(value: Any) -> bool:
+    """Whether ``value`` is one frame's signal on the CPU: a ``[1, 1]`` tensor there."""
+    return type(value) is torch.Tensor and value.shape == (1, 1) and value.is_cpu
