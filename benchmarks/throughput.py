@@ -9,12 +9,17 @@ In one process, same seed and update ratio, interleaved repeats:
   loss forward+backward, Adam, target update), plain TorchRL path (``fast=False``)
   against the fast path, interleaved;
 * with ``--strategy-pieces``: microseconds per env step of the work that differs
-  between dual-COIN and epsilon-greedy (see :func:`bench_strategy_pieces`).
+  between dual-COIN and epsilon-greedy (see :func:`bench_strategy_pieces`);
+* with ``--lockstep``: the two loops in one process at once, taking turns of
+  ``--turn-steps`` env steps, each timed by its own thread's CPU clock, so that both meet
+  the same machine at every moment (:mod:`coinbench.lockstep`); thread CPU microseconds per
+  env step after warm-up and their ratio, per repeat.
 
 Usage::
 
     python benchmarks/throughput.py --steps 6000 --repeats 3 --json out.json
     python benchmarks/throughput.py --coin recommended --clock cpu --json out.json
+    python benchmarks/throughput.py --coin recommended --lockstep --repeats 5 --json out.json
     python benchmarks/throughput.py --pieces --json pieces.json
     python benchmarks/throughput.py --strategy-pieces --json strategy_pieces.json
 """
@@ -191,6 +196,64 @@ def bench_strategies(args) -> dict:
         f"{args.env}: dual-coin {med['dual-coin']:.1f} steps/s, {other} {med[other]:.1f} "
         f"steps/s, {ratio_name} {out[ratio_name]:.3f} ({key}, median of {args.repeats}); "
         f"per repeat {', '.join(f'{r:.3f}' for r in pairs)}, median {out['median_pair_ratio']:.3f}"
+    )
+    return out
+
+
+def bench_lockstep(args) -> dict:
+    """``--lockstep``: the COIN loop and epsilon-greedy's in one process, taking turns of
+    ``--turn-steps`` env steps (:func:`coinbench.lockstep.lockstep`), ``--repeats`` times;
+    CPU microseconds per env step after the warm-up of each, and their ratio per repeat."""
+    from coinbench.lockstep import lockstep
+
+    from torchrl_coin.training import DQNConfig
+
+    name, pinned = COIN_CONFIGS[args.coin]
+    common = {
+        "env_id": args.env,
+        "total_steps": args.steps,
+        "seed": args.seed,
+        "frames_per_batch": args.frames_per_batch,
+        "loss": args.loss,
+    }
+    configs = {
+        "dual-coin": DQNConfig(strategy=name, **common, **pinned),
+        "egreedy": DQNConfig(
+            strategy="egreedy", **common, **(pinned if args.coin == "committed" else {})
+        ),
+    }
+    runs: dict[str, list[dict]] = {s: [] for s in configs}
+    ratios = []
+    for rep in range(args.repeats):
+        # the first turn alternates between the sides
+        order = list(configs) if rep % 2 == 0 else list(configs)[::-1]
+        out = lockstep({s: configs[s] for s in order}, turn_steps=args.turn_steps)
+        for s in configs:
+            runs[s].append(out[s])
+        ratio = out["egreedy"]["us_per_step_after"] / out["dual-coin"]["us_per_step_after"]
+        ratios.append(ratio)
+        print(
+            f"rep {rep}: dual-coin {out['dual-coin']['us_per_step_after']:.1f} us/step, "
+            f"egreedy {out['egreedy']['us_per_step_after']:.1f} us/step, ratio {ratio:.3f}",
+            flush=True,
+        )
+    out = {
+        "env": args.env,
+        "steps": args.steps,
+        "frames_per_batch": args.frames_per_batch,
+        "loss": args.loss,
+        "coin": args.coin,
+        "coin_strategy": name,
+        "lockstep": True,
+        "turn_steps": args.turn_steps,
+        "metric": "thread CPU us per env step after learning_starts, the two loops in lockstep",
+        "ratios_coin_over_egreedy": ratios,
+        "median_ratio": statistics.median(ratios),
+        "runs": runs,
+    }
+    print(
+        f"{args.env}: steps per CPU second, dual-coin over epsilon-greedy in lockstep: per "
+        f"repeat {', '.join(f'{r:.3f}' for r in ratios)}, median {out['median_ratio']:.3f}"
     )
     return out
 
@@ -432,6 +495,13 @@ def main(argv=None) -> None:
         "results) or 'recommended' (the package's defaults: epsilon-greedy acting plus the "
         "optimistic offset, DQNConfig's strategy 'dual-coin-egreedy')",
     )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="both loops in one process, taking turns of --turn-steps env steps, each timed "
+        "by its own thread's CPU clock (robust to a machine whose speed drifts)",
+    )
+    p.add_argument("--turn-steps", type=int, default=100)
     p.add_argument("--pieces", action="store_true", help="time the pieces instead")
     p.add_argument(
         "--strategy-pieces",
@@ -451,10 +521,15 @@ def main(argv=None) -> None:
         out = bench_strategy_pieces(args)
     elif args.pieces:
         out = bench_pieces(args)
+    elif args.lockstep:
+        out = bench_lockstep(args)
     else:
         out = bench_strategies(args)
     out["machine"] = machine()
     out["command"] = "python " + " ".join(sys.argv)
+    from coinbench.provenance import code_commit
+
+    out["code"] = code_commit("torchrl_coin", "benchmarks/throughput.py", "benchmarks/coinbench")
     write_result(out, args.json)
 
 

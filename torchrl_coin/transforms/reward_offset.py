@@ -216,8 +216,8 @@ class RewardOffset(StepRewardCap, Transform):
         if out_keys is None:
             out_keys = list(in_keys)
         super().__init__(in_keys=in_keys, out_keys=out_keys)
-        # (device, dtype, state names, state tensors, their versions, the constants) of the
-        # last device the constants were asked on
+        # (device, dtype, (name, buffer, its version) of each buffer read, the constants)
+        # of the last device and dtype the constants were asked in
         self._constants_cache: tuple[Any, ...] | None = None
         self.terminal = terminal
         self.gamma = gamma

@@ -1,0 +1,149 @@
+"""Two DQN loops in lockstep: the recipe's loop for two configurations in one process, each
+in its own thread, taking turns one env step at a time, with each loop's CPU time read
+from its own thread's clock.
+
+On a shared machine whose speed drifts over seconds to minutes, two runs one after the
+other can differ by more than what they compare. In lockstep both loops meet the same
+machine at every step: a slow minute slows both alike, and the ratio of their CPU times
+per step is what each loop costs against the other. Only one thread runs at a time (the
+other waits for its turn), so a thread's CPU time is its own loop's work. A turn is a
+number of env steps (100 by default, a fraction of a second): long enough for a loop's
+caches to warm up as in a lone run, short against the machine's drift. The turns are
+handed over where both loops call the exploration module's ``step`` once per collected
+batch (both configurations need one); the hand-over costs the same on both sides.
+
+Both loops draw from torch's global random generator, so their draws interleave: each
+run is a valid run of its configuration, not the one a lone run with that seed makes
+(learning curves are not comparable with other files; costs per step are).
+
+Examples:
+    >>> from torchrl_coin.training import DQNConfig
+    >>> out = lockstep({"a": DQNConfig(env_id="CartPole-v1", total_steps=300, learning_starts=100),
+    ...                 "b": DQNConfig(env_id="CartPole-v1", total_steps=300, learning_starts=100,
+    ...                                strategy="egreedy")})
+    >>> out["a"]["steps"], out["b"]["steps"]
+    (300, 300)
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+__all__ = ["lockstep"]
+
+
+class _Turns:
+    """Whose turn it is: each side's thread runs only on its turn, and hands it on after
+    each env step; a side that has finished no longer takes turns."""
+
+    def __init__(self, names: list[str]) -> None:
+        self.names = names
+        self.turn = 0
+        self.done: set[str] = set()
+        self.cond = threading.Condition()
+
+    def wait(self, name: str) -> None:
+        with self.cond:
+            self.cond.wait_for(lambda: self.names[self.turn] == name)
+
+    def hand_on(self, name: str, finished: bool = False) -> None:
+        with self.cond:
+            if finished:
+                self.done.add(name)
+            if len(self.done) < len(self.names):
+                nxt = self.turn
+                for _ in self.names:
+                    nxt = (nxt + 1) % len(self.names)
+                    if self.names[nxt] not in self.done:
+                        break
+                self.turn = nxt
+            self.cond.notify_all()
+
+
+def lockstep(
+    configs: dict[str, Any], *, turn_steps: int = 100, from_step: int | None = None
+) -> dict[str, dict]:
+    """Runs ``train_dqn`` for each ``{name: DQNConfig}`` in lockstep (the same number of
+    steps each), ``turn_steps`` env steps per turn (each loop's caches warm up within its
+    turn, as in a lone run; a turn is a fraction of a second); returns per name the thread
+    CPU seconds of the whole run and after env step ``from_step`` (default: each config's
+    ``learning_starts``), the steps taken, CPU microseconds per step after ``from_step``
+    and the run's episodes and iterations.
+    """
+    if not isinstance(turn_steps, int) or turn_steps < 1:
+        raise ValueError(f"lockstep: turn_steps must be an integer >= 1, got {turn_steps!r}.")
+    import torchrl_coin.training.dqn as dqn
+
+    names = list(configs)
+    steps = {configs[n].total_steps for n in names}
+    if len(steps) != 1:
+        raise ValueError(f"lockstep: the runs must take the same steps, got {sorted(steps)}.")
+    turns = _Turns(names)
+    local = threading.local()
+    build = dqn.build_pipeline
+
+    def instrumented(config):
+        p = build(config)
+        if p.explore is None:
+            raise ValueError("lockstep: each configuration needs an exploration module.")
+        name = local.name
+        explore_step = p.explore.step
+        clock = local.clock
+        start_at = configs[name].learning_starts if from_step is None else from_step
+
+        def step_and_hand_on(n: int = 1, *args, **kwargs):
+            out = explore_step(n, *args, **kwargs)
+            clock["steps"] += n
+            if clock["marked"] is None and clock["steps"] >= start_at:
+                clock["marked"] = (time.thread_time(), clock["steps"])
+            if clock["steps"] >= clock["turn_ends"]:
+                clock["turn_ends"] = clock["steps"] + turn_steps
+                turns.hand_on(name)
+                turns.wait(name)
+            return out
+
+        p.explore.step = step_and_hand_on
+        return p
+
+    results: dict[str, dict] = {}
+    errors: list[BaseException] = []
+
+    def side(name: str) -> None:
+        local.name = name
+        local.clock = {"steps": 0, "marked": None, "turn_ends": turn_steps}
+        turns.wait(name)
+        t0 = time.thread_time()
+        try:
+            res = dqn.train_dqn(configs[name])
+            t1 = time.thread_time()
+            clock = local.clock
+            marked, at = (t0, 0) if clock["marked"] is None else clock["marked"]
+            after = clock["steps"] - at
+            results[name] = {
+                "steps": clock["steps"],
+                "cpu_s": t1 - t0,
+                "cpu_s_after": t1 - marked,
+                "us_per_step_after": (t1 - marked) / max(after, 1) * 1e6,
+                "episodes": len(res.episode_returns),
+                "iterations": res.iterations,
+            }
+        except BaseException as err:  # the other side must not wait forever
+            errors.append(err)
+        finally:
+            turns.hand_on(name, finished=True)
+
+    dqn.build_pipeline = instrumented
+    try:
+        threads = [threading.Thread(target=side, args=(n,), name=f"lockstep-{n}") for n in names]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        dqn.build_pipeline = build
+    if errors:
+        raise errors[0]
+    return results
+
