@@ -205,7 +205,6 @@ def bench_lockstep(args) -> dict:
     ``--turn-steps`` env steps (:func:`coinbench.lockstep.lockstep`), ``--repeats`` times;
     CPU microseconds per env step after the warm-up of each, and their ratio per repeat."""
     from coinbench.lockstep import lockstep
-
     from torchrl_coin.training import DQNConfig
 
     name, pinned = COIN_CONFIGS[args.coin]
@@ -527,9 +526,16 @@ def main(argv=None) -> None:
         out = bench_strategies(args)
     out["machine"] = machine()
     out["command"] = "python " + " ".join(sys.argv)
+    from pathlib import Path
+
+    import torchrl_coin
     from coinbench.provenance import code_commit
 
-    out["code"] = code_commit("torchrl_coin", "benchmarks/throughput.py", "benchmarks/coinbench")
+    # the checkout the package was imported from (PYTHONPATH may name another tree)
+    package_root = Path(torchrl_coin.__file__).resolve().parents[1]
+    out["code"] = code_commit("torchrl_coin", root=package_root)
+    out["package"] = str(package_root)
+    out["benchmark_code"] = code_commit("benchmarks/throughput.py", "benchmarks/coinbench")
     write_result(out, args.json)
 
 

@@ -218,7 +218,7 @@ def test_entries_are_the_dict_a_tensordict_keeps_its_entries_in():
     items = _compat.entries(td)
     assert isinstance(items, dict), "TensorDict._tensordict is no longer a dict of entries"
     assert sorted(items) == sorted(td.keys()), "TensorDict._tensordict holds other keys"
-    assert all(items[k] is td.get(k) for k in td.keys())
+    assert all(items[k] is td.get(k) for k in items)
     assert items.get("missing") is None
     td.set("added", torch.zeros(3))
     assert _compat.entries(td)["added"] is td.get("added"), "a write no longer lands there"

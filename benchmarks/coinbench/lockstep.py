@@ -146,4 +146,3 @@ def lockstep(
     if errors:
         raise errors[0]
     return results
-

@@ -1,0 +1,81 @@
+"""The lockstep benchmark runs two DQN loops by turns in one process, each timed by its own
+thread's CPU clock."""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import pytest
+import throughput  # benchmarks/ is on the path (conftest.py)
+
+from coinbench import lockstep as lockstep_module
+from coinbench.lockstep import lockstep
+from torchrl_coin.training import DQNConfig
+
+
+def _config(**kwargs) -> DQNConfig:
+    return DQNConfig(
+        env_id="CartPole-v1", total_steps=300, learning_starts=100, hidden=(16,), **kwargs
+    )
+
+
+def test_the_loops_take_turns_of_the_given_steps(monkeypatch):
+    seen: list[tuple[str, int]] = []
+    turns_class = lockstep_module._Turns
+
+    class Recording(turns_class):
+        def hand_on(self, name, finished=False):
+            seen.append((name, finished))
+            super().hand_on(name, finished)
+
+    monkeypatch.setattr(lockstep_module, "_Turns", Recording)
+    out = lockstep({"a": _config(), "b": _config(strategy="egreedy")}, turn_steps=50)
+    assert out["a"]["steps"] == out["b"]["steps"] == 300
+    for side in out.values():
+        assert 0 < side["cpu_s_after"] < side["cpu_s"]
+        assert side["us_per_step_after"] == pytest.approx(side["cpu_s_after"] / 200 * 1e6)
+    # six turns each (the last hand-over is the end), alternating a, b, a, b, ...
+    names = [name for name, finished in seen if not finished]
+    assert names == ["a", "b"] * 6
+    assert sorted(name for name, finished in seen if finished) == ["a", "b"]
+    assert threading.active_count() == 1  # both threads ended
+
+
+def test_runs_of_other_lengths_and_a_bad_turn_are_refused():
+    with pytest.raises(ValueError, match="same steps"):
+        lockstep({"a": _config(), "b": DQNConfig(env_id="CartPole-v1", total_steps=400)})
+    with pytest.raises(ValueError, match="turn_steps"):
+        lockstep({"a": _config(), "b": _config()}, turn_steps=0)
+
+
+def test_an_error_in_one_loop_is_raised_and_the_other_ends(monkeypatch):
+    import torchrl_coin.training.dqn as dqn
+
+    build = dqn.build_pipeline
+
+    def failing(config):
+        p = build(config)
+        if config.strategy == "egreedy":
+            p.update = lambda sample: (_ for _ in ()).throw(RuntimeError("update failed"))
+        return p
+
+    monkeypatch.setattr(dqn, "build_pipeline", failing)
+    with pytest.raises(RuntimeError, match="update failed"):
+        lockstep({"a": _config(), "b": _config(strategy="egreedy")})
+    assert threading.active_count() == 1
+
+
+@pytest.mark.slow
+def test_throughput_lockstep_writes_the_ratio_per_repeat(tmp_path):
+    out = tmp_path / "t.json"
+    argv = ["--coin", "recommended", "--lockstep", "--repeats", "2", "--steps", "1200"]
+    throughput.main([*argv, "--turn-steps", "100", "--json", str(out)])
+    result = json.loads(out.read_text())
+    assert len(result["ratios_coin_over_egreedy"]) == 2
+    for ratio, coin, egreedy in zip(
+        result["ratios_coin_over_egreedy"], result["runs"]["dual-coin"], result["runs"]["egreedy"]
+    ):
+        assert ratio == pytest.approx(egreedy["us_per_step_after"] / coin["us_per_step_after"])
+        assert coin["steps"] == egreedy["steps"] == 1200
+    assert result["code"]["commit"] is not None and result["coin_strategy"] == "dual-coin-egreedy"
