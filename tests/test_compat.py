@@ -210,7 +210,9 @@ def test_entry_reads_and_replace_entry_checks_as_get_and_set_do():
     td.unlock_()
     again = shifted + 1.0
     _compat.replace_entry(nxt, "reward", again, shaped_like_entries=True)
-    assert td.get(("next", "reward")) is again, "TensorDict._set_str(validated=True) no longer writes"
+    assert td.get(("next", "reward")) is again, (
+        "TensorDict._set_str(validated=True) no longer writes"
+    )
 
 
 def test_entries_are_the_dict_a_tensordict_keeps_its_entries_in():

@@ -181,3 +181,28 @@ def test_one_frame_batches_of_another_dtype_keep_their_dtype():
     assert len(coin.signals._host) == 1
     coin.signals.fold()
     assert coin.signals.pending_frames == 0 and not coin.signals._host
+
+
+def test_one_frame_writes_after_the_median_sample_fills_keep_raising_the_ending_floor():
+    from torchrl_coin.transforms._step_cap import CAP_SAMPLE
+
+    g = torch.Generator().manual_seed(11)
+    n = CAP_SAMPLE + 2500  # the sample is known full from the check at 11,000 writes
+    rewards = torch.randn(n, 1, generator=g)
+    ended = torch.rand(n, 1, generator=g) < 0.05
+    # after the sample is full: larger endings, a NaN and an infinite one (both skipped)
+    late = torch.arange(CAP_SAMPLE + 1500, n, 50)
+    rewards[late] = torch.arange(len(late), dtype=torch.float32).unsqueeze(-1) + 3.0
+    ended[late] = True
+    rewards[late[2]], rewards[late[5]] = float("nan"), float("inf")
+    one, batched = _offset(), _offset()
+    for i in range(n):
+        one.observe_rewards(rewards[i : i + 1], ended[i : i + 1])
+        if i == late[0] - 1:
+            assert one._cap_full  # the later writes take the full sample's path
+    for start in range(0, n, 100):
+        batched.observe_rewards(rewards[start : start + 100], ended[start : start + 100])
+    assert one._cap_full and batched._cap_full
+    assert float(one.ending_reward_max) == float(rewards[late[-1]]) > 3.0
+    for key, value in batched.state_dict().items():
+        assert torch.equal(one.state_dict()[key], value), key

@@ -174,6 +174,14 @@ class StepRewardCap:
         )
         best = buffers["ending_reward_max"] if self.ending_floor else None
         fill = self._fill
+        if fill.full:  # the sample and the cap no longer change: only the ending floor can
+            if best is not None and best.is_cpu and bool(terminated.item()):
+                raw = reward.item()
+                value = raw if reward.dtype == sample.dtype else float(reward.to(sample.dtype))
+                # torch.maximum keeps the first of equal values (and NaN)
+                if math.isfinite(raw) and value > float(best):
+                    best.fill_(value)
+            return best is None or best.is_cpu
         host = fill.host
         if host is None or not host.current(sample, count, cap, best):
             if not all(t.is_cpu for t in (sample, count, cap)) or (
