@@ -17,6 +17,11 @@ its own, outside the loop, on 50 batches sampled from each side's buffer (N upda
 measurement, the four combinations interleaved, 3 rounds): whether a difference of the
 update inside the loop is the update's own.
 
+With ``--lockstep``: each repeat runs the sides at once in one process, taking turns of
+``--turn-steps`` env steps (``coinbench/lockstep.py``), each call timed by its thread's CPU
+clock: the sides meet the same machine at every moment, which a machine whose speed drifts
+between runs otherwise hides under its drift.
+
 With ``--floor``: a third side, epsilon-greedy whose buffer has a transform that does
 nothing (behind the recipe's ``ObservingCompose``, where the offset sits), and what its
 ``extend`` and ``sample`` cost over plain epsilon-greedy's: TorchRL's own cost of a buffer
@@ -27,6 +32,7 @@ Usage::
     python benchmarks/loop_pieces.py --steps 4000 --repeats 3 --json out.json
     python benchmarks/loop_pieces.py --steps 6000 --repeats 3 --floor --json out.json
     python benchmarks/loop_pieces.py --steps 4000 --repeats 3 --update-alone 400 --json out.json
+    python benchmarks/loop_pieces.py --steps 6000 --repeats 3 --floor --lockstep --json out.json
 """
 
 from __future__ import annotations
@@ -41,7 +47,7 @@ from typing import Any
 
 import torch
 
-from coinbench.provenance import machine_line, write_json
+from coinbench.provenance import code_commit, machine_line, write_json
 
 warnings.filterwarnings("ignore", message="No target network updater")
 
@@ -54,15 +60,44 @@ FLOOR = "egreedy-noop-transform"
 COIN_CALLS = ("coin.observe", "coin.observe_loss", "coin.step", "extend", "sample")
 
 
-def _timed(totals: dict[str, int], name: str, fn):
+def _timed(totals: dict[str, int], name: str, fn, clock=time.process_time_ns):
     def wrapper(*args, **kwargs):
-        t0 = time.process_time_ns()
+        t0 = clock()
         try:
             return fn(*args, **kwargs)
         finally:
-            totals[name] += time.process_time_ns() - t0
+            totals[name] += clock() - t0
 
     return wrapper
+
+
+def _instrument(p, config, floor: bool, totals, keep=None, clock=time.process_time_ns) -> None:
+    """Wraps the calls of pipeline ``p`` (built for ``config``) that the loop makes per
+    step with ``clock`` (``floor``: the replay buffer replaced by
+    :func:`_noop_transform_buffer`'s first); ``keep`` receives the update step and the
+    replay buffer, unwrapped."""
+    if floor:
+        p.rb = _noop_transform_buffer(config)
+    if keep is not None:
+        keep.update(update=p.update, rb=p.rb)
+    p.update = _timed(totals, "update", p.update, clock)
+    p.rb.extend = _timed(totals, "extend", p.rb.extend, clock)
+    p.rb.sample = _timed(totals, "sample", p.rb.sample, clock)
+    if keep is not None:
+        keep["sample"] = type(p.rb).sample.__get__(p.rb)  # the buffer's own, unwrapped
+    if p.coin is not None:
+        for name in ("observe", "observe_loss", "step"):
+            setattr(p.coin, name, _timed(totals, f"coin.{name}", getattr(p.coin, name), clock))
+    if p.explore is not None:
+        p.explore.step = _timed(totals, "explore.step", p.explore.step, clock)
+
+
+def _per_step(totals: dict[str, int], total_ns: float, steps: int) -> dict[str, float]:
+    """Microseconds per env step of each wrapped call, the rest and the total."""
+    out = {k: v / 1e3 / steps for k, v in totals.items()}
+    out["rest"] = (total_ns - sum(totals.values())) / 1e3 / steps
+    out["total"] = total_ns / 1e3 / steps
+    return out
 
 
 def _noop_transform_buffer(config):
@@ -105,20 +140,7 @@ def run_side(
 
     def instrumented(config):
         p = build(config)
-        if floor:
-            p.rb = _noop_transform_buffer(config)
-        if keep is not None:
-            keep.update(update=p.update, rb=p.rb)
-        p.update = _timed(totals, "update", p.update)
-        p.rb.extend = _timed(totals, "extend", p.rb.extend)
-        p.rb.sample = _timed(totals, "sample", p.rb.sample)
-        if keep is not None:
-            keep["sample"] = type(p.rb).sample.__get__(p.rb)  # the buffer's own, unwrapped
-        if p.coin is not None:
-            for name in ("observe", "observe_loss", "step"):
-                setattr(p.coin, name, _timed(totals, f"coin.{name}", getattr(p.coin, name)))
-        if p.explore is not None:
-            p.explore.step = _timed(totals, "explore.step", p.explore.step)
+        _instrument(p, config, floor, totals, keep)
         return p
 
     dqn.build_pipeline = instrumented
@@ -128,10 +150,43 @@ def run_side(
         total = time.process_time_ns() - t0
     finally:
         dqn.build_pipeline = build
-    out = {k: v / 1e3 / steps for k, v in totals.items()}
-    out["rest"] = (total - sum(totals.values())) / 1e3 / steps
-    out["total"] = total / 1e3 / steps
-    return out
+    return _per_step(totals, total, steps)
+
+
+def run_lockstep(
+    sides: tuple[str, ...], env_id: str, steps: int, seed: int, turn_steps: int
+) -> dict[str, dict[str, float]]:
+    """:func:`run_side` of every side at once, in lockstep (:mod:`coinbench.lockstep`):
+    each call timed by its thread's CPU clock, each side's total its thread's CPU time."""
+    import torchrl_coin.training.dqn as dqn
+    from coinbench.lockstep import lockstep
+    from torchrl_coin.training import DQNConfig
+
+    configs = {
+        side: DQNConfig(
+            env_id=env_id,
+            strategy="egreedy" if side == FLOOR else side,
+            total_steps=steps,
+            seed=seed,
+        )
+        for side in sides
+    }
+    side_of = {id(config): side for side, config in configs.items()}
+    totals: dict[str, dict[str, int]] = {s: collections.defaultdict(int) for s in sides}
+    build = dqn.build_pipeline
+
+    def instrumented(config):
+        p = build(config)
+        side = side_of[id(config)]
+        _instrument(p, config, side == FLOOR, totals[side], clock=time.thread_time_ns)
+        return p
+
+    dqn.build_pipeline = instrumented
+    try:
+        out = lockstep(configs, turn_steps=turn_steps, from_step=0)
+    finally:
+        dqn.build_pipeline = build
+    return {s: _per_step(totals[s], out[s]["cpu_s"] * 1e9, steps) for s in sides}
 
 
 def update_alone(kept: dict[str, dict[str, Any]], iters: int) -> dict[str, list[float]]:
@@ -152,6 +207,15 @@ def update_alone(kept: dict[str, dict[str, Any]], iters: int) -> dict[str, list[
     return dict(out)
 
 
+def _package_root():
+    """The checkout the package was imported from (``PYTHONPATH`` may name another tree)."""
+    from pathlib import Path
+
+    import torchrl_coin
+
+    return Path(torchrl_coin.__file__).resolve().parents[1]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python benchmarks/loop_pieces.py")
     parser.add_argument("--env", default="CartPole-v1")
@@ -164,6 +228,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--floor", action="store_true", help=f"also run {FLOOR} (see FLOOR in the source)"
     )
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="each repeat runs the sides at once, taking turns of --turn-steps env steps, "
+        "each timed by its own thread's CPU clock (see coinbench/lockstep.py)",
+    )
+    parser.add_argument("--turn-steps", type=int, default=100)
     parser.add_argument("--json", default=None, help="write the result here")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
@@ -171,8 +242,13 @@ def main(argv: list[str] | None = None) -> int:
     runs: dict[str, list[dict[str, float]]] = {s: [] for s in sides}
     kept: dict[str, dict[str, Any]] = {s: {} for s in sides}
     for rep in range(args.repeats):
-        for strategy in sides if rep % 2 == 0 else sides[::-1]:
-            r = run_side(strategy, args.env, args.steps, args.seed, keep=kept[strategy])
+        order = sides if rep % 2 == 0 else sides[::-1]
+        if args.lockstep:  # the first turn alternates between the ends of the order
+            done = run_lockstep(order, args.env, args.steps, args.seed, args.turn_steps)
+        else:
+            done = {s: run_side(s, args.env, args.steps, args.seed, keep=kept[s]) for s in order}
+        for strategy in order:
+            r = done[strategy]
             runs[strategy].append(r)
             print(
                 f"rep {rep} {strategy}: " + " ".join(f"{k}={v:.1f}" for k, v in sorted(r.items())),
@@ -202,6 +278,8 @@ def main(argv: list[str] | None = None) -> int:
             f"ratio by that alone: {egreedy['total'] / (egreedy['total'] + floor):.3f}"
         )
     kept = {s: k for s, k in kept.items() if s in SIDES}
+    if args.update_alone > 0 and args.lockstep:
+        raise SystemExit("loop_pieces: --update-alone runs after the sequential runs only")
     alone = update_alone(kept, args.update_alone) if args.update_alone > 0 else {}
     for name, values in alone.items():
         print(f"{name}: " + " ".join(f"{v:.1f}" for v in values) + " us per update")
@@ -209,6 +287,11 @@ def main(argv: list[str] | None = None) -> int:
         "env": args.env,
         "steps": args.steps,
         "repeats": args.repeats,
+        "lockstep": args.lockstep,
+        "turn_steps": args.turn_steps if args.lockstep else None,
+        "clock": "thread CPU time, sides in lockstep" if args.lockstep else "process CPU time",
+        "code": code_commit("torchrl_coin", root=_package_root()),
+        "package": str(_package_root()),
         "machine": machine_line(),
         "median_us_per_step": median,
         "coin_minus_egreedy_us_per_step": extra,

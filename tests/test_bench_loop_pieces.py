@@ -56,3 +56,21 @@ def test_the_noop_transform_side_learns_as_epsilon_greedy():
         dqn.build_pipeline = build
     assert noop.episode_returns == plain.episode_returns  # the same learning, bit for bit
     assert len(plain.episode_returns) > 10
+
+
+@pytest.mark.slow
+def test_loop_pieces_in_lockstep_times_every_side_by_its_thread(tmp_path):
+    out = tmp_path / "p.json"
+    argv = ["--steps", "1100", "--repeats", "1", "--floor", "--lockstep", "--json", str(out)]
+    assert loop_pieces.main([*argv, "--turn-steps", "50"]) == 0
+    result = json.loads(out.read_text())
+    assert result["lockstep"] is True and result["clock"].startswith("thread CPU time")
+    median = result["median_us_per_step"]
+    assert set(median) == {*loop_pieces.SIDES, loop_pieces.FLOOR}
+    for side, pieces in median.items():
+        timed = sum(v for k, v in pieces.items() if k not in ("rest", "total"))
+        assert 0 < timed < pieces["total"], side
+        assert pieces["rest"] == pytest.approx(pieces["total"] - timed)
+    assert median["dual-coin-egreedy"]["coin.observe"] > 0
+    assert median["egreedy"].get("coin.observe", 0.0) == 0.0
+    assert result["code"]["commit"] is not None
