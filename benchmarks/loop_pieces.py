@@ -47,6 +47,7 @@ from typing import Any
 
 import torch
 
+from coinbench.lockstep import add_lockstep_options
 from coinbench.provenance import code_commit, machine_line, write_json
 
 warnings.filterwarnings("ignore", message="No target network updater")
@@ -228,13 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--floor", action="store_true", help=f"also run {FLOOR} (see FLOOR in the source)"
     )
-    parser.add_argument(
-        "--lockstep",
-        action="store_true",
-        help="each repeat runs the sides at once, taking turns of --turn-steps env steps, "
-        "each timed by its own thread's CPU clock (see coinbench/lockstep.py)",
-    )
-    parser.add_argument("--turn-steps", type=int, default=100)
+    add_lockstep_options(parser, "each repeat runs the sides")
     parser.add_argument("--json", default=None, help="write the result here")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)

@@ -462,6 +462,8 @@ def bench_strategy_pieces(args) -> dict:
 
 
 def main(argv=None) -> None:
+    from coinbench.lockstep import add_lockstep_options
+
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--env", default="CartPole-v1")
     p.add_argument("--steps", type=int, default=6000, help="env steps per run (1000 warm-up)")
@@ -494,13 +496,7 @@ def main(argv=None) -> None:
         "results) or 'recommended' (the package's defaults: epsilon-greedy acting plus the "
         "optimistic offset, DQNConfig's strategy 'dual-coin-egreedy')",
     )
-    p.add_argument(
-        "--lockstep",
-        action="store_true",
-        help="both loops in one process, taking turns of --turn-steps env steps, each timed "
-        "by its own thread's CPU clock (robust to a machine whose speed drifts)",
-    )
-    p.add_argument("--turn-steps", type=int, default=100)
+    add_lockstep_options(p, "both loops")
     p.add_argument("--pieces", action="store_true", help="time the pieces instead")
     p.add_argument(
         "--strategy-pieces",

@@ -31,7 +31,19 @@ import threading
 import time
 from typing import Any
 
-__all__ = ["lockstep"]
+__all__ = ["add_lockstep_options", "lockstep"]
+
+
+def add_lockstep_options(parser: Any, what: str) -> None:
+    """Adds ``--lockstep`` (``what`` runs in lockstep) and ``--turn-steps`` to a
+    benchmark's ``argparse`` parser."""
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help=f"{what} at once in one process, taking turns of --turn-steps env steps, each "
+        "timed by its own thread's CPU clock (robust to a machine whose speed drifts)",
+    )
+    parser.add_argument("--turn-steps", type=int, default=100)
 
 
 class _Turns:
