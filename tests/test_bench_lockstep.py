@@ -4,6 +4,7 @@ thread's CPU clock."""
 from __future__ import annotations
 
 import json
+import os
 import threading
 
 import pytest
@@ -22,11 +23,14 @@ def _config(**kwargs) -> DQNConfig:
 
 def test_the_loops_take_turns_of_the_given_steps(monkeypatch):
     seen: list[tuple[str, int]] = []
+    cpus: set[int] = set()
     turns_class = lockstep_module._Turns
+    allowed = os.sched_getaffinity(0)
 
     class Recording(turns_class):
         def hand_on(self, name, finished=False):
             seen.append((name, finished))
+            cpus.update(os.sched_getaffinity(0))  # in the side's thread
             super().hand_on(name, finished)
 
     monkeypatch.setattr(lockstep_module, "_Turns", Recording)
@@ -40,6 +44,8 @@ def test_the_loops_take_turns_of_the_given_steps(monkeypatch):
     assert names == ["a", "b"] * 6
     assert sorted(name for name, finished in seen if finished) == ["a", "b"]
     assert threading.active_count() == 1  # both threads ended
+    assert cpus == {min(allowed)}  # both sides ran on one CPU
+    assert os.sched_getaffinity(0) == allowed  # and the process may use all again
 
 
 def test_runs_of_other_lengths_and_a_bad_turn_are_refused():

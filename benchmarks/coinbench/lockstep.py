@@ -10,7 +10,9 @@ other waits for its turn), so a thread's CPU time is its own loop's work. A turn
 number of env steps (100 by default, a fraction of a second): long enough for a loop's
 caches to warm up as in a lone run, short against the machine's drift. The turns are
 handed over where both loops call the exploration module's ``step`` once per collected
-batch (both configurations need one); the hand-over costs the same on both sides.
+batch (both configurations need one); the hand-over costs the same on both sides. Both
+threads run on one CPU (where the platform can pin threads), so that neither is timed on
+a core slower than the other's.
 
 Both loops draw from torch's global random generator, so their draws interleave: each
 run is a valid run of its configuration, not the one a lone run with that seed makes
@@ -27,6 +29,7 @@ Examples:
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from typing import Any
@@ -147,6 +150,7 @@ def lockstep(
             turns.hand_on(name, finished=True)
 
     dqn.build_pipeline = instrumented
+    allowed = _pin_to_one_cpu()  # the threads inherit it: both run on the same core
     try:
         threads = [threading.Thread(target=side, args=(n,), name=f"lockstep-{n}") for n in names]
         for t in threads:
@@ -155,6 +159,19 @@ def lockstep(
             t.join()
     finally:
         dqn.build_pipeline = build
+        if allowed is not None:
+            os.sched_setaffinity(0, allowed)
     if errors:
         raise errors[0]
     return results
+
+
+def _pin_to_one_cpu() -> set[int] | None:
+    """Restricts the calling thread (and the threads it starts) to the lowest CPU it may
+    run on, so that the loops are not timed on cores of different speeds; returns the CPUs
+    allowed before (``None`` where the platform cannot pin)."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    allowed = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(allowed)})
+    return allowed
