@@ -26,9 +26,9 @@ class TransitionKeys:
     ``"next"``; ``nested``: the same keys inside the transition's ``"next"``
     tensordict; ``plain``: ``(reward, out, terminal flag, steps)`` where there is one
     reward key and all four are strings there (the direct reads of
-    :func:`plain_transition`), else ``None``. ``settings``: what they were made from, ``(terminated_key,
-    steps_key, in_keys, out_keys)`` as the transform held them (a transform compares
-    them with its own and makes the keys again when they differ).
+    :func:`plain_transition`), else ``None``. ``settings``: what they were made from,
+    ``(terminated_key, steps_key, in_keys, out_keys)`` as the transform held them (a
+    transform compares them with its own and makes the keys again when they differ).
     """
 
     __slots__ = ("full", "nested", "plain", "settings")
