@@ -50,8 +50,9 @@ def add_lockstep_options(parser: Any, what: str) -> None:
 
 
 class _Turns:
-    """Whose turn it is: each side's thread runs only on its turn, and hands it on after
-    each env step; a side that has finished no longer takes turns."""
+    """Whose turn it is: each side's thread runs only on its turn and hands it on to the
+    next side when its turn's env steps are taken; a side that has finished no longer
+    takes turns."""
 
     def __init__(self, names: list[str]) -> None:
         self.names = names
