@@ -174,26 +174,24 @@ class StepRewardCap:
         )
         best = buffers["ending_reward_max"] if self.ending_floor else None
         fill = self._fill
-        if fill.full:  # the sample and the cap no longer change: only the ending floor can
-            if best is not None and best.is_cpu and bool(terminated.item()):
-                raw = reward.item()
-                value = raw if reward.dtype == sample.dtype else float(reward.to(sample.dtype))
-                # torch.maximum keeps the first of equal values (and NaN)
-                if math.isfinite(raw) and value > float(best):
-                    best.fill_(value)
-            return best is None or best.is_cpu
-        host = fill.host
-        if host is None or not host.current(sample, count, cap, best):
-            if not all(t.is_cpu for t in (sample, count, cap)) or (
-                best is not None and not best.is_cpu
-            ):
-                return False
-            host = fill.host = HostMedian(sample, count, cap, best)
+        host = None
+        if not fill.full:  # a full sample and its cap no longer change: only the floor can
+            host = fill.host
+            if host is None or not host.current(sample, count, cap, best):
+                if not all(t.is_cpu for t in (sample, count, cap)) or (
+                    best is not None and not best.is_cpu
+                ):
+                    return False
+                host = fill.host = HostMedian(sample, count, cap, best)
+        elif best is not None and not best.is_cpu:
+            return False
+        ended = bool(terminated.item())
+        if host is None and not ended:
+            return True  # nothing this write could change
         raw = reward.item()
         finite = math.isfinite(raw)  # of the reward as written, as isfinite(reward)
         value = raw if reward.dtype == sample.dtype else float(reward.to(sample.dtype).item())
-        ended = bool(terminated.item())
-        if not fill.full:
+        if host is not None:
             if finite and not ended and host.held < host.size:
                 host.append(value)
                 fill.padded = None  # its copy with NaN padding is made again when read
@@ -211,7 +209,8 @@ class StepRewardCap:
             current = float(best)
             if value > current:  # torch.maximum keeps the first of equal values (and NaN)
                 best.fill_(value)
-                host.of = versions(sample, count, cap, best)
+                if host is not None:
+                    host.of = versions(sample, count, cap, best)
         return True
 
     def _cap_write(
