@@ -191,11 +191,9 @@ def test_has_forward_hooks_sees_a_module_hook_and_a_global_hook():
     assert not _compat.has_forward_hooks(module)
 
 
-def test_entry_reads_and_replace_entry_checks_as_get_and_set_do():
+def test_replace_entry_checks_as_set_does():
     td = _frames(3)
     nxt = td.get("next")
-    assert _compat.entry(td, "next") is nxt, "TensorDict._get_str no longer reads an entry"
-    assert _compat.entry(nxt, "missing") is None, "TensorDict._get_str(key, None) raises"
     shifted = nxt.get("reward") - 1.0
     _compat.replace_entry(nxt, "reward", shifted)
     assert td.get(("next", "reward")) is shifted, "TensorDict._set_str no longer writes"

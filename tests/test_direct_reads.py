@@ -146,8 +146,9 @@ def test_a_one_frame_batch_is_kept_alike_read_directly_and_through_the_general_r
     def not_reached(*args):
         pytest.fail("a plain one-frame batch went past the direct read")
 
-    with monkeypatch.context() as patch:
-        patch.setattr(_dual_signals, "plain_signals", not_reached)  # the later reads
+    with monkeypatch.context() as patch:  # the general path's checks
+        patch.setattr(_dual_signals.HostFrames, "applies", staticmethod(not_reached))
+        patch.setattr(_dual_signals.SignalTracker, "_get", not_reached)
         for batch in frames:
             direct.observe(batch)
     for batch in frames:

@@ -20,7 +20,6 @@ __all__ = [
     "compose_members",
     "disable_private_key_filter",
     "entries",
-    "entry",
     "has_forward_hooks",
     "multistep_window",
     "reduce_loss",
@@ -35,18 +34,11 @@ __all__ = [
 ]
 
 
-def entry(tensordict: TensorDict, key: str) -> Any:
-    """``tensordict.get(key, None)`` for a plain ``TensorDict`` and a string key, without
-    the key parsing of the public ``get`` (``TensorDict._get_str``): the hot reads of the
-    sample and write paths, where that parsing costs as much as the read."""
-    return tensordict._get_str(key, None)
-
-
 def entries(tensordict: TensorDict) -> dict[str, Any]:
     """The entries of a plain ``TensorDict`` by string key: the dict it keeps them in
     (``TensorDict._tensordict``), to be read, never written (a write would skip every
-    check of ``set``). A read of an absent key there is a dict miss, where
-    :func:`entry` raises and catches a ``KeyError``."""
+    check of ``set``). A read of an absent key there is a dict miss, where tensordict's
+    ``_get_str`` raises and catches a ``KeyError``."""
     return tensordict._tensordict
 
 

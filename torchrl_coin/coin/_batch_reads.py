@@ -11,7 +11,7 @@ from tensordict import TensorDict
 
 from torchrl_coin._compat import entries
 
-__all__ = ["host_frame", "plain_signals"]
+__all__ = ["is_host_frame", "plain_signals"]
 
 
 def plain_signals(
@@ -39,13 +39,9 @@ def plain_signals(
     return nxt, reward, done, ep_reward, terminated
 
 
-def host_frame(
-    names: list[str] | None, batch: Any, reads_terminated: bool
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None] | None:
-    """The common case of :func:`plain_signals`: one frame on the CPU whose signals are
-    ``[1, 1]`` tensors (what a collector of one frame per batch yields). Returns
-    ``(reward, done, episode return, terminal flags or None)``; ``None`` where another
-    case applies.
+def is_host_frame(signals: tuple[Any, ...]) -> bool:
+    """Whether :func:`plain_signals`' ``signals`` are one frame's on the CPU: ``[1, 1]``
+    tensors there (what a collector of one frame per batch yields).
 
     Examples:
         >>> import torch
@@ -54,23 +50,18 @@ def host_frame(
         >>> frame = TensorDict(next=TensorDict(reward=one, done=one.bool(),
         ...                    episode_reward=one, batch_size=[1]), batch_size=[1])
         >>> names = ["reward", "done", "episode_reward", "terminated"]
-        >>> host_frame(names, frame, False)[0]
-        tensor([[1.]])
-        >>> host_frame(names, frame, True) is None  # no terminal flag in it
+        >>> is_host_frame(plain_signals(names, frame, False))
+        True
+        >>> plain_signals(names, frame, True) is None  # no terminal flag in it
         True
     """
-    signals = plain_signals(names, batch, reads_terminated)
-    if signals is None:
-        return None
     _, reward, done, ep_reward, terminated = signals
-    if not (
+    return (
         _is_frame(reward)
         and _is_frame(done)
         and _is_frame(ep_reward)
         and (terminated is None or _is_frame(terminated))
-    ):
-        return None
-    return reward, done, ep_reward, terminated
+    )
 
 
 def _is_frame(value: Any) -> bool:

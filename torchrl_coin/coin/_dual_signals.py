@@ -9,7 +9,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 
-from torchrl_coin.coin._batch_reads import host_frame, plain_signals
+from torchrl_coin.coin._batch_reads import is_host_frame, plain_signals
 from torchrl_coin.coin._host_frames import HostFrames
 from torchrl_coin.coin.keys import KEY_HINTS, COINKeys
 from torchrl_coin.coin.probes import ValueProbe
@@ -165,11 +165,10 @@ class SignalTracker:
         pending = self._pending
         # one-frame CPU batches are kept as host values, after any pending on the CPU
         on_host = not self.keeps_window and (not pending or pending[0][0].is_cpu)
-        frame = host_frame(self._plain_names, batch, reads_terminated) if on_host else None
-        if frame is not None:  # the common case, read directly
-            self._keep_frame(*frame)
-            return
         signals = plain_signals(self._plain_names, batch, reads_terminated)
+        if on_host and signals is not None and is_host_frame(signals):
+            self._keep_frame(*signals[1:])  # the common case, read directly
+            return
         if signals is not None:
             nxt, reward, done, ep_reward, terminated = signals
         else:
