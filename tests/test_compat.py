@@ -229,6 +229,9 @@ def test_compose_members_are_the_compose_transforms():
 
     compose = Compose(StepCounter(), StepCounter())
     members = _compat.compose_members(compose)
-    assert members is compose.transforms, "Compose keeps its transforms elsewhere"
+    assert list(members) == list(compose.transforms), "Compose keeps its transforms elsewhere"
     compose.append(StepCounter())
-    assert len(_compat.compose_members(compose)) == 3
+    compose.insert(0, StepCounter())
+    assert len(members) == 4, "a transform added later is not in the view"
+    assert list(members) == list(compose.transforms)
+    assert list(reversed(members)) == list(compose.transforms)[::-1]

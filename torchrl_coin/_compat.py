@@ -113,12 +113,13 @@ def has_forward_hooks(module: torch.nn.Module) -> bool:
         return True
 
 
-def compose_members(compose) -> torch.nn.ModuleList:
-    """The ``ModuleList`` of a TorchRL ``Compose`` (its ``transforms``), read from the
-    module's submodules: the public attribute goes through ``Transform.__getattr__``,
-    which costs more than the rest of a replay buffer's call to a one-transform
-    ``Compose``."""
-    return compose._modules["transforms"]
+def compose_members(compose) -> Any:
+    """The transforms of a TorchRL ``Compose``, in order, as a view of the dict its
+    ``ModuleList`` keeps them in (``len``, iteration and ``reversed`` without the list's
+    Python-level methods): the public ``transforms`` goes through
+    ``Transform.__getattr__``, which costs more than the rest of a replay buffer's call to
+    a one-transform ``Compose``. A view: transforms added later are in it."""
+    return compose._modules["transforms"]._modules.values()
 
 
 def reduce_loss(loss_module, loss: torch.Tensor, tensordict, weights) -> torch.Tensor:

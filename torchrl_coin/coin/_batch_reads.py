@@ -56,14 +56,24 @@ def is_host_frame(signals: tuple[Any, ...]) -> bool:
         True
     """
     _, reward, done, ep_reward, terminated = signals
+    tensor = torch.Tensor
+    # each a [1, 1] tensor on the CPU (written out: this runs on every collected frame)
     return (
-        _is_frame(reward)
-        and _is_frame(done)
-        and _is_frame(ep_reward)
-        and (terminated is None or _is_frame(terminated))
+        type(reward) is tensor
+        and type(done) is tensor
+        and type(ep_reward) is tensor
+        and reward.shape == _FRAME
+        and done.shape == _FRAME
+        and ep_reward.shape == _FRAME
+        and reward.is_cpu
+        and done.is_cpu
+        and ep_reward.is_cpu
+        and (
+            terminated is None
+            or (type(terminated) is tensor and terminated.shape == _FRAME and terminated.is_cpu)
+        )
     )
 
 
-def _is_frame(value: Any) -> bool:
-    """Whether ``value`` is one frame's signal on the CPU: a ``[1, 1]`` tensor there."""
-    return type(value) is torch.Tensor and value.shape == (1, 1) and value.is_cpu
+#: the shape of one frame's signal in a batch of one frame per batch
+_FRAME = (1, 1)

@@ -161,7 +161,7 @@ class SignalTracker:
         the next :meth:`fold`, where a NaN or infinite reward raises a ``ValueError``
         that names its frames, before any state changes.
         """
-        reads_terminated = self.reward_offset.terminal_correction or self.reads_terminated
+        reads_terminated = self.reward_offset.terminal != "plain" or self.reads_terminated
         pending = self._pending
         # one-frame CPU batches are kept as host values, after any pending on the CPU
         on_host = not self.keeps_window and (not pending or pending[0][0].is_cpu)

@@ -220,17 +220,27 @@ class ObservingCompose(Compose):
         return len(compose_members(self))
 
     def inv(self, tensordict, *args, **kwargs):
-        if args or kwargs or not is_tensor_collection(tensordict):
+        # a plain TensorDict (what a buffer moves) is told apart before the general check
+        plain = type(tensordict) is TensorDict
+        if args or kwargs or not (plain or is_tensor_collection(tensordict)):
             return super().inv(tensordict, *args, **kwargs)
-        # Compose._inv_call's order (last transform first) over the members themselves
-        for t in reversed(tuple(compose_members(self))):
-            tensordict = t._inv_call(tensordict)
+        # Compose._inv_call's order (last transform first) over the members themselves; a
+        # member that gathers what is written to a buffer is told so directly
+        for t in reversed(compose_members(self)):
+            written = getattr(type(t), "_observe_written", None)
+            tensordict = t._inv_call(tensordict) if written is None else written(t, tensordict)
         return tensordict
 
     def __call__(self, tensordict, *args, **kwargs):
         # the sample path: each transform's forward in turn, without the module-call
         # dispatch of the Compose and of each transform, where no hook is registered
-        if args or kwargs or not is_tensor_collection(tensordict) or has_forward_hooks(self):
+        plain = type(tensordict) is TensorDict
+        if (
+            args
+            or kwargs
+            or not (plain or is_tensor_collection(tensordict))
+            or has_forward_hooks(self)
+        ):
             return super().__call__(tensordict, *args, **kwargs)
         for t in compose_members(self):
             tensordict = t(tensordict) if has_forward_hooks(t) else t.forward(tensordict)

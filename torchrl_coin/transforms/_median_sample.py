@@ -12,7 +12,7 @@ from typing import Any
 
 import torch
 
-__all__ = ["CAP_SAMPLE", "FillState", "HostMedian", "sample_extend", "sample_median", "versions"]
+__all__ = ["CAP_SAMPLE", "FillState", "HostMedian", "sample_extend", "sample_median"]
 
 #: how many non-terminal rewards (the first ones written) ``cap="median"`` reads
 CAP_SAMPLE = 10_000
@@ -104,6 +104,13 @@ class FillState:
             self.full = self.bound >= CAP_SAMPLE
             self.next_check = self.written + CAP_SAMPLE // 10
 
+    def wrote_on_host(self, held: int) -> None:
+        """Counts one reward written by a :class:`HostMedian`, which knows how many the
+        sample holds (``held``): no read needed to tell whether it is full."""
+        self.written += 1
+        self.bound = held
+        self.full = held >= CAP_SAMPLE
+
 
 class HostMedian:
     """A host-side copy of a CPU median sample, for one-reward writes: the values it holds
@@ -114,31 +121,28 @@ class HostMedian:
 
     A write goes to the sample and its count through NumPy views of their memory (a
     store, not a tensor op; the tensors hold the same values at once, and their version
-    counters do not move). ``of`` is the buffers it was read from and their versions;
-    any other change (a load, a write of several rewards, a move) changes one of them,
-    and it is read again from the buffers.
+    counters do not move). It keeps the buffers it was read from and their versions;
+    any other change (a load, a write of several rewards, a move) replaces a buffer or
+    moves a version, and it is read again from the buffers (:meth:`current` says when).
     """
 
     __slots__ = (
         "cap",
+        "cap_tensor",
+        "count",
         "count_np",
         "held",
         "high",
         "low",
         "negative_zeros",
-        "of",
         "positive_zeros",
+        "sample",
         "sample_np",
         "size",
+        "versions",
     )
 
-    def __init__(
-        self,
-        sample: torch.Tensor,
-        count: torch.Tensor,
-        cap: torch.Tensor,
-        best: torch.Tensor | None,
-    ) -> None:
+    def __init__(self, sample: torch.Tensor, count: torch.Tensor, cap: torch.Tensor) -> None:
         self.held = int(count)
         self.size = sample.numel()
         self.low: list[float] = []
@@ -149,38 +153,41 @@ class HostMedian:
         for value in sample.reshape(-1)[: self.held].tolist():
             self.push(value)
         self.cap = float(cap)
+        self.sample, self.count, self.cap_tensor = sample, count, cap
         self.sample_np = sample.detach().view(-1).numpy()
         self.count_np = count.detach().numpy()
-        self.of = versions(sample, count, cap, best)
+        self.versions = (sample._version, count._version, cap._version)
 
-    def current(
-        self,
-        sample: torch.Tensor,
-        count: torch.Tensor,
-        cap: torch.Tensor,
-        best: torch.Tensor | None,
-    ) -> bool:
-        """Whether the buffers (``best``: the largest ending reward, or ``None``) are the
-        ones it was read from, changed only through it."""
-        of = self.of
+    def current(self, buffers: dict[str, Any]) -> bool:
+        """Whether a transform's ``buffers`` hold the sample, count and cap it was read
+        from, changed only through it."""
+        sample, count, cap = self.sample, self.count, self.cap_tensor
         return (
-            of[0] is sample
-            and of[1] is count
-            and of[2] is cap
-            and of[3] is best
-            and of[4] == sample._version
-            and of[5] == count._version
-            and of[6] == cap._version
-            and (best is None or of[7] == best._version)
+            buffers["cap_sample"] is sample
+            and buffers["cap_sample_count"] is count
+            and buffers["step_reward_cap"] is cap
+            and (sample._version, count._version, cap._version) == self.versions
         )
 
-    def append(self, value: float) -> None:
-        """Writes ``value`` to the sample's next slot and counts it (the caller checked
-        that there is one)."""
-        self.sample_np[self.held] = value
-        self.held += 1
-        self.count_np[()] = self.held
+    def write(self, value: float) -> None:
+        """Writes a finite non-terminal ``value`` to the sample's next slot (the caller
+        checked that there is one) and the cap, where the new median changes it (at
+        least 0, :func:`sample_median`'s median, bit for bit)."""
+        held = self.held
+        self.sample_np[held] = value
+        self.held = held = held + 1
+        self.count_np[()] = held
         self.push(value)
+        median = -self.low[0]
+        if median == 0.0 and self.negative_zeros and self.positive_zeros:
+            # which zero nanmedian returns among equal middle values: its own choice
+            median = float(sample_median(self.sample, self.count))
+        new = 0.0 if median < 0.0 else median  # clamp_min(0.0) keeps -0.0
+        cap = self.cap
+        if new != cap or math.copysign(1.0, new) != math.copysign(1.0, cap):
+            self.cap_tensor.fill_(new)
+            self.cap = new
+            self.versions = (self.sample._version, self.count._version, self.cap_tensor._version)
 
     def push(self, value: float) -> None:
         if value == 0.0:
@@ -201,13 +208,3 @@ class HostMedian:
     def median(self) -> float | None:
         """The lower of the two middle values (:func:`sample_median`'s); ``None`` if empty."""
         return -self.low[0] if self.low else None
-
-    def held_count(self) -> int:
-        """How many entries the sample holds."""
-        return self.held
-
-
-def versions(*tensors: torch.Tensor | None) -> tuple[Any, ...]:
-    """The tensors and their in-place version counters (what a host-side copy was read
-    from: any other write changes a counter); ``None`` stands for an absent tensor."""
-    return (*tensors, *(t._version for t in tensors if t is not None))

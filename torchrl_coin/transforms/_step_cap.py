@@ -38,7 +38,6 @@ from torchrl_coin.transforms._median_sample import (
     HostMedian,
     sample_extend,
     sample_median,
-    versions,
 )
 
 __all__ = ["CAP_SAMPLE", "CAP_STATISTICS", "StepRewardCap", "sample_extend", "sample_median"]
@@ -166,51 +165,38 @@ class StepRewardCap:
             or not (reward.is_cpu and terminated.is_cpu)
         ):
             return False
-        buffers = self._buffers
-        sample, count, cap = (
-            buffers["cap_sample"],
-            buffers["cap_sample_count"],
-            buffers["step_reward_cap"],
-        )
-        best = buffers["ending_reward_max"] if self.ending_floor else None
         fill = self._fill
+        best = self._buffers["ending_reward_max"] if self.ending_floor else None
+        if best is not None and not best.is_cpu:
+            return False
         host = None
         if not fill.full:  # a full sample and its cap no longer change: only the floor can
             host = fill.host
-            if host is None or not host.current(sample, count, cap, best):
-                if not all(t.is_cpu for t in (sample, count, cap)) or (
-                    best is not None and not best.is_cpu
-                ):
+            if host is None or not host.current(self._buffers):
+                buffers = self._buffers
+                sample, count, cap = (
+                    buffers["cap_sample"],
+                    buffers["cap_sample_count"],
+                    buffers["step_reward_cap"],
+                )
+                if not (sample.is_cpu and count.is_cpu and cap.is_cpu):
                     return False
-                host = fill.host = HostMedian(sample, count, cap, best)
-        elif best is not None and not best.is_cpu:
-            return False
+                host = fill.host = HostMedian(sample, count, cap)
         ended = bool(terminated.item())
         if host is None and not ended:
             return True  # nothing this write could change
         raw = reward.item()
         finite = math.isfinite(raw)  # of the reward as written, as isfinite(reward)
-        value = raw if reward.dtype == sample.dtype else float(reward.to(sample.dtype).item())
+        dtype = self._buffers["cap_sample"].dtype
+        value = raw if reward.dtype == dtype else float(reward.to(dtype).item())
         if host is not None:
             if finite and not ended and host.held < host.size:
-                host.append(value)
+                host.write(value)
                 fill.padded = None  # its copy with NaN padding is made again when read
-                median = host.median()
-                if median == 0.0 and host.negative_zeros and host.positive_zeros:
-                    median = float(sample_median(sample, count))  # which zero: its choice
-                if median is not None:
-                    new = 0.0 if median < 0.0 else median  # clamp_min(0.0) keeps -0.0
-                    if new != host.cap or math.copysign(1.0, new) != math.copysign(1.0, host.cap):
-                        cap.fill_(new)
-                        host.cap = new
-                        host.of = versions(sample, count, cap, best)
-            fill.wrote(1, host.held_count)
-        if best is not None and ended and finite:
-            current = float(best)
-            if value > current:  # torch.maximum keeps the first of equal values (and NaN)
-                best.fill_(value)
-                if host is not None:
-                    host.of = versions(sample, count, cap, best)
+            fill.wrote_on_host(host.held)
+        if best is not None and ended and finite and value > float(best):
+            # torch.maximum keeps the first of equal values (and NaN)
+            best.fill_(value)
         return True
 
     def _cap_write(

@@ -298,13 +298,20 @@ class RewardOffset(StepRewardCap, Transform):
         """
         offset, v_abs, bootstrap, zero = self._constants(reward.device, reward.dtype)
         if steps is None:
-            if self.terminal == "plain":
+            terminal = self.terminal
+            if terminal == "plain":
                 return reward - offset
-            terminated = self._flags(reward, terminated)
-            if self.gamma is None:  # no terminal value yet: refused on terminal transitions
+            if (
+                terminated is None
+                or terminated.dtype is not torch.bool
+                or terminated.shape != reward.shape
+                or not (terminated.is_cpu and reward.is_cpu)
+            ):  # flags of one shape, type and device (what a stored transition holds) as they are
+                terminated = self._flags(reward, terminated)
+            if self._gamma is None:  # no terminal value yet: refused on terminal transitions
                 self._check_no_terminal(terminated)
                 return reward - offset
-            if self.terminal == "closed-form":  # r - B - terminated * gamma B / (1 - gamma)
+            if terminal == "closed-form":  # r - B - terminated * gamma B / (1 - gamma)
                 return reward - torch.where(
                     terminated, offset + offset * self.terminal_factor, offset
                 )
@@ -484,7 +491,7 @@ class RewardOffset(StepRewardCap, Transform):
     def _plain_transition(self, tensordict: Any) -> tuple[Any, ...] | None:
         """:func:`~torchrl_coin.transforms._transitions.plain_transition` with this
         transform's keys."""
-        return plain_transition(self._transition_keys(), tensordict, self.terminal_correction)
+        return plain_transition(self._transition_keys(), tensordict, self.terminal != "plain")
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Shifts the rewards of a batch of transitions (what ``ReplayBuffer.sample`` calls).
@@ -508,13 +515,25 @@ class RewardOffset(StepRewardCap, Transform):
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         """The replay buffer's write path (``extend`` / ``add`` call a transform's
         inverse): gathers the statistics of ``terminal="capped"`` from the transitions
-        written (:meth:`observe_rewards`) and returns them unchanged, so the storage keeps
+        written (:meth:`_observe_written`) and returns them unchanged, so the storage keeps
         the raw rewards. Inside an env, where the step path gathers them, a no-op."""
         if not self._gathers or self._in_env():
             return tensordict
+        return self._observe_written(tensordict)
+
+    def _observe_written(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Gathers the statistics of ``terminal="capped"`` from transitions written to a
+        replay buffer (:meth:`observe_rewards` of their rewards and terminal flags) and
+        returns them unchanged: the replay buffer's write path, which a buffer's
+        ``Compose`` that knows it is one may call directly (the inverse,
+        :meth:`_inv_call`, first asks whether the transform sits in an env)."""
+        if self.terminal != "capped":
+            return tensordict
         plain = self._plain_transition(tensordict)
         if plain is not None:
-            self.observe_rewards(plain[1], plain[2])
+            _, reward, terminated, _ = plain
+            if not self._observe_one_on_host(reward, terminated):
+                self.observe_rewards(reward, terminated)
             return tensordict
         if not is_tensor_collection(tensordict):
             return tensordict
