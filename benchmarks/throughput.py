@@ -67,9 +67,12 @@ _MEASURED_COIN = dict(
 
 
 #: ``--coin recommended``: the package's defaults (``DQNConfig()``'s strategy, offset and
-#: controller: epsilon-greedy acting plus the optimistic offset), nothing pinned
+#: controller: epsilon-greedy acting plus the optimistic offset), nothing pinned;
+#: ``--coin egreedy``: the check of the instrument, epsilon-greedy on both sides (two
+#: identical loops: how far from 1 their ratio comes out)
 COIN_CONFIGS = {
     "committed": ("dual-coin", _MEASURED_COIN),
+    "egreedy": ("egreedy", {}),
     "recommended": ("dual-coin-egreedy", {}),
 }
 

@@ -85,3 +85,27 @@ def test_throughput_lockstep_writes_the_ratio_per_repeat(tmp_path):
         assert ratio == pytest.approx(egreedy["us_per_step_after"] / coin["us_per_step_after"])
         assert coin["steps"] == egreedy["steps"] == 1200
     assert result["code"]["commit"] is not None and result["coin_strategy"] == "dual-coin-egreedy"
+
+
+@pytest.mark.slow
+def test_throughput_lockstep_check_of_the_instrument_runs_one_loop_twice(tmp_path, monkeypatch):
+    # --coin egreedy: epsilon-greedy on both sides, the same configuration
+    seen = []
+
+    def recording(configs, **kwargs):
+        seen.append(dict(configs))
+        return lockstep(configs, **kwargs)
+
+    monkeypatch.setattr(lockstep_module, "lockstep", recording)
+    out = tmp_path / "t.json"
+    argv = ["--coin", "egreedy", "--lockstep", "--repeats", "1", "--steps", "1200"]
+    throughput.main([*argv, "--turn-steps", "100", "--json", str(out)])
+    result = json.loads(out.read_text())
+    (configs,) = seen
+    assert configs["dual-coin"] == configs["egreedy"]
+    assert configs["egreedy"].strategy == "egreedy" and result["coin_strategy"] == "egreedy"
+    a, b = result["runs"]["dual-coin"][0], result["runs"]["egreedy"][0]
+    assert a["steps"] == b["steps"] == 1200 and a["episodes"] > 0 and b["episodes"] > 0
+    assert result["ratios_coin_over_egreedy"][0] == pytest.approx(
+        b["us_per_step_after"] / a["us_per_step_after"]
+    )
