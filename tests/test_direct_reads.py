@@ -188,7 +188,7 @@ def test_one_frame_writes_after_the_median_sample_fills_keep_raising_the_ending_
     from torchrl_coin.transforms._step_cap import CAP_SAMPLE
 
     g = torch.Generator().manual_seed(11)
-    n = CAP_SAMPLE + 2500  # the sample is known full from the check at 11,000 writes
+    n = CAP_SAMPLE + 2500  # full once it holds 10,000 (about 10,500 writes, 5% endings)
     rewards = torch.randn(n, 1, generator=g)
     ended = torch.rand(n, 1, generator=g) < 0.05
     # after the sample is full: larger endings, a NaN and an infinite one (both skipped)

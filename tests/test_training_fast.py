@@ -389,3 +389,39 @@ def test_observing_compose_calls_its_transforms_in_compose_order():
         orders.append((len(t), list(calls)))
     assert orders[0] == orders[1]
     assert orders[1] == (2, [("inv", "b"), ("inv", "a"), ("forward", "a"), ("forward", "b")])
+
+
+def test_observing_compose_gathers_the_offset_statistics_as_compose():
+    # the buffer's write path reaches RewardOffset directly (no check for an env around
+    # it); the sample, count, cap and ending floor end up as through TorchRL's Compose
+    from torchrl.envs import Compose
+
+    from torchrl_coin.training._fast import ObservingCompose
+
+    g = torch.Generator().manual_seed(5)
+    frames = [
+        TensorDict(
+            {
+                "observation": torch.randn(1, 2, generator=g),
+                "next": {
+                    "reward": torch.randn(1, 1, generator=g).round(decimals=1),
+                    "terminated": torch.rand(1, 1, generator=g) < 0.1,
+                },
+            },
+            batch_size=[1],
+        )
+        for _ in range(300)
+    ]
+    offsets = []
+    for compose in (Compose, ObservingCompose):
+        offset = RewardOffset(0.5, gamma=0.9)
+        rb = ReplayBuffer(storage=LazyTensorStorage(512), transform=compose(offset))
+        for i, frame in enumerate(frames):
+            # now and then two frames at once: the general write path
+            rb.extend(frame if i % 7 else torch.cat([frames[i - 1], frame]))
+        offsets.append(offset)
+    want, got = (o.state_dict() for o in offsets)
+    assert int(got["cap_sample_count"]) > 250
+    assert want.keys() == got.keys()
+    for key in want:
+        assert torch.equal(want[key], got[key]), key

@@ -207,7 +207,10 @@ class ObservingCompose(Compose):
     read the data written and return it unchanged (a
     :class:`~torchrl_coin.RewardOffset` gathers its statistics there): ``extend`` calls
     their inverses on the data itself, without ``Transform.inv``'s dispatch and the
-    shallow copy it makes so that an inverse cannot change the caller's tensordict.
+    shallow copy it makes so that an inverse cannot change the caller's tensordict. A
+    ``RewardOffset`` gets the data at its buffer write path (``_observe_written``) without
+    its inverse's check of whether it sits in an env: this ``Compose`` is a buffer's, never
+    an env's.
 
     The caller (:func:`~torchrl_coin.training.buffer.make_replay_buffer`) uses it only for
     such transforms; anything else is the parent's ``inv``. On the sample path it calls

@@ -190,6 +190,8 @@ class HostMedian:
             self.versions = (self.sample._version, self.count._version, self.cap_tensor._version)
 
     def push(self, value: float) -> None:
+        """Adds ``value`` to the heaps, the lower half kept as large as the upper or one
+        larger: its top is then the lower of the two middle values."""
         if value == 0.0:
             if math.copysign(1.0, value) < 0.0:
                 self.negative_zeros += 1
@@ -204,7 +206,3 @@ class HostMedian:
             heapq.heappush(high, -heapq.heappop(low))
         elif len(high) > len(low):
             heapq.heappush(low, -heapq.heappop(high))
-
-    def median(self) -> float | None:
-        """The lower of the two middle values (:func:`sample_median`'s); ``None`` if empty."""
-        return -self.low[0] if self.low else None
