@@ -425,3 +425,13 @@ def test_observing_compose_gathers_the_offset_statistics_as_compose():
     assert want.keys() == got.keys()
     for key in want:
         assert torch.equal(want[key], got[key]), key
+
+
+def test_observing_compose_refuses_an_env():
+    from torchrl.envs import TransformedEnv
+
+    from torchrl_coin.envs import BridgeEnv
+    from torchrl_coin.training._fast import ObservingCompose
+
+    with pytest.raises(ValueError, match="replay buffer's Compose"):
+        TransformedEnv(BridgeEnv(), ObservingCompose(RewardOffset(0.5, gamma=0.9)))

@@ -27,7 +27,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from tensordict.nn import TensorDictModule
 from torchrl.data import LazyTensorStorage
-from torchrl.envs import Compose
+from torchrl.envs import Compose, EnvBase
 from torchrl.modules.tensordict_module.actors import QValueModule
 
 from torchrl_coin._compat import (
@@ -221,6 +221,14 @@ class ObservingCompose(Compose):
     def __len__(self) -> int:
         # asked by the buffer on every extend and sample
         return len(compose_members(self))
+
+    def set_container(self, container) -> None:
+        if isinstance(container, EnvBase):  # an env calls inv on its actions, not on data written
+            raise ValueError(
+                "ObservingCompose is a replay buffer's Compose (its inverse gathers what is "
+                "written to the buffer); in an env, use torchrl.envs.Compose."
+            )
+        super().set_container(container)
 
     def inv(self, tensordict, *args, **kwargs):
         # a plain TensorDict (what a buffer moves) is told apart before the general check
