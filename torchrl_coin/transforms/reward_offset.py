@@ -301,13 +301,7 @@ class RewardOffset(StepRewardCap, Transform):
             terminal = self.terminal
             if terminal == "plain":
                 return reward - offset
-            if (
-                terminated is None
-                or terminated.dtype is not torch.bool
-                or terminated.shape != reward.shape
-                or not (terminated.is_cpu and reward.is_cpu)
-            ):  # flags of one shape, type and device (what a stored transition holds) as they are
-                terminated = self._flags(reward, terminated)
+            terminated = self._flags(reward, terminated)
             if self._gamma is None:  # no terminal value yet: refused on terminal transitions
                 self._check_no_terminal(terminated)
                 return reward - offset
@@ -533,7 +527,7 @@ class RewardOffset(StepRewardCap, Transform):
         if plain is not None:
             _, reward, terminated, _ = plain
             if not self._observe_one_on_host(reward, terminated):
-                self.observe_rewards(reward, terminated)
+                self._observe_tensors(reward, terminated)
             return tensordict
         if not is_tensor_collection(tensordict):
             return tensordict
@@ -587,10 +581,21 @@ class RewardOffset(StepRewardCap, Transform):
             >>> t.step_reward_cap  # the median non-terminal reward; 9 ended an episode
             tensor(2.)
         """
-        if not self._gathers or reward.numel() == 0:
+        if not self._gathers:
             return
         # one frame on the CPU: host reads, outside autograd's context (nothing to record)
         if steps is None and self._observe_one_on_host(reward, terminated):
+            return
+        self._observe_tensors(reward, terminated, steps)
+
+    def _observe_tensors(
+        self,
+        reward: torch.Tensor,
+        terminated: torch.Tensor | None,
+        steps: torch.Tensor | None = None,
+    ) -> None:
+        """:meth:`observe_rewards` with tensor ops on the data's device (any batch)."""
+        if reward.numel() == 0:
             return
         with torch.no_grad():
             terminated = self._flags(reward, terminated)
