@@ -124,8 +124,16 @@ def test_no_host_read_on_the_sample_path_and_two_per_fold_of_observed_batches():
     assert len(reads) == 2
     reads.clear()
     with _host_reads(reads):
-        rb.extend(_frames(10, g))  # the write path gathers the statistics on the device
-    assert reads == []
+        rb.extend(_frames(10, g))  # a CPU write: read on the host, where nothing waits
+    # its rewards and terminal flags, and the largest ending reward so far (one ended)
+    assert reads == ["tolist", "tolist", "__float__"]
+    offset = RewardOffset(terminal="capped", cap="median", ending_floor=True, gamma=GAMMA)
+    offset.to("meta")  # the statistics where an accelerator's storage keeps them
+    reads.clear()
+    with _host_reads(reads):
+        frames = _frames(10, g).to("meta")
+        offset.observe_rewards(frames["next", "reward"], frames["next", "terminated"])
+    assert reads == []  # the write path gathers them with tensor ops on that device
 
 
 def test_the_counter_sees_a_read_in_the_package():

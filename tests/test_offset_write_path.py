@@ -5,6 +5,7 @@ the sample-time shift agrees with the closed formula."""
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from torchrl_coin import RewardOffset
@@ -29,7 +30,8 @@ def test_every_write_matches_the_reference_sample_and_median():
     t = RewardOffset(0.5, gamma=GAMMA)  # capped, median cap, ending floor
     sample, count = torch.zeros(CAP_SAMPLE), torch.tensor(0)
     cap, ending = torch.tensor(0.0), torch.tensor(0.0)
-    sizes = [1] * 300 + [7, 3, 1, 40] * 20 + [4000, 5000, 1, 1, 8000, 1, 30] + [1] * 50
+    sizes = [1] * 300 + [7, 3, 1, 40] * 20 + [256, 257, 4000, 5000, 1, 1]
+    sizes += [200] * 30 + [8000, 1, 30] + [1] * 50  # a write of 200 fills the sample
     for i, n in enumerate(sizes):
         reward, terminated = _rewards(n, g)
         t.observe_rewards(reward, terminated)
@@ -46,6 +48,20 @@ def test_every_write_matches_the_reference_sample_and_median():
         if i == 350:  # a load in the middle: the sample's copy is made again
             t.load_state_dict({k: v.clone() for k, v in t.state_dict().items()})
     assert int(count) == CAP_SAMPLE
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_small_cpu_writes_read_on_the_host_match_the_tensor_ops(dtype):
+    g = torch.Generator().manual_seed(1)
+    on_host, by_tensors = RewardOffset(0.5, gamma=GAMMA), RewardOffset(0.5, gamma=GAMMA)
+    for i, n in enumerate([1, 2, 5, 64, 256, 1, 3] * 12):
+        reward, terminated = _rewards(n, g)
+        reward = reward.to(dtype) * 1.1  # rounded again where the sample keeps float32
+        on_host.observe_rewards(reward, terminated)
+        by_tensors._observe_tensors(reward, terminated)
+        for name, held in by_tensors.state_dict().items():
+            assert torch.equal(_bits(on_host.state_dict()[name]), _bits(held)), (i, name)
+    assert on_host._fill.host is not None  # the host path ran
 
 
 def test_the_sample_time_shift_is_the_formula():

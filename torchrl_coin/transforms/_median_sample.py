@@ -1,6 +1,6 @@
 """The median sample of ``RewardOffset(cap="median")``: the first :data:`CAP_SAMPLE`
 non-terminal rewards written, appended without a host read (:func:`sample_extend`), their
-median (:func:`sample_median`), and the host-side bookkeeping that keeps one-frame CPU writes
+median (:func:`sample_median`), and the host-side bookkeeping that keeps small CPU writes
 cheap (how full the sample is known to be; a two-heap copy of it whose median is a push)."""
 
 from __future__ import annotations
@@ -12,10 +12,21 @@ from typing import Any
 
 import torch
 
-__all__ = ["CAP_SAMPLE", "FillState", "HostMedian", "sample_extend", "sample_median"]
+__all__ = [
+    "CAP_SAMPLE",
+    "HOST_WRITE_MAX",
+    "FillState",
+    "HostMedian",
+    "sample_extend",
+    "sample_median",
+]
 
 #: how many non-terminal rewards (the first ones written) ``cap="median"`` reads
 CAP_SAMPLE = 10_000
+
+#: the most rewards of one CPU write that are read on the host (a heap push each, a fraction
+#: of a microsecond); a larger write takes the tensor ops, whose cost hardly grows with it
+HOST_WRITE_MAX = 256
 
 
 @torch.no_grad()
@@ -104,16 +115,16 @@ class FillState:
             self.full = self.bound >= CAP_SAMPLE
             self.next_check = self.written + CAP_SAMPLE // 10
 
-    def wrote_on_host(self, held: int) -> None:
-        """Counts one reward written by a :class:`HostMedian`, which knows how many the
-        sample holds (``held``): no read needed to tell whether it is full."""
-        self.written += 1
+    def wrote_on_host(self, n: int, held: int) -> None:
+        """Counts ``n`` rewards written through a :class:`HostMedian`, which knows how many
+        the sample holds (``held``): no read needed to tell whether it is full."""
+        self.written += n
         self.bound = held
         self.full = held >= CAP_SAMPLE
 
 
 class HostMedian:
-    """A host-side copy of a CPU median sample, for one-reward writes: the values it holds
+    """A host-side copy of a CPU median sample, for small writes: the values it holds
     in two heaps (the lower half as negated values, the upper half), so that the median
     of a write is a heap push instead of a ``nanmedian`` over the whole sample, and the
     cap as last written, so that a write that does not change it leaves its tensor (and
@@ -122,7 +133,7 @@ class HostMedian:
     A write goes to the sample and its count through NumPy views of their memory (a
     store, not a tensor op; the tensors hold the same values at once, and their version
     counters do not move). It keeps the buffers it was read from and their versions;
-    any other change (a load, a write of several rewards, a move) replaces a buffer or
+    any other change (a load, a write by the tensor ops, a move) replaces a buffer or
     moves a version, and it is read again from the buffers (:meth:`current` says when).
     """
 
@@ -178,6 +189,26 @@ class HostMedian:
         self.held = held = held + 1
         self.count_np[()] = held
         self.push(value)
+        self._write_cap()
+
+    def write_many(self, values: list[float]) -> None:
+        """:meth:`write` of finite non-terminal ``values`` in order, as many as the sample
+        has room for, and the cap once, from the median after the last (what the tensor
+        ops write for the same values)."""
+        held = self.held
+        values = values[: self.size - held]
+        if not values:
+            return
+        end = held + len(values)
+        self.sample_np[held:end] = values
+        self.held = end
+        self.count_np[()] = end
+        for value in values:
+            self.push(value)
+        self._write_cap()
+
+    def _write_cap(self) -> None:
+        """Writes the cap from the heaps' median, where it changes."""
         median = -self.low[0]
         if median == 0.0 and self.negative_zeros and self.positive_zeros:
             # which zero nanmedian returns among equal middle values: its own choice

@@ -34,6 +34,7 @@ import torch
 
 from torchrl_coin.transforms._median_sample import (
     CAP_SAMPLE,
+    HOST_WRITE_MAX,
     FillState,
     HostMedian,
     sample_extend,
@@ -143,27 +144,25 @@ class StepRewardCap:
         torch.where(torch.isnan(median), cap, median.clamp_min(0.0), out=cap)
         fill.wrote(int(n), lambda: int(count))  # the handful of host reads per run
 
-    def _observe_one_on_host(self, reward: torch.Tensor, terminated: torch.Tensor | None) -> bool:
-        """:meth:`_observe_step_rewards` and :meth:`_observe_ending_rewards` of one 1-step
-        reward on the CPU (what a replay buffer of one frame per batch writes), with host
-        reads, which cost nothing there: the same sample, count, cap and largest ending
-        reward, without a ``nanmedian`` over the sample per write, and a cap tensor that
-        is written only when its value changes. Returns ``False`` (nothing done) where it
-        does not apply: another device, several rewards, no single terminal flag beside
-        the reward, ``cap="largest"``. Runs without autograd's context: nothing it does
-        is recorded.
+    def _observe_on_host(self, reward: torch.Tensor, terminated: torch.Tensor | None) -> bool:
+        """:meth:`_observe_step_rewards` and :meth:`_observe_ending_rewards` of a CPU write
+        of up to :data:`HOST_WRITE_MAX` 1-step rewards (what a replay buffer of a few frames
+        per batch writes), read on the host, where that waits for nothing: the same sample,
+        count, cap and largest ending reward, without a ``nanmedian`` over the sample per
+        write, and the cap and the largest ending reward written only where their values
+        change (so that the sample-time shift's constants stay made). Returns ``False``
+        (nothing done) where it does not apply: another device, more rewards, terminal
+        flags of another size, ``cap="largest"``. Runs without autograd's context:
+        nothing it does is recorded.
 
         The median is :func:`sample_median`'s, bit for bit; among equal middle
         values the heaps do not say which zero (``0.0`` or ``-0.0``) ``nanmedian`` returns,
         so a sample holding zeros of both signs takes :func:`sample_median` where the
         median is zero."""
-        if (
-            self.cap != "median"
-            or terminated is None
-            or reward.numel() != 1
-            or terminated.numel() != 1
-            or not (reward.is_cpu and terminated.is_cpu)
-        ):
+        if self.cap != "median" or terminated is None or not (reward.is_cpu and terminated.is_cpu):
+            return False
+        n = reward.numel()
+        if n > HOST_WRITE_MAX or terminated.numel() != n or n == 0:
             return False
         fill = self._fill
         best = self._buffers["ending_reward_max"] if self.ending_floor else None
@@ -182,21 +181,37 @@ class StepRewardCap:
                 if not (sample.is_cpu and count.is_cpu and cap.is_cpu):
                     return False
                 host = fill.host = HostMedian(sample, count, cap)
-        ended = bool(terminated.item())
-        if host is None and not ended:
-            return True  # nothing this write could change
-        raw = reward.item()
-        finite = math.isfinite(raw)  # of the reward as written, as isfinite(reward)
         dtype = self._buffers["cap_sample"].dtype
-        value = raw if reward.dtype == dtype else float(reward.to(dtype).item())
+        if n == 1:  # one frame per batch: the common case, without lists
+            ended = bool(terminated.item())
+            if host is None and not ended:
+                return True  # nothing this write could change
+            raw = reward.item()
+            finite = math.isfinite(raw)  # of the reward as written, as isfinite(reward)
+            value = raw if reward.dtype == dtype else float(reward.to(dtype).item())
+            if host is not None:
+                if finite and not ended and host.held < host.size:
+                    host.write(value)
+                    fill.padded = None  # its copy with NaN padding is made again when read
+                fill.wrote_on_host(1, host.held)
+            if best is not None and ended and finite and value > float(best):
+                # torch.maximum keeps the first of equal values (and NaN)
+                best.fill_(value)
+            return True
+        flags = [bool(e) for e in terminated.reshape(-1).tolist()]
+        if host is None and not any(flags):
+            return True
+        raws = reward.reshape(-1).tolist()
+        values = raws if reward.dtype == dtype else reward.reshape(-1).to(dtype).tolist()
+        written = [(v, e) for v, e, r in zip(values, flags, raws) if math.isfinite(r)]
         if host is not None:
-            if finite and not ended and host.held < host.size:
-                host.write(value)
-                fill.padded = None  # its copy with NaN padding is made again when read
-            fill.wrote_on_host(host.held)
-        if best is not None and ended and finite and value > float(best):
-            # torch.maximum keeps the first of equal values (and NaN)
-            best.fill_(value)
+            host.write_many([v for v, e in written if not e])
+            fill.padded = None
+            fill.wrote_on_host(n, host.held)
+        if best is not None:
+            ends = [v for v, e in written if e]
+            if ends and max(ends) > float(best):
+                best.fill_(max(ends))
         return True
 
     def _cap_write(

@@ -526,7 +526,7 @@ class RewardOffset(StepRewardCap, Transform):
         plain = self._plain_transition(tensordict)
         if plain is not None:
             _, reward, terminated, _ = plain
-            if not self._observe_one_on_host(reward, terminated):
+            if not self._observe_on_host(reward, terminated):
                 self._observe_tensors(reward, terminated)
             return tensordict
         if not is_tensor_collection(tensordict):
@@ -566,11 +566,11 @@ class RewardOffset(StepRewardCap, Transform):
         the other modes.
 
         The replay buffer calls it when data is written (``extend`` / ``add``), an env
-        step when a step is taken; sampling never does. Masked tensor ops on the data's
-        device only: no host read, but for a handful per run that tell when the median
-        sample has filled (after which writes no longer touch it). One reward on the CPU
-        (a buffer written one frame at a time) is read on the host, where that costs
-        nothing, and the median sample's median is kept there (the same values).
+        step when a step is taken; sampling never does. Data on an accelerator takes masked
+        tensor ops on its device: no host read, but for a handful per run that tell when the
+        median sample has filled (after which writes no longer touch it). A CPU write of up to 256
+        rewards (a buffer written a few frames at a time) is read on the host, where that
+        waits for nothing, and the median sample's median is kept there (the same values).
 
         Examples:
             >>> import torch
@@ -583,8 +583,8 @@ class RewardOffset(StepRewardCap, Transform):
         """
         if not self._gathers:
             return
-        # one frame on the CPU: host reads, outside autograd's context (nothing to record)
-        if steps is None and self._observe_one_on_host(reward, terminated):
+        # a small write on the CPU: host reads, outside autograd's context (nothing to record)
+        if steps is None and self._observe_on_host(reward, terminated):
             return
         self._observe_tensors(reward, terminated, steps)
 
