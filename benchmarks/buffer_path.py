@@ -2,10 +2,10 @@
 nothing, and the recommended ``RewardOffset``.
 
 Three buffers built as the recipe's fast path builds them (``LeafwiseTensorStorage``,
-``ReplayBuffer``, the transform in an ``ObservingCompose``), each fed the same one-frame
-batches with CartPole-v1's shapes (reward 1 per step, an ending every 50th frame). After
-1,000 frames written, each round writes ``--calls`` frames one at a time (``rb.extend``)
-and then draws ``--calls`` batches of 32 (``rb.sample(32)``), the three buffers in turn
+``ReplayBuffer``, the transform in an ``ObservingCompose``), each fed the same batches of
+``--frames`` frames (one by default) with CartPole-v1's shapes (reward 1 per step, an
+ending every 50th frame). After 1,000 frames written, each round makes ``--calls`` writes
+(``rb.extend``) and then draws ``--calls`` batches of 32 (``rb.sample(32)``), the three buffers in turn
 (the order rotating per round); CPU microseconds per call (``time.process_time_ns``),
 medians over the rounds. Outside the DQN loop, so the caches hold only the buffer's data:
 the same calls cost more inside the loop (``benchmarks/loop_pieces.py``).
@@ -14,12 +14,13 @@ The difference between the first two buffers is TorchRL's transform path itself
 (``Compose``, the unlock of the sampled batch and the dispatch context around the
 transform); between the last two it is ``RewardOffset``'s own work: the statistics of the
 capped terminal value gathered on the write (the median sample fills over the first
-10,000 non-terminal rewards, so with the default ``--rounds`` and ``--calls`` every write
-adds to it) and the shift on the sample.
+10,000 non-terminal rewards, so with the default ``--rounds`` and ``--calls``, and with
+``--frames 10 --calls 100``, every write adds to it) and the shift on the sample.
 
 Usage::
 
     python benchmarks/buffer_path.py --rounds 5 --calls 1000 --json out.json
+    python benchmarks/buffer_path.py --rounds 5 --calls 100 --frames 10 --json out.json
 """
 
 from __future__ import annotations
@@ -51,22 +52,23 @@ class NoOpTransform(Transform):
         return tensordict
 
 
-def frame(i: int) -> TensorDict:
-    """One collected frame with CartPole-v1's shapes and the keys the recipe stores."""
-    ended = i % 50 == 49
+def frame(i: int, size: int = 1) -> TensorDict:
+    """``size`` collected frames (frames ``i * size`` on) with CartPole-v1's shapes and the
+    keys the recipe stores."""
+    steps = torch.arange(i * size, (i + 1) * size).reshape(size, 1)
+    ended = steps % 50 == 49
     nxt = TensorDict(
         {
-            "observation": torch.randn(1, 4),
-            "reward": torch.ones(1, 1),
-            "terminated": torch.full((1, 1), ended),
-            "done": torch.full((1, 1), ended),
+            "observation": torch.randn(size, 4),
+            "reward": torch.ones(size, 1),
+            "terminated": ended,
+            "done": ended.clone(),
         },
-        batch_size=[1],
+        batch_size=[size],
     )
-    action = torch.zeros(1, 2, dtype=torch.long)
-    action[0, i % 2] = 1
+    action = torch.nn.functional.one_hot(steps.reshape(-1) % 2, 2)
     return TensorDict(
-        {"observation": torch.randn(1, 4), "action": action, "next": nxt}, batch_size=[1]
+        {"observation": torch.randn(size, 4), "action": action, "next": nxt}, batch_size=[size]
     )
 
 
@@ -85,14 +87,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python benchmarks/buffer_path.py")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--calls", type=int, default=1000)
+    parser.add_argument("--frames", type=int, default=1, help="frames per write")
     parser.add_argument("--json", default=None, help="write the result here")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    frames = [frame(i) for i in range(100)]
+    if args.frames < 1:
+        parser.error(f"--frames must be at least 1, got {args.frames}")
+    frames = [frame(i, args.frames) for i in range(100)]
     buffers = {side: make_buffer(side, 100_000) for side in SIDES}
     for rb in buffers.values():
-        for i in range(1000):
+        for i in range(max(1000 // args.frames, 1)):
             rb.extend(frames[i % len(frames)])
     per_call: dict[str, dict[str, list[float]]] = {s: {"extend": [], "sample": []} for s in SIDES}
     for r in range(args.rounds):
@@ -117,12 +122,13 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
     median = {s: {k: statistics.median(v) for k, v in d.items()} for s, d in per_call.items()}
-    print("CPU us per call, medians: buffer, extend (one frame), sample(32)")
+    print(f"CPU us per call, medians: buffer, extend ({args.frames} frames), sample(32)")
     for s in SIDES:
         print(f"  {s:16s} {median[s]['extend']:7.1f} {median[s]['sample']:7.1f}")
     out = {
         "rounds": args.rounds,
         "calls": args.calls,
+        "frames_per_write": args.frames,
         "machine": machine_line(),
         "code": code_commit("torchrl_coin", "benchmarks/buffer_path.py"),
         "median_us_per_call": median,

@@ -30,3 +30,19 @@ def test_buffers_hold_the_same_frames_and_only_the_offset_shifts():
     assert (noop["next", "reward"] == raw["next", "reward"]).all()
     shifted = buffers["RewardOffset()"]._transform(raw.clone())
     assert (shifted["next", "reward"] != raw["next", "reward"]).any()
+
+
+def test_a_write_of_several_frames_continues_the_one_frame_writes():
+    ten = buffer_path.frame(4, 10)  # frames 40-49, an ending at 49
+    assert ten.batch_size == (10,)
+    assert ten["next", "terminated"].reshape(-1).tolist() == [False] * 9 + [True]
+    assert ten["action"].argmax(-1).tolist() == [0, 1] * 5
+    one = buffer_path.frame(49)
+    assert one["next", "terminated"].item() and one["action"].argmax(-1).item() == 1
+
+
+def test_buffer_path_writes_several_frames_per_call(tmp_path):
+    out = tmp_path / "b.json"
+    argv = ["--rounds", "1", "--calls", "3", "--frames", "10", "--json", str(out)]
+    assert buffer_path.main(argv) == 0
+    assert json.loads(out.read_text())["frames_per_write"] == 10
