@@ -109,3 +109,43 @@ def test_throughput_lockstep_check_of_the_instrument_runs_one_loop_twice(tmp_pat
     assert result["ratios_coin_over_egreedy"][0] == pytest.approx(
         b["us_per_step_after"] / a["us_per_step_after"]
     )
+
+
+def test_hand_written_loops_take_turns_and_are_timed_from_their_own_step():
+    from coinbench.lockstep import lockstep_loops
+
+    order: list[str] = []
+
+    def loop_of(name, batches):
+        def loop(tick):
+            for _ in range(batches):
+                order.append(name)
+                tick(10)
+            return {"batches": batches}
+
+        return loop
+
+    out = lockstep_loops(
+        {"a": loop_of("a", 6), "b": loop_of("b", 4)}, turn_steps=20, from_step={"a": 0, "b": 20}
+    )
+    assert order == ["a", "a", "b", "b", "a", "a", "b", "b", "a", "a"]  # b ends first
+    assert (out["a"]["steps"], out["b"]["steps"]) == (60, 40)
+    assert out["a"]["batches"] == 6 and out["b"]["batches"] == 4
+    assert out["b"]["cpu_s_after"] <= out["b"]["cpu_s"]
+
+
+def test_an_error_in_a_hand_written_loop_is_raised_and_the_other_ends():
+    from coinbench.lockstep import lockstep_loops
+
+    def fine(tick):
+        for _ in range(5):
+            tick(10)
+        return {}
+
+    def failing(tick):
+        tick(10)
+        raise RuntimeError("loop failed")
+
+    with pytest.raises(RuntimeError, match="loop failed"):
+        lockstep_loops({"a": fine, "b": failing}, turn_steps=10)
+    assert threading.active_count() == 1

@@ -32,9 +32,10 @@ from __future__ import annotations
 import os
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
-__all__ = ["add_lockstep_options", "lockstep"]
+__all__ = ["add_lockstep_options", "lockstep", "lockstep_loops"]
 
 
 def add_lockstep_options(parser: Any, what: str) -> None:
@@ -88,53 +89,96 @@ def lockstep(
     ``learning_starts``), the steps taken, CPU microseconds per step after ``from_step``
     and the run's episodes and iterations.
     """
-    if not isinstance(turn_steps, int) or turn_steps < 1:
-        raise ValueError(f"lockstep: turn_steps must be an integer >= 1, got {turn_steps!r}.")
     import torchrl_coin.training.dqn as dqn
 
-    names = list(configs)
-    steps = {configs[n].total_steps for n in names}
+    steps = {c.total_steps for c in configs.values()}
     if len(steps) != 1:
         raise ValueError(f"lockstep: the runs must take the same steps, got {sorted(steps)}.")
-    turns = _Turns(names)
-    local = threading.local()
     build = dqn.build_pipeline
+    ticks = threading.local()  # the tick of the loop the current thread runs
 
     def instrumented(config):
         p = build(config)
         if p.explore is None:
             raise ValueError("lockstep: each configuration needs an exploration module.")
-        name = local.name
-        explore_step = p.explore.step
-        clock = local.clock
-        start_at = configs[name].learning_starts if from_step is None else from_step
+        explore_step, tick = p.explore.step, ticks.tick
 
-        def step_and_hand_on(n: int = 1, *args, **kwargs):
+        def step_and_tick(n: int = 1, *args, **kwargs):
             out = explore_step(n, *args, **kwargs)
+            tick(n)
+            return out
+
+        p.explore.step = step_and_tick
+        return p
+
+    def loop_of(name: str) -> Callable[[Callable[[int], None]], dict]:
+        def loop(tick: Callable[[int], None]) -> dict:
+            ticks.tick = tick
+            res = dqn.train_dqn(configs[name])
+            return {"episodes": len(res.episode_returns), "iterations": res.iterations}
+
+        return loop
+
+    from_steps = {
+        name: config.learning_starts if from_step is None else from_step
+        for name, config in configs.items()
+    }
+    dqn.build_pipeline = instrumented
+    try:
+        return lockstep_loops(
+            {name: loop_of(name) for name in configs}, turn_steps=turn_steps, from_step=from_steps
+        )
+    finally:
+        dqn.build_pipeline = build
+
+
+def lockstep_loops(
+    loops: dict[str, Callable[[Callable[[int], None]], dict]],
+    *,
+    turn_steps: int = 100,
+    from_step: int | dict[str, int] = 0,
+) -> dict[str, dict]:
+    """Runs each ``{name: loop}`` in lockstep, each in its own thread: ``loop(tick)``
+    runs a whole training loop and calls ``tick(n)`` after each ``n`` env steps (once per
+    collected batch), where the turn passes to the next loop once ``turn_steps`` have
+    been taken; it returns a dict of its results. Returns per name those results and the
+    thread CPU seconds of the whole run and after env step ``from_step`` (one for all, or
+    per name), the steps taken and CPU microseconds per step after ``from_step``.
+
+    Examples:
+        >>> def loop(tick):
+        ...     for _ in range(5):
+        ...         tick(10)
+        ...     return {}
+        >>> out = lockstep_loops({"a": loop, "b": loop}, turn_steps=20, from_step=10)
+        >>> out["a"]["steps"], out["b"]["steps"]
+        (50, 50)
+    """
+    if not isinstance(turn_steps, int) or turn_steps < 1:
+        raise ValueError(f"lockstep: turn_steps must be an integer >= 1, got {turn_steps!r}.")
+    names = list(loops)
+    starts = from_step if isinstance(from_step, dict) else dict.fromkeys(names, from_step)
+    turns = _Turns(names)
+    results: dict[str, dict] = {}
+    errors: list[BaseException] = []
+
+    def side(name: str) -> None:
+        clock: dict[str, Any] = {"steps": 0, "marked": None, "turn_ends": turn_steps}
+
+        def tick(n: int) -> None:
             clock["steps"] += n
-            if clock["marked"] is None and clock["steps"] >= start_at:
+            if clock["marked"] is None and clock["steps"] >= starts[name]:
                 clock["marked"] = (time.thread_time(), clock["steps"])
             if clock["steps"] >= clock["turn_ends"]:
                 clock["turn_ends"] = clock["steps"] + turn_steps
                 turns.hand_on(name)
                 turns.wait(name)
-            return out
 
-        p.explore.step = step_and_hand_on
-        return p
-
-    results: dict[str, dict] = {}
-    errors: list[BaseException] = []
-
-    def side(name: str) -> None:
-        local.name = name
-        local.clock = {"steps": 0, "marked": None, "turn_ends": turn_steps}
         turns.wait(name)
         t0 = time.thread_time()
         try:
-            res = dqn.train_dqn(configs[name])
+            out = loops[name](tick)
             t1 = time.thread_time()
-            clock = local.clock
             marked, at = (t0, 0) if clock["marked"] is None else clock["marked"]
             after = clock["steps"] - at
             results[name] = {
@@ -142,15 +186,13 @@ def lockstep(
                 "cpu_s": t1 - t0,
                 "cpu_s_after": t1 - marked,
                 "us_per_step_after": (t1 - marked) / max(after, 1) * 1e6,
-                "episodes": len(res.episode_returns),
-                "iterations": res.iterations,
+                **out,
             }
         except BaseException as err:  # the other side must not wait forever
             errors.append(err)
         finally:
             turns.hand_on(name, finished=True)
 
-    dqn.build_pipeline = instrumented
     allowed = _pin_to_one_cpu()  # the threads inherit it: both run on the same core
     try:
         threads = [threading.Thread(target=side, args=(n,), name=f"lockstep-{n}") for n in names]
@@ -159,7 +201,6 @@ def lockstep(
         for t in threads:
             t.join()
     finally:
-        dqn.build_pipeline = build
         if allowed is not None:
             os.sched_setaffinity(0, allowed)
     if errors:

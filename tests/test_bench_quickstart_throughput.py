@@ -1,0 +1,47 @@
+"""The quick-start throughput benchmark runs the README's loop with and without COIN in
+lockstep, and COIN acts in it."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import quickstart_throughput  # benchmarks/ is on the path (conftest.py)
+
+
+def test_the_quickstart_loop_with_coin_sets_its_start_offset_from_the_data():
+    out = quickstart_throughput.quickstart_loop(True, 800)
+    assert out["offset_started"] and out["offset"] > 0
+    assert out["episodes"] > 0
+    plain = quickstart_throughput.quickstart_loop(False, 800)
+    assert plain["offset"] == 0.0 and plain["episodes"] > 0
+
+
+def test_the_benchmark_writes_the_ratio_per_repeat_and_which_package_ran(tmp_path):
+    path = tmp_path / "q.json"
+    argv = ["--frames", "800", "--from-step", "600", "--repeats", "1", "--json", str(path)]
+    assert quickstart_throughput.main(argv) == 0
+    out = json.loads(path.read_text())
+    assert out["sides"] == ["coin", "egreedy"] and len(out["ratios"]) == 1
+    rep = out["repeats"][0]["sides"]
+    assert rep["coin"]["steps"] == rep["egreedy"]["steps"] == 800
+    assert out["ratios"][0] == pytest.approx(
+        rep["egreedy"]["us_per_step_after"] / rep["coin"]["us_per_step_after"]
+    )
+    assert rep["coin"]["offset_started"] and not rep["egreedy"]["offset_started"]
+    assert out["package"]["path"] and "commit" in out["package"]
+
+
+@pytest.mark.slow
+def test_the_check_runs_epsilon_greedy_on_both_sides(tmp_path):
+    path = tmp_path / "q.json"
+    argv = ["--frames", "700", "--from-step", "600", "--repeats", "1", "--check"]
+    assert quickstart_throughput.main([*argv, "--json", str(path)]) == 0
+    rep = json.loads(path.read_text())["repeats"][0]["sides"]
+    assert set(rep) == {"egreedy", "egreedy, again"}
+    assert not any(side["offset_started"] for side in rep.values())
+
+
+def test_a_run_shorter_than_its_warm_up_is_refused():
+    with pytest.raises(SystemExit):
+        quickstart_throughput.main(["--frames", "500", "--from-step", "1000"])
