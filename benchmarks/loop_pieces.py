@@ -125,7 +125,12 @@ def _noop_transform_buffer(config):
 
 
 def run_side(
-    strategy: str, env_id: str, steps: int, seed: int, keep: dict[str, Any] | None = None
+    strategy: str,
+    env_id: str,
+    steps: int,
+    seed: int,
+    keep: dict[str, Any] | None = None,
+    frames_per_batch: int = 1,
 ) -> dict[str, float]:
     """CPU microseconds per env step of each wrapped call of one run (and ``total``);
     ``keep`` receives the run's update step and replay buffer (unwrapped). ``strategy``
@@ -147,7 +152,14 @@ def run_side(
     dqn.build_pipeline = instrumented
     try:
         t0 = time.process_time_ns()
-        dqn.train_dqn(DQNConfig(env_id=env_id, strategy=strategy, total_steps=steps, seed=seed))
+        config = DQNConfig(
+            env_id=env_id,
+            strategy=strategy,
+            total_steps=steps,
+            seed=seed,
+            frames_per_batch=frames_per_batch,
+        )
+        dqn.train_dqn(config)
         total = time.process_time_ns() - t0
     finally:
         dqn.build_pipeline = build
@@ -155,7 +167,12 @@ def run_side(
 
 
 def run_lockstep(
-    sides: tuple[str, ...], env_id: str, steps: int, seed: int, turn_steps: int
+    sides: tuple[str, ...],
+    env_id: str,
+    steps: int,
+    seed: int,
+    turn_steps: int,
+    frames_per_batch: int = 1,
 ) -> dict[str, dict[str, float]]:
     """:func:`run_side` of every side at once, in lockstep (:mod:`coinbench.lockstep`):
     each call timed by its thread's CPU clock, each side's total its thread's CPU time."""
@@ -169,6 +186,7 @@ def run_lockstep(
             strategy="egreedy" if side == FLOOR else side,
             total_steps=steps,
             seed=seed,
+            frames_per_batch=frames_per_batch,
         )
         for side in sides
     }
@@ -223,6 +241,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=4000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--frames-per-batch", type=int, default=1)
     parser.add_argument(
         "--update-alone", type=int, default=0, metavar="N", help="see the module docstring"
     )
@@ -239,9 +258,14 @@ def main(argv: list[str] | None = None) -> int:
     for rep in range(args.repeats):
         order = sides if rep % 2 == 0 else sides[::-1]
         if args.lockstep:  # the first turn alternates between the ends of the order
-            done = run_lockstep(order, args.env, args.steps, args.seed, args.turn_steps)
+            done = run_lockstep(
+                order, args.env, args.steps, args.seed, args.turn_steps, args.frames_per_batch
+            )
         else:
-            done = {s: run_side(s, args.env, args.steps, args.seed, keep=kept[s]) for s in order}
+            done = {
+                s: run_side(s, args.env, args.steps, args.seed, kept[s], args.frames_per_batch)
+                for s in order
+            }
         for strategy in order:
             r = done[strategy]
             runs[strategy].append(r)
@@ -281,6 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     out = {
         "env": args.env,
         "steps": args.steps,
+        "frames_per_batch": args.frames_per_batch,
         "repeats": args.repeats,
         "lockstep": args.lockstep,
         "turn_steps": args.turn_steps if args.lockstep else None,

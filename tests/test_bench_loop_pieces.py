@@ -74,3 +74,13 @@ def test_loop_pieces_in_lockstep_times_every_side_by_its_thread(tmp_path):
     assert median["dual-coin-egreedy"]["coin.observe"] > 0
     assert median["egreedy"].get("coin.observe", 0.0) == 0.0
     assert result["code"]["commit"] is not None
+
+
+def test_loop_pieces_runs_the_loops_at_several_frames_per_batch(tmp_path):
+    out = tmp_path / "p.json"
+    argv = ["--steps", "1100", "--repeats", "1", "--frames-per-batch", "4", "--json", str(out)]
+    assert loop_pieces.main(argv) == 0
+    result = json.loads(out.read_text())
+    assert result["frames_per_batch"] == 4
+    coin = result["median_us_per_step"]["dual-coin-egreedy"]
+    assert coin["coin.observe"] > 0 and coin["sample"] > 0

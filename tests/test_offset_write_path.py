@@ -30,8 +30,8 @@ def test_every_write_matches_the_reference_sample_and_median():
     t = RewardOffset(0.5, gamma=GAMMA)  # capped, median cap, ending floor
     sample, count = torch.zeros(CAP_SAMPLE), torch.tensor(0)
     cap, ending = torch.tensor(0.0), torch.tensor(0.0)
-    sizes = [1] * 300 + [7, 3, 1, 40] * 20 + [256, 257, 4000, 5000, 1, 1]
-    sizes += [200] * 30 + [8000, 1, 30] + [1] * 50  # a write of 200 fills the sample
+    sizes = [1] * 300 + [7, 3, 1, 40] * 20 + [128, 129, 4000, 5000, 1, 1]
+    sizes += [100] * 60 + [8000, 1, 30] + [1] * 50  # a write of 100 fills the sample
     for i, n in enumerate(sizes):
         reward, terminated = _rewards(n, g)
         t.observe_rewards(reward, terminated)
@@ -54,7 +54,7 @@ def test_every_write_matches_the_reference_sample_and_median():
 def test_small_cpu_writes_read_on_the_host_match_the_tensor_ops(dtype):
     g = torch.Generator().manual_seed(1)
     on_host, by_tensors = RewardOffset(0.5, gamma=GAMMA), RewardOffset(0.5, gamma=GAMMA)
-    for i, n in enumerate([1, 2, 5, 64, 256, 1, 3] * 12):
+    for i, n in enumerate([1, 2, 5, 64, 128, 1, 3] * 12):
         reward, terminated = _rewards(n, g)
         reward = reward.to(dtype) * 1.1  # rounded again where the sample keeps float32
         on_host.observe_rewards(reward, terminated)

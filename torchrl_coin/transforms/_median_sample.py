@@ -24,9 +24,10 @@ __all__ = [
 #: how many non-terminal rewards (the first ones written) ``cap="median"`` reads
 CAP_SAMPLE = 10_000
 
-#: the most rewards of one CPU write that are read on the host (a heap push each, a fraction
-#: of a microsecond); a larger write takes the tensor ops, whose cost hardly grows with it
-HOST_WRITE_MAX = 256
+#: the most rewards of one CPU write that are read on the host: a heap push each, where the
+#: tensor ops cost about the same for any write up to thousands of rewards (on 2 CPU cores
+#: the pushes cost less up to about 200 rewards per write)
+HOST_WRITE_MAX = 128
 
 
 @torch.no_grad()

@@ -566,11 +566,12 @@ class RewardOffset(StepRewardCap, Transform):
         the other modes.
 
         The replay buffer calls it when data is written (``extend`` / ``add``), an env
-        step when a step is taken; sampling never does. Data on an accelerator takes masked
-        tensor ops on its device: no host read, but for a handful per run that tell when the
-        median sample has filled (after which writes no longer touch it). A CPU write of up to 256
-        rewards (a buffer written a few frames at a time) is read on the host, where that
-        waits for nothing, and the median sample's median is kept there (the same values).
+        step when a step is taken; sampling never does. Data on an accelerator takes
+        masked tensor ops on its device: no host read, but for a handful per run that tell
+        when the median sample has filled (after which writes no longer touch it). A CPU
+        write of up to 128 rewards (a buffer written a few frames at a time) is read on the
+        host, where that waits for nothing, and the median sample's median is kept there
+        (the same values).
 
         Examples:
             >>> import torch
