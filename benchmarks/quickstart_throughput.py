@@ -12,6 +12,13 @@ whose speed drifts slows both alike. Reported per repeat: CPU microseconds per e
 after ``--from-step`` and the ratio of steps per CPU second, COIN over epsilon-greedy.
 ``--check`` runs epsilon-greedy on both sides: how far from 1 the instrument comes out.
 
+The two loops learn differently (with COIN the agent's episodes are shorter early on, and
+an env reset costs more than a step), so the whole-loop ratio holds more than COIN's own
+cost. Each side's buffer and controller calls are therefore also timed, by the same
+thread clock, over the whole run: COIN's calls are the controller's three plus what its
+buffer's ``extend`` and ``sample`` cost over epsilon-greedy's, and the ratio by those calls
+is epsilon-greedy's total over that total plus them.
+
 Usage::
 
     python benchmarks/quickstart_throughput.py --frames 20000 --repeats 3 --json out.json
@@ -23,6 +30,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -36,11 +44,17 @@ warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
 
 
 def quickstart_loop(
-    coin: bool, total_frames: int, seed: int = 0, tick: Callable[[int], None] | None = None
+    coin: bool,
+    total_frames: int,
+    seed: int = 0,
+    tick: Callable[[int], None] | None = None,
+    totals: dict[str, int] | None = None,
 ) -> dict:
     """The README's quick-start loop for ``total_frames`` env steps, with COIN or without
     (epsilon-greedy alone); ``tick(n)`` is called after each collected batch of ``n``
-    frames and its updates. Returns the episodes, COIN iterations and offset."""
+    frames and its updates; ``totals`` (where given) adds up the thread CPU nanoseconds of
+    the buffer's and the controller's calls by name. Returns the episodes, COIN iterations
+    and offset."""
     from tensordict.nn import TensorDictSequential
     from torchrl.collectors import Collector
     from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -62,6 +76,10 @@ def quickstart_loop(
     loss_module = DQNLoss(qnet, action_space=env.action_spec, delay_value=True)
     loss_module.make_value_estimator(gamma=0.99)
     controller = DualCOIN.from_loss(loss_module, buffer) if coin else None
+    if totals is not None:
+        _time_calls(buffer, ("extend", "sample"), "buffer.", totals)
+        if controller is not None:
+            _time_calls(controller, ("observe", "observe_loss", "step"), "coin.", totals)
     target_update = SoftUpdate(loss_module, tau=0.005)
     optim = torch.optim.Adam(loss_module.parameters(), lr=1e-3)
     explore = EGreedyModule(env.action_spec, eps_end=0.05, annealing_num_steps=total_frames // 5)
@@ -104,34 +122,83 @@ def quickstart_loop(
     }
 
 
+def _time_calls(obj: object, names: tuple[str, ...], prefix: str, totals: dict[str, int]) -> None:
+    """Replaces the methods ``names`` of ``obj`` by wrappers that add their calls' thread
+    CPU nanoseconds to ``totals[prefix + name]``."""
+    for name in names:
+        call = getattr(obj, name)
+
+        def timed(*args, _call=call, _key=prefix + name, **kwargs):
+            t0 = time.thread_time_ns()
+            try:
+                return _call(*args, **kwargs)
+            finally:
+                totals[_key] = totals.get(_key, 0) + time.thread_time_ns() - t0
+
+        setattr(obj, name, timed)
+
+
+def coin_calls(sides: dict[str, dict], coin: str = "coin", plain: str = "egreedy") -> dict:
+    """COIN's calls per env step of one repeat (CPU microseconds): the controller's and
+    what its buffer's calls cost over the epsilon-greedy side's, and the ratio by them."""
+    a, b = sides[coin]["calls_us_per_step"], sides[plain]["calls_us_per_step"]
+    own = sum(v for k, v in a.items() if k.startswith("coin."))
+    buffer = sum(a.get(k, 0.0) - b.get(k, 0.0) for k in ("buffer.extend", "buffer.sample"))
+    total = sides[plain]["us_per_run_step"]
+    return {
+        "controller": own,
+        "buffer_over_egreedy": buffer,
+        "total": own + buffer,
+        "ratio_by_coin_calls": total / (total + own + buffer),
+    }
+
+
 def bench(args: argparse.Namespace) -> dict:
     sides = ("egreedy", "egreedy, again") if args.check else ("coin", "egreedy")
     repeats = []
     for r in range(args.repeats):
         order = sides if r % 2 == 0 else sides[::-1]
+        totals: dict[str, dict[str, int]] = {name: {} for name in order}
         loops = {
             name: (
-                lambda tick, coin=(name == "coin"): quickstart_loop(
-                    coin, args.frames, args.seed, tick
+                lambda tick, coin=(name == "coin"), t=totals[name]: quickstart_loop(
+                    coin, args.frames, args.seed, tick, t
                 )
             )
             for name in order
         }
         out = lockstep_loops(loops, turn_steps=args.turn_steps, from_step=args.from_step)
+        for name in order:
+            side = out[name]
+            side["us_per_run_step"] = side["cpu_s"] / side["steps"] * 1e6
+            side["calls_us_per_step"] = {
+                k: v / side["steps"] / 1e3 for k, v in sorted(totals[name].items())
+            }
         ratio = out[sides[1]]["us_per_step_after"] / out[sides[0]]["us_per_step_after"]
-        repeats.append({"order": list(order), "sides": out, "ratio": ratio})
-        print(
-            f"rep {r}: "
-            + ", ".join(f"{s} {out[s]['us_per_step_after']:.1f} us/step" for s in sides)
-            + f", ratio {ratio:.3f}",
-            flush=True,
+        rep = {"order": list(order), "sides": out, "ratio": ratio}
+        line = f"rep {r}: " + ", ".join(
+            f"{s} {out[s]['us_per_step_after']:.1f} us/step ({out[s]['episodes']} episodes)"
+            for s in sides
         )
+        if not args.check:
+            rep["coin_calls"] = coin_calls(out)
+            calls = rep["coin_calls"]
+            line += f"; COIN's calls {calls['total']:+.1f} us/step, ratio by them {calls['ratio_by_coin_calls']:.3f}"
+        repeats.append(rep)
+        print(f"{line}; ratio {ratio:.3f}", flush=True)
     ratios = [rep["ratio"] for rep in repeats]
     print(
         f"quick-start loop, steps per CPU second, {sides[0]} over {sides[1]} in lockstep: "
         f"per repeat {', '.join(f'{x:.3f}' for x in ratios)}, median {statistics.median(ratios):.3f}"
     )
+    by_calls = [rep["coin_calls"]["ratio_by_coin_calls"] for rep in repeats if "coin_calls" in rep]
+    if by_calls:
+        print(
+            f"ratio by COIN's calls: per repeat {', '.join(f'{x:.3f}' for x in by_calls)}, "
+            f"median {statistics.median(by_calls):.3f}"
+        )
     return {
+        "ratios_by_coin_calls": by_calls,
         "frames": args.frames,
         "from_step": args.from_step,
         "turn_steps": args.turn_steps,

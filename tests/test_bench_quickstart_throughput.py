@@ -30,6 +30,21 @@ def test_the_benchmark_writes_the_ratio_per_repeat_and_which_package_ran(tmp_pat
     )
     assert rep["coin"]["offset_started"] and not rep["egreedy"]["offset_started"]
     assert out["package"]["path"] and "commit" in out["package"]
+    calls = {side: rep[side]["calls_us_per_step"] for side in ("coin", "egreedy")}
+    assert set(calls["coin"]) == {
+        "buffer.extend",
+        "buffer.sample",
+        "coin.observe",
+        "coin.observe_loss",
+        "coin.step",
+    }
+    assert set(calls["egreedy"]) == {"buffer.extend", "buffer.sample"}
+    summary = out["repeats"][0]["coin_calls"]
+    controller = sum(v for k, v in calls["coin"].items() if k.startswith("coin."))
+    assert summary["controller"] == pytest.approx(controller) and controller > 0
+    total = rep["egreedy"]["us_per_run_step"]
+    assert summary["ratio_by_coin_calls"] == pytest.approx(total / (total + summary["total"]))
+    assert out["ratios_by_coin_calls"] == [summary["ratio_by_coin_calls"]]
 
 
 @pytest.mark.slow
