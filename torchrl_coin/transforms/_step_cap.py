@@ -209,9 +209,9 @@ class StepRewardCap:
             fill.padded = None
             fill.wrote_on_host(n, host.held)
         if best is not None:
-            ends = [v for v, e in written if e]
-            if ends and max(ends) > float(best):
-                best.fill_(max(ends))
+            top = max((v for v, e in written if e), default=None)
+            if top is not None and top > float(best):  # torch.maximum keeps the first of equals
+                best.fill_(top)
         return True
 
     def _cap_write(
