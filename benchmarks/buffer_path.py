@@ -21,6 +21,11 @@ Usage::
 
     python benchmarks/buffer_path.py --rounds 5 --calls 1000 --json out.json
     python benchmarks/buffer_path.py --rounds 5 --calls 100 --frames 10 --json out.json
+    python benchmarks/buffer_path.py --rounds 5 --calls 100 --frames 10 --plain --json out.json
+
+With ``--plain`` the buffers are built as the README's quick start builds one: TorchRL's
+``ReplayBuffer`` over a ``LazyTensorStorage``, the transform passed as it is (TorchRL's
+``Compose`` around it, its inverse's shallow copy and module calls included).
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ import time
 
 import torch
 from tensordict import TensorDict
-from torchrl.data import ReplayBuffer
+from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs import Transform
 
 from coinbench.provenance import code_commit, machine_line, write_json
@@ -72,14 +77,21 @@ def frame(i: int, size: int = 1) -> TensorDict:
     )
 
 
-def make_buffer(side: str, size: int) -> ReplayBuffer:
+def make_buffer(side: str, size: int, plain: bool = False) -> ReplayBuffer:
+    """The buffer of ``side`` as the recipe's fast path builds it, or with ``plain`` as
+    the README's quick start does (a ``LazyTensorStorage``, the transform passed as it
+    is: TorchRL wraps it in its ``Compose``)."""
     transform = {
         "no transform": None,
-        "no-op transform": lambda: ObservingCompose(NoOpTransform()),
-        "RewardOffset()": lambda: ObservingCompose(RewardOffset(0.1, gamma=0.99)),
+        "no-op transform": NoOpTransform,
+        "RewardOffset()": lambda: RewardOffset(0.1, gamma=0.99),
     }[side]
+    if plain:
+        made = None if transform is None else transform()
+        return ReplayBuffer(storage=LazyTensorStorage(size), transform=made)
     return ReplayBuffer(
-        storage=LeafwiseTensorStorage(size), transform=None if transform is None else transform()
+        storage=LeafwiseTensorStorage(size),
+        transform=None if transform is None else ObservingCompose(transform()),
     )
 
 
@@ -88,6 +100,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--calls", type=int, default=1000)
     parser.add_argument("--frames", type=int, default=1, help="frames per write")
+    parser.add_argument(
+        "--plain",
+        action="store_true",
+        help="TorchRL's buffer as the README's quick start builds it, not the recipe's",
+    )
     parser.add_argument("--json", default=None, help="write the result here")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
@@ -95,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.frames < 1:
         parser.error(f"--frames must be at least 1, got {args.frames}")
     frames = [frame(i, args.frames) for i in range(100)]
-    buffers = {side: make_buffer(side, 100_000) for side in SIDES}
+    buffers = {side: make_buffer(side, 100_000, args.plain) for side in SIDES}
     for rb in buffers.values():
         for i in range(max(1000 // args.frames, 1)):
             rb.extend(frames[i % len(frames)])
@@ -129,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         "rounds": args.rounds,
         "calls": args.calls,
         "frames_per_write": args.frames,
+        "buffer": "plain TorchRL (LazyTensorStorage)" if args.plain else "the recipe's",
         "machine": machine_line(),
         "code": code_commit("torchrl_coin", "benchmarks/buffer_path.py"),
         "median_us_per_call": median,

@@ -46,3 +46,15 @@ def test_buffer_path_writes_several_frames_per_call(tmp_path):
     argv = ["--rounds", "1", "--calls", "3", "--frames", "10", "--json", str(out)]
     assert buffer_path.main(argv) == 0
     assert json.loads(out.read_text())["frames_per_write"] == 10
+
+
+def test_plain_buffers_are_torchrl_s_own_around_the_transform_as_given(tmp_path):
+    from torchrl.data import LazyTensorStorage
+
+    rb = buffer_path.make_buffer("RewardOffset()", 100, plain=True)
+    assert isinstance(rb.storage, LazyTensorStorage)
+    assert type(rb._transform[0]).__name__ == "RewardOffset"
+    out = tmp_path / "b.json"
+    argv = ["--rounds", "1", "--calls", "3", "--frames", "10", "--plain", "--json", str(out)]
+    assert buffer_path.main(argv) == 0
+    assert json.loads(out.read_text())["buffer"].startswith("plain")
