@@ -25,8 +25,9 @@ __all__ = [
 CAP_SAMPLE = 10_000
 
 #: the most rewards of one CPU write that are read on the host: a heap push each, where the
-#: tensor ops cost about the same for any write up to thousands of rewards (on 2 CPU cores
-#: the pushes cost less up to about 200 rewards per write)
+#: tensor ops cost about the same for any write up to thousands of rewards (at 128 rewards
+#: the pushes cost no more than the tensor ops on 2 CPU cores, and spare the next sample a
+#: remaking of the shift's constants)
 HOST_WRITE_MAX = 128
 
 
