@@ -60,3 +60,39 @@ def test_the_check_runs_epsilon_greedy_on_both_sides(tmp_path):
 def test_a_run_shorter_than_its_warm_up_is_refused():
     with pytest.raises(SystemExit):
         quickstart_throughput.main(["--frames", "500", "--from-step", "1000"])
+
+
+def test_the_benchmark_loop_has_the_readme_quickstart_settings():
+    import inspect
+
+    from test_quickstart import readme_block
+
+    def normal(text: str) -> str:
+        return " ".join(text.lower().split())
+
+    readme = normal(readme_block())
+    loop = normal(inspect.getsource(quickstart_throughput.quickstart_loop))
+    settings = [
+        'TransformedEnv(GymEnv("CartPole-v1"), Compose(StepCounter(), RewardSum()))',
+        "MLP(out_features=2, num_cells=[64, 64])",
+        "ReplayBuffer(storage=LazyTensorStorage(50_000), batch_size=32, transform=offset)",
+        "DQNLoss(qnet, action_space=env.action_spec, delay_value=True)",
+        "make_value_estimator(gamma=0.99)",
+        "DualCOIN.from_loss(loss_module, buffer)",
+        "SoftUpdate(loss_module, tau=0.005)",
+        "torch.optim.Adam(loss_module.parameters(), lr=1e-3)",
+        "EGreedyModule(env.action_spec, eps_end=0.05, annealing_num_steps=TOTAL_FRAMES // 5)",
+        "frames_per_batch=10",
+        "init_random_frames=500",
+        "auto_register_policy_transforms=False",
+        "explore.step(batch.numel())",
+        "buffer.extend(batch)",
+        "for _ in range(batch.numel()):",
+        "sample = buffer.sample()",
+        'loss = loss_module(sample)["loss"]',
+        "target_update.step()",
+        ".observe_loss(sample)",
+    ]
+    for setting in settings:
+        assert normal(setting) in readme, f"README quick start: {setting!r}"
+        assert normal(setting) in loop, f"quickstart_throughput.quickstart_loop: {setting!r}"
