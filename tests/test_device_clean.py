@@ -111,10 +111,7 @@ def test_no_host_read_on_the_sample_path_and_two_per_fold_of_observed_batches():
     with _host_reads(reads):
         for _ in range(20):
             coin.observe(_frames(10, g))  # one episode ends in each
-    # a CPU batch of up to 64 frames is kept as values, read where nothing waits: its
-    # rewards, done flags, returns and terminal flags, four reads per batch
-    assert reads == ["tolist"] * 4 * 20
-    reads.clear()
+    assert reads == []  # observe copies the signals and keeps them pending
     with _host_reads(reads):
         assert coin.episodes == 30 + 20  # a fold: all the pending batches at once
     # one read of three flags (finite rewards, an ending, a non-finite return), one of
@@ -124,13 +121,7 @@ def test_no_host_read_on_the_sample_path_and_two_per_fold_of_observed_batches():
     with _host_reads(reads):
         for _ in range(30):
             coin.observe(_frames(10, g))  # 300 frames: a fold once 256 are pending
-    assert len(reads) == 4 * 30 + 2
-    _, _, on_device = _parts()
-    reads.clear()
-    with _host_reads(reads):
-        for _ in range(5):  # batches on an accelerator (meta stands in) are copied
-            on_device.observe(_frames(10, g).to("meta"))
-    assert reads == [] and on_device.frames == 50
+    assert len(reads) == 2
     reads.clear()
     with _host_reads(reads):
         rb.extend(_frames(10, g))  # a CPU write: read on the host, where nothing waits

@@ -36,9 +36,8 @@ class SignalTracker:
 
     :meth:`observe` makes no host read of a device: it counts the frames, copies the few
     tensors it reads (rewards, done flags, returns, terminal flags; a collector may reuse a
-    batch's memory for the next one) and keeps them pending; of a batch of up to 64 frames
-    on the CPU it keeps the values (a read there waits for no device, and costs less than a
-    copy).
+    batch's memory for the next one) and keeps them pending; of a one-frame batch on the
+    CPU it keeps the values (a read there waits for no device, and costs less than a copy).
     :meth:`fold` checks them and hands them over, all pending batches in one vectorised
     pass: before anything reads what they change (:attr:`episodes`, the scale tracker's
     statistics, the trigger's episode returns: the controller folds before it asks a
@@ -94,7 +93,7 @@ class SignalTracker:
         self.updates = 0
         self._pending: list[_Pending] = []
         self._pending_frames = 0
-        # small CPU batches kept as host values until the next fold
+        # one-frame CPU batches kept as host values until the next fold
         self._host = HostFrames()
         # the window's keys (the loss's in_keys) with their "next" sub-keys, or None
         self._window_keys: list[tuple[NestedKey, str | None]] | None = None
@@ -164,7 +163,7 @@ class SignalTracker:
         """
         reads_terminated = self.reward_offset.terminal != "plain" or self.reads_terminated
         pending = self._pending
-        # small CPU batches are kept as host values, after any pending on the CPU
+        # one-frame CPU batches are kept as host values, after any pending on the CPU
         on_host = not self.keeps_window and (not pending or pending[0][0].is_cpu)
         signals = plain_signals(self._plain_names, batch, reads_terminated)
         if on_host and signals is not None and is_host_frame(signals):
@@ -190,7 +189,7 @@ class SignalTracker:
             done = done.expand_as(ep_reward) if done.numel() < ep_reward.numel() else done
             done = done.reshape(ep_reward.shape)
         if on_host and HostFrames.applies(reward, done, ep_reward, terminated):
-            self._keep_frame(reward, done, ep_reward, terminated, reward.numel())
+            self._keep_frame(reward, done, ep_reward, terminated)
             return
         self._flush_host()
         pending = self._pending
@@ -224,14 +223,12 @@ class SignalTracker:
         done: torch.Tensor,
         ep_reward: torch.Tensor,
         terminated: torch.Tensor | None,
-        num_frames: int = 1,
     ) -> None:
-        """Keeps the signals of a small CPU batch (one frame by default) as host values and
-        counts its frames."""
+        """Keeps one CPU frame's signals as host values and counts it."""
         before = self._host.keep(reward, done, ep_reward, terminated)
         if before is not None:  # frames of other dtypes: one batch of their own
             self._pending.append(before)
-        self._count(num_frames)
+        self._count(1)
 
     def _count(self, num_frames: int) -> None:
         """Counts the frames of an observed batch, and folds once enough are pending."""
@@ -242,7 +239,7 @@ class SignalTracker:
             self.fold()
 
     def _flush_host(self) -> None:
-        """The small batches kept on the host, as one pending batch after those before."""
+        """The one-frame batches kept on the host, as one pending batch after those before."""
         kept = self._host.take()
         if kept is not None:
             self._pending.append(kept)

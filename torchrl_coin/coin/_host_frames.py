@@ -1,27 +1,22 @@
-"""Small CPU batches that :class:`~torchrl_coin.coin._dual_signals.SignalTracker` keeps as
-host values until its next fold."""
+"""One-frame CPU batches that :class:`~torchrl_coin.coin._dual_signals.SignalTracker`
+keeps as host values until its next fold."""
 
 from __future__ import annotations
 
-from itertools import repeat
 from typing import Any
 
 import torch
 
-__all__ = ["HOST_FRAMES_MAX", "HostFrames"]
-
-#: the most frames of one CPU batch kept as host values (four reads per batch, a tuple per
-#: frame); a larger batch is kept as tensor copies, whose cost does not grow with it
-HOST_FRAMES_MAX = 64
+__all__ = ["HostFrames"]
 
 #: one batch of signals: reward, done flags, episode returns, terminal flags (or ``None``)
 Signals = tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]
 
 
 class HostFrames:
-    """The signals of small batches on the CPU (what a collector of a few frames per batch
-    yields), kept as host values instead of tensor copies: a read there waits for no
-    device and costs less than a copy. :meth:`take` turns them into one CPU tensor per
+    """The signals of one-frame batches on the CPU (what a collector of one frame per
+    batch yields), kept as host values instead of tensor copies: a read there waits for
+    no device and costs less than a copy. :meth:`take` turns them into one CPU tensor per
     signal, in order, in the dtypes they were read from; a frame of other dtypes first
     makes those kept so far one batch (:meth:`keep` returns it).
 
@@ -52,17 +47,15 @@ class HostFrames:
         ep_reward: torch.Tensor,
         terminated: torch.Tensor | None,
     ) -> bool:
-        """Whether the signals are those of up to :data:`HOST_FRAMES_MAX` frames, one value
-        of each per frame, all on the CPU."""
-        n = reward.numel()
+        """Whether the signals are one frame's, all on the CPU."""
         if (
-            n > HOST_FRAMES_MAX
-            or done.numel() != n
-            or ep_reward.numel() != n
+            reward.numel() != 1
+            or done.numel() != 1
+            or ep_reward.numel() != 1
             or not (reward.is_cpu and done.is_cpu and ep_reward.is_cpu)
         ):
             return False
-        return terminated is None or (terminated.numel() == n and terminated.is_cpu)
+        return terminated is None or (terminated.numel() == 1 and terminated.is_cpu)
 
     def keep(
         self,
@@ -71,9 +64,8 @@ class HostFrames:
         ep_reward: torch.Tensor,
         terminated: torch.Tensor | None,
     ) -> Signals | None:
-        """Keeps a batch's signals (:meth:`applies` says they may be), frame by frame in
-        storage order; returns the frames kept before as one batch (:meth:`take`) where
-        their dtypes differ, else ``None``."""
+        """Keeps one frame's signals (:meth:`applies` says they are); returns the frames
+        kept before as one batch (:meth:`take`) where their dtypes differ, else ``None``."""
         kinds = (
             reward.dtype,
             done.dtype,
@@ -82,22 +74,12 @@ class HostFrames:
         )
         before = self.take() if self.values and kinds != self.kinds else None
         self.kinds = kinds
-        if reward.numel() == 1:  # one frame per batch: the common case, without lists
-            self.values.append(
-                (
-                    reward.item(),
-                    done.item(),
-                    ep_reward.item(),
-                    None if terminated is None else terminated.item(),
-                )
-            )
-            return before
-        self.values.extend(
-            zip(
-                reward.reshape(-1).tolist(),
-                done.reshape(-1).tolist(),
-                ep_reward.reshape(-1).tolist(),
-                repeat(None) if terminated is None else terminated.reshape(-1).tolist(),
+        self.values.append(
+            (
+                reward.item(),
+                done.item(),
+                ep_reward.item(),
+                None if terminated is None else terminated.item(),
             )
         )
         return before

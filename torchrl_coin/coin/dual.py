@@ -308,8 +308,8 @@ class DualCOIN(TrainerHook):
         Returns are read at ``keys.episode_reward`` where ``keys.done`` is true, in
         storage order (so several episodes ending in one batch of a vectorised env
         all count). Nothing waits for a device: the frames are counted at once, and copies
-        of the rewards, done flags, returns and terminal flags (of a batch of up to 64 frames
-        on the CPU, their values) are kept until a decision or a
+        of the rewards, done flags, returns and terminal flags (of a one-frame batch on the
+        CPU, their values) are kept until a decision or a
         read needs them (a trigger's check in :meth:`step`, :attr:`episodes`,
         :attr:`reward_scale`, :meth:`metrics`, :meth:`state_dict`) or 256 frames are
         pending; they are then checked and handed over in one vectorised pass
