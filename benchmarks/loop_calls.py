@@ -21,11 +21,10 @@ import cProfile
 import pstats
 import sys
 import warnings
-from pathlib import Path
 
 import torch
 
-from coinbench.provenance import code_commit, machine_line, write_json
+from coinbench.provenance import code_commit, machine_line, package_root, write_json
 
 warnings.filterwarnings("ignore", message="No target network updater")
 
@@ -98,9 +97,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{side}: {sum(counts.values())} exception events; the most frequent:")
             for where, n in list(counts.items())[:6]:
                 print(f"  {n:7d} {where}")
-    import torchrl_coin
-
-    root = Path(torchrl_coin.__file__).resolve().parents[1]
+    root = package_root()
     out = {
         "env": args.env,
         "steps": args.steps,

@@ -48,7 +48,7 @@ from typing import Any
 import torch
 
 from coinbench.lockstep import add_lockstep_options
-from coinbench.provenance import code_commit, machine_line, write_json
+from coinbench.provenance import code_commit, machine_line, package_root, write_json
 
 warnings.filterwarnings("ignore", message="No target network updater")
 
@@ -226,15 +226,6 @@ def update_alone(kept: dict[str, dict[str, Any]], iters: int) -> dict[str, list[
     return dict(out)
 
 
-def _package_root():
-    """The checkout the package was imported from (``PYTHONPATH`` may name another tree)."""
-    from pathlib import Path
-
-    import torchrl_coin
-
-    return Path(torchrl_coin.__file__).resolve().parents[1]
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python benchmarks/loop_pieces.py")
     parser.add_argument("--env", default="CartPole-v1")
@@ -310,8 +301,8 @@ def main(argv: list[str] | None = None) -> int:
         "lockstep": args.lockstep,
         "turn_steps": args.turn_steps if args.lockstep else None,
         "clock": "thread CPU time, sides in lockstep" if args.lockstep else "process CPU time",
-        "code": code_commit("torchrl_coin", root=_package_root()),
-        "package": str(_package_root()),
+        "code": code_commit("torchrl_coin", root=package_root()),
+        "package": str(package_root()),
         "machine": machine_line(),
         "median_us_per_step": median,
         "coin_minus_egreedy_us_per_step": extra,

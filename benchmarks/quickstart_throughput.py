@@ -33,12 +33,11 @@ import sys
 import time
 import warnings
 from collections.abc import Callable
-from pathlib import Path
 
 import torch
 
 from coinbench.lockstep import lockstep_loops
-from coinbench.provenance import code_commit, machine_line, write_json
+from coinbench.provenance import code_commit, machine_line, package_root, write_json
 
 warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
 
@@ -217,9 +216,7 @@ def bench(args: argparse.Namespace) -> dict:
 def package_commit() -> dict:
     """The checkout the imported ``torchrl_coin`` comes from (it may be another than this
     script's: a worktree of another commit on ``PYTHONPATH``), as :func:`code_commit`."""
-    import torchrl_coin
-
-    root = Path(torchrl_coin.__file__).resolve().parents[1]
+    root = package_root()
     return {"path": str(root), **code_commit("torchrl_coin", root=root)}
 
 

@@ -525,15 +525,11 @@ def main(argv=None) -> None:
         out = bench_strategies(args)
     out["machine"] = machine()
     out["command"] = "python " + " ".join(sys.argv)
-    from pathlib import Path
+    from coinbench.provenance import code_commit, package_root
 
-    import torchrl_coin
-    from coinbench.provenance import code_commit
-
-    # the checkout the package was imported from (PYTHONPATH may name another tree)
-    package_root = Path(torchrl_coin.__file__).resolve().parents[1]
-    out["code"] = code_commit("torchrl_coin", root=package_root)
-    out["package"] = str(package_root)
+    root = package_root()
+    out["code"] = code_commit("torchrl_coin", root=root)
+    out["package"] = str(root)
     out["benchmark_code"] = code_commit("benchmarks/throughput.py", "benchmarks/coinbench")
     write_result(out, args.json)
 

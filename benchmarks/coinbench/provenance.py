@@ -10,7 +10,7 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
-__all__ = ["code_commit", "machine_line", "write_json"]
+__all__ = ["code_commit", "machine_line", "package_root", "write_json"]
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -38,6 +38,19 @@ def code_commit(*paths: str, root: Path = ROOT) -> dict[str, Any]:
     except (OSError, subprocess.CalledProcessError):
         return {"commit": None, "dirty": None}
     return {"commit": head, "dirty": bool(dirty)}
+
+
+def package_root() -> Path:
+    """The checkout the imported ``torchrl_coin`` comes from (``PYTHONPATH`` may name
+    another tree than this script's, a worktree of another commit).
+
+    Examples:
+        >>> (package_root() / "torchrl_coin").is_dir()
+        True
+    """
+    import torchrl_coin
+
+    return Path(torchrl_coin.__file__).resolve().parents[1]
 
 
 def machine_line(threads: int = 1) -> str:
