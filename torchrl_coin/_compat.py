@@ -12,17 +12,21 @@ from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torchrl.data.replay_buffers.storages.utils import _collate_id  # type: ignore[import-untyped]
 from torchrl.trainers import TrainerHookBase
 
 __all__ = [
     "TrainerHookBase",
     "built_value_estimator",
     "compose_members",
+    "count_sample",
     "disable_private_key_filter",
     "entries",
     "has_forward_hooks",
     "multistep_window",
+    "plain_sample_path",
     "reduce_loss",
+    "replay_lock",
     "replace_entry",
     "set_multistep_window",
     "set_writer_cursor",
@@ -158,3 +162,35 @@ def storage_bookkeeping(storage, cursor: torch.Tensor, data, *, set_cursor: bool
         storage._set_last_cursor(cursor)
         storage._get_new_len(data, cursor)
     storage._bump_mutation_revision()
+
+
+def plain_sample_path(replay_buffer) -> bool:
+    """Whether ``ReplayBuffer.sample`` of this buffer makes only its core calls: the
+    sampler's index, the storage's read (the storage's default collate, for a tensor
+    storage the batch as read), the transform, the counters of ``stats()``. Not where it
+    prefetches, pins memory, expands a sample unit, tracks generations, waits for an
+    asynchronous write, is shared between processes or is shut down."""
+    rb = replay_buffer
+    return not (
+        rb._prefetch
+        or rb._pin_memory
+        or rb._sample_unit is not None
+        or rb._sample_dependency is not None
+        or rb._service_shutdown
+        or rb.shared
+        or rb._writer.tracks_generations
+        or rb._collate_fn is not _collate_id
+    )
+
+
+def replay_lock(replay_buffer) -> Any:
+    """The lock ``ReplayBuffer.sample`` holds while it draws and reads (a writer in another
+    thread waits for it)."""
+    return replay_buffer._replay_lock
+
+
+def count_sample(replay_buffer, items: int) -> None:
+    """Counts one sample of ``items`` in the buffer's ``stats()``, as ``ReplayBuffer.sample``
+    does after each draw."""
+    replay_buffer._increment_counter("_sample_call_count_value", 1)
+    replay_buffer._increment_counter("_sampled_item_count_value", items)

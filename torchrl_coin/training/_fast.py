@@ -26,14 +26,17 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from tensordict.nn import TensorDictModule
-from torchrl.data import LazyTensorStorage
+from torchrl.data import LazyTensorStorage, RandomSampler, ReplayBuffer
 from torchrl.envs import Compose, EnvBase
 from torchrl.modules.tensordict_module.actors import QValueModule
 
 from torchrl_coin._compat import (
     compose_members,
+    count_sample,
     disable_private_key_filter,
     has_forward_hooks,
+    plain_sample_path,
+    replay_lock,
     storage_bookkeeping,
     storage_data,
     storage_filters_keys,
@@ -41,6 +44,7 @@ from torchrl_coin._compat import (
 
 __all__ = [
     "FAST_COLLECTOR_KWARGS",
+    "DirectSampleReplayBuffer",
     "LeafwiseTensorStorage",
     "ObservingCompose",
     "adam_kwargs",
@@ -200,6 +204,58 @@ class LeafwiseTensorStorage(LazyTensorStorage):
         ):
             return stored[index]
         return super().get(index)
+
+
+class DirectSampleReplayBuffer(ReplayBuffer):
+    """``ReplayBuffer`` whose ``sample(batch_size)`` makes TorchRL's calls itself where they
+    are all a sample does: a uniform ``RandomSampler``'s index, the read of a
+    :class:`LeafwiseTensorStorage`, the transform (none, or an :class:`ObservingCompose`),
+    the counters of ``stats()``, under the buffer's lock. That is ``ReplayBuffer.sample``'s
+    result, drawn with the same random numbers, without the dispatch around those calls:
+    most of it the context that unlocks a sampled batch for its transform, which costs
+    more than the reward offset's shift itself (a batch read from a tensor storage is not
+    locked; a locked one is unlocked as ``sample`` does). Any other call or buffer layout
+    (``return_info``, no batch size, a prefetching, pinned or shared buffer, another
+    sampler, storage or transform) is ``ReplayBuffer.sample``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_coin.training._fast import DirectSampleReplayBuffer, LeafwiseTensorStorage
+        >>> rb = DirectSampleReplayBuffer(storage=LeafwiseTensorStorage(8))
+        >>> _ = rb.extend(TensorDict({"x": torch.arange(8.0)}, batch_size=[8]))
+        >>> _ = torch.manual_seed(0); a = rb.sample(4)["x"]
+        >>> _ = torch.manual_seed(0); b = super(DirectSampleReplayBuffer, rb).sample(4)["x"]
+        >>> bool((a == b).all()), rb.stats()["sample_calls"]
+        (True, 2)
+    """
+
+    def sample(self, batch_size: int | None = None, return_info: bool = False, **kwargs: Any):
+        transform = self.transform
+        if (
+            batch_size is None
+            or return_info
+            or kwargs
+            or type(self.sampler) is not RandomSampler
+            or not isinstance(self.storage, LeafwiseTensorStorage)
+            or not (transform is None or type(transform) is ObservingCompose)
+            or not plain_sample_path(self)
+        ):
+            return super().sample(batch_size, return_info, **kwargs)
+        storage = self.storage
+        with replay_lock(self):
+            index, _ = self.sampler.sample(storage, batch_size)
+            if index.device != storage.device:  # where the storage's read wants it
+                index = index.to(storage.device)
+            data = storage.get(index)
+        if transform is not None and len(transform):
+            if data.is_locked:
+                with data.unlock_():
+                    data = transform(data)
+            else:
+                data = transform(data)
+        count_sample(self, index.numel())
+        return data
 
 
 class ObservingCompose(Compose):

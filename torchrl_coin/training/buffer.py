@@ -1,7 +1,8 @@
 """The replay buffer of the DQN recipe: building it, drawing minibatches, saving its state.
 
 The buffer is TorchRL's ``ReplayBuffer`` (``TensorDictReplayBuffer`` with prioritized
-replay) over a ``LazyTensorStorage``, with the strategy's reward transforms after
+replay; on the fast path :class:`~torchrl_coin.training._fast.DirectSampleReplayBuffer`,
+the same samples with less dispatch) over a ``LazyTensorStorage``, with the strategy's reward transforms after
 TorchRL's ``MultiStepTransform`` for n-step returns. Its state for a checkpoint is the
 filled part of the storage, the writer's cursor, the sampler's state and the n-step
 transform's pending window.
@@ -24,7 +25,11 @@ from torchrl_coin._compat import (
     writer_cursor,
 )
 from torchrl_coin.experimental.reward_offset import AbsorbingRewardOffset
-from torchrl_coin.training._fast import LeafwiseTensorStorage, ObservingCompose
+from torchrl_coin.training._fast import (
+    DirectSampleReplayBuffer,
+    LeafwiseTensorStorage,
+    ObservingCompose,
+)
 from torchrl_coin.training.config import DQNConfig
 from torchrl_coin.transforms._keys import transition_key
 from torchrl_coin.transforms.reward_offset import RewardOffset
@@ -46,7 +51,13 @@ def make_replay_buffer(config: DQNConfig, transforms: list) -> ReplayBuffer:
         rb_transforms.append(MultiStepTransform(n_steps=config.n_steps, gamma=config.gamma))
     rb_transforms += [t for t in transforms if t is not None]
     storage_cls = LeafwiseTensorStorage if config.fast else LazyTensorStorage
-    rb_cls = TensorDictReplayBuffer if config.prioritized else ReplayBuffer
+    rb_cls = (
+        TensorDictReplayBuffer
+        if config.prioritized
+        else DirectSampleReplayBuffer
+        if config.fast
+        else ReplayBuffer
+    )
     transform: Any = (
         Compose(*rb_transforms) if len(rb_transforms) > 1 else (rb_transforms or [None])[0]
     )
