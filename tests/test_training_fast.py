@@ -435,3 +435,112 @@ def test_observing_compose_refuses_an_env():
 
     with pytest.raises(ValueError, match="replay buffer's Compose"):
         TransformedEnv(BridgeEnv(), ObservingCompose(RewardOffset(0.5, gamma=0.9)))
+
+
+def _offset_frames(n: int = 40) -> TensorDict:
+    return TensorDict(
+        {
+            "observation": torch.arange(float(n)).unsqueeze(-1),
+            "next": {
+                "reward": torch.linspace(-1.0, 2.0, n).unsqueeze(-1),
+                "terminated": (torch.arange(n) % 7 == 0).unsqueeze(-1),
+            },
+        },
+        batch_size=[n],
+    )
+
+
+def _direct_and_plain(transform_of):
+    from torchrl_coin.training._fast import (
+        DirectSampleReplayBuffer,
+        LeafwiseTensorStorage,
+        ObservingCompose,
+    )
+
+    def filled(cls):
+        t = transform_of()
+        rb = cls(
+            storage=LeafwiseTensorStorage(64),
+            transform=None if t is None else ObservingCompose(t),
+        )
+        frames = _offset_frames()
+        for i in range(0, 40, 8):  # written a few frames at a time, as a collector does
+            rb.extend(frames[i : i + 8])
+        return rb
+
+    return filled(DirectSampleReplayBuffer), filled(ReplayBuffer)
+
+
+@pytest.mark.parametrize("with_offset", [True, False])
+def test_direct_sample_is_replay_buffer_sample(with_offset, monkeypatch):
+    def transform_of():
+        return RewardOffset(0.7, gamma=0.9) if with_offset else None
+
+    direct, plain = _direct_and_plain(transform_of)
+    sample = ReplayBuffer.sample
+    parent = []
+
+    def counted(self, *args, **kwargs):
+        parent.append(self)
+        return sample(self, *args, **kwargs)
+
+    monkeypatch.setattr(ReplayBuffer, "sample", counted)
+    for seed in range(3):
+        torch.manual_seed(seed)
+        got, after_got = direct.sample(16), torch.rand(3)
+        torch.manual_seed(seed)
+        want, after_want = plain.sample(16), torch.rand(3)
+        assert set(got.keys(True, True)) == set(want.keys(True, True))
+        for key in want.keys(True, True):
+            assert torch.equal(got[key], want[key]), key
+        assert torch.equal(after_got, after_want)  # the same random numbers drawn
+    raw = direct.storage[got["observation"].squeeze(-1).long()]["next", "reward"]
+    # with the offset the batch holds the shifted rewards, the storage the raw ones
+    assert torch.equal(got["next", "reward"], raw) is not with_offset
+    assert direct not in parent  # drawn directly (without a transform too)
+    assert direct.stats()["sample_calls"] == plain.stats()["sample_calls"] == 3
+    assert direct.stats()["samples_returned"] == plain.stats()["samples_returned"] == 48
+
+
+def test_direct_sample_leaves_other_calls_to_replay_buffer(monkeypatch):
+    from torchrl.data import SamplerWithoutReplacement
+
+    direct, _ = _direct_and_plain(lambda: RewardOffset(0.7, gamma=0.9))
+    parent = []
+    sample = ReplayBuffer.sample
+
+    def counted(self, *args, **kwargs):
+        parent.append(args)
+        return sample(self, *args, **kwargs)
+
+    monkeypatch.setattr(ReplayBuffer, "sample", counted)
+    direct.sample(4)
+    assert parent == []  # the direct calls
+    out, info = direct.sample(4, return_info=True)
+    assert len(parent) == 1 and out.batch_size == (4,) and "index" in info
+    direct.set_sampler(SamplerWithoutReplacement())
+    direct.sample(4)
+    assert len(parent) == 2
+
+
+def test_direct_sample_unlocks_a_locked_batch_for_its_transform(monkeypatch):
+    direct, plain = _direct_and_plain(lambda: RewardOffset(0.7, gamma=0.9))
+    for rb in (direct, plain):  # a storage whose reads come locked
+        get = rb.storage.get
+        monkeypatch.setattr(rb.storage, "get", lambda index, get=get: get(index).lock_())
+    torch.manual_seed(0)
+    got = direct.sample(8)
+    torch.manual_seed(0)
+    want = plain.sample(8)
+    assert torch.equal(got["next", "reward"], want["next", "reward"])
+    assert got.is_locked and want.is_locked  # locked again afterwards, as sample leaves it
+
+
+def test_recipe_buffer_samples_directly_on_the_fast_path_only():
+    from torchrl_coin.training._fast import DirectSampleReplayBuffer
+    from torchrl_coin.training.buffer import make_replay_buffer
+
+    fast = make_replay_buffer(DQNConfig(total_steps=100), [RewardOffset()])
+    plain = make_replay_buffer(DQNConfig(total_steps=100, fast=False), [RewardOffset()])
+    assert type(fast) is DirectSampleReplayBuffer
+    assert type(plain) is ReplayBuffer

@@ -238,7 +238,11 @@ class DirectSampleReplayBuffer(ReplayBuffer):
             or kwargs
             or type(self.sampler) is not RandomSampler
             or not isinstance(self.storage, LeafwiseTensorStorage)
-            or not (transform is None or type(transform) is ObservingCompose)
+            or not (
+                transform is None  # TorchRL's empty Compose stands for no transform
+                or type(transform) is ObservingCompose
+                or (type(transform) is Compose and not len(transform))
+            )
             or not plain_sample_path(self)
         ):
             return super().sample(batch_size, return_info, **kwargs)
