@@ -235,3 +235,33 @@ def test_compose_members_are_the_compose_transforms():
     assert len(members) == 4, "a transform added later is not in the view"
     assert list(members) == list(compose.transforms)
     assert list(reversed(members)) == list(compose.transforms)[::-1]
+
+
+def test_plain_sample_path_reads_what_sample_does_besides_its_core_calls():
+    assert _compat.plain_sample_path(ReplayBuffer(storage=LazyTensorStorage(8))), (
+        "a default ReplayBuffer no longer reads as sampling by its core calls: one of "
+        "_prefetch, _pin_memory, _sample_unit, _sample_dependency, _service_shutdown, shared, "
+        "_writer.tracks_generations or _collate_fn (storages.utils._collate_id) changed"
+    )
+    for kwargs in ({"prefetch": 2, "batch_size": 2}, {"pin_memory": True}):
+        rb = ReplayBuffer(storage=LazyTensorStorage(8), **kwargs)
+        assert not _compat.plain_sample_path(rb), kwargs
+    rb = ReplayBuffer(storage=LazyTensorStorage(8), collate_fn=lambda x: x)
+    assert not _compat.plain_sample_path(rb)
+
+
+def test_count_sample_and_replay_lock_are_what_sample_uses():
+    rb = ReplayBuffer(storage=LazyTensorStorage(8))
+    rb.extend(_frames(4))
+    rb.sample(3)
+    before = rb.stats()
+    assert before["sample_calls"] == 1 and before["samples_returned"] == 3
+    _compat.count_sample(rb, 5)
+    after = rb.stats()
+    assert (after["sample_calls"], after["samples_returned"]) == (2, 8), (
+        "ReplayBuffer.stats() no longer counts _sample_call_count_value and "
+        "_sampled_item_count_value through _increment_counter"
+    )
+    lock = _compat.replay_lock(rb)
+    with lock:  # the buffer's own lock: re-entrant, sample takes it inside
+        rb.sample(2)
