@@ -1,8 +1,9 @@
 """What the replay buffer's transform path costs per call: no transform, a transform that does
 nothing, and the recommended ``RewardOffset``.
 
-Three buffers built as the recipe's fast path builds them (``LeafwiseTensorStorage``,
-``ReplayBuffer``, the transform in an ``ObservingCompose``), each fed the same batches of
+Three buffers built as the recipe's fast path builds them (``LeafwiseTensorStorage``, the
+recipe's ``DirectSampleReplayBuffer`` where the package has it, else ``ReplayBuffer``, the
+transform in an ``ObservingCompose``), each fed the same batches of
 ``--frames`` frames (one by default) with CartPole-v1's shapes (reward 1 per step, an
 ending every 50th frame). After 1,000 frames written, each round makes ``--calls`` writes
 (``rb.extend``) and then draws ``--calls`` batches of 32 (``rb.sample(32)``), the three buffers in turn
@@ -12,7 +13,7 @@ the same calls cost more inside the loop (``benchmarks/loop_pieces.py``).
 
 The difference between the first two buffers is TorchRL's transform path itself
 (``Compose``, the unlock of the sampled batch and the dispatch context around the
-transform); between the last two it is ``RewardOffset``'s own work: the statistics of the
+transform, where ``ReplayBuffer.sample`` runs them); between the last two it is ``RewardOffset``'s own work: the statistics of the
 capped terminal value gathered on the write (the median sample fills over the first
 10,000 non-terminal rewards, so with the default ``--rounds`` and ``--calls``, and with
 ``--frames 10 --calls 100``, every write adds to it) and the shift on the sample.
@@ -42,6 +43,7 @@ from torchrl.envs import Transform
 
 from coinbench.provenance import code_commit, machine_line, write_json
 from torchrl_coin import RewardOffset
+from torchrl_coin.training import _fast
 from torchrl_coin.training._fast import LeafwiseTensorStorage, ObservingCompose
 
 SIDES = ("no transform", "no-op transform", "RewardOffset()")
@@ -89,7 +91,7 @@ def make_buffer(side: str, size: int, plain: bool = False) -> ReplayBuffer:
     if plain:
         made = None if transform is None else transform()
         return ReplayBuffer(storage=LazyTensorStorage(size), transform=made)
-    return ReplayBuffer(
+    return getattr(_fast, "DirectSampleReplayBuffer", ReplayBuffer)(
         storage=LeafwiseTensorStorage(size),
         transform=None if transform is None else ObservingCompose(transform()),
     )

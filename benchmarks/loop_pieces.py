@@ -103,10 +103,12 @@ def _per_step(totals: dict[str, int], total_ns: float, steps: int) -> dict[str, 
 
 def _noop_transform_buffer(config):
     """The recipe's replay buffer for ``config`` with one transform that does nothing, behind
-    the ``ObservingCompose`` the recipe puts a ``RewardOffset`` in."""
+    the ``ObservingCompose`` the recipe puts a ``RewardOffset`` in (on the fast path the
+    recipe's buffer class, where the package has one: ``DirectSampleReplayBuffer``)."""
     from torchrl.data import LazyTensorStorage, ReplayBuffer
     from torchrl.envs import Transform
 
+    from torchrl_coin.training import _fast
     from torchrl_coin.training._fast import LeafwiseTensorStorage, ObservingCompose
 
     class NoOp(Transform):
@@ -117,7 +119,8 @@ def _noop_transform_buffer(config):
             return tensordict
 
     storage_cls = LeafwiseTensorStorage if config.fast else LazyTensorStorage
-    return ReplayBuffer(
+    fast_cls = getattr(_fast, "DirectSampleReplayBuffer", ReplayBuffer)
+    return (fast_cls if config.fast else ReplayBuffer)(
         storage=storage_cls(config.buffer_size),
         batch_size=None if config.fast else config.batch_size,
         transform=ObservingCompose(NoOp()),
