@@ -20,6 +20,12 @@ Usage::
     python benchmarks/throughput.py --steps 6000 --repeats 3 --json out.json
     python benchmarks/throughput.py --coin recommended --clock cpu --json out.json
     python benchmarks/throughput.py --coin recommended --lockstep --repeats 5 --json out.json
+    python benchmarks/throughput.py --coin recommended --lockstep --frames-per-batch 1000 --updates-per-frame 0.1 --batch-size 128 --json out.json
+
+``--updates-per-frame`` and ``--batch-size`` (with ``--lockstep`` only) set the loop's layout
+for both sides: the last line is TorchRL's own DQN example for CartPole-v1
+(``sota-implementations/dqn/config_cartpole.yaml``: 1,000 frames per batch, 100 updates of
+128 after each), where the recipe's default is one frame per batch and one update of 32.
     python benchmarks/throughput.py --pieces --json pieces.json
     python benchmarks/throughput.py --strategy-pieces --json strategy_pieces.json
 """
@@ -218,6 +224,8 @@ def bench_lockstep(args) -> dict:
         "frames_per_batch": args.frames_per_batch,
         "loss": args.loss,
     }
+    layout = {"updates_per_frame": args.updates_per_frame, "batch_size": args.batch_size}
+    common.update({k: v for k, v in layout.items() if v is not None})
     configs = {
         "dual-coin": DQNConfig(strategy=name, **common, **pinned),
         "egreedy": DQNConfig(
@@ -243,6 +251,8 @@ def bench_lockstep(args) -> dict:
         "env": args.env,
         "steps": args.steps,
         "frames_per_batch": args.frames_per_batch,
+        "updates_per_frame": configs["egreedy"].updates_per_frame,
+        "batch_size": configs["egreedy"].batch_size,
         "loss": args.loss,
         "coin": args.coin,
         "coin_strategy": name,
@@ -474,6 +484,18 @@ def main(argv=None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames-per-batch", type=int, default=1)
     p.add_argument(
+        "--updates-per-frame",
+        type=float,
+        default=None,
+        help="with --lockstep: updates per collected frame, both sides (default: the recipe's, 1)",
+    )
+    p.add_argument(
+        "--batch-size",
+        type=int,
+        default=None,
+        help="with --lockstep: the minibatch size, both sides (default: the recipe's, 32)",
+    )
+    p.add_argument(
         "--clock",
         choices=("wall", "cpu"),
         default="wall",
@@ -514,6 +536,8 @@ def main(argv=None) -> None:
     p.add_argument("--piece-iters", type=int, default=300)
     p.add_argument("--json", default=None, help="write the results here")
     args = p.parse_args(argv)
+    if not args.lockstep and (args.updates_per_frame is not None or args.batch_size is not None):
+        p.error("--updates-per-frame and --batch-size are options of --lockstep")
     torch.set_num_threads(1)
     if args.strategy_pieces:
         out = bench_strategy_pieces(args)

@@ -149,3 +149,28 @@ def test_an_error_in_a_hand_written_loop_is_raised_and_the_other_ends():
     with pytest.raises(RuntimeError, match="loop failed"):
         lockstep_loops({"a": fine, "b": failing}, turn_steps=10)
     assert threading.active_count() == 1
+
+
+def test_throughput_lockstep_takes_the_loop_layout_for_both_sides(tmp_path, monkeypatch):
+    seen = []
+
+    def recording(configs, **kwargs):
+        seen.append(dict(configs))
+        return lockstep(configs, **kwargs)
+
+    monkeypatch.setattr(lockstep_module, "lockstep", recording)
+    out = tmp_path / "t.json"
+    argv = ["--coin", "recommended", "--lockstep", "--repeats", "1", "--steps", "1200"]
+    layout = ["--frames-per-batch", "100", "--updates-per-frame", "0.1", "--batch-size", "64"]
+    throughput.main([*argv, *layout, "--json", str(out)])
+    result = json.loads(out.read_text())
+    (configs,) = seen
+    for config in configs.values():
+        assert (config.frames_per_batch, config.updates_per_frame, config.batch_size) == (
+            100,
+            0.1,
+            64,
+        )
+    assert (result["updates_per_frame"], result["batch_size"]) == (0.1, 64)
+    with pytest.raises(SystemExit):  # the layout options belong to --lockstep
+        throughput.main(["--updates-per-frame", "0.1"])
