@@ -2,8 +2,8 @@
 
 The buffer is TorchRL's ``ReplayBuffer`` (``TensorDictReplayBuffer`` with prioritized
 replay; on the fast path :class:`~torchrl_coin.training._fast.DirectSampleReplayBuffer`,
-the same samples with less dispatch) over a ``LazyTensorStorage``, with the strategy's reward transforms after
-TorchRL's ``MultiStepTransform`` for n-step returns. Its state for a checkpoint is the
+the same samples with less dispatch) over a ``LazyTensorStorage``, with the strategy's
+reward transforms after TorchRL's ``MultiStepTransform`` for n-step returns. Its state for a checkpoint is the
 filled part of the storage, the writer's cursor, the sampler's state and the n-step
 transform's pending window.
 """
