@@ -87,16 +87,23 @@ def test_throughput_lockstep_writes_the_ratio_per_repeat(tmp_path):
     assert result["code"]["commit"] is not None and result["coin_strategy"] == "dual-coin-egreedy"
 
 
-@pytest.mark.slow
-def test_throughput_lockstep_check_of_the_instrument_runs_one_loop_twice(tmp_path, monkeypatch):
-    # --coin egreedy: epsilon-greedy on both sides, the same configuration
-    seen = []
+@pytest.fixture
+def seen_configs(monkeypatch) -> list[dict]:
+    """The configurations of every lockstep run ``throughput.py`` starts, in order."""
+    seen: list[dict] = []
 
     def recording(configs, **kwargs):
         seen.append(dict(configs))
         return lockstep(configs, **kwargs)
 
     monkeypatch.setattr(lockstep_module, "lockstep", recording)
+    return seen
+
+
+@pytest.mark.slow
+def test_throughput_lockstep_check_of_the_instrument_runs_one_loop_twice(tmp_path, seen_configs):
+    # --coin egreedy: epsilon-greedy on both sides, the same configuration
+    seen = seen_configs
     out = tmp_path / "t.json"
     argv = ["--coin", "egreedy", "--lockstep", "--repeats", "1", "--steps", "1200"]
     throughput.main([*argv, "--turn-steps", "100", "--json", str(out)])
@@ -151,14 +158,8 @@ def test_an_error_in_a_hand_written_loop_is_raised_and_the_other_ends():
     assert threading.active_count() == 1
 
 
-def test_throughput_lockstep_takes_the_loop_layout_for_both_sides(tmp_path, monkeypatch):
-    seen = []
-
-    def recording(configs, **kwargs):
-        seen.append(dict(configs))
-        return lockstep(configs, **kwargs)
-
-    monkeypatch.setattr(lockstep_module, "lockstep", recording)
+def test_throughput_lockstep_takes_the_loop_layout_for_both_sides(tmp_path, seen_configs):
+    seen = seen_configs
     out = tmp_path / "t.json"
     argv = ["--coin", "recommended", "--lockstep", "--repeats", "1", "--steps", "1200"]
     layout = ["--frames-per-batch", "100", "--updates-per-frame", "0.1", "--batch-size", "64"]
