@@ -255,13 +255,16 @@ def test_count_sample_and_replay_lock_are_what_sample_uses():
     rb.extend(_frames(4))
     rb.sample(3)
     before = rb.stats()
-    assert before["sample_calls"] == 1 and before["samples_returned"] == 3
     _compat.count_sample(rb, 5)
     after = rb.stats()
-    assert (after["sample_calls"], after["samples_returned"]) == (2, 8), (
-        "ReplayBuffer.stats() no longer counts _sample_call_count_value and "
-        "_sampled_item_count_value through _increment_counter"
-    )
+    if "sample_calls" not in before:  # torchrl before 0.15: sample counts nothing
+        assert not hasattr(rb, "_increment_counter") and after == before
+    else:
+        assert before["sample_calls"] == 1 and before["samples_returned"] == 3
+        assert (after["sample_calls"], after["samples_returned"]) == (2, 8), (
+            "ReplayBuffer.stats() no longer counts _sample_call_count_value and "
+            "_sampled_item_count_value through _increment_counter"
+        )
     lock = _compat.replay_lock(rb)
     with lock:  # the buffer's own lock: re-entrant, sample takes it inside
         rb.sample(2)

@@ -498,8 +498,9 @@ def test_direct_sample_is_replay_buffer_sample(with_offset, monkeypatch):
     # with the offset the batch holds the shifted rewards, the storage the raw ones
     assert torch.equal(got["next", "reward"], raw) is not with_offset
     assert direct not in parent  # drawn directly (without a transform too)
-    assert direct.stats()["sample_calls"] == plain.stats()["sample_calls"] == 3
-    assert direct.stats()["samples_returned"] == plain.stats()["samples_returned"] == 48
+    assert direct.stats() == plain.stats()  # the same counts, where TorchRL keeps them
+    if "sample_calls" in plain.stats():  # from torchrl 0.15
+        assert (plain.stats()["sample_calls"], plain.stats()["samples_returned"]) == (3, 48)
 
 
 def test_direct_sample_leaves_other_calls_to_replay_buffer(monkeypatch):

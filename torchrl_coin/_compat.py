@@ -178,7 +178,7 @@ def plain_sample_path(replay_buffer) -> bool:
         or rb._sample_dependency is not None
         or rb._service_shutdown
         or rb.shared
-        or rb._writer.tracks_generations
+        or getattr(rb._writer, "tracks_generations", False)  # not every writer has it
         or rb._collate_fn is not _collate_id
     )
 
@@ -191,6 +191,10 @@ def replay_lock(replay_buffer) -> Any:
 
 def count_sample(replay_buffer, items: int) -> None:
     """Counts one sample of ``items`` in the buffer's ``stats()``, as ``ReplayBuffer.sample``
-    does after each draw."""
-    replay_buffer._increment_counter("_sample_call_count_value", 1)
-    replay_buffer._increment_counter("_sampled_item_count_value", items)
+    does after each draw (from torchrl 0.15; an older release counts no samples, and
+    neither does this)."""
+    increment = getattr(replay_buffer, "_increment_counter", None)
+    if increment is None:
+        return
+    increment("_sample_call_count_value", 1)
+    increment("_sampled_item_count_value", items)

@@ -226,8 +226,8 @@ class DirectSampleReplayBuffer(ReplayBuffer):
         >>> _ = rb.extend(TensorDict({"x": torch.arange(8.0)}, batch_size=[8]))
         >>> _ = torch.manual_seed(0); a = rb.sample(4)["x"]
         >>> _ = torch.manual_seed(0); b = super(DirectSampleReplayBuffer, rb).sample(4)["x"]
-        >>> bool((a == b).all()), rb.stats()["sample_calls"]
-        (True, 2)
+        >>> bool((a == b).all())
+        True
     """
 
     def sample(self, batch_size: int | None = None, return_info: bool = False, **kwargs: Any):
