@@ -13,8 +13,9 @@ the same calls cost more inside the loop (``benchmarks/loop_pieces.py``).
 
 The difference between the first two buffers is TorchRL's transform path itself
 (``Compose``, the unlock of the sampled batch and the dispatch context around the
-transform, where ``ReplayBuffer.sample`` runs them); between the last two it is ``RewardOffset``'s own work: the statistics of the
-capped terminal value gathered on the write (the median sample fills over the first
+transform, where ``ReplayBuffer.sample`` runs them); between the last two it is
+``RewardOffset``'s own work: the statistics of the capped terminal value gathered on the
+write (the median sample fills over the first
 10,000 non-terminal rewards, so with the default ``--rounds`` and ``--calls``, and with
 ``--frames 10 --calls 100``, every write adds to it) and the shift on the sample.
 

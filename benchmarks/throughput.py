@@ -21,13 +21,13 @@ Usage::
     python benchmarks/throughput.py --coin recommended --clock cpu --json out.json
     python benchmarks/throughput.py --coin recommended --lockstep --repeats 5 --json out.json
     python benchmarks/throughput.py --coin recommended --lockstep --frames-per-batch 1000 --updates-per-frame 0.1 --batch-size 128 --json out.json
-
-``--updates-per-frame`` and ``--batch-size`` (with ``--lockstep`` only) set the loop's layout
-for both sides: the last line is TorchRL's own DQN example for CartPole-v1
-(``sota-implementations/dqn/config_cartpole.yaml``: 1,000 frames per batch, 100 updates of
-128 after each), where the recipe's default is one frame per batch and one update of 32.
     python benchmarks/throughput.py --pieces --json pieces.json
     python benchmarks/throughput.py --strategy-pieces --json strategy_pieces.json
+
+``--updates-per-frame`` and ``--batch-size`` (with ``--lockstep`` only) set the loop's layout
+for both sides: the fourth line is TorchRL's own DQN example for CartPole-v1
+(``sota-implementations/dqn/config_cartpole.yaml``: 1,000 frames per batch, 100 updates of
+128 after each), where the recipe's default is one frame per batch and one update of 32.
 """
 
 from __future__ import annotations
