@@ -256,6 +256,9 @@ class DirectSampleReplayBuffer(ReplayBuffer):
             if data.is_locked:
                 with data.unlock_():
                     data = transform(data)
+            elif type(transform) is ObservingCompose and isinstance(index, torch.Tensor):
+                # a tensor index reads a copy of the stored entries: nothing else holds it
+                data = transform.call_private(data)
             else:
                 data = transform(data)
         count_sample(self, index.numel())
@@ -315,6 +318,21 @@ class ObservingCompose(Compose):
             return super().__call__(tensordict, *args, **kwargs)
         for t in compose_members(self):
             tensordict = t(tensordict) if has_forward_hooks(t) else t.forward(tensordict)
+        return tensordict
+
+
+    def call_private(self, tensordict):
+        """``self(tensordict)`` for a sampled batch that only the caller holds (a copy of
+        the stored entries): a member with a path for such a batch (``_forward_private``,
+        :class:`~torchrl_coin.RewardOffset`'s in-place shift) takes it."""
+        if type(tensordict) is not TensorDict or has_forward_hooks(self):
+            return self(tensordict)
+        for t in compose_members(self):
+            if has_forward_hooks(t):
+                tensordict = t(tensordict)
+                continue
+            private = getattr(type(t), "_forward_private", None)
+            tensordict = t.forward(tensordict) if private is None else private(t, tensordict)
         return tensordict
 
 

@@ -309,7 +309,9 @@ class RewardOffset(StepRewardCap, Transform):
                 return reward - torch.where(
                     terminated, offset + offset * self.terminal_factor, offset
                 )
-            # r - B + terminated * gamma V_T, the bootstrap gamma V_T made with the constants
+            if terminal == "capped":  # r - B + terminated * gamma V_T (V_T is finite)
+                return (reward - offset).addcmul_(terminated, bootstrap)
+            # the learned value: a non-finite V_T stays on the terminal transitions
             return (reward - offset).add_(torch.where(terminated, bootstrap, zero))
         gamma = cast(float, self.gamma)
         gk = self._discount_k(reward, steps)
@@ -504,6 +506,30 @@ class RewardOffset(StepRewardCap, Transform):
         source, terminated, steps, rewards = self._read_transitions(tensordict, "sampled batch")
         for reward, okey in rewards:
             source.set(okey, self.shift(reward, terminated, steps))
+        return tensordict
+
+    def _forward_private(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """:meth:`forward` of a sampled batch that only the caller holds (a replay buffer's
+        copy of the stored transitions, never a view of the storage): the common case,
+        the 1-step rewards of ``terminal="capped"`` shifted in place in their own key,
+        makes no new tensor (the values :meth:`shift` returns); any other case is
+        :meth:`forward`."""
+        keys = self._transition_keys()
+        plain = plain_transition(keys, tensordict, True) if self.terminal == "capped" else None
+        if plain is None or self._gamma is None:
+            return self.forward(tensordict)
+        _, reward, terminated, out_key = plain
+        if (
+            cast(tuple, keys.plain)[0] != out_key  # shifted into another key: the reward stays
+            or terminated.dtype != torch.bool
+            or terminated.shape != reward.shape
+            or (not (terminated.is_cpu and reward.is_cpu) and terminated.device != reward.device)
+            or not reward.is_floating_point()
+            or reward.requires_grad
+        ):
+            return self.forward(tensordict)
+        offset, _, bootstrap, _ = self._constants(reward.device, reward.dtype)
+        reward.sub_(offset).addcmul_(terminated, bootstrap)
         return tensordict
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
