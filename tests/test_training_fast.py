@@ -545,3 +545,56 @@ def test_recipe_buffer_samples_directly_on_the_fast_path_only():
     plain = make_replay_buffer(DQNConfig(total_steps=100, fast=False), [RewardOffset()])
     assert type(fast) is DirectSampleReplayBuffer
     assert type(plain) is ReplayBuffer
+
+
+def test_direct_samples_leave_the_stored_rewards_raw():
+    # the direct path shifts its sampled copy in place: the storage is never that copy
+    direct, _ = _direct_and_plain(lambda: RewardOffset(0.7, gamma=0.9))
+    stored = direct.storage[torch.arange(40)]["next", "reward"].clone()
+    for seed in range(20):
+        torch.manual_seed(seed)
+        direct.sample(32)
+    assert torch.equal(direct.storage[torch.arange(40)]["next", "reward"], stored)
+
+
+def _sampled(reward: torch.Tensor, terminated: torch.Tensor) -> TensorDict:
+    n = reward.shape[0]
+    return TensorDict(
+        {"observation": torch.zeros(n, 1), "next": {"reward": reward, "terminated": terminated}},
+        batch_size=[n],
+    )
+
+
+def test_private_shift_is_forward_bit_for_bit_and_in_place():
+    reward = torch.tensor([[0.0], [-0.0], [1.5], [-2.25], [7.0], [3e38], [-0.0]])
+    terminated = torch.tensor([[False], [False], [True], [False], [True], [False], [True]])
+    for offset in (0.0, 0.7, 2.0):
+        t = RewardOffset(offset, gamma=0.9)
+        t.observe_rewards(torch.tensor([1.0, 0.5, 4.0]), torch.tensor([False, False, True]))
+        want = t.forward(_sampled(reward.clone(), terminated))["next", "reward"]
+        batch = _sampled(reward.clone(), terminated)
+        held = batch["next", "reward"]
+        got = t._forward_private(batch)["next", "reward"]
+        assert got is held  # shifted in place: no new tensor
+        # the same bits, the sign of a zero included
+        assert torch.equal(got.view(torch.int32), want.view(torch.int32)), offset
+
+
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda: RewardOffset(0.7, gamma=0.9, out_keys=["shifted"]),  # another key
+        lambda: RewardOffset(0.7, terminal="closed-form", gamma=0.9),
+        lambda: RewardOffset(0.7, terminal="plain"),
+    ],
+)
+def test_private_shift_leaves_other_cases_to_forward(build):
+    reward = torch.tensor([[1.0], [2.0], [3.0]])
+    terminated = torch.tensor([[False], [True], [False]])
+    want = build().forward(_sampled(reward.clone(), terminated))
+    batch = _sampled(reward.clone(), terminated)
+    got = build()._forward_private(batch)
+    for key in want.keys(True, True):
+        assert torch.equal(got[key], want[key]), key
+    if "shifted" in got["next"].keys():
+        assert torch.equal(got["next", "reward"], reward)  # the raw reward stays
