@@ -15,6 +15,11 @@ cores (two at a time, one per CPU).
 Usage::
 
     python benchmarks/instruction_counts.py --short 1200 --long 2200 --json out.json
+    python benchmarks/instruction_counts.py --short 1200 --long 2200 --keep cg/ --json out.json
+
+With ``--keep``, which functions the difference is in: ``cg_diff cg/cg.<side>.1200
+cg/cg.<side>.2200 > <side>.diff`` for each side, ``cg_diff egreedy.diff
+dual-coin-egreedy.diff > arms.diff``, ``cg_annotate arms.diff``.
 """
 
 from __future__ import annotations
@@ -79,15 +84,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--short", type=int, default=1200)
     p.add_argument("--long", type=int, default=2200)
     p.add_argument("--json", default=None)
+    p.add_argument(
+        "--keep",
+        default=None,
+        help="keep cachegrind's output files here (cg.<side>.<steps>: per-function counts "
+        "for cg_diff and cg_annotate)",
+    )
     args = p.parse_args(argv)
     if not args.long > args.short >= 1000:
         p.error("--long must exceed --short, and --short be at least 1000 (the warm-up)")
     runs: dict[str, dict[int, dict[str, int]]] = {side: {} for side in SIDES}
     cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     with tempfile.TemporaryDirectory() as tmp:
+        where = Path(args.keep or tmp)
+        where.mkdir(parents=True, exist_ok=True)
         for steps in (args.short, args.long):
             procs = {
-                side: count(side, steps, cpus[i % len(cpus)] if cpus else None, Path(tmp))
+                side: count(side, steps, cpus[i % len(cpus)] if cpus else None, where)
                 for i, side in enumerate(SIDES)
             }
             for side, proc in procs.items():
