@@ -596,5 +596,5 @@ def test_private_shift_leaves_other_cases_to_forward(build):
     got = build()._forward_private(batch)
     for key in want.keys(True, True):
         assert torch.equal(got[key], want[key]), key
-    if "shifted" in got["next"].keys():
+    if got.get(("next", "shifted"), None) is not None:
         assert torch.equal(got["next", "reward"], reward)  # the raw reward stays

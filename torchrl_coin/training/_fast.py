@@ -320,7 +320,6 @@ class ObservingCompose(Compose):
             tensordict = t(tensordict) if has_forward_hooks(t) else t.forward(tensordict)
         return tensordict
 
-
     def call_private(self, tensordict):
         """``self(tensordict)`` for a sampled batch that only the caller holds (a copy of
         the stored entries): a member with a path for such a batch (``_forward_private``,
