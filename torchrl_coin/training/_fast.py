@@ -214,9 +214,11 @@ class DirectSampleReplayBuffer(ReplayBuffer):
     result, drawn with the same random numbers, without the dispatch around those calls:
     most of it the context that unlocks a sampled batch for its transform, which costs
     more than the reward offset's shift itself (a batch read from a tensor storage is not
-    locked; a locked one is unlocked as ``sample`` does). Any other call or buffer layout
-    (``return_info``, no batch size, a prefetching, pinned or shared buffer, another
-    sampler, storage or transform) is ``ReplayBuffer.sample``.
+    locked; a locked one is unlocked as ``sample`` does). The batch read, a copy of the
+    stored entries that only this call holds, goes to an ``ObservingCompose`` as such
+    (:meth:`ObservingCompose.call_private`: the offset shifts it in place). Any other call
+    or buffer layout (``return_info``, no batch size, a prefetching, pinned or shared
+    buffer, another sampler, storage or transform) is ``ReplayBuffer.sample``.
 
     Examples:
         >>> import torch
@@ -278,7 +280,8 @@ class ObservingCompose(Compose):
     The caller (:func:`~torchrl_coin.training.buffer.make_replay_buffer`) uses it only for
     such transforms; anything else is the parent's ``inv``. On the sample path it calls
     each transform's ``forward`` directly where no forward hook is registered (the same
-    result without two module-call dispatches per sample).
+    result without two module-call dispatches per sample); a batch that only the caller
+    holds goes through :meth:`call_private`.
     """
 
     def __len__(self) -> int:
