@@ -598,3 +598,17 @@ def test_private_shift_leaves_other_cases_to_forward(build):
         assert torch.equal(got[key], want[key]), key
     if got.get(("next", "shifted"), None) is not None:
         assert torch.equal(got["next", "reward"], reward)  # the raw reward stays
+
+
+def test_private_shift_leaves_a_subclass_forward_in_charge():
+    class Doubled(RewardOffset):
+        def forward(self, tensordict):
+            tensordict = super().forward(tensordict)
+            tensordict["next", "reward"] = tensordict["next", "reward"] * 2
+            return tensordict
+
+    reward = torch.tensor([[1.0], [2.0]])
+    terminated = torch.tensor([[False], [True]])
+    want = Doubled(0.5, gamma=0.9).forward(_sampled(reward.clone(), terminated))
+    got = Doubled(0.5, gamma=0.9)._forward_private(_sampled(reward.clone(), terminated))
+    assert torch.equal(got["next", "reward"], want["next", "reward"])

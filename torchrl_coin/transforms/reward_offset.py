@@ -309,7 +309,7 @@ class RewardOffset(StepRewardCap, Transform):
                 return reward - torch.where(
                     terminated, offset + offset * self.terminal_factor, offset
                 )
-            if terminal == "capped":  # r - B + terminated * gamma V_T (V_T is finite)
+            if terminal == "capped":  # r - B + terminated * gamma V_T (finite for a finite B)
                 return (reward - offset).addcmul_(terminated, bootstrap)
             # the learned value: a non-finite V_T stays on the terminal transitions
             return (reward - offset).add_(torch.where(terminated, bootstrap, zero))
@@ -514,6 +514,8 @@ class RewardOffset(StepRewardCap, Transform):
         the 1-step rewards of ``terminal="capped"`` shifted in place in their own key,
         makes no new tensor (the values :meth:`shift` returns); any other case is
         :meth:`forward`."""
+        if type(self).forward is not RewardOffset.forward:  # a subclass's own forward
+            return self.forward(tensordict)
         keys = self._transition_keys()
         plain = plain_transition(keys, tensordict, True) if self.terminal == "capped" else None
         if plain is None or self._gamma is None:
