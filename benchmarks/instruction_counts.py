@@ -6,8 +6,8 @@ each side's ``train_dqn`` (CartPole-v1, seed 3, the recipe's defaults otherwise)
 under ``valgrind --tool=cachegrind --cache-sim=yes`` twice, for ``--short`` and ``--long``
 env steps (both past the 1,000 learning-free steps), and the difference of the two counts
 over the steps between them is what one learning step costs: instructions (``Ir``),
-first-level instruction and data cache misses (``I1mr``, ``D1mr`` + ``D1mw``) and
-last-level misses (``LLmr`` + ``LLmw``), in cachegrind's simulated caches. Against the
+first-level instruction and data cache misses and last-level misses (reads and writes
+together), in cachegrind's simulated caches. Against the
 ratio of steps per CPU second (``throughput.py --lockstep``) it says how much of COIN's cost
 is work and how much is the same work run slower. The runs take about 25 minutes on 2
 cores (two at a time, one per CPU).
@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -63,6 +64,11 @@ def totals(log: str) -> dict[str, int]:
 
 def count(side: str, steps: int, cpu: int | None, out_dir: Path) -> subprocess.Popen:
     """Starts one cachegrind run of the recipe (pinned to ``cpu`` where given)."""
+    if shutil.which("valgrind") is None:
+        raise SystemExit(
+            "instruction_counts.py needs Valgrind (cachegrind): install it, e.g. "
+            "`apt-get install valgrind`, and run again."
+        )
     cmd = [
         "valgrind",
         "--tool=cachegrind",
