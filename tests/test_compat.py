@@ -237,6 +237,23 @@ def test_compose_members_are_the_compose_transforms():
     assert list(reversed(members)) == list(compose.transforms)[::-1]
 
 
+def test_write_to_buffer_is_extend_after_the_inverse():
+    from torchrl.envs import Transform
+
+    class Marks(Transform):  # an inverse that changes what is written
+        def _inv_call(self, tensordict):
+            return tensordict.set("marked", torch.ones(tensordict.shape))
+
+    rb = ReplayBuffer(storage=LazyTensorStorage(8), transform=Marks())
+    rb.extend(_frames(3))
+    index = _compat.write_to_buffer(rb, _frames(2).set("marked", torch.zeros(2)))
+    assert index.tolist() == [3, 4] and len(rb) == 5, (
+        "ReplayBuffer._extend(data, update_priority=None) no longer writes data as extend "
+        "does after its transform's inverse"
+    )
+    assert rb.storage[torch.arange(5)]["marked"].tolist() == [1.0, 1.0, 1.0, 0.0, 0.0]
+
+
 def test_plain_sample_path_reads_what_sample_does_besides_its_core_calls():
     assert _compat.plain_sample_path(ReplayBuffer(storage=LazyTensorStorage(8))), (
         "a default ReplayBuffer no longer reads as sampling by its core calls: one of "

@@ -612,3 +612,90 @@ def test_private_shift_leaves_a_subclass_forward_in_charge():
     want = Doubled(0.5, gamma=0.9).forward(_sampled(reward.clone(), terminated))
     got = Doubled(0.5, gamma=0.9)._forward_private(_sampled(reward.clone(), terminated))
     assert torch.equal(got["next", "reward"], want["next", "reward"])
+
+
+def _written_buffers(transform_of):
+    from torchrl_coin.training._fast import (
+        DirectSampleReplayBuffer,
+        LeafwiseTensorStorage,
+        ObservingCompose,
+    )
+
+    def transform():
+        members = transform_of()
+        return None if members is None else ObservingCompose(*members)
+
+    return [
+        cls(storage=LeafwiseTensorStorage(32), transform=transform())
+        for cls in (DirectSampleReplayBuffer, ReplayBuffer)
+    ]
+
+
+@pytest.mark.parametrize("with_offset", [True, False])
+def test_direct_write_is_replay_buffer_extend(with_offset, monkeypatch):
+    # one frame at a time (the direct write), with some writes of several frames and a
+    # wrap-around of the storage: the same indices, contents, statistics and counts
+    direct, plain = _written_buffers(
+        lambda: [RewardOffset(0.5, gamma=0.9)] if with_offset else None
+    )
+    extend = ReplayBuffer.extend
+    parent = []
+
+    def counted(self, *args, **kwargs):
+        parent.append(self)
+        return extend(self, *args, **kwargs)
+
+    monkeypatch.setattr(ReplayBuffer, "extend", counted)
+    frames = _offset_frames(40)
+    frames["next", "reward"][::5] = -0.0  # zeros of both signs in the median sample
+    i = 0
+    while i < 40:
+        n = 1 if i % 9 else 3
+        for rb in (direct, plain):
+            got = rb.extend(frames[i : i + n])
+            if rb is direct:
+                index = got
+        assert torch.equal(index, got), i
+        i += n
+    assert direct not in parent and plain in parent  # written directly
+    assert len(direct) == len(plain) == 32
+    got, want = (rb.storage[torch.arange(32)] for rb in (direct, plain))
+    for key in want.keys(True, True):
+        assert torch.equal(got[key].view(torch.uint8), want[key].view(torch.uint8)), key
+    assert direct.stats() == plain.stats()
+    if not with_offset:
+        return
+    want, have = (rb.transform[0].state_dict() for rb in (plain, direct))
+    assert int(have["cap_sample_count"]) > 20
+    for key in want:
+        assert torch.equal(want[key], have[key]), key
+
+
+def test_direct_write_leaves_other_writes_to_replay_buffer(monkeypatch):
+    from torchrl.envs import Transform
+
+    class Reads(Transform):  # an inverse of its own, no _observe_written
+        def _inv_call(self, tensordict):
+            return tensordict
+
+    extend = ReplayBuffer.extend
+    parent = []
+
+    def counted(self, *args, **kwargs):
+        parent.append(args)
+        return extend(self, *args, **kwargs)
+
+    monkeypatch.setattr(ReplayBuffer, "extend", counted)
+    frames = _offset_frames(8)
+    direct, _ = _written_buffers(lambda: [RewardOffset(0.5, gamma=0.9)])
+    direct.extend(frames[:2])
+    assert parent == []  # written directly
+    with pytest.raises(NotImplementedError):  # what TorchRL says of this argument
+        direct.extend(frames[4:6], update_priority=True)
+    other, _ = _written_buffers(lambda: [RewardOffset(0.5, gamma=0.9), Reads()])
+    other.extend(frames[:2])
+    other.extend(frames[2:4])
+    assert len(parent) == 3 and len(other) == 4
+    assert int(other.transform[0].cap_sample_count) == sum(
+        1 for t in frames[:4]["next", "terminated"].reshape(-1).tolist() if not t
+    )

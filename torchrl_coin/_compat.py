@@ -34,6 +34,7 @@ __all__ = [
     "storage_bookkeeping",
     "storage_data",
     "storage_filters_keys",
+    "write_to_buffer",
     "writer_cursor",
 ]
 
@@ -181,6 +182,13 @@ def plain_sample_path(replay_buffer) -> bool:
         or getattr(rb._writer, "tracks_generations", False)  # not every writer has it
         or rb._collate_fn is not _collate_id
     )
+
+
+def write_to_buffer(replay_buffer, data) -> torch.Tensor:
+    """What ``ReplayBuffer.extend`` does after its transform's inverse: the write of
+    ``data`` through the writer and the sampler, under the buffer's locks
+    (``ReplayBuffer._extend``); returns the indices written."""
+    return replay_buffer._extend(data, update_priority=None)
 
 
 def replay_lock(replay_buffer) -> Any:

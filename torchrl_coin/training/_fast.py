@@ -40,6 +40,7 @@ from torchrl_coin._compat import (
     storage_bookkeeping,
     storage_data,
     storage_filters_keys,
+    write_to_buffer,
 )
 
 __all__ = [
@@ -218,7 +219,9 @@ class DirectSampleReplayBuffer(ReplayBuffer):
     stored entries that only this call holds, goes to an ``ObservingCompose`` as such
     (:meth:`ObservingCompose.call_private`: the offset shifts it in place). Any other call
     or buffer layout (``return_info``, no batch size, a prefetching, pinned or shared
-    buffer, another sampler, storage or transform) is ``ReplayBuffer.sample``.
+    buffer, another sampler, storage or transform) is ``ReplayBuffer.sample``. Its
+    :meth:`extend` writes a plain ``TensorDict`` as directly, after the transform's
+    gathering (:meth:`ObservingCompose.gather_written`).
 
     Examples:
         >>> import torch
@@ -231,6 +234,22 @@ class DirectSampleReplayBuffer(ReplayBuffer):
         >>> bool((a == b).all())
         True
     """
+
+    def extend(self, data: Any, *, update_priority: bool | None = None) -> torch.Tensor:
+        """``ReplayBuffer.extend``; a plain ``TensorDict`` with no transform, or written
+        through an :class:`ObservingCompose` whose members all gather what is written
+        (:meth:`ObservingCompose.gather_written`, which hands it to them), is written
+        directly: without the dispatch context that ``extend`` opens around a transform's
+        inverse (it concerns ``TensorDictModule`` calls, which gathering makes none of)."""
+        if update_priority is None and type(data) is TensorDict and self.initialized:
+            transform = self.transform
+            kind = type(transform)
+            if kind is ObservingCompose:
+                if transform.gather_written(data):
+                    return write_to_buffer(self, data)
+            elif transform is None or (kind is Compose and not compose_members(transform)):
+                return write_to_buffer(self, data)  # TorchRL's empty Compose: no transform
+        return super().extend(data, update_priority=update_priority)
 
     def sample(self, batch_size: int | None = None, return_info: bool = False, **kwargs: Any):
         transform = self.transform
@@ -307,6 +326,21 @@ class ObservingCompose(Compose):
             written = getattr(type(t), "_observe_written", None)
             tensordict = t._inv_call(tensordict) if written is None else written(t, tensordict)
         return tensordict
+
+    def gather_written(self, tensordict: TensorDictBase) -> bool:
+        """:meth:`inv` of data written to the buffer where every member gathers what is
+        written (a ``_observe_written`` method: it reads the data and returns it
+        unchanged); returns whether it did, ``False`` (nothing called) where a member
+        has none."""
+        gathers = []
+        for t in reversed(compose_members(self)):  # inv's order: last transform first
+            written = getattr(type(t), "_observe_written", None)
+            if written is None:
+                return False
+            gathers.append((written, t))
+        for written, t in gathers:
+            written(t, tensordict)
+        return True
 
     def __call__(self, tensordict, *args, **kwargs):
         # the sample path: each transform's forward in turn, without the module-call
