@@ -523,7 +523,8 @@ class RewardOffset(StepRewardCap, Transform):
         _, reward, terminated, out_key = plain
         if (
             terminated is None  # not with reads_terminal=True: for the type checker
-            or cast(tuple, keys.plain)[0] != out_key  # shifted into another key: the reward stays
+            or keys.plain is None  # never (the reads went through it): for the type checker
+            or keys.plain[0] != out_key  # shifted into another key: the reward stays
             or terminated.dtype != torch.bool
             or terminated.shape != reward.shape
             or (not (terminated.is_cpu and reward.is_cpu) and terminated.device != reward.device)
