@@ -262,7 +262,7 @@ class DirectSampleReplayBuffer(ReplayBuffer):
             or not (
                 transform is None  # TorchRL's empty Compose stands for no transform
                 or type(transform) is ObservingCompose
-                or (type(transform) is Compose and not len(transform))
+                or (type(transform) is Compose and not compose_members(transform))
             )
             or not plain_sample_path(self)
         ):
@@ -273,7 +273,7 @@ class DirectSampleReplayBuffer(ReplayBuffer):
             if index.device != storage.device:  # where the storage's read wants it
                 index = index.to(storage.device)
             data = storage.get(index)
-        if transform is not None and len(transform):
+        if transform is not None and compose_members(transform):
             if data.is_locked:
                 with data.unlock_():
                     data = transform(data)
