@@ -471,20 +471,26 @@ def _direct_and_plain(transform_of):
     return filled(DirectSampleReplayBuffer), filled(ReplayBuffer)
 
 
+def _calls_through_replay_buffer(monkeypatch, method: str) -> list:
+    """The buffers that call ``ReplayBuffer.<method>`` from now on, one entry a call."""
+    parent = getattr(ReplayBuffer, method)
+    calls = []
+
+    def counted(self, *args, **kwargs):
+        calls.append(self)
+        return parent(self, *args, **kwargs)
+
+    monkeypatch.setattr(ReplayBuffer, method, counted)
+    return calls
+
+
 @pytest.mark.parametrize("with_offset", [True, False])
 def test_direct_sample_is_replay_buffer_sample(with_offset, monkeypatch):
     def transform_of():
         return RewardOffset(0.7, gamma=0.9) if with_offset else None
 
     direct, plain = _direct_and_plain(transform_of)
-    sample = ReplayBuffer.sample
-    parent = []
-
-    def counted(self, *args, **kwargs):
-        parent.append(self)
-        return sample(self, *args, **kwargs)
-
-    monkeypatch.setattr(ReplayBuffer, "sample", counted)
+    parent = _calls_through_replay_buffer(monkeypatch, "sample")
     for seed in range(3):
         torch.manual_seed(seed)
         got, after_got = direct.sample(16), torch.rand(3)
@@ -507,14 +513,7 @@ def test_direct_sample_leaves_other_calls_to_replay_buffer(monkeypatch):
     from torchrl.data import SamplerWithoutReplacement
 
     direct, _ = _direct_and_plain(lambda: RewardOffset(0.7, gamma=0.9))
-    parent = []
-    sample = ReplayBuffer.sample
-
-    def counted(self, *args, **kwargs):
-        parent.append(args)
-        return sample(self, *args, **kwargs)
-
-    monkeypatch.setattr(ReplayBuffer, "sample", counted)
+    parent = _calls_through_replay_buffer(monkeypatch, "sample")
     direct.sample(4)
     assert parent == []  # the direct calls
     out, info = direct.sample(4, return_info=True)
@@ -638,24 +637,14 @@ def test_direct_write_is_replay_buffer_extend(with_offset, monkeypatch):
     direct, plain = _written_buffers(
         lambda: [RewardOffset(0.5, gamma=0.9)] if with_offset else None
     )
-    extend = ReplayBuffer.extend
-    parent = []
-
-    def counted(self, *args, **kwargs):
-        parent.append(self)
-        return extend(self, *args, **kwargs)
-
-    monkeypatch.setattr(ReplayBuffer, "extend", counted)
+    parent = _calls_through_replay_buffer(monkeypatch, "extend")
     frames = _offset_frames(40)
     frames["next", "reward"][::5] = -0.0  # zeros of both signs in the median sample
     i = 0
     while i < 40:
         n = 1 if i % 9 else 3
-        for rb in (direct, plain):
-            got = rb.extend(frames[i : i + n])
-            if rb is direct:
-                index = got
-        assert torch.equal(index, got), i
+        got, want = direct.extend(frames[i : i + n]), plain.extend(frames[i : i + n])
+        assert torch.equal(got, want), i  # the indices written
         i += n
     assert direct not in parent and plain in parent  # written directly
     assert len(direct) == len(plain) == 32
@@ -678,14 +667,7 @@ def test_direct_write_leaves_other_writes_to_replay_buffer(monkeypatch):
         def _inv_call(self, tensordict):
             return tensordict
 
-    extend = ReplayBuffer.extend
-    parent = []
-
-    def counted(self, *args, **kwargs):
-        parent.append(args)
-        return extend(self, *args, **kwargs)
-
-    monkeypatch.setattr(ReplayBuffer, "extend", counted)
+    parent = _calls_through_replay_buffer(monkeypatch, "extend")
     frames = _offset_frames(8)
     direct, _ = _written_buffers(lambda: [RewardOffset(0.5, gamma=0.9)])
     direct.extend(frames[:2])
