@@ -177,7 +177,7 @@ def test_train_dqn_fast_and_plain_run(strategy):
 
 
 def test_leafwise_storage_matches_lazy_tensor_storage():
-    from torchrl_coin.training._fast import LeafwiseTensorStorage
+    from torchrl_coin.training._fast_buffer import LeafwiseTensorStorage
 
     spec = OneHot(2)
     plain = ReplayBuffer(storage=LazyTensorStorage(10))
@@ -323,7 +323,7 @@ def test_n_step_run_keeps_only_the_read_keys_with_the_same_result(monkeypatch):
 def test_observing_compose_samples_as_compose_and_keeps_forward_hooks():
     from torchrl.envs import Compose
 
-    from torchrl_coin.training._fast import ObservingCompose
+    from torchrl_coin.training._fast_buffer import ObservingCompose
 
     def filled(transform):
         rb = ReplayBuffer(storage=LazyTensorStorage(16), transform=transform)
@@ -362,7 +362,7 @@ def test_observing_compose_samples_as_compose_and_keeps_forward_hooks():
 def test_observing_compose_calls_its_transforms_in_compose_order():
     from torchrl.envs import Compose, Transform
 
-    from torchrl_coin.training._fast import ObservingCompose
+    from torchrl_coin.training._fast_buffer import ObservingCompose
 
     calls = []
 
@@ -396,7 +396,7 @@ def test_observing_compose_gathers_the_offset_statistics_as_compose():
     # it); the sample, count, cap and ending floor end up as through TorchRL's Compose
     from torchrl.envs import Compose
 
-    from torchrl_coin.training._fast import ObservingCompose
+    from torchrl_coin.training._fast_buffer import ObservingCompose
 
     g = torch.Generator().manual_seed(5)
     frames = [
@@ -431,7 +431,7 @@ def test_observing_compose_refuses_an_env():
     from torchrl.envs import TransformedEnv
 
     from torchrl_coin.envs import BridgeEnv
-    from torchrl_coin.training._fast import ObservingCompose
+    from torchrl_coin.training._fast_buffer import ObservingCompose
 
     with pytest.raises(ValueError, match="replay buffer's Compose"):
         TransformedEnv(BridgeEnv(), ObservingCompose(RewardOffset(0.5, gamma=0.9)))
@@ -451,7 +451,7 @@ def _offset_frames(n: int = 40) -> TensorDict:
 
 
 def _direct_and_plain(transform_of):
-    from torchrl_coin.training._fast import (
+    from torchrl_coin.training._fast_buffer import (
         DirectSampleReplayBuffer,
         LeafwiseTensorStorage,
         ObservingCompose,
@@ -537,7 +537,7 @@ def test_direct_sample_unlocks_a_locked_batch_for_its_transform(monkeypatch):
 
 
 def test_recipe_buffer_samples_directly_on_the_fast_path_only():
-    from torchrl_coin.training._fast import DirectSampleReplayBuffer
+    from torchrl_coin.training._fast_buffer import DirectSampleReplayBuffer
     from torchrl_coin.training.buffer import make_replay_buffer
 
     fast = make_replay_buffer(DQNConfig(total_steps=100), [RewardOffset()])
@@ -614,7 +614,7 @@ def test_private_shift_leaves_a_subclass_forward_in_charge():
 
 
 def _written_buffers(transform_of):
-    from torchrl_coin.training._fast import (
+    from torchrl_coin.training._fast_buffer import (
         DirectSampleReplayBuffer,
         LeafwiseTensorStorage,
         ObservingCompose,

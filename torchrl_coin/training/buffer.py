@@ -1,7 +1,7 @@
 """The replay buffer of the DQN recipe: building it, drawing minibatches, saving its state.
 
 The buffer is TorchRL's ``ReplayBuffer`` (``TensorDictReplayBuffer`` with prioritized
-replay; on the fast path :class:`~torchrl_coin.training._fast.DirectSampleReplayBuffer`,
+replay; on the fast path :class:`~torchrl_coin.training._fast_buffer.DirectSampleReplayBuffer`,
 the same samples with less dispatch) over a ``LazyTensorStorage``, with the strategy's
 reward transforms after TorchRL's ``MultiStepTransform`` for n-step returns. Its state for a checkpoint is the
 filled part of the storage, the writer's cursor, the sampler's state and the n-step
@@ -25,7 +25,7 @@ from torchrl_coin._compat import (
     writer_cursor,
 )
 from torchrl_coin.experimental.reward_offset import AbsorbingRewardOffset
-from torchrl_coin.training._fast import (
+from torchrl_coin.training._fast_buffer import (
     DirectSampleReplayBuffer,
     LeafwiseTensorStorage,
     ObservingCompose,

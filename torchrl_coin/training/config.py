@@ -180,8 +180,8 @@ class DQNConfig:
     Adam, the target update in one foreach call (:class:`~torchrl_coin.training.PolyakUpdate`), float subnormals flushed to zero
     during the run (:mod:`~torchrl_coin.training.denormals`), integer action encoding, a
     lean greedy acting module, only the keys the loss reads kept in the replay buffer,
-    stored through :class:`~torchrl_coin.training._fast.LeafwiseTensorStorage` and drawn by
-    :class:`~torchrl_coin.training._fast.DirectSampleReplayBuffer`, the updates of one
+    stored through :class:`~torchrl_coin.training._fast_buffer.LeafwiseTensorStorage` and drawn by
+    :class:`~torchrl_coin.training._fast_buffer.DirectSampleReplayBuffer`, the updates of one
     collected batch drawn in one ``rb.sample`` call, collector bookkeeping off. The
     loss is TorchRL's ``DQNLoss`` either way. ``False`` runs the plain TorchRL pipeline
     (same targets, unfused Adam, ``SoftUpdate``)."""
