@@ -14,7 +14,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from torchrl_coin._cli_train import add_plot, add_train
+from torchrl_coin._cli_plot import add_plot
+from torchrl_coin._cli_train import add_train
 from torchrl_coin._version import __version__
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2

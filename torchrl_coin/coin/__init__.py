@@ -47,14 +47,8 @@ from torchrl_coin.coin.keys import COINKeys
 from torchrl_coin.coin.optimism import OptimismGap
 from torchrl_coin.coin.scale import RewardScale
 from torchrl_coin.coin.start import ScaledStart
-from torchrl_coin.coin.triggers import (
-    TRIGGER_NAMES,
-    DispersionTrigger,
-    ScheduleTrigger,
-    TDErrorTrigger,
-    Trigger,
-    make_trigger,
-)
+from torchrl_coin.coin.trigger_names import TRIGGER_NAMES, make_trigger
+from torchrl_coin.coin.triggers import DispersionTrigger, ScheduleTrigger, TDErrorTrigger, Trigger
 
 __all__ = [
     "TRIGGER_NAMES",

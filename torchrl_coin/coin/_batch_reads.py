@@ -1,6 +1,7 @@
 """Where :class:`~torchrl_coin.coin._dual_signals.SignalTracker` reads the signals of a
 collected batch directly: a plain ``TensorDict`` whose signals are all at ``("next",
-name)`` (the default keys), read from its entries without the key parsing of ``get``."""
+name)`` (the default keys), read from its entries without the key parsing of ``get``; and the batches kept until a
+fold, made one tensor per signal (:func:`flat_cat`)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from tensordict import TensorDict
 
 from torchrl_coin._compat import entries
 
-__all__ = ["is_host_frame", "plain_signals"]
+__all__ = ["flat_cat", "is_host_frame", "plain_signals"]
 
 
 def plain_signals(
@@ -77,3 +78,13 @@ def is_host_frame(signals: tuple[Any, ...]) -> bool:
 
 #: the shape of one frame's signal in a batch of one frame per batch
 _FRAME = (1, 1)
+
+
+def flat_cat(tensors: list[Any]) -> torch.Tensor:
+    """The tensors flattened and concatenated, in order (one copy): the signals of the
+    batches pending until a fold, as one tensor each."""
+    if len(tensors) == 1:
+        return tensors[0].reshape(-1)
+    if all(t.dim() == 2 for t in tensors) and len({t.shape[1] for t in tensors}) == 1:
+        return torch.cat(tensors).reshape(-1)  # [frames, k] each: no reshape per batch
+    return torch.cat([t.reshape(-1) for t in tensors])

@@ -9,7 +9,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 
-from torchrl_coin.coin._batch_reads import is_host_frame, plain_signals
+from torchrl_coin.coin._batch_reads import flat_cat, is_host_frame, plain_signals
 from torchrl_coin.coin._host_frames import HostFrames
 from torchrl_coin.coin.keys import KEY_HINTS, COINKeys
 from torchrl_coin.coin.probes import ValueProbe
@@ -254,9 +254,9 @@ class SignalTracker:
         pending = self._pending
         if not pending:
             return
-        reward, done, ep_reward = (_flat_cat([p[i] for p in pending]) for i in range(3))
+        reward, done, ep_reward = (flat_cat([p[i] for p in pending]) for i in range(3))
         terms = [p[3] for p in pending]
-        terminated = None if any(t is None for t in terms) else _flat_cat(terms)
+        terminated = None if any(t is None for t in terms) else flat_cat(terms)
         # one host read: are the rewards finite, did an episode end, is a return non-finite
         flags = torch.stack(
             [
@@ -390,12 +390,3 @@ class SignalTracker:
         self.frames = int(state_dict.get("frames", 0))
         self._episodes = int(state_dict.get("episodes", 0))
         self.updates = int(state_dict.get("updates", 0))
-
-
-def _flat_cat(tensors: list[Any]) -> torch.Tensor:
-    """The tensors flattened and concatenated, in order (one copy)."""
-    if len(tensors) == 1:
-        return tensors[0].reshape(-1)
-    if all(t.dim() == 2 for t in tensors) and len({t.shape[1] for t in tensors}) == 1:
-        return torch.cat(tensors).reshape(-1)  # [frames, k] each: no reshape per batch
-    return torch.cat([t.reshape(-1) for t in tensors])

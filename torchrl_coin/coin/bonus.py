@@ -25,8 +25,8 @@ from typing import Any
 
 import torch
 
+from torchrl_coin.coin._numbers import check_nonnegative
 from torchrl_coin.coin.scale import RewardScale
-from torchrl_coin.coin.triggers import _check_nonnegative
 
 __all__ = [
     "BonusRule",
@@ -85,7 +85,7 @@ class VanillaBonus(BonusRule):
     """
 
     def __init__(self, eps_b: float = 0.1) -> None:
-        self.eps_b = _check_nonnegative("VanillaBonus", "eps_b", eps_b)
+        self.eps_b = check_nonnegative("VanillaBonus", "eps_b", eps_b)
 
     def __call__(self, q_values: torch.Tensor | None) -> float | None:
         gap = action_gap_max(q_values)
@@ -112,7 +112,7 @@ class DualBonus(BonusRule):
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"DualBonus: horizon must be an integer >= 1, got {horizon!r}.")
         self.horizon = horizon
-        self.eps_b = _check_nonnegative("DualBonus", "eps_b", eps_b)
+        self.eps_b = check_nonnegative("DualBonus", "eps_b", eps_b)
 
     @property
     def factor(self) -> float:
@@ -139,8 +139,8 @@ class ReferenceBonus(BonusRule):
 
     def __init__(self, gamma: float, eps_b: float = 0.1, scale: float = 0.1) -> None:
         self.gamma = check_gamma("ReferenceBonus", gamma)
-        self.eps_b = _check_nonnegative("ReferenceBonus", "eps_b", eps_b)
-        self.scale = _check_nonnegative("ReferenceBonus", "scale", scale)
+        self.eps_b = check_nonnegative("ReferenceBonus", "eps_b", eps_b)
+        self.scale = check_nonnegative("ReferenceBonus", "scale", scale)
 
     def __call__(self, q_values: torch.Tensor | None) -> float | None:
         if q_values is None or q_values.numel() == 0:
@@ -163,7 +163,7 @@ class ConstantBonus(BonusRule):
     needs_q_values = False
 
     def __init__(self, value: float) -> None:
-        self.value = _check_nonnegative("ConstantBonus", "value", value)
+        self.value = check_nonnegative("ConstantBonus", "value", value)
 
     def __call__(self, q_values: torch.Tensor | None) -> float | None:
         return self.value
@@ -182,7 +182,7 @@ class CappedBonus(BonusRule):
         if not isinstance(rule, BonusRule):
             raise ValueError(f"CappedBonus: rule must be a BonusRule, got {rule!r}.")
         self.rule = rule
-        self.max_bonus = _check_nonnegative("CappedBonus", "max_bonus", max_bonus)
+        self.max_bonus = check_nonnegative("CappedBonus", "max_bonus", max_bonus)
         self.needs_q_values = rule.needs_q_values
 
     def bind(self, gamma: float, scale: RewardScale) -> None:
@@ -245,7 +245,7 @@ class ScaledBonus(BonusRule):
         if scale is not None and not isinstance(scale, RewardScale):
             raise ValueError(f"ScaledBonus: scale must be a RewardScale, got {scale!r}.")
         self.scale = scale
-        self.fraction = _check_nonnegative("ScaledBonus", "fraction", fraction)
+        self.fraction = check_nonnegative("ScaledBonus", "fraction", fraction)
         RewardScale().value_scale(0.0, basis)  # checks the basis
         self.basis = basis
 
@@ -303,7 +303,7 @@ class StartBonus(BonusRule):
         if scale is not None and not isinstance(scale, RewardScale):
             raise ValueError(f"StartBonus: scale must be a RewardScale, got {scale!r}.")
         self.scale = scale
-        self.fraction = _check_nonnegative("StartBonus", "fraction", fraction)
+        self.fraction = check_nonnegative("StartBonus", "fraction", fraction)
 
     def bind(self, gamma: float, scale: RewardScale) -> None:
         if self.scale is None:

@@ -38,8 +38,9 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from torchrl_coin.coin._numbers import check_nonnegative, check_positive_int
 from torchrl_coin.coin.probes import ValueProbe
-from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, _check_positive_int
+from torchrl_coin.coin.triggers import Trigger
 
 __all__ = ["VALUE_DROPS", "ConvergedTrigger"]
 
@@ -117,14 +118,14 @@ class ConvergedTrigger(Trigger):
         recent: int = 1000,
         num_probe: int = 256,
     ) -> None:
-        self.threshold = _check_nonnegative("ConvergedTrigger", "threshold", threshold)
-        self.min_updates = _check_positive_int(
+        self.threshold = check_nonnegative("ConvergedTrigger", "threshold", threshold)
+        self.min_updates = check_positive_int(
             "ConvergedTrigger", "min_updates", min_updates, minimum=0
         )
-        self.min_value_change = _check_nonnegative(
+        self.min_value_change = check_nonnegative(
             "ConvergedTrigger", "min_value_change", min_value_change
         )
-        self.absorbed = _check_nonnegative("ConvergedTrigger", "absorbed", absorbed)
+        self.absorbed = check_nonnegative("ConvergedTrigger", "absorbed", absorbed)
         if self.absorbed > 1:
             raise ValueError(f"ConvergedTrigger: absorbed must be in [0, 1], got {absorbed!r}.")
         if value_drop not in VALUE_DROPS:
@@ -138,10 +139,10 @@ class ConvergedTrigger(Trigger):
             )
         self.accept_fitted = accept_fitted
         self.once = bool(once)
-        self.check_every = _check_positive_int("ConvergedTrigger", "check_every", check_every)
-        self.recent = _check_positive_int("ConvergedTrigger", "recent", recent)
+        self.check_every = check_positive_int("ConvergedTrigger", "check_every", check_every)
+        self.recent = check_positive_int("ConvergedTrigger", "recent", recent)
         #: the probe set and the window of recent transitions that the controller measures
-        self.probe = ValueProbe(_check_positive_int("ConvergedTrigger", "num_probe", num_probe))
+        self.probe = ValueProbe(check_positive_int("ConvergedTrigger", "num_probe", num_probe))
         # state
         self.updates = 0
         self.updates_at_last = 0

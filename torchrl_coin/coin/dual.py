@@ -35,7 +35,8 @@ from torchrl_coin.coin.probes import BufferWindow, ValueProbe
 from torchrl_coin.coin.scale import MEDIAN_SAMPLE, RewardScale
 from torchrl_coin.coin.start import ScaledStart
 from torchrl_coin.coin.trainer_hook import TrainerHook
-from torchrl_coin.coin.triggers import Trigger, make_trigger
+from torchrl_coin.coin.trigger_names import make_trigger
+from torchrl_coin.coin.triggers import Trigger
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
 __all__ = ["DualCOIN"]

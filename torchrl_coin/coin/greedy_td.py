@@ -35,8 +35,9 @@ from typing import Any
 
 import torch
 
+from torchrl_coin.coin._numbers import check_nonnegative, check_positive_int
 from torchrl_coin.coin.probes import ValueProbe
-from torchrl_coin.coin.triggers import Trigger, _check_nonnegative, _check_positive_int
+from torchrl_coin.coin.triggers import Trigger
 
 __all__ = ["BOOTSTRAPS", "GreedyTDTrigger", "online_bootstrap"]
 
@@ -132,20 +133,20 @@ class GreedyTDTrigger(Trigger):
         bootstrap: str = "online",
         num_probe: int = 256,
     ) -> None:
-        self.threshold = _check_nonnegative("GreedyTDTrigger", "threshold", threshold)
-        self.patience = _check_positive_int("GreedyTDTrigger", "patience", patience)
-        self.min_updates = _check_positive_int(
+        self.threshold = check_nonnegative("GreedyTDTrigger", "threshold", threshold)
+        self.patience = check_positive_int("GreedyTDTrigger", "patience", patience)
+        self.min_updates = check_positive_int(
             "GreedyTDTrigger", "min_updates", min_updates, minimum=0
         )
-        self.check_every = _check_positive_int("GreedyTDTrigger", "check_every", check_every)
-        self.recent = _check_positive_int("GreedyTDTrigger", "recent", recent)
+        self.check_every = check_positive_int("GreedyTDTrigger", "check_every", check_every)
+        self.recent = check_positive_int("GreedyTDTrigger", "recent", recent)
         if bootstrap not in BOOTSTRAPS:
             raise ValueError(
                 f"GreedyTDTrigger: bootstrap must be one of {BOOTSTRAPS}, got {bootstrap!r}."
             )
         self.bootstrap = bootstrap
         #: the probe set and the window of recent transitions that the controller measures
-        self.probe = ValueProbe(_check_positive_int("GreedyTDTrigger", "num_probe", num_probe))
+        self.probe = ValueProbe(check_positive_int("GreedyTDTrigger", "num_probe", num_probe))
         self.updates = 0
         self.updates_at_last = 0
         self.td_ratio = math.nan

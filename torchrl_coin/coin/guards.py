@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from torchrl_coin.coin.triggers import _check_nonnegative
+from torchrl_coin.coin._numbers import check_nonnegative
 
 __all__ = ["OffsetGuard"]
 
@@ -37,7 +37,7 @@ class OffsetGuard:
         for name in ("max_offset", "max_offset_ratio"):
             value = getattr(self, name)
             if value is not None:
-                object.__setattr__(self, name, _check_nonnegative("OffsetGuard", name, value))
+                object.__setattr__(self, name, check_nonnegative("OffsetGuard", name, value))
 
     def limit(self, reward_scale: float) -> float | None:
         """The largest offset allowed now (``None``: no limit)."""

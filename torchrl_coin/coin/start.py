@@ -15,10 +15,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from torchrl_coin.coin._numbers import check_nonnegative
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import OffsetTarget
 from torchrl_coin.coin.scale import SCALE_BASES, START_BASES, RewardScale
-from torchrl_coin.coin.triggers import _check_nonnegative
 
 __all__ = ["DEFAULT_INITIAL_OFFSET", "ScaledStart", "resolve_initial_offset"]
 
@@ -102,14 +102,14 @@ class ScaledStart:
         initial: float | None = None,
         scale_basis: str = "return",
     ) -> None:
-        self.fraction = _check_nonnegative("ScaledStart", "fraction", fraction)
+        self.fraction = check_nonnegative("ScaledStart", "fraction", fraction)
         if basis not in START_BASES:
             raise ValueError(
                 "ScaledStart: basis must be 'median', 'nonterminal', 'bound' or None (the "
                 f"scale_basis), got {basis!r}."
             )
         self.basis = basis
-        self.floor = None if floor is None else _check_nonnegative("ScaledStart", "floor", floor)
+        self.floor = None if floor is None else check_nonnegative("ScaledStart", "floor", floor)
         if initial is not None:
             initial = float(initial)
             if not math.isfinite(initial):

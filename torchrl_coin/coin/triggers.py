@@ -17,6 +17,8 @@ Built-in triggers:
   DQN, waiting for learning and for the last iteration to be absorbed.
 * :class:`~torchrl_coin.coin.OneShotTrigger`, :class:`~torchrl_coin.coin.AllOf`,
   :class:`~torchrl_coin.coin.AnyOf` (``combinators.py``): at most once, combinations.
+
+:func:`~torchrl_coin.coin.make_trigger` (``trigger_names.py``) builds one by name.
 """
 
 from __future__ import annotations
@@ -28,30 +30,9 @@ from typing import Any
 
 import torch
 
-__all__ = [
-    "TRIGGER_NAMES",
-    "DispersionTrigger",
-    "ScheduleTrigger",
-    "TDErrorTrigger",
-    "Trigger",
-    "make_trigger",
-]
+from torchrl_coin.coin._numbers import check_nonnegative, check_positive_int
 
-
-def _check_positive_int(owner: str, name: str, value: Any, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{owner}: {name} must be an integer >= {minimum}, got {value!r}.")
-    return value
-
-
-def _check_nonnegative(owner: str, name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}: {name} must be a number >= 0, got {value!r}.") from None
-    if not math.isfinite(v) or v < 0:
-        raise ValueError(f"{owner}: {name} must be a finite number >= 0, got {value!r}.")
-    return v
+__all__ = ["DispersionTrigger", "ScheduleTrigger", "TDErrorTrigger", "Trigger"]
 
 
 class Trigger:
@@ -151,9 +132,9 @@ class DispersionTrigger(Trigger):
     def __init__(
         self, threshold: float = 0.05, window: int = 10, min_episodes_between: int = 10
     ) -> None:
-        self.threshold = _check_nonnegative("DispersionTrigger", "threshold", threshold)
-        self.window = _check_positive_int("DispersionTrigger", "window", window, minimum=2)
-        self.min_episodes_between = _check_positive_int(
+        self.threshold = check_nonnegative("DispersionTrigger", "threshold", threshold)
+        self.window = check_positive_int("DispersionTrigger", "window", window, minimum=2)
+        self.min_episodes_between = check_positive_int(
             "DispersionTrigger", "min_episodes_between", min_episodes_between, minimum=0
         )
         self._returns: deque[float] = deque(maxlen=self.window)
@@ -252,8 +233,8 @@ class TDErrorTrigger(Trigger):
         relative: bool = True,
         min_updates_between: int | None = None,
     ) -> None:
-        self.threshold = _check_nonnegative("TDErrorTrigger", "threshold", threshold)
-        self.window = _check_positive_int("TDErrorTrigger", "window", window)
+        self.threshold = check_nonnegative("TDErrorTrigger", "threshold", threshold)
+        self.window = check_positive_int("TDErrorTrigger", "window", window)
         if reduction not in ("mean", "max"):
             raise ValueError(
                 f"TDErrorTrigger: reduction must be 'mean' or 'max', got {reduction!r}."
@@ -261,7 +242,7 @@ class TDErrorTrigger(Trigger):
         self.reduction = reduction
         self.relative = bool(relative)
         self.uses_value_scale = self.relative
-        self.min_updates_between = _check_positive_int(
+        self.min_updates_between = check_positive_int(
             "TDErrorTrigger",
             "min_updates_between",
             self.window if min_updates_between is None else min_updates_between,
@@ -338,7 +319,7 @@ class ScheduleTrigger(Trigger):
     """
 
     def __init__(self, every: int, *, unit: str = "episodes") -> None:
-        self.every = _check_positive_int("ScheduleTrigger", "every", every)
+        self.every = check_positive_int("ScheduleTrigger", "every", every)
         if unit not in ("episodes", "steps"):
             raise ValueError(f"ScheduleTrigger: unit must be 'episodes' or 'steps', got {unit!r}.")
         self.unit = unit
@@ -367,56 +348,3 @@ class ScheduleTrigger(Trigger):
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self.count = int(state_dict.get("count", 0))
-
-
-#: the trigger names that :func:`make_trigger` builds
-TRIGGER_NAMES = ("converged", "converged-once", "dispersion", "greedy-td", "one-shot")
-
-
-def make_trigger(trigger: str | Trigger, **options: Any) -> Trigger:
-    """Builds a trigger from a name, or returns the object given.
-
-    Names: ``"dispersion"`` (:class:`DispersionTrigger`), ``"one-shot"`` (the same, at
-    most once), ``"converged"`` (:class:`~torchrl_coin.coin.ConvergedTrigger`, continual),
-    ``"converged-once"`` (the same with ``once=True``) and ``"greedy-td"``
-    (:class:`~torchrl_coin.coin.GreedyTDTrigger`: Definition 5 on the latest collected
-    transitions). ``options`` are the chosen trigger's keyword arguments (for the dispersion
-    triggers: ``threshold``, ``window``, ``min_episodes_between``); a trigger object takes
-    none: its options are its own.
-
-    Examples:
-        >>> make_trigger("one-shot", window=5).trigger.window
-        5
-        >>> make_trigger(ScheduleTrigger(3), window=5)
-        Traceback (most recent call last):
-        ...
-        ValueError: make_trigger: options {'window': 5} were given beside a ScheduleTrigger object; a trigger object's options are its own: set them when you build it.
-    """
-    if isinstance(trigger, Trigger):
-        if options:
-            raise ValueError(
-                f"make_trigger: options {options} were given beside a {type(trigger).__name__} "
-                "object; a trigger object's options are its own: set them when you build it."
-            )
-        return trigger
-    if trigger == "dispersion":
-        return DispersionTrigger(**options)
-    if trigger == "one-shot":
-        from torchrl_coin.coin.combinators import OneShotTrigger
-
-        return OneShotTrigger(DispersionTrigger(**options))
-    if trigger in ("converged", "converged-once"):
-        from torchrl_coin.coin.convergence import ConvergedTrigger
-
-        if trigger == "converged-once":
-            options = {**options, "once": True}
-        return ConvergedTrigger(**options)
-    if trigger == "greedy-td":
-        from torchrl_coin.coin.greedy_td import GreedyTDTrigger
-
-        return GreedyTDTrigger(**options)
-    raise ValueError(
-        f"unknown trigger {trigger!r}: use one of {TRIGGER_NAMES} or a Trigger object "
-        "(DispersionTrigger, TDErrorTrigger, ScheduleTrigger, OneShotTrigger, AllOf, AnyOf, "
-        "ConvergedTrigger, GreedyTDTrigger)."
-    )

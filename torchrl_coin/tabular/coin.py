@@ -9,9 +9,10 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_coin.coin._numbers import check_nonnegative
 from torchrl_coin.coin.bonus import VanillaBonus
 from torchrl_coin.coin.iteration import COINIteration, QTableTarget
-from torchrl_coin.coin.triggers import ScheduleTrigger, TDErrorTrigger, Trigger, _check_nonnegative
+from torchrl_coin.coin.triggers import ScheduleTrigger, TDErrorTrigger, Trigger
 from torchrl_coin.tabular.qtable import QTable
 
 __all__ = ["TabularCOIN"]
@@ -110,7 +111,7 @@ class TabularCOIN:
             )
         if states not in ("visited", "all"):
             raise ValueError(f"TabularCOIN: states must be 'visited' or 'all', got {states!r}.")
-        self.eps_b = _check_nonnegative("TabularCOIN", "eps_b", eps_b)
+        self.eps_b = check_nonnegative("TabularCOIN", "eps_b", eps_b)
         self.every_n_episodes = every_n_episodes
         self.td_threshold = td_threshold
         self.td_window = td_window

@@ -9,7 +9,8 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from torchrl_coin.coin.scale import SCALE_BASES, START_BASES
-from torchrl_coin.coin.triggers import TRIGGER_NAMES, Trigger
+from torchrl_coin.coin.trigger_names import TRIGGER_NAMES
+from torchrl_coin.coin.triggers import Trigger
 from torchrl_coin.training._device import resolve_device
 from torchrl_coin.training._settings_history import REMOVED_SETTINGS, removed_setting_error
 from torchrl_coin.training.strategies import STRATEGIES, get_strategy, strategy_names

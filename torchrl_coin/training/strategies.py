@@ -31,7 +31,8 @@ from torchrl_coin.coin.bonus import BonusRule, make_bonus_rule
 from torchrl_coin.coin.dual import DualCOIN
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.start import ScaledStart
-from torchrl_coin.coin.triggers import Trigger, make_trigger
+from torchrl_coin.coin.trigger_names import make_trigger
+from torchrl_coin.coin.triggers import Trigger
 from torchrl_coin.experimental.reward_offset import AbsorbingRewardOffset
 from torchrl_coin.exploration.boltzmann import BoltzmannModule
 from torchrl_coin.transforms.optimistic_norm import OptimisticRewardNormalization
