@@ -262,6 +262,75 @@ def test_state_dict_resumes_exactly():
     assert a.offset == b.offset and a.iterations == b.iterations
 
 
+def _flat_layout(state):
+    """A controller's state as torchrl-coin 0.1.0 wrote it: counters, start flag, probe
+    set, measurements and generator at the top level."""
+    return {
+        "offset": state["offset"],
+        "coin": state["coin"],
+        **state["signals"],  # frames, episodes, updates
+        "scale": state["scale"],
+        "initialised": True if state["start"] is None else state["start"]["ready"],
+        "probe": state["meter"].get("probe"),
+        "optimism": state["meter"]["optimism"],
+        "next_check": state["meter"]["next_check"],
+        "history": state["history"],
+        "generator": state["values"]["generator"],
+    }
+
+
+def test_a_checkpoint_of_the_flat_layout_resumes_the_same_run():
+    torch.manual_seed(4)
+    states = torch.randn(50, 2)
+    stream = [
+        episode_batch((100 + torch.randn(3) * (0.5 if i % 7 else 20)).tolist()) for i in range(60)
+    ]
+
+    def make():
+        return DualCOIN(
+            RewardOffset(terminal="closed-form", gamma=0.9),
+            linear_qnet(),
+            filled_buffer(states),
+            gamma=0.9,
+            num_states=8,
+            trigger=DispersionTrigger(window=5, min_episodes_between=5),
+            bonus_rule=DualBonus(0.9, 10),
+        )
+
+    a = make()
+    for batch in stream[:25]:
+        a.observe(batch)
+        a.observe_loss()
+        a.step()
+    assert a.iterations > 0 and a.initialised
+    nested = copy.deepcopy(a.state_dict())
+    runs = []
+    for state in (nested, _flat_layout(copy.deepcopy(nested))):
+        b = make()
+        b.load_state_dict(state)
+        assert (b.frames, b.episodes, b.updates) == (a.frames, a.episodes, a.updates)
+        assert b.offset == a.offset and b.initialised and b.history == a.history
+        tail = []
+        for batch in stream[25:]:
+            b.observe(batch)
+            b.observe_loss()
+            tail.append(b.step())
+        runs.append((tail, b.offset, b.iterations, b.sample_states(4)["observation"]))
+    assert runs[0][:3] == runs[1][:3] and torch.equal(runs[0][3], runs[1][3])
+    assert any(x is not None for x in runs[0][0])
+
+
+def test_a_flat_checkpoint_before_the_start_keeps_the_start_to_come():
+    coin = DualCOIN(RewardOffset(terminal="plain"), None, None, gamma=0.9, bonus_rule=0.5,
+                    trigger=DispersionTrigger(window=2))  # fmt: skip
+    fresh = copy.deepcopy(coin.state_dict())
+    flat = {**_flat_layout(fresh), "initialised": False, "frames": 5}
+    coin.load_state_dict(flat)
+    assert not coin.initialised and coin.frames == 5
+    coin.load_state_dict({**flat, "initialised": True})
+    assert coin.initialised
+
+
 def test_metrics_are_floats_for_loggers():
     coin = DualCOIN(
         RewardOffset(terminal="plain"),

@@ -10,11 +10,14 @@ import torch
 from torchrl.data import Categorical, Composite, OneHot  # type: ignore[import-untyped]
 
 from torchrl_coin._compat import built_value_estimator
-from torchrl_coin.coin.bonus import check_gamma
+from torchrl_coin.coin.bonus import BonusRule, StartBonus, check_gamma
+from torchrl_coin.coin.guards import OffsetGuard
+from torchrl_coin.coin.keys import COINKeys
 from torchrl_coin.coin.start import ScaledStart, resolve_initial_offset
+from torchrl_coin.coin.triggers import Trigger
 from torchrl_coin.transforms.reward_offset import RewardOffset
 
-__all__ = ["loss_discount"]
+__all__ = ["check_can_iterate", "check_parts", "loss_discount"]
 
 
 def _check_not_distributional(value_network: Any) -> None:
@@ -99,13 +102,6 @@ def _check_gammas(gamma: float, reward_offset: RewardOffset, loss_module: Any) -
     return gamma
 
 
-def _check_counts(**counts: Any) -> None:
-    """Each count (``num_states``) is an integer >= 1."""
-    for name, value in counts.items():
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"DualCOIN: {name} must be an integer >= 1, got {value!r}.")
-
-
 def _loss_gamma(loss_module: Any, owner: str) -> float:
     """The loss's discount, or a ``ValueError`` that says how to give it one."""
     gamma = loss_discount(loss_module)
@@ -137,3 +133,52 @@ def _start_offset(reward_offset: RewardOffset, start: Any, rule: ScaledStart | N
     else the RewardOffset's own or 0.1 (:func:`~torchrl_coin.coin.start.resolve_initial_offset`)."""
     initial = rule.initial if rule is not None else (None if start is None else float(start))
     return resolve_initial_offset(float(reward_offset.offset), initial)
+
+
+def check_parts(reward_offset: Any, value_network: Any, guard: Any, keys: Any) -> None:
+    """The controller's parts are of the kinds it can drive: a :class:`RewardOffset`, a
+    value network of discrete actions (not distributional), an ``OffsetGuard`` and a
+    ``COINKeys`` (or ``None``)."""
+    if not isinstance(reward_offset, RewardOffset):
+        raise ValueError(
+            "DualCOIN: reward_offset must be a torchrl_coin.RewardOffset (the transform of "
+            f"your replay buffer), got {type(reward_offset).__name__}."
+        )
+    if guard is not None and not isinstance(guard, OffsetGuard):
+        raise ValueError(f"DualCOIN: guard must be an OffsetGuard or None, got {guard!r}.")
+    if keys is not None and not isinstance(keys, COINKeys):
+        raise ValueError(f"DualCOIN: keys must be a COINKeys or None, got {keys!r}.")
+    _check_discrete(value_network)
+    _check_not_distributional(value_network)
+
+
+def check_can_iterate(
+    base_rule: BonusRule,
+    rule: BonusRule,
+    trigger: Trigger,
+    start: ScaledStart | None,
+    value_network: Any,
+    replay_buffer: Any,
+) -> None:
+    """Refuses a bonus rule or trigger that could never act with the parts given: the
+    start-sized bonus without a scaled start, Q-value reads or convergence measurements
+    without a value network and a replay buffer. ``base_rule`` is ``rule`` without a
+    ``CappedBonus`` around it."""
+    if isinstance(base_rule, StartBonus) and start is None:
+        raise ValueError(
+            "DualCOIN: bonus_rule='start' sizes each bonus by the start offset that a "
+            "scaled start sets, and start=None (or a number) asks for no scaled start, "
+            "so no iteration could ever add anything. Pass start=ScaledStart() (the "
+            "default), or a bonus_rule that does not need a start (a number, 'scaled', "
+            "DualBonus, 'reference')."
+        )
+    if rule.needs_q_values and (value_network is None or replay_buffer is None):
+        raise ValueError(
+            "DualCOIN: this bonus rule reads Q-values of visited states, so it needs the "
+            "value_network and the replay_buffer; pass both, or a constant bonus_rule."
+        )
+    if trigger.uses_convergence and (value_network is None or replay_buffer is None):
+        raise ValueError(
+            "DualCOIN: the converged trigger measures the values of probe states from the "
+            "replay buffer, so it needs the value_network and the replay_buffer."
+        )

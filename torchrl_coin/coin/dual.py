@@ -10,15 +10,16 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_coin.coin._checks import (
-    _check_counts,
-    _check_discrete,
     _check_gammas,
-    _check_not_distributional,
     _make_start,
     _start_offset,
+    check_can_iterate,
+    check_parts,
 )
+from torchrl_coin.coin._dual_layout import checked_offset, nested_state
 from torchrl_coin.coin._dual_signals import SignalTracker
 from torchrl_coin.coin._dual_values import ConvergenceMeter, ValueReader
+from torchrl_coin.coin._numbers import check_positive_int
 from torchrl_coin.coin._presets import from_loss, paper, reference
 from torchrl_coin.coin._removed import rejects_removed_keywords
 from torchrl_coin.coin.bonus import (
@@ -140,19 +141,9 @@ class DualCOIN(TrainerHook):
         num_states: int = 1024,
         seed: int = 0,
     ) -> None:
-        if not isinstance(reward_offset, RewardOffset):
-            raise ValueError(
-                "DualCOIN: reward_offset must be a torchrl_coin.RewardOffset (the transform of "
-                f"your replay buffer), got {type(reward_offset).__name__}."
-            )
+        check_parts(reward_offset, value_network, guard, keys)
         self.gamma = _check_gammas(gamma, reward_offset, loss_module)
-        _check_counts(num_states=num_states)
-        if guard is not None and not isinstance(guard, OffsetGuard):
-            raise ValueError(f"DualCOIN: guard must be an OffsetGuard or None, got {guard!r}.")
-        if keys is not None and not isinstance(keys, COINKeys):
-            raise ValueError(f"DualCOIN: keys must be a COINKeys or None, got {keys!r}.")
-        _check_discrete(value_network)
-        _check_not_distributional(value_network)
+        check_positive_int("DualCOIN", "num_states", num_states)
         trig = make_trigger(trigger)
         self.start = _make_start(start)
         initial = _start_offset(reward_offset, start, self.start)
@@ -169,25 +160,7 @@ class DualCOIN(TrainerHook):
         rule = make_bonus_rule(bonus_rule, gamma=self.gamma, basis=self.scale_basis)
         rule.bind(self.gamma, self.scale)
         base_rule = rule.rule if isinstance(rule, CappedBonus) else rule
-        if isinstance(base_rule, StartBonus) and self.start is None:
-            raise ValueError(
-                "DualCOIN: bonus_rule='start' sizes each bonus by the start offset that a "
-                "scaled start sets, and start=None (or a number) asks for no scaled start, "
-                "so no iteration could ever add anything. Pass start=ScaledStart() (the "
-                "default), or a bonus_rule that does not need a start (a number, 'scaled', "
-                "DualBonus, 'reference')."
-            )
-        if rule.needs_q_values and (value_network is None or replay_buffer is None):
-            raise ValueError(
-                "DualCOIN: this bonus rule reads Q-values of visited states, so it needs the "
-                "value_network and the replay_buffer; pass both, or a constant bonus_rule."
-            )
-        if trig.uses_convergence and (value_network is None or replay_buffer is None):
-            raise ValueError(
-                "DualCOIN: the converged trigger measures the values of probe states from the "
-                "replay buffer, so it needs the value_network and the replay_buffer."
-            )
-
+        check_can_iterate(base_rule, rule, trig, self.start, value_network, replay_buffer)
         if reward_offset.gamma is None:  # its terminal value needs the loss's discount
             reward_offset.gamma = self.gamma
         self.reward_offset = reward_offset
@@ -482,37 +455,25 @@ class DualCOIN(TrainerHook):
         state changes. Checkpoints of the former flat layout (counters, probe, generator
         at the top level; copies of the transform's ``absorbing_value`` and
         ``step_reward_cap``) still load."""
-        offset = state_dict.get("offset")
-        if offset is not None:
-            offset = torch.as_tensor(offset, dtype=torch.float32)
-            if offset.ndim != 0 or not torch.isfinite(offset):
-                raise ValueError(
-                    f"DualCOIN.load_state_dict: 'offset' must be a finite scalar, got {offset!r}."
-                )
-        flat = "signals" not in state_dict  # the former layout
+        offset = checked_offset(state_dict.get("offset"))
+        state = nested_state(state_dict)
         self._between_checks = False
-        if flat and state_dict.get("probe") is not None:
-            self.meter.probe.load_state_dict(state_dict["probe"])
-        self.coin.load_state_dict(state_dict.get("coin", {}))
-        self.signals.load_state_dict(state_dict if flat else state_dict["signals"])
+        if state.get("probe") is not None:  # the flat layout kept the probe set here
+            self.meter.probe.load_state_dict(state["probe"])
+        self.coin.load_state_dict(state.get("coin", {}))
+        self.signals.load_state_dict(state["signals"])
         if self.start is not None:
-            start = state_dict.get("start")
-            if flat:
-                start = {"ready": state_dict.get("initialised", True)}
-            self.start.load_state_dict(start or {})
-        scale = state_dict.get("scale")
+            self.start.load_state_dict(state.get("start") or {})
+        scale = state.get("scale")
         if scale is None:  # checkpoints from before the RewardScale tracker
-            scale = {"max_abs_reward": state_dict.get("reward_scale", 0.0)}
+            scale = {"max_abs_reward": state.get("reward_scale", 0.0)}
         self.scale.load_state_dict(scale)
-        meter = dict(state_dict.get("meter", {}))
-        if flat:
-            meter = {k: state_dict[k] for k in ("next_check", "optimism") if k in state_dict}
-        self.meter.load_state_dict(meter)
+        self.meter.load_state_dict(dict(state.get("meter", {})))
         for name in ("absorbing_value", "step_reward_cap"):  # older checkpoints held copies
-            if state_dict.get(name) is not None:
+            if state.get(name) is not None:
                 with torch.no_grad():
-                    getattr(self.reward_offset, name).copy_(torch.as_tensor(state_dict[name]))
-        self.history = [tuple(h) for h in state_dict.get("history", [])]
-        self.values.load_state_dict(state_dict if flat else state_dict.get("values", {}))
+                    getattr(self.reward_offset, name).copy_(torch.as_tensor(state[name]))
+        self.history = [tuple(h) for h in state.get("history", [])]
+        self.values.load_state_dict(state.get("values", {}))
         if offset is not None:
             self.target.load(offset)
