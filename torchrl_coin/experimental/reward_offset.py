@@ -10,8 +10,8 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
-from torchrl_coin.transforms._options import TERMINAL_MODES
-from torchrl_coin.transforms.reward_offset import RewardOffset, init_signature
+from torchrl_coin.transforms._options import TERMINAL_MODES, init_signature
+from torchrl_coin.transforms.reward_offset import RewardOffset
 
 __all__ = ["AbsorbingRewardOffset"]
 

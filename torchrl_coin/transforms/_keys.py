@@ -3,16 +3,24 @@
 A reward transform sees its keys in two layouts: inside an env step it reads
 ``"reward"`` from the step's ``"next"`` tensordict, in a replay buffer it reads
 ``("next", "reward")`` from a transition. Users may write either form; these
-helpers map one to the other.
+helpers map one to the other, and shift a reward spec's bounds by the offset.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 from tensordict.utils import NestedKey, unravel_key
-from torchrl.data import Composite, TensorSpec  # type: ignore[import-untyped]
+from torchrl.data import (  # type: ignore[import-untyped]
+    Bounded,
+    Composite,
+    TensorSpec,
+    Unbounded,
+)
+
+if TYPE_CHECKING:
+    from torchrl_coin.transforms.reward_offset import RewardOffset
 
 __all__: list[str] = []
 
@@ -67,3 +75,30 @@ def transform_reward_spec(
             )
         reward_spec[out_key] = leaf_fn(reward_spec[in_key].clone())
     return reward_spec
+
+
+def shifted_leaf_spec(owner: RewardOffset, spec: TensorSpec) -> TensorSpec:
+    """A leaf reward spec as :meth:`RewardOffset.transform_reward_spec
+    <torchrl_coin.RewardOffset.transform_reward_spec>` shifts it: an ``Unbounded`` spec as
+    it is, a ``Bounded`` one with bounds that cover every shifted reward of the offset in
+    force."""
+    if isinstance(spec, Unbounded):
+        return spec.clone()
+    if isinstance(spec, Bounded):
+        if owner.gamma is None and owner.terminal != "plain":
+            raise ValueError(
+                f"RewardOffset(terminal={owner.terminal!r}): the bounds of a Bounded reward "
+                "spec include the terminal value, which needs the loss's discount; pass "
+                "gamma=<the loss's gamma>."
+            )
+        b = float(owner.offset)
+        # a terminal value lies between 0 and -B / (1 - gamma) in every mode but plain
+        gamma = cast(float, owner.gamma)
+        f = 0.0 if owner.terminal == "plain" else gamma / (1.0 - gamma)
+        low = spec.space.low - b - (b * f if b > 0 else 0.0)
+        high = spec.space.high - b - (b * f if b < 0 else 0.0)
+        return Bounded(low=low, high=high, shape=spec.shape, dtype=spec.dtype, device=spec.device)
+    raise ValueError(
+        f"RewardOffset: reward spec of type {type(spec).__name__} cannot be shifted; "
+        "use an Unbounded or Bounded float reward spec."
+    )

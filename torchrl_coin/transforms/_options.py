@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import inspect
 import math
+from collections.abc import Mapping
 from typing import Any
 
 from torchrl_coin.transforms._step_cap import CAP_STATISTICS
@@ -101,3 +103,27 @@ def check_offset_options(
         "iteration_charge", iteration_charge, terminal, "adds to the capped value's charge"
     )
     return (cap or ("median" if terminal == "capped" else "largest")), tau
+
+
+def refuse_other_class_options(public: bool, kwargs: Mapping[str, Any]) -> None:
+    """Refuses, before anything is built, a keyword the class asked for does not take:
+    the removed ``terminal_correction`` (its spelling now), and ``public``
+    (``RewardOffset`` itself) the experimental options."""
+    if "terminal_correction" in kwargs:
+        raise ValueError(
+            "RewardOffset: terminal_correction=True is spelled terminal='closed-form' "
+            "(and False terminal='plain')."
+        )
+    if public and EXPERIMENTAL_OPTIONS & kwargs.keys():
+        names = ", ".join(sorted(EXPERIMENTAL_OPTIONS & kwargs.keys()))
+        raise ValueError(
+            f"RewardOffset: {names} belong to the experimental terminal values; build "
+            "torchrl_coin.experimental.AbsorbingRewardOffset(...) with them instead."
+        )
+
+
+def init_signature(cls: type) -> inspect.Signature:
+    """The signature of ``cls(...)`` as its ``__init__`` spells it (``__new__`` takes any
+    arguments, to pick the class)."""
+    params = list(inspect.signature(cls.__init__).parameters.values())[1:]  # type: ignore[misc]
+    return inspect.Signature(params, return_annotation=cls.__name__)

@@ -40,6 +40,7 @@ from torchrl_coin.transforms._median_sample import (
     sample_extend,
     sample_median,
 )
+from torchrl_coin.transforms._shift import discount_k, terminal_flags
 
 __all__ = ["CAP_SAMPLE", "CAP_STATISTICS", "StepRewardCap", "sample_extend", "sample_median"]
 
@@ -54,6 +55,8 @@ class StepRewardCap:
     # set by the transform this mixes into (its buffers and its discount)
     if TYPE_CHECKING:
         gamma: float | None
+        terminal: str
+        terminated_key: Any
         offset: torch.Tensor
         step_reward_cap: torch.Tensor
         ending_reward_max: torch.Tensor
@@ -98,6 +101,22 @@ class StepRewardCap:
     def _cap_full(self) -> bool:
         """Whether the median sample is known to be full (host-side)."""
         return self._fill.full
+
+    def _observe_tensors(
+        self,
+        reward: torch.Tensor,
+        terminated: torch.Tensor | None,
+        steps: torch.Tensor | None = None,
+    ) -> None:
+        """:meth:`observe_rewards` with tensor ops on the data's device (any batch)."""
+        if reward.numel() == 0:
+            return
+        with torch.no_grad():
+            terminated = terminal_flags(reward, terminated, self.terminal, self.terminated_key)
+            finite = torch.isfinite(reward)
+            gk = None if steps is None else discount_k(reward, steps, self.gamma)
+            self._observe_step_rewards(reward, terminated, gk, finite)
+            self._observe_ending_rewards(reward, terminated, finite)
 
     def _observe_step_rewards(
         self,

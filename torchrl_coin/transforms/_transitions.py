@@ -1,19 +1,23 @@
 """Where :class:`~torchrl_coin.RewardOffset` reads a batch of stored transitions: the keys
-of the reward, the terminal flag and the n-step count, and the reads through them."""
+of the reward, the terminal flag and the n-step count, the reads through them, and
+whether the transform sits in an env or a replay buffer."""
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 from typing import Any, cast
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
+from torchrl.envs import EnvBase  # type: ignore[import-untyped]
+from torchrl.envs.transforms import Compose  # type: ignore[import-untyped]
 
 from torchrl_coin._compat import entries
 from torchrl_coin.transforms._keys import _as_tuple, transition_key
 
-__all__ = ["TransitionKeys", "plain_transition", "read_transitions"]
+__all__ = ["TransitionKeys", "plain_transition", "read_transitions", "sits_in_env"]
 
 #: a terminal flag's key and the ``(reward, out)`` key pairs of a stored transition
 _Keys = tuple[NestedKey, list[tuple[NestedKey, NestedKey]]]
@@ -128,3 +132,17 @@ def plain_transition(
 def _under_next(key: tuple[str, ...]) -> str | tuple[str, ...]:
     """A stored transition's key as read in its ``"next"`` tensordict."""
     return key[1] if len(key) == 2 else key[1:]
+
+
+def sits_in_env(transform: Any) -> bool:
+    """Whether ``transform`` sits in a :class:`~torchrl.envs.TransformedEnv` (through any
+    ``Compose``), not in a replay buffer."""
+    ref = transform.__dict__.get("_container")
+    while ref is not None:
+        container = ref() if isinstance(ref, weakref.ref) else ref
+        if isinstance(container, EnvBase):
+            return True
+        if not isinstance(container, Compose):
+            return False
+        ref = container.__dict__.get("_container")
+    return False

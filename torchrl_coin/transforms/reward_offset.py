@@ -2,38 +2,40 @@
 
 from __future__ import annotations
 
-import inspect
-import weakref
 from collections.abc import Sequence
 from typing import Any, cast
 
 import torch
 from tensordict import TensorDictBase, is_tensor_collection
 from tensordict.utils import NestedKey
-from torchrl.data import Bounded, TensorSpec, Unbounded  # type: ignore[import-untyped]
-from torchrl.envs import EnvBase  # type: ignore[import-untyped]
-from torchrl.envs.transforms import Compose, Transform  # type: ignore[import-untyped]
+from torchrl.data import TensorSpec  # type: ignore[import-untyped]
+from torchrl.envs.transforms import Transform  # type: ignore[import-untyped]
 
 from torchrl_coin._compat import replace_entry
-from torchrl_coin.transforms._keys import transform_reward_spec
+from torchrl_coin.transforms._keys import shifted_leaf_spec, transform_reward_spec
 from torchrl_coin.transforms._options import (
     ABSORBING_CLOCKS,
-    EXPERIMENTAL_OPTIONS,
     PUBLIC_TERMINAL_MODES,
     TERMINAL_MODES,
     check_offset_options,
+    init_signature,
+    refuse_other_class_options,
+)
+from torchrl_coin.transforms._shift import (
+    ShiftConstants,
+    discount_k,
+    refuse_unvalued_terminals,
+    terminal_flags,
 )
 from torchrl_coin.transforms._step_cap import CAP_STATISTICS, StepRewardCap
 from torchrl_coin.transforms._transitions import (
     TransitionKeys,
     plain_transition,
     read_transitions,
+    sits_in_env,
 )
 
 __all__ = ["ABSORBING_CLOCKS", "CAP_STATISTICS", "TERMINAL_MODES", "RewardOffset"]
-
-#: whether Dynamo is tracing (bound once: the sample path asks on every call)
-_is_compiling = torch.compiler.is_compiling
 
 
 class RewardOffset(StepRewardCap, Transform):
@@ -143,17 +145,7 @@ class RewardOffset(StepRewardCap, Transform):
     terminal_modes: tuple[str, ...] = PUBLIC_TERMINAL_MODES
 
     def __new__(cls, *args: Any, **kwargs: Any) -> RewardOffset:
-        if "terminal_correction" in kwargs:
-            raise ValueError(
-                "RewardOffset: terminal_correction=True is spelled terminal='closed-form' "
-                "(and False terminal='plain')."
-            )
-        if cls is RewardOffset and EXPERIMENTAL_OPTIONS & kwargs.keys():
-            names = ", ".join(sorted(EXPERIMENTAL_OPTIONS & kwargs.keys()))
-            raise ValueError(
-                f"RewardOffset: {names} belong to the experimental terminal values; build "
-                "torchrl_coin.experimental.AbsorbingRewardOffset(...) with them instead."
-            )
+        refuse_other_class_options(cls is RewardOffset, kwargs)
         return super().__new__(cls)
 
     def __init__(
@@ -216,9 +208,8 @@ class RewardOffset(StepRewardCap, Transform):
         if out_keys is None:
             out_keys = list(in_keys)
         super().__init__(in_keys=in_keys, out_keys=out_keys)
-        # (device, dtype, (name, buffer, its version) of each buffer read, the constants)
-        # of the last device and dtype the constants were asked in
-        self._constants_cache: tuple[Any, ...] | None = None
+        # the constants a shift reads, on the device and in the dtype last asked
+        self._shift_constants = ShiftConstants()
         self.terminal = terminal
         self.gamma = gamma
         self.absorbing_tau = tau
@@ -244,7 +235,7 @@ class RewardOffset(StepRewardCap, Transform):
             if not 0.0 <= value < 1.0:
                 raise ValueError(f"RewardOffset: gamma must be in [0, 1), got {value!r}.")
         self._gamma = value
-        self._constants_cache = None  # the terminal value depends on it
+        self._shift_constants.clear()  # the terminal value depends on it
 
     # ------------------------------------------------------------------ math
     @property
@@ -296,14 +287,16 @@ class RewardOffset(StepRewardCap, Transform):
         (the statistics of ``terminal="capped"`` are gathered where data is written,
         :meth:`observe_rewards`). It runs on ``reward``'s device, with no host read.
         """
-        offset, v_abs, bootstrap, zero = self._constants(reward.device, reward.dtype)
+        offset, v_abs, bootstrap, zero = self._shift_constants.get(
+            self, reward.device, reward.dtype
+        )
         if steps is None:
             terminal = self.terminal
             if terminal == "plain":
                 return reward - offset
-            terminated = self._flags(reward, terminated)
+            terminated = terminal_flags(reward, terminated, self.terminal, self.terminated_key)
             if self._gamma is None:  # no terminal value yet: refused on terminal transitions
-                self._check_no_terminal(terminated)
+                refuse_unvalued_terminals(terminated, terminal)
                 return reward - offset
             if terminal == "closed-form":  # r - B - terminated * gamma B / (1 - gamma)
                 return reward - torch.where(
@@ -314,106 +307,20 @@ class RewardOffset(StepRewardCap, Transform):
             # the learned value: a non-finite V_T stays on the terminal transitions
             return (reward - offset).add_(torch.where(terminated, bootstrap, zero))
         gamma = cast(float, self.gamma)
-        gk = self._discount_k(reward, steps)
+        gk = discount_k(reward, steps, self.gamma)
         base = offset * (1 - gk) / (1 - gamma)
         if self.terminal == "plain":
             return reward - base
-        terminated = self._flags(reward, terminated)
+        terminated = terminal_flags(reward, terminated, self.terminal, self.terminated_key)
         if self.terminal == "closed-form":  # r - B - terminated * gamma^k B / (1 - gamma)
             return reward - torch.where(terminated, base + offset * gk / (1 - gamma), base)
         return reward - base + torch.where(terminated, gk * v_abs, torch.zeros_like(reward))
 
-    def _check_no_terminal(self, terminated: torch.Tensor) -> None:
-        """Without ``gamma`` a terminal transition has no value to bootstrap from: raises
-        if ``terminated`` flags one (a host read, only while ``gamma`` is unset)."""
-        if bool(terminated.any()):
-            raise ValueError(
-                f"RewardOffset(terminal={self.terminal!r}): a terminal transition's shifted "
-                "reward needs the loss's discount factor, and gamma is not set; pass "
-                "gamma=<the loss's gamma>, or build the controller first "
-                "(DualCOIN.from_loss(loss, replay_buffer) sets it)."
-            )
-
-    def _discount_k(self, reward: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
-        """``gamma^k`` for the n-step rewards ``reward`` that sum ``steps`` real steps."""
-        if self.gamma is None:
-            raise ValueError(
-                "RewardOffset: the batch holds n-step rewards ('steps_to_next_obs' is set, "
-                "e.g. by MultiStepTransform); pass gamma=<the loss's gamma> so that the "
-                "offset of a k-step reward is B (1 - gamma^k) / (1 - gamma)."
-            )
-        return torch.full_like(reward, self.gamma) ** steps.reshape(reward.shape).to(reward.dtype)
-
-    def _flags(self, reward: torch.Tensor, terminated: torch.Tensor | None) -> torch.Tensor:
-        """The terminal flags as a bool tensor of ``reward``'s shape (required by every
-        mode but plain)."""
-        if terminated is None:
-            raise KeyError(
-                f"RewardOffset(terminal={self.terminal!r}) needs the terminal flag "
-                f"{self.terminated_key!r} next to the reward; it is missing."
-            )
-        if terminated.shape != reward.shape:
-            terminated = terminated.reshape(reward.shape)
-        # is_cpu first: a device comparison builds two device objects
-        if not (terminated.is_cpu and reward.is_cpu) and terminated.device != reward.device:
-            terminated = terminated.to(reward.device)
-        if terminated.dtype != torch.bool:
-            terminated = terminated.bool()
-        return terminated
-
     def _constants(self, device: torch.device, dtype: torch.dtype) -> tuple[torch.Tensor, ...]:
-        """The offset ``B`` and the terminal value ``V_T`` on ``device`` in ``dtype``.
-
-        The state lives where the transform is (``.to(device)``); batches sampled on
-        another device (a storage on the GPU, a transform on the CPU) get a copy that is
-        kept and made again only when a buffer of the transform has changed (their
-        in-place version counters say so, a host-side check), so a sample costs no copy
-        between devices while the offset stays.
-        """
-        if _is_compiling():
-            return self._compute_constants(device, dtype)
-        buffers = self._buffers
-        cached = self._constants_cache
-        if cached is not None and cached[0] == device and cached[1] == dtype:
-            for name, held, version in cached[2]:
-                tensor = buffers[name]
-                if tensor is not held or tensor._version != version:
-                    break
-            else:
-                return cached[3]
-        made_from = tuple(
-            (name, buffers[name], cast(torch.Tensor, buffers[name])._version)
-            for name in self._state_names()
-        )
-        constants = self._compute_constants(device, dtype)
-        self._constants_cache = (device, dtype, made_from, constants)
-        return constants
-
-    def _state_names(self) -> tuple[str, ...]:
-        """The buffers the constants are made from."""
-        names: tuple[str, ...] = ("offset", "step_reward_cap")
-        names += ("absorbing_value",) if self.terminal == "absorbing" else ()
-        names += ("ending_reward_max",) if self.ending_floor else ()
-        names += ("charge_base",) if self.iteration_charge else ()
-        return names
-
-    @torch.no_grad()
-    def _compute_constants(
-        self, device: torch.device, dtype: torch.dtype
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``B``, ``V_T``, the 1-step bootstrap ``gamma * V_T`` and a zero, on ``device``
-        in ``dtype``."""
-        if self.gamma is None and self.terminal != "plain":  # not read: see shift
-            v_abs = torch.zeros((), device=device, dtype=dtype)
-        else:
-            v_abs = self.terminal_value().to(device=device, dtype=dtype)
-        gamma = 0.0 if self.gamma is None else self.gamma
-        return (
-            self.offset.to(device=device, dtype=dtype),
-            v_abs,
-            gamma * v_abs,
-            torch.zeros((), device=device, dtype=dtype),
-        )
+        """The offset ``B`` and the terminal value ``V_T`` on ``device`` in ``dtype``
+        (:class:`~torchrl_coin.transforms._shift.ShiftConstants`: kept until the state
+        changes)."""
+        return self._shift_constants.get(self, device, dtype)
 
     def _load_from_state_dict(
         self,
@@ -532,7 +439,7 @@ class RewardOffset(StepRewardCap, Transform):
             or reward.requires_grad
         ):
             return self.forward(tensordict)
-        offset, _, bootstrap, _ = self._constants(reward.device, reward.dtype)
+        offset, _, bootstrap, _ = self._shift_constants.get(self, reward.device, reward.dtype)
         reward.sub_(offset).addcmul_(terminated, bootstrap)
         return tensordict
 
@@ -541,7 +448,7 @@ class RewardOffset(StepRewardCap, Transform):
         inverse): gathers the statistics of ``terminal="capped"`` from the transitions
         written (:meth:`_observe_written`) and returns them unchanged, so the storage keeps
         the raw rewards. Inside an env, where the step path gathers them, a no-op."""
-        if not self._gathers or self._in_env():
+        if not self._gathers or sits_in_env(self):
             return tensordict
         return self._observe_written(tensordict)
 
@@ -570,19 +477,6 @@ class RewardOffset(StepRewardCap, Transform):
     def _gathers(self) -> bool:
         """Whether the transform keeps statistics of the rewards written."""
         return self.terminal == "capped"
-
-    def _in_env(self) -> bool:
-        """Whether the transform sits in a :class:`~torchrl.envs.TransformedEnv` (through
-        any ``Compose``), not in a replay buffer."""
-        ref = self.__dict__.get("_container")
-        while ref is not None:
-            container = ref() if isinstance(ref, weakref.ref) else ref
-            if isinstance(container, EnvBase):
-                return True
-            if not isinstance(container, Compose):
-                return False
-            ref = container.__dict__.get("_container")
-        return False
 
     def observe_rewards(
         self,
@@ -619,22 +513,6 @@ class RewardOffset(StepRewardCap, Transform):
             return
         self._observe_tensors(reward, terminated, steps)
 
-    def _observe_tensors(
-        self,
-        reward: torch.Tensor,
-        terminated: torch.Tensor | None,
-        steps: torch.Tensor | None = None,
-    ) -> None:
-        """:meth:`observe_rewards` with tensor ops on the data's device (any batch)."""
-        if reward.numel() == 0:
-            return
-        with torch.no_grad():
-            terminated = self._flags(reward, terminated)
-            finite = torch.isfinite(reward)
-            gk = None if steps is None else self._discount_k(reward, steps)
-            self._observe_step_rewards(reward, terminated, gk, finite)
-            self._observe_ending_rewards(reward, terminated, finite)
-
     # ------------------------------------------------------------- specs
     def transform_reward_spec(self, reward_spec: TensorSpec) -> TensorSpec:
         """Shifts a reward spec: a leaf spec, or the entries ``in_keys`` of a ``Composite``.
@@ -663,28 +541,7 @@ class RewardOffset(StepRewardCap, Transform):
         )
 
     def _shift_spec(self, spec: TensorSpec) -> TensorSpec:
-        if isinstance(spec, Unbounded):
-            return spec.clone()
-        if isinstance(spec, Bounded):
-            if self.gamma is None and self.terminal != "plain":
-                raise ValueError(
-                    f"RewardOffset(terminal={self.terminal!r}): the bounds of a Bounded reward "
-                    "spec include the terminal value, which needs the loss's discount; pass "
-                    "gamma=<the loss's gamma>."
-                )
-            b = float(self.offset)
-            # a terminal value lies between 0 and -B / (1 - gamma) in every mode but plain
-            gamma = cast(float, self.gamma)
-            f = 0.0 if self.terminal == "plain" else gamma / (1.0 - gamma)
-            low = spec.space.low - b - (b * f if b > 0 else 0.0)
-            high = spec.space.high - b - (b * f if b < 0 else 0.0)
-            return Bounded(
-                low=low, high=high, shape=spec.shape, dtype=spec.dtype, device=spec.device
-            )
-        raise ValueError(
-            f"RewardOffset: reward spec of type {type(spec).__name__} cannot be shifted; "
-            "use an Unbounded or Bounded float reward spec."
-        )
+        return shifted_leaf_spec(self, spec)
 
     def __repr__(self) -> str:
         extra = f", gamma={self.gamma}" if self.terminal_correction else ""
@@ -702,13 +559,6 @@ class RewardOffset(StepRewardCap, Transform):
             f"{self.__class__.__name__}(offset={float(self.offset):.4f}, "
             f"terminal={self.terminal!r}{extra}, keys={self.in_keys})"
         )
-
-
-def init_signature(cls: type) -> inspect.Signature:
-    """The signature of ``cls(...)`` as its ``__init__`` spells it (``__new__`` takes any
-    arguments, to pick the class)."""
-    params = list(inspect.signature(cls.__init__).parameters.values())[1:]  # type: ignore[misc]
-    return inspect.Signature(params, return_annotation=cls.__name__)
 
 
 RewardOffset.__signature__ = init_signature(RewardOffset)  # type: ignore[attr-defined]
