@@ -223,8 +223,11 @@ def test_max_offset_guard_cuts_the_last_bonus_and_stops():
     assert coin.offset == pytest.approx(1.0)
 
 
-def test_state_dict_resumes_exactly():
-    torch.manual_seed(3)
+def _resumable_run(seed, **options):
+    """60 batches whose episode returns settle and jump, and a maker of a controller with a
+    dispersion trigger and the paper's bonus over a buffer of 50 states (``options``: more
+    of its keywords)."""
+    torch.manual_seed(seed)
     states = torch.randn(50, 2)
     stream = [
         episode_batch((100 + torch.randn(3) * (0.5 if i % 7 else 20)).tolist()) for i in range(60)
@@ -239,9 +242,14 @@ def test_state_dict_resumes_exactly():
             num_states=8,
             trigger=DispersionTrigger(window=5, min_episodes_between=5),
             bonus_rule=DualBonus(0.9, 10),
-            start=None,
+            **options,
         )
 
+    return stream, make
+
+
+def test_state_dict_resumes_exactly():
+    stream, make = _resumable_run(3, start=None)
     a = make()
     for batch in stream[:25]:
         a.observe(batch)
@@ -280,23 +288,7 @@ def _flat_layout(state):
 
 
 def test_a_checkpoint_of_the_flat_layout_resumes_the_same_run():
-    torch.manual_seed(4)
-    states = torch.randn(50, 2)
-    stream = [
-        episode_batch((100 + torch.randn(3) * (0.5 if i % 7 else 20)).tolist()) for i in range(60)
-    ]
-
-    def make():
-        return DualCOIN(
-            RewardOffset(terminal="closed-form", gamma=0.9),
-            linear_qnet(),
-            filled_buffer(states),
-            gamma=0.9,
-            num_states=8,
-            trigger=DispersionTrigger(window=5, min_episodes_between=5),
-            bonus_rule=DualBonus(0.9, 10),
-        )
-
+    stream, make = _resumable_run(4)  # with the scaled start
     a = make()
     for batch in stream[:25]:
         a.observe(batch)
