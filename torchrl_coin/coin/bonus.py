@@ -25,7 +25,7 @@ from typing import Any
 
 import torch
 
-from torchrl_coin.coin._numbers import check_nonnegative
+from torchrl_coin._numbers import check_nonnegative
 from torchrl_coin.coin.scale import RewardScale
 
 __all__ = [

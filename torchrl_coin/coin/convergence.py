@@ -38,7 +38,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from torchrl_coin.coin._numbers import check_nonnegative, check_positive_int
+from torchrl_coin._numbers import check_nonnegative, check_positive_int
 from torchrl_coin.coin.probes import ValueProbe
 from torchrl_coin.coin.triggers import Trigger
 

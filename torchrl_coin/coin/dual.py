@@ -9,6 +9,7 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_coin._numbers import check_positive_int
 from torchrl_coin.coin._checks import (
     _check_gammas,
     _make_start,
@@ -19,7 +20,6 @@ from torchrl_coin.coin._checks import (
 from torchrl_coin.coin._dual_layout import checked_offset, nested_state
 from torchrl_coin.coin._dual_signals import SignalTracker
 from torchrl_coin.coin._dual_values import ConvergenceMeter, ValueReader
-from torchrl_coin.coin._numbers import check_positive_int
 from torchrl_coin.coin._presets import from_loss, paper, reference
 from torchrl_coin.coin._removed import rejects_removed_keywords
 from torchrl_coin.coin.bonus import (

@@ -35,7 +35,7 @@ from typing import Any
 
 import torch
 
-from torchrl_coin.coin._numbers import check_nonnegative, check_positive_int
+from torchrl_coin._numbers import check_nonnegative, check_positive_int
 from torchrl_coin.coin.probes import ValueProbe
 from torchrl_coin.coin.triggers import Trigger
 

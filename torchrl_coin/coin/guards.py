@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from torchrl_coin.coin._numbers import check_nonnegative
+from torchrl_coin._numbers import check_nonnegative
 
 __all__ = ["OffsetGuard"]
 

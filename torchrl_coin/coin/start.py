@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from torchrl_coin.coin._numbers import check_nonnegative
+from torchrl_coin._numbers import check_nonnegative
 from torchrl_coin.coin.guards import OffsetGuard
 from torchrl_coin.coin.iteration import OffsetTarget
 from torchrl_coin.coin.scale import SCALE_BASES, START_BASES, RewardScale

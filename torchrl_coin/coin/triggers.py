@@ -30,7 +30,7 @@ from typing import Any
 
 import torch
 
-from torchrl_coin.coin._numbers import check_nonnegative, check_positive_int
+from torchrl_coin._numbers import check_nonnegative, check_positive_int
 
 __all__ = ["DispersionTrigger", "ScheduleTrigger", "TDErrorTrigger", "Trigger"]
 

@@ -7,6 +7,8 @@ import math
 import torch
 from torchrl.data import Categorical, Composite, OneHot, TensorSpec
 
+from torchrl_coin._numbers import check_positive_int
+
 __all__ = ["check_finite", "check_positive_int", "resolve_action_spec", "write_action"]
 
 
@@ -19,12 +21,6 @@ def check_finite(owner: str, name: str, value: object, *, positive: bool = False
         bound = "> 0" if positive else ">= 0"
         raise ValueError(f"{owner}: {name} must be a finite number {bound}, got {value!r}.")
     return v
-
-
-def check_positive_int(owner: str, name: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{owner}: {name} must be an integer >= 1, got {value!r}.")
-    return value
 
 
 def resolve_action_spec(owner: str, spec: TensorSpec | None, action_key) -> TensorSpec | None:

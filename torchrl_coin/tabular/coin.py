@@ -9,7 +9,7 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
-from torchrl_coin.coin._numbers import check_nonnegative
+from torchrl_coin._numbers import check_nonnegative
 from torchrl_coin.coin.bonus import VanillaBonus
 from torchrl_coin.coin.iteration import COINIteration, QTableTarget
 from torchrl_coin.coin.triggers import ScheduleTrigger, TDErrorTrigger, Trigger

@@ -7,15 +7,10 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
+from torchrl_coin._numbers import check_positive_int
 from torchrl_coin._typing import module_keys
 
 __all__ = ["QTable"]
-
-
-def _check_int(name: str, value: object, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"QTable: {name} must be an integer >= {minimum}, got {value!r}.")
-    return value
 
 
 class QTable(TensorDictModuleBase):
@@ -74,10 +69,10 @@ class QTable(TensorDictModuleBase):
         out_key: NestedKey = "action_value",
     ) -> None:
         super().__init__()
-        _check_int("num_states", num_states)
-        _check_int("num_actions", num_actions)
+        check_positive_int("QTable", "num_states", num_states)
+        check_positive_int("QTable", "num_actions", num_actions)
         if copies is not None:
-            _check_int("copies", copies)
+            check_positive_int("QTable", "copies", copies)
         init_value = float(init_value)
         if init_value != init_value or abs(init_value) == float("inf"):
             raise ValueError(f"QTable: init_value must be finite, got {init_value!r}.")

@@ -1,4 +1,5 @@
-"""The checks of the controller's numeric options, each where the option is declared."""
+"""Checks of numeric options (integers and non-negative numbers), shared by the package's
+parts: each part calls them where it declares the option, with its own name in the error."""
 
 from __future__ import annotations
 
